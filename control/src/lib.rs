@@ -1,0 +1,16 @@
+//! # control
+//!
+//! Pure control mathematics for linegate: the plants (a servo axis with LuGre friction, the
+//! two-joint arm, the sealing-jaw heater), the controllers of the reference paper and their
+//! baselines, trajectory generation, and the offline scenarios that judge them.
+//!
+//! What this crate is not: it has no I/O, no clock, no threads and no async runtime. Time enters
+//! only as an explicit `dt` argument, so every result here is deterministic and reproducible.
+#![forbid(unsafe_code)]
+
+pub mod scenario;
+
+/// Every offline scenario known to `linegate simulate`, in the order they are listed.
+pub fn scenarios() -> Vec<scenario::ScenarioDef> {
+    Vec::new()
+}
