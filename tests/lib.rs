@@ -1,6 +1,6 @@
 //! Helpers shared by the system tests.
 //!
-//! Tests whose target name starts with `vcan_` need a real SocketCAN `vcan0`; the test command
+//! Tests whose target name starts with `on_vcan_` need a real SocketCAN `vcan0`; the test command
 //! (`scripts/test`) runs them on the host's vcan0 where it exists and inside User-Mode Linux
 //! otherwise (see `scripts/can-runner`).
 
