@@ -1,4 +1,6 @@
 //! The `linegate` command line.
+use std::path::PathBuf;
+
 use clap::{Parser, Subcommand};
 
 /// linegate: CANopen master and Modbus/TCP gateway for packaging-line servo drives.
@@ -9,9 +11,13 @@ pub struct Cli {
     pub command: Command,
 }
 
-/// The subcommands. More arrive with later issues (`run`, `check`, `regmap`, `simulate`, `eds`).
+/// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Print version and build information.
-    Info,
+    /// Validate a configuration and print each bus' frames per cycle and bus load.
+    Check {
+        /// The configuration file (TOML).
+        #[arg(long, short)]
+        config: PathBuf,
+    },
 }

@@ -6,5 +6,8 @@
 #![deny(unsafe_code)]
 
 pub mod bus_load;
+pub mod check;
 pub mod cli;
 pub mod pacer;
+pub mod plan;
+pub mod settings;

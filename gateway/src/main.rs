@@ -1,12 +1,17 @@
+use std::process::ExitCode;
+
 use clap::Parser;
 use linegate::cli::{Cli, Command};
 
-fn main() -> anyhow::Result<()> {
+fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Info => {
-            println!("linegate {}", env!("CARGO_PKG_VERSION"));
-            Ok(())
-        }
+        Command::Check { config } => match linegate::check::run(&config) {
+            Ok(code) => ExitCode::from(code as u8),
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(1)
+            }
+        },
     }
 }

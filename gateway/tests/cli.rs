@@ -36,3 +36,58 @@ fn an_unknown_subcommand_is_an_error_that_names_it() {
     let text = String::from_utf8(out.stderr).unwrap();
     assert!(text.contains("frobnicate"), "{text}");
 }
+
+fn write_config(name: &str, text: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("linegate-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("gateway.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+const TWO_AXES: &str = r#"
+[[bus]]
+name = "line"
+interface = "vcan0"
+
+[[bus.axis]]
+name = "knife"
+node_id = 1
+
+[[bus.axis]]
+name = "infeed"
+node_id = 2
+"#;
+
+#[test]
+fn check_prints_the_plan_and_warns_above_70_percent() {
+    let path = write_config("ok", TWO_AXES);
+    let out = linegate(&["check", "--config", path.to_str().unwrap()]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("7 frames"), "{text}");
+    assert!(text.contains("bus load: 70.6 %"), "{text}");
+    assert!(text.contains("warning: above 70 %"), "{text}");
+    assert!(text.contains("configuration OK"), "{text}");
+}
+
+#[test]
+fn check_refuses_a_bad_value_naming_the_key() {
+    let path = write_config("bad", &TWO_AXES.replace("node_id = 2", "node_id = 1"));
+    let out = linegate(&["check", "--config", path.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("`bus[0].axis[1].node_id`"), "{err}");
+    assert!(err.contains("used by another axis"), "{err}");
+}
+
+#[test]
+fn check_refuses_a_missing_file() {
+    let out = linegate(&["check", "--config", "/nonexistent/linegate.toml"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("/nonexistent/linegate.toml: cannot read the file"),
+        "{err}"
+    );
+}

@@ -1,0 +1,442 @@
+//! The configuration file as written: every field, its default, nothing validated yet.
+//!
+//! Defaults are named functions so the README's configuration reference and the code agree;
+//! the test `a_minimal_file_yields_every_documented_default` checks them. The axis defaults are
+//! the default packaging-axis preset (a geared servo on an indexing or knife axis).
+use serde::Deserialize;
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileConfig {
+    #[serde(default)]
+    pub gateway: GatewayFile,
+    #[serde(default)]
+    pub modbus: ModbusFile,
+    /// The CAN buses, `[[bus]]`.
+    #[serde(default)]
+    pub bus: Vec<BusFile>,
+}
+
+/// `[gateway]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GatewayFile {
+    /// Name shown in logs and in the Modbus identification.
+    #[serde(default = "default_gateway_name")]
+    pub name: String,
+    /// Seconds between status log lines (0 turns them off).
+    #[serde(default = "default_status_interval_s")]
+    pub status_interval_s: f64,
+}
+
+impl Default for GatewayFile {
+    fn default() -> Self {
+        Self {
+            name: default_gateway_name(),
+            status_interval_s: default_status_interval_s(),
+        }
+    }
+}
+
+/// `[modbus]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModbusFile {
+    /// Serve Modbus/TCP at all.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// Address and port of the read-write listener.
+    #[serde(default = "default_modbus_listen")]
+    pub listen: String,
+    /// Optional second listener that accepts reads only (for HMIs and historians).
+    #[serde(default)]
+    pub read_only_listen: Option<String>,
+    /// Connections served at once; more are refused.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+    /// Client addresses allowed to connect (IP addresses or CIDR blocks); empty allows all.
+    #[serde(default)]
+    pub allow: Vec<String>,
+    /// Order of the two registers of a 32-bit value: `high_first` (default) or `low_first`.
+    #[serde(default = "default_word_order")]
+    pub word_order: String,
+    /// The PLC must change `gateway.watchdog` at least this often, or every axis is stopped
+    /// (milliseconds; 0 disables the watchdog).
+    #[serde(default)]
+    pub watchdog_timeout_ms: u64,
+}
+
+impl Default for ModbusFile {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            listen: default_modbus_listen(),
+            read_only_listen: None,
+            max_connections: default_max_connections(),
+            allow: Vec::new(),
+            word_order: default_word_order(),
+            watchdog_timeout_ms: 0,
+        }
+    }
+}
+
+/// `[[bus]]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BusFile {
+    /// Name used in logs and the register map.
+    pub name: String,
+    /// `socketcan` (a Linux CAN interface) or `sim` (simulated drives in-process).
+    #[serde(default = "default_bus_kind")]
+    pub kind: String,
+    /// SocketCAN interface, for example `can0` or `vcan0` (required for `socketcan`).
+    #[serde(default)]
+    pub interface: Option<String>,
+    /// Bit rate of the bus [bit/s], used for the bus-load check (the interface itself is set up
+    /// with `ip link`).
+    #[serde(default = "default_bitrate")]
+    pub bitrate: u32,
+    /// SYNC and control period [us].
+    #[serde(default = "default_cycle_us")]
+    pub cycle_us: u32,
+    /// SYNC counter overflow value (CiA 301 object 0x1019): 0 for no counter, or 2 to 240.
+    #[serde(default)]
+    pub sync_counter: u8,
+    /// Time to wait for a drive's boot-up message before sending reset communication [ms].
+    #[serde(default = "default_boot_timeout_ms")]
+    pub boot_timeout_ms: u64,
+    /// Time to wait for each SDO response [ms].
+    #[serde(default = "default_sdo_timeout_ms")]
+    pub sdo_timeout_ms: u64,
+    /// Attempts after the first for a failed boot step.
+    #[serde(default = "default_retries")]
+    pub retries: u32,
+    /// Heartbeat period each drive is configured to produce (object 0x1017) [ms].
+    #[serde(default = "default_heartbeat_ms")]
+    pub heartbeat_ms: u16,
+    /// A drive whose heartbeat is missing this long is reported lost [ms].
+    #[serde(default = "default_heartbeat_timeout_ms")]
+    pub heartbeat_timeout_ms: u16,
+    /// The axes on this bus, `[[bus.axis]]`.
+    #[serde(default)]
+    pub axis: Vec<AxisFile>,
+}
+
+/// `[[bus.axis]]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisFile {
+    /// Name used in logs and the register map.
+    pub name: String,
+    /// CANopen node id, 1 to 127, unique on its bus.
+    pub node_id: u8,
+    /// Position controller: `ii` (adaptive friction compensation), `pid_ff` (PID plus static
+    /// friction feedforward) or `pid`.
+    #[serde(default = "default_controller")]
+    pub controller: String,
+    /// Expected identity (object 0x1018); checked at boot when given.
+    #[serde(default)]
+    pub identity: Option<IdentityFile>,
+    #[serde(default)]
+    pub scaling: ScalingFile,
+    #[serde(default)]
+    pub limits: LimitsFile,
+    #[serde(default)]
+    pub model: ModelFile,
+    #[serde(default)]
+    pub friction: FrictionFile,
+    #[serde(default)]
+    pub tuning: TuningFile,
+}
+
+/// `identity = { vendor_id = ..., product_code = ... }`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IdentityFile {
+    pub vendor_id: u32,
+    #[serde(default)]
+    pub product_code: Option<u32>,
+    #[serde(default)]
+    pub revision: Option<u32>,
+}
+
+/// `[bus.axis.scaling]`: how drive units map to the load.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScalingFile {
+    /// Encoder counts per motor revolution (object 0x6064 counts).
+    #[serde(default = "default_counts_per_rev")]
+    pub encoder_counts_per_rev: u32,
+    /// Motor revolutions per load revolution.
+    #[serde(default = "default_gear_ratio")]
+    pub gear_ratio: f64,
+    /// Motor rated torque [N m] (object 0x6076; target torque 0x6071 is in thousandths of it).
+    #[serde(default = "default_rated_torque_nm")]
+    pub rated_torque_nm: f64,
+    /// User units per load revolution, as the PLC sees positions (360 for degrees, the belt
+    /// pitch length in mm for a conveyor...).
+    #[serde(default = "default_user_units_per_rev")]
+    pub user_units_per_rev: f64,
+    /// Name of the user unit, for the register map.
+    #[serde(default = "default_user_unit")]
+    pub user_unit: String,
+}
+
+impl Default for ScalingFile {
+    fn default() -> Self {
+        Self {
+            encoder_counts_per_rev: default_counts_per_rev(),
+            gear_ratio: default_gear_ratio(),
+            rated_torque_nm: default_rated_torque_nm(),
+            user_units_per_rev: default_user_units_per_rev(),
+            user_unit: default_user_unit(),
+        }
+    }
+}
+
+/// `[bus.axis.limits]`, load side.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsFile {
+    /// Largest torque the controller commands [N m].
+    #[serde(default = "default_torque_limit_nm")]
+    pub torque_nm: f64,
+    /// Largest velocity a move may ask for [rad/s].
+    #[serde(default = "default_velocity_limit")]
+    pub velocity_rad_s: f64,
+    /// Largest acceleration a move may ask for [rad/s^2].
+    #[serde(default = "default_acceleration_limit")]
+    pub acceleration_rad_s2: f64,
+    /// Largest jerk a move may ask for [rad/s^3].
+    #[serde(default = "default_jerk_limit")]
+    pub jerk_rad_s3: f64,
+    /// Software position limits [rad].
+    #[serde(default = "default_soft_min_rad")]
+    pub soft_min_rad: f64,
+    #[serde(default = "default_soft_max_rad")]
+    pub soft_max_rad: f64,
+    /// Following error that faults the axis [rad].
+    #[serde(default = "default_following_error_rad")]
+    pub following_error_rad: f64,
+}
+
+impl Default for LimitsFile {
+    fn default() -> Self {
+        Self {
+            torque_nm: default_torque_limit_nm(),
+            velocity_rad_s: default_velocity_limit(),
+            acceleration_rad_s2: default_acceleration_limit(),
+            jerk_rad_s3: default_jerk_limit(),
+            soft_min_rad: default_soft_min_rad(),
+            soft_max_rad: default_soft_max_rad(),
+            following_error_rad: default_following_error_rad(),
+        }
+    }
+}
+
+/// `[bus.axis.model]`: the nominal rigid-body model, load side.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// Inertia seen at the load [kg m^2].
+    #[serde(default = "default_inertia")]
+    pub inertia_kg_m2: f64,
+    /// Viscous damping [N m s/rad].
+    #[serde(default = "default_damping")]
+    pub damping_nm_s_rad: f64,
+}
+
+impl Default for ModelFile {
+    fn default() -> Self {
+        Self {
+            inertia_kg_m2: default_inertia(),
+            damping_nm_s_rad: default_damping(),
+        }
+    }
+}
+
+/// `[bus.axis.friction]`: nominal LuGre parameters (the controller's starting point; the
+/// adaptive law estimates sigma0, sigma1, sigma2 online).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionFile {
+    /// Coulomb friction Fc [N m].
+    #[serde(default = "default_coulomb")]
+    pub coulomb_nm: f64,
+    /// Static (breakaway) friction Fs [N m], at least Fc.
+    #[serde(default = "default_static")]
+    pub static_nm: f64,
+    /// Stribeck velocity vs [rad/s].
+    #[serde(default = "default_stribeck")]
+    pub stribeck_rad_s: f64,
+    /// Bristle stiffness sigma0 [N m/rad].
+    #[serde(default = "default_sigma0")]
+    pub sigma0_nm_rad: f64,
+    /// Bristle damping sigma1 [N m s/rad].
+    #[serde(default = "default_sigma1")]
+    pub sigma1_nm_s_rad: f64,
+    /// Viscous friction sigma2 [N m s/rad].
+    #[serde(default = "default_sigma2")]
+    pub sigma2_nm_s_rad: f64,
+}
+
+impl Default for FrictionFile {
+    fn default() -> Self {
+        Self {
+            coulomb_nm: default_coulomb(),
+            static_nm: default_static(),
+            stribeck_rad_s: default_stribeck(),
+            sigma0_nm_rad: default_sigma0(),
+            sigma1_nm_s_rad: default_sigma1(),
+            sigma2_nm_s_rad: default_sigma2(),
+        }
+    }
+}
+
+/// `[bus.axis.tuning]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TuningFile {
+    /// Closed-loop bandwidth wn [rad/s] (lambda = c = wn for `ii`; kp = J wn^2, kd = 2 J wn for PID).
+    #[serde(default = "default_bandwidth")]
+    pub bandwidth_rad_s: f64,
+    /// Adaptation gain gamma of `ii`.
+    #[serde(default = "default_gamma")]
+    pub adaptation_gamma: f64,
+    /// Weight k1 of the bristle-stiffness estimate in `ii` (Gamma = diag(k1, 1, 1)).
+    #[serde(default = "default_k1")]
+    pub adaptation_k1: f64,
+    /// Integral rate of `pid` and `pid_ff` [1/s] (ki = kp * rate).
+    #[serde(default = "default_integral_rate")]
+    pub integral_rate_per_s: f64,
+}
+
+impl Default for TuningFile {
+    fn default() -> Self {
+        Self {
+            bandwidth_rad_s: default_bandwidth(),
+            adaptation_gamma: default_gamma(),
+            adaptation_k1: default_k1(),
+            integral_rate_per_s: default_integral_rate(),
+        }
+    }
+}
+
+fn default_true() -> bool {
+    true
+}
+pub fn default_gateway_name() -> String {
+    "linegate".into()
+}
+pub fn default_status_interval_s() -> f64 {
+    1.0
+}
+pub fn default_modbus_listen() -> String {
+    "127.0.0.1:5502".into()
+}
+pub fn default_max_connections() -> usize {
+    8
+}
+pub fn default_word_order() -> String {
+    "high_first".into()
+}
+pub fn default_bus_kind() -> String {
+    "socketcan".into()
+}
+pub fn default_bitrate() -> u32 {
+    1_000_000
+}
+pub fn default_cycle_us() -> u32 {
+    1000
+}
+pub fn default_boot_timeout_ms() -> u64 {
+    2000
+}
+pub fn default_sdo_timeout_ms() -> u64 {
+    100
+}
+pub fn default_retries() -> u32 {
+    2
+}
+pub fn default_heartbeat_ms() -> u16 {
+    100
+}
+pub fn default_heartbeat_timeout_ms() -> u16 {
+    300
+}
+pub fn default_controller() -> String {
+    "ii".into()
+}
+pub fn default_counts_per_rev() -> u32 {
+    1 << 17
+}
+pub fn default_gear_ratio() -> f64 {
+    1.0
+}
+pub fn default_rated_torque_nm() -> f64 {
+    2.0
+}
+pub fn default_user_units_per_rev() -> f64 {
+    360.0
+}
+pub fn default_user_unit() -> String {
+    "deg".into()
+}
+pub fn default_torque_limit_nm() -> f64 {
+    6.0
+}
+pub fn default_velocity_limit() -> f64 {
+    20.0
+}
+pub fn default_acceleration_limit() -> f64 {
+    200.0
+}
+pub fn default_jerk_limit() -> f64 {
+    5000.0
+}
+pub fn default_soft_min_rad() -> f64 {
+    -100.0
+}
+pub fn default_soft_max_rad() -> f64 {
+    100.0
+}
+pub fn default_following_error_rad() -> f64 {
+    0.2
+}
+pub fn default_inertia() -> f64 {
+    0.01
+}
+pub fn default_damping() -> f64 {
+    0.005
+}
+pub fn default_coulomb() -> f64 {
+    0.30
+}
+pub fn default_static() -> f64 {
+    0.45
+}
+pub fn default_stribeck() -> f64 {
+    0.02
+}
+pub fn default_sigma0() -> f64 {
+    300.0
+}
+pub fn default_sigma1() -> f64 {
+    1.5
+}
+pub fn default_sigma2() -> f64 {
+    0.02
+}
+pub fn default_bandwidth() -> f64 {
+    30.0
+}
+pub fn default_gamma() -> f64 {
+    3.0
+}
+pub fn default_k1() -> f64 {
+    3.0e5
+}
+pub fn default_integral_rate() -> f64 {
+    80.0
+}

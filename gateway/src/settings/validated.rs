@@ -1,0 +1,663 @@
+//! The checked configuration the service runs on. Built from [`super::file`] by
+//! [`Settings::try_from_file`], which refuses anything out of range with the key and the reason.
+use std::collections::HashSet;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use super::file::{AxisFile, BusFile, FileConfig, FrictionFile, ModbusFile};
+use crate::plan::CyclePlan;
+
+/// CiA 301 bit rates (CiA 301 clause 7.2.1, bit timing table) [bit/s].
+pub const STANDARD_BITRATES: [u32; 8] = [
+    10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000,
+];
+
+/// The whole validated configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    pub gateway_name: String,
+    pub status_interval: Option<Duration>,
+    pub modbus: Option<ModbusSettings>,
+    pub buses: Vec<BusSettings>,
+}
+
+/// Order of the two registers of a 32-bit value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WordOrder {
+    HighFirst,
+    LowFirst,
+}
+
+/// A client allowlist entry: an address and a prefix length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AllowEntry {
+    pub addr: std::net::IpAddr,
+    pub prefix: u8,
+}
+
+impl AllowEntry {
+    /// Whether `ip` is inside this block.
+    pub fn contains(&self, ip: std::net::IpAddr) -> bool {
+        use std::net::IpAddr::{V4, V6};
+        match (self.addr, ip) {
+            (V4(a), V4(b)) => {
+                let mask = u32::MAX
+                    .checked_shl(32 - u32::from(self.prefix))
+                    .unwrap_or(0);
+                u32::from(a) & mask == u32::from(b) & mask
+            }
+            (V6(a), V6(b)) => {
+                let mask = u128::MAX
+                    .checked_shl(128 - u32::from(self.prefix))
+                    .unwrap_or(0);
+                u128::from(a) & mask == u128::from(b) & mask
+            }
+            _ => false,
+        }
+    }
+}
+
+/// `[modbus]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModbusSettings {
+    pub listen: SocketAddr,
+    pub read_only_listen: Option<SocketAddr>,
+    pub max_connections: usize,
+    pub allow: Vec<AllowEntry>,
+    pub word_order: WordOrder,
+    pub watchdog_timeout: Option<Duration>,
+}
+
+/// How a bus reaches its drives.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BusKind {
+    /// A Linux SocketCAN interface.
+    SocketCan { interface: String },
+    /// Simulated drives in-process (the embedded default).
+    Sim,
+}
+
+/// One CAN bus, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusSettings {
+    pub name: String,
+    pub kind: BusKind,
+    pub bitrate: u32,
+    pub cycle: Duration,
+    pub sync_counter: Option<u8>,
+    pub boot_timeout: Duration,
+    pub sdo_timeout: Duration,
+    pub retries: u32,
+    pub heartbeat_period: Duration,
+    pub heartbeat_timeout: Duration,
+    pub axes: Vec<AxisSettings>,
+}
+
+impl BusSettings {
+    /// The frames this bus carries each cycle.
+    pub fn plan(&self) -> CyclePlan {
+        CyclePlan::for_bus(self)
+    }
+}
+
+/// The position controller of an axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// Immersion-and-invariance adaptive LuGre friction compensation.
+    Ii,
+    /// PID with static friction feedforward (nominal Coulomb + viscous).
+    PidFf,
+    /// PID at the same bandwidth.
+    Pid,
+}
+
+/// Expected identity of a drive (object 0x1018).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Identity {
+    pub vendor_id: u32,
+    pub product_code: Option<u32>,
+    pub revision: Option<u32>,
+}
+
+/// Nominal LuGre parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Friction {
+    pub coulomb_nm: f64,
+    pub static_nm: f64,
+    pub stribeck_rad_s: f64,
+    pub sigma0_nm_rad: f64,
+    pub sigma1_nm_s_rad: f64,
+    pub sigma2_nm_s_rad: f64,
+}
+
+/// One axis, validated. Everything is load side, SI units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisSettings {
+    pub name: String,
+    pub node_id: u8,
+    pub controller: ControllerKind,
+    pub identity: Option<Identity>,
+    pub encoder_counts_per_rev: u32,
+    pub gear_ratio: f64,
+    pub rated_torque_nm: f64,
+    pub user_units_per_rev: f64,
+    pub user_unit: String,
+    pub torque_limit_nm: f64,
+    pub velocity_limit_rad_s: f64,
+    pub acceleration_limit_rad_s2: f64,
+    pub jerk_limit_rad_s3: f64,
+    pub soft_min_rad: f64,
+    pub soft_max_rad: f64,
+    pub following_error_rad: f64,
+    pub inertia_kg_m2: f64,
+    pub damping_nm_s_rad: f64,
+    pub friction: Friction,
+    pub bandwidth_rad_s: f64,
+    pub adaptation_gamma: f64,
+    pub adaptation_k1: f64,
+    pub integral_rate_per_s: f64,
+}
+
+impl AxisSettings {
+    /// Load-side radians per encoder count.
+    pub fn rad_per_count(&self) -> f64 {
+        std::f64::consts::TAU / (f64::from(self.encoder_counts_per_rev) * self.gear_ratio)
+    }
+
+    /// Target torque 0x6071 (thousandths of rated motor torque) for a load-side torque.
+    pub fn torque_to_permille(&self, torque_nm: f64) -> i16 {
+        let permille = torque_nm / self.gear_ratio / self.rated_torque_nm * 1000.0;
+        permille.round().clamp(-32768.0, 32767.0) as i16
+    }
+}
+
+/// An error of validation: (key, reason).
+pub type Refusal = (String, String);
+
+fn refuse<T>(key: impl Into<String>, reason: impl Into<String>) -> Result<T, Refusal> {
+    Err((key.into(), reason.into()))
+}
+
+fn check_range(key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, Refusal> {
+    if !v.is_finite() || v < lo || v > hi {
+        return refuse(key, format!("is {v}, must be between {lo} and {hi} {unit}"));
+    }
+    Ok(v)
+}
+
+fn check_positive(key: &str, v: f64, unit: &str) -> Result<f64, Refusal> {
+    if !v.is_finite() || v <= 0.0 {
+        return refuse(key, format!("is {v}, must be a positive number of {unit}"));
+    }
+    Ok(v)
+}
+
+fn check_nonnegative(key: &str, v: f64, unit: &str) -> Result<f64, Refusal> {
+    if !v.is_finite() || v < 0.0 {
+        return refuse(
+            key,
+            format!("is {v}, must be zero or a positive number of {unit}"),
+        );
+    }
+    Ok(v)
+}
+
+fn parse_allow(key: &str, s: &str) -> Result<AllowEntry, Refusal> {
+    let (addr, prefix) = match s.split_once('/') {
+        Some((a, p)) => (a, Some(p)),
+        None => (s, None),
+    };
+    let addr: std::net::IpAddr = addr.trim().parse().map_err(|_| {
+        (
+            key.to_string(),
+            format!("{s:?} is not an IP address or CIDR block"),
+        )
+    })?;
+    let max = if addr.is_ipv4() { 32 } else { 128 };
+    let prefix = match prefix {
+        None => max,
+        Some(p) => match p.trim().parse::<u8>() {
+            Ok(p) if p <= max => p,
+            _ => return refuse(key, format!("{s:?}: prefix length must be 0 to {max}")),
+        },
+    };
+    Ok(AllowEntry { addr, prefix })
+}
+
+fn parse_addr(key: &str, s: &str) -> Result<SocketAddr, Refusal> {
+    s.parse().map_err(|_| {
+        (
+            key.to_string(),
+            format!("{s:?} is not an address:port such as 127.0.0.1:5502"),
+        )
+    })
+}
+
+impl Settings {
+    /// Validates a file configuration.
+    pub fn try_from_file(f: FileConfig) -> Result<Self, Refusal> {
+        if !f.gateway.status_interval_s.is_finite() || f.gateway.status_interval_s < 0.0 {
+            return refuse(
+                "gateway.status_interval_s",
+                "must be zero (off) or a positive number of seconds",
+            );
+        }
+        let status_interval = (f.gateway.status_interval_s > 0.0)
+            .then(|| Duration::from_secs_f64(f.gateway.status_interval_s));
+        let modbus = validate_modbus(&f.modbus)?;
+        if f.bus.is_empty() {
+            return refuse("bus", "no bus configured: add at least one [[bus]] table");
+        }
+        let mut buses = Vec::new();
+        let mut bus_names = HashSet::new();
+        let mut axis_names = HashSet::new();
+        for (i, b) in f.bus.iter().enumerate() {
+            let bus = validate_bus(&format!("bus[{i}]"), b, &mut axis_names)?;
+            if !bus_names.insert(bus.name.clone()) {
+                return refuse(
+                    format!("bus[{i}].name"),
+                    format!("{:?} is used by another bus", bus.name),
+                );
+            }
+            buses.push(bus);
+        }
+        Ok(Settings {
+            gateway_name: f.gateway.name,
+            status_interval,
+            modbus,
+            buses,
+        })
+    }
+}
+
+fn validate_modbus(m: &ModbusFile) -> Result<Option<ModbusSettings>, Refusal> {
+    if !m.enabled {
+        return Ok(None);
+    }
+    let listen = parse_addr("modbus.listen", &m.listen)?;
+    let read_only_listen = match &m.read_only_listen {
+        Some(s) => Some(parse_addr("modbus.read_only_listen", s)?),
+        None => None,
+    };
+    if read_only_listen == Some(listen) {
+        return refuse("modbus.read_only_listen", "must differ from modbus.listen");
+    }
+    if m.max_connections == 0 || m.max_connections > 256 {
+        return refuse(
+            "modbus.max_connections",
+            format!("is {}, must be 1 to 256", m.max_connections),
+        );
+    }
+    let allow = m
+        .allow
+        .iter()
+        .enumerate()
+        .map(|(i, s)| parse_allow(&format!("modbus.allow[{i}]"), s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let word_order = match m.word_order.as_str() {
+        "high_first" => WordOrder::HighFirst,
+        "low_first" => WordOrder::LowFirst,
+        other => {
+            return refuse(
+                "modbus.word_order",
+                format!("is {other:?}, must be \"high_first\" or \"low_first\""),
+            )
+        }
+    };
+    let watchdog_timeout = match m.watchdog_timeout_ms {
+        0 => None,
+        ms if ms < 10 => {
+            return refuse(
+                "modbus.watchdog_timeout_ms",
+                format!("is {ms}, must be 0 (off) or at least 10 ms"),
+            )
+        }
+        ms => Some(Duration::from_millis(ms)),
+    };
+    Ok(Some(ModbusSettings {
+        listen,
+        read_only_listen,
+        max_connections: m.max_connections,
+        allow,
+        word_order,
+        watchdog_timeout,
+    }))
+}
+
+fn validate_bus(
+    key: &str,
+    b: &BusFile,
+    axis_names: &mut HashSet<String>,
+) -> Result<BusSettings, Refusal> {
+    if b.name.trim().is_empty() {
+        return refuse(format!("{key}.name"), "must not be empty");
+    }
+    let kind =
+        match (b.kind.as_str(), &b.interface) {
+            ("socketcan", Some(iface)) if !iface.trim().is_empty() && iface.len() < 16 => {
+                BusKind::SocketCan {
+                    interface: iface.clone(),
+                }
+            }
+            ("socketcan", Some(iface)) => {
+                return refuse(
+                    format!("{key}.interface"),
+                    format!("{iface:?} is not a network interface name (1 to 15 characters)"),
+                )
+            }
+            ("socketcan", None) => return refuse(
+                format!("{key}.interface"),
+                "is required for a bus of kind \"socketcan\" (for example \"can0\" or \"vcan0\")",
+            ),
+            ("sim", _) => BusKind::Sim,
+            (other, _) => {
+                return refuse(
+                    format!("{key}.kind"),
+                    format!("is {other:?}, must be \"socketcan\" or \"sim\""),
+                )
+            }
+        };
+    if !STANDARD_BITRATES.contains(&b.bitrate) {
+        return refuse(
+            format!("{key}.bitrate"),
+            format!(
+                "is {}, must be a CiA 301 bit rate: {STANDARD_BITRATES:?}",
+                b.bitrate
+            ),
+        );
+    }
+    if !(250..=100_000).contains(&b.cycle_us) {
+        return refuse(
+            format!("{key}.cycle_us"),
+            format!("is {}, must be 250 to 100000 us", b.cycle_us),
+        );
+    }
+    let sync_counter = match b.sync_counter {
+        0 => None,
+        1 | 241..=255 => {
+            return refuse(
+                format!("{key}.sync_counter"),
+                format!(
+                    "is {}, must be 0 (no counter) or 2 to 240 (CiA 301 object 0x1019)",
+                    b.sync_counter
+                ),
+            )
+        }
+        n => Some(n),
+    };
+    if b.sdo_timeout_ms == 0 || b.sdo_timeout_ms > 10_000 {
+        return refuse(
+            format!("{key}.sdo_timeout_ms"),
+            format!("is {}, must be 1 to 10000 ms", b.sdo_timeout_ms),
+        );
+    }
+    if b.boot_timeout_ms == 0 || b.boot_timeout_ms > 60_000 {
+        return refuse(
+            format!("{key}.boot_timeout_ms"),
+            format!("is {}, must be 1 to 60000 ms", b.boot_timeout_ms),
+        );
+    }
+    if b.retries > 10 {
+        return refuse(
+            format!("{key}.retries"),
+            format!("is {}, must be 0 to 10", b.retries),
+        );
+    }
+    if b.heartbeat_ms == 0 {
+        return refuse(
+            format!("{key}.heartbeat_ms"),
+            "must be at least 1 ms: linegate watches every drive's heartbeat",
+        );
+    }
+    if b.heartbeat_timeout_ms <= b.heartbeat_ms {
+        return refuse(
+            format!("{key}.heartbeat_timeout_ms"),
+            format!(
+                "is {}, must be longer than heartbeat_ms ({}); 2 to 3 times it is usual",
+                b.heartbeat_timeout_ms, b.heartbeat_ms
+            ),
+        );
+    }
+    let cycle = Duration::from_micros(u64::from(b.cycle_us));
+    let mut axes = Vec::new();
+    let mut node_ids = HashSet::new();
+    for (i, a) in b.axis.iter().enumerate() {
+        let akey = format!("{key}.axis[{i}]");
+        let axis = validate_axis(&akey, a, cycle)?;
+        if !node_ids.insert(axis.node_id) {
+            return refuse(
+                format!("{akey}.node_id"),
+                format!(
+                    "{} is used by another axis on bus {:?}",
+                    axis.node_id, b.name
+                ),
+            );
+        }
+        if !axis_names.insert(axis.name.clone()) {
+            return refuse(
+                format!("{akey}.name"),
+                format!("{:?} is used by another axis", axis.name),
+            );
+        }
+        axes.push(axis);
+    }
+    let bus = BusSettings {
+        name: b.name.clone(),
+        kind,
+        bitrate: b.bitrate,
+        cycle,
+        sync_counter,
+        boot_timeout: Duration::from_millis(b.boot_timeout_ms),
+        sdo_timeout: Duration::from_millis(b.sdo_timeout_ms),
+        retries: b.retries,
+        heartbeat_period: Duration::from_millis(u64::from(b.heartbeat_ms)),
+        heartbeat_timeout: Duration::from_millis(u64::from(b.heartbeat_timeout_ms)),
+        axes,
+    };
+    let load = bus.plan().load();
+    if load.load > 1.0 {
+        return refuse(
+            format!("{key}.axis"),
+            format!(
+                "the cycle plan needs {:.0} % of the bus ({} frames, {} bits worst case per {} us at {} bit/s): use fewer axes per bus, a longer cycle_us or a higher bitrate",
+                load.load * 100.0, load.frames, load.bits, b.cycle_us, b.bitrate
+            ),
+        );
+    }
+    Ok(bus)
+}
+
+fn validate_friction(key: &str, f: &FrictionFile) -> Result<Friction, Refusal> {
+    let coulomb_nm = check_nonnegative(&format!("{key}.coulomb_nm"), f.coulomb_nm, "N m")?;
+    let static_nm = check_nonnegative(&format!("{key}.static_nm"), f.static_nm, "N m")?;
+    if static_nm < coulomb_nm {
+        return refuse(
+            format!("{key}.static_nm"),
+            format!("is {static_nm}, must be at least coulomb_nm ({coulomb_nm})"),
+        );
+    }
+    Ok(Friction {
+        coulomb_nm,
+        static_nm,
+        stribeck_rad_s: check_positive(
+            &format!("{key}.stribeck_rad_s"),
+            f.stribeck_rad_s,
+            "rad/s",
+        )?,
+        sigma0_nm_rad: check_positive(&format!("{key}.sigma0_nm_rad"), f.sigma0_nm_rad, "N m/rad")?,
+        sigma1_nm_s_rad: check_nonnegative(
+            &format!("{key}.sigma1_nm_s_rad"),
+            f.sigma1_nm_s_rad,
+            "N m s/rad",
+        )?,
+        sigma2_nm_s_rad: check_nonnegative(
+            &format!("{key}.sigma2_nm_s_rad"),
+            f.sigma2_nm_s_rad,
+            "N m s/rad",
+        )?,
+    })
+}
+
+fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSettings, Refusal> {
+    if a.name.trim().is_empty() {
+        return refuse(format!("{key}.name"), "must not be empty");
+    }
+    if !(1..=127).contains(&a.node_id) {
+        return refuse(
+            format!("{key}.node_id"),
+            format!("is {}, must be 1 to 127", a.node_id),
+        );
+    }
+    let controller = match a.controller.as_str() {
+        "ii" => ControllerKind::Ii,
+        "pid_ff" => ControllerKind::PidFf,
+        "pid" => ControllerKind::Pid,
+        other => {
+            return refuse(
+                format!("{key}.controller"),
+                format!("is {other:?}, must be \"ii\", \"pid_ff\" or \"pid\""),
+            )
+        }
+    };
+    let s = &a.scaling;
+    if s.encoder_counts_per_rev < 4 {
+        return refuse(
+            format!("{key}.scaling.encoder_counts_per_rev"),
+            format!("is {}, must be at least 4", s.encoder_counts_per_rev),
+        );
+    }
+    let gear_ratio = check_range(
+        &format!("{key}.scaling.gear_ratio"),
+        s.gear_ratio,
+        1e-3,
+        1e4,
+        "",
+    )?;
+    let rated_torque_nm = check_positive(
+        &format!("{key}.scaling.rated_torque_nm"),
+        s.rated_torque_nm,
+        "N m",
+    )?;
+    let user_units_per_rev = check_positive(
+        &format!("{key}.scaling.user_units_per_rev"),
+        s.user_units_per_rev,
+        "units",
+    )?;
+    let l = &a.limits;
+    let torque_limit_nm = check_positive(&format!("{key}.limits.torque_nm"), l.torque_nm, "N m")?;
+    let permille = torque_limit_nm / gear_ratio / rated_torque_nm * 1000.0;
+    if permille > 32767.0 {
+        return refuse(
+            format!("{key}.limits.torque_nm"),
+            format!("is {torque_limit_nm} N m, {permille:.0} thousandths of the rated motor torque: more than target torque 0x6071 can carry (32767)"),
+        );
+    }
+    let soft_min_rad = check_range(
+        &format!("{key}.limits.soft_min_rad"),
+        l.soft_min_rad,
+        -1e6,
+        1e6,
+        "rad",
+    )?;
+    let soft_max_rad = check_range(
+        &format!("{key}.limits.soft_max_rad"),
+        l.soft_max_rad,
+        -1e6,
+        1e6,
+        "rad",
+    )?;
+    if soft_min_rad >= soft_max_rad {
+        return refuse(
+            format!("{key}.limits.soft_max_rad"),
+            format!("is {soft_max_rad}, must be above soft_min_rad ({soft_min_rad})"),
+        );
+    }
+    let t = &a.tuning;
+    // The loop runs with one cycle of bus delay; keep wn well below the cycle rate.
+    let wn_max = 0.2 / cycle.as_secs_f64();
+    let bandwidth_rad_s = check_range(
+        &format!("{key}.tuning.bandwidth_rad_s"),
+        t.bandwidth_rad_s,
+        1.0,
+        wn_max,
+        "rad/s (at most 0.2 / cycle)",
+    )?;
+    Ok(AxisSettings {
+        name: a.name.clone(),
+        node_id: a.node_id,
+        controller,
+        identity: a.identity.as_ref().map(|i| Identity {
+            vendor_id: i.vendor_id,
+            product_code: i.product_code,
+            revision: i.revision,
+        }),
+        encoder_counts_per_rev: s.encoder_counts_per_rev,
+        gear_ratio,
+        rated_torque_nm,
+        user_units_per_rev,
+        user_unit: s.user_unit.clone(),
+        torque_limit_nm,
+        velocity_limit_rad_s: check_positive(
+            &format!("{key}.limits.velocity_rad_s"),
+            l.velocity_rad_s,
+            "rad/s",
+        )?,
+        acceleration_limit_rad_s2: check_positive(
+            &format!("{key}.limits.acceleration_rad_s2"),
+            l.acceleration_rad_s2,
+            "rad/s^2",
+        )?,
+        jerk_limit_rad_s3: check_positive(
+            &format!("{key}.limits.jerk_rad_s3"),
+            l.jerk_rad_s3,
+            "rad/s^3",
+        )?,
+        soft_min_rad,
+        soft_max_rad,
+        following_error_rad: check_positive(
+            &format!("{key}.limits.following_error_rad"),
+            l.following_error_rad,
+            "rad",
+        )?,
+        inertia_kg_m2: check_positive(
+            &format!("{key}.model.inertia_kg_m2"),
+            a.model.inertia_kg_m2,
+            "kg m^2",
+        )?,
+        damping_nm_s_rad: check_nonnegative(
+            &format!("{key}.model.damping_nm_s_rad"),
+            a.model.damping_nm_s_rad,
+            "N m s/rad",
+        )?,
+        friction: validate_friction(&format!("{key}.friction"), &a.friction)?,
+        bandwidth_rad_s,
+        adaptation_gamma: check_range(
+            &format!("{key}.tuning.adaptation_gamma"),
+            t.adaptation_gamma,
+            0.0,
+            1e3,
+            "",
+        )
+        .and_then(|g| {
+            if g > 0.0 {
+                Ok(g)
+            } else {
+                refuse(format!("{key}.tuning.adaptation_gamma"), "must be positive")
+            }
+        })?,
+        adaptation_k1: check_range(
+            &format!("{key}.tuning.adaptation_k1"),
+            t.adaptation_k1,
+            1.0,
+            1e9,
+            "",
+        )?,
+        integral_rate_per_s: check_range(
+            &format!("{key}.tuning.integral_rate_per_s"),
+            t.integral_rate_per_s,
+            0.0,
+            1000.0,
+            "1/s",
+        )?,
+    })
+}
