@@ -20,4 +20,22 @@ pub enum Command {
         #[arg(long, short)]
         config: PathBuf,
     },
+    /// Print the Modbus register map of a configuration.
+    Regmap {
+        /// The configuration file (TOML).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = RegmapFormat::Md)]
+        format: RegmapFormat,
+    },
+}
+
+/// Formats of `linegate regmap`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RegmapFormat {
+    /// Comma-separated: name,table,address,count,type,scale,unit,access,description
+    Csv,
+    /// A Markdown table
+    Md,
 }

@@ -8,6 +8,8 @@
 pub mod bus_load;
 pub mod check;
 pub mod cli;
+pub mod image;
+pub mod modbus;
 pub mod pacer;
 pub mod plan;
 pub mod settings;

@@ -91,3 +91,43 @@ fn check_refuses_a_missing_file() {
         "{err}"
     );
 }
+
+#[test]
+fn regmap_prints_csv_and_markdown() {
+    let path = write_config("regmap", TWO_AXES);
+    let out = linegate(&[
+        "regmap",
+        "--config",
+        path.to_str().unwrap(),
+        "--format",
+        "csv",
+    ]);
+    assert!(out.status.success());
+    let csv = String::from_utf8(out.stdout).unwrap();
+    assert!(csv.starts_with("name,table,address,count,type,scale,unit,access,description\n"));
+    for name in [
+        "axis0.command,",
+        "axis1.target_position,",
+        "axis0.actual_position,",
+        "gateway.watchdog,",
+    ] {
+        assert!(csv.contains(&format!("\n{name}")), "{name} missing:\n{csv}");
+    }
+    let out = linegate(&[
+        "regmap",
+        "--config",
+        path.to_str().unwrap(),
+        "--format",
+        "md",
+    ]);
+    let md = String::from_utf8(out.stdout).unwrap();
+    assert!(md.starts_with("| name | table |"), "{md}");
+    let out = linegate(&[
+        "regmap",
+        "--config",
+        path.to_str().unwrap(),
+        "--format",
+        "xml",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -1,0 +1,266 @@
+//! The process image: what the PLC commands and what it reads, shared between the control
+//! cycle and the Modbus/TCP server without the server ever blocking the cycle.
+//!
+//! - Status flows from the cycle to readers through an [`ArcSwap`]: the cycle publishes a new
+//!   snapshot with one atomic pointer swap, readers load the current one; neither waits.
+//! - Commands flow from the server to the cycle through a mutex the cycle only ever
+//!   `try_lock`s: a Modbus write takes the lock, validates the whole request on a copy and
+//!   commits it at once, so the cycle sees every write whole (never half of a 32-bit value) or
+//!   not yet; if the lock is busy at that instant, the cycle keeps its previous copy.
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use arc_swap::ArcSwap;
+
+/// Bits of `axisN.command` (holding register), set by the PLC.
+pub mod command_bits {
+    /// Keep the axis enabled (CiA 402 Operation enabled) while set.
+    pub const ENABLE: u16 = 1 << 0;
+    /// Rising edge: reset a drive or axis fault.
+    pub const FAULT_RESET: u16 = 1 << 1;
+    /// While set: quick stop (decelerate at the configured limit, then hold).
+    pub const QUICK_STOP: u16 = 1 << 2;
+    /// Rising edge: start a move to `target_position` with the given limits.
+    pub const START_MOVE: u16 = 1 << 3;
+    /// While set: stop the current move at the acceleration limit and hold.
+    pub const HALT: u16 = 1 << 4;
+    /// While set (and no move runs): jog in the positive direction at `jog_velocity`.
+    pub const JOG_POSITIVE: u16 = 1 << 5;
+    /// While set (and no move runs): jog in the negative direction at `jog_velocity`.
+    pub const JOG_NEGATIVE: u16 = 1 << 6;
+    /// Every defined bit.
+    pub const ALL: u16 = 0x7F;
+}
+
+/// Bits of `axisN.status` (input register), set by the gateway.
+pub mod status_bits {
+    /// The drive is in Operation enabled and the loop is closed.
+    pub const ENABLED: u16 = 1 << 0;
+    /// The axis is within its in-position window of the target and not moving.
+    pub const IN_POSITION: u16 = 1 << 1;
+    /// A move or jog is running.
+    pub const MOVING: u16 = 1 << 2;
+    /// The axis or its drive is faulted (see `fault_code`).
+    pub const FAULT: u16 = 1 << 3;
+    /// A warning is active (for example a following error above half its limit).
+    pub const WARNING: u16 = 1 << 4;
+    /// The drive is online: booted, configured and its heartbeat seen.
+    pub const BUS_OK: u16 = 1 << 5;
+    /// The PLC has taken control (a write was seen); before that the demo pattern may run.
+    pub const PLC_CONTROL: u16 = 1 << 6;
+    /// A quick stop is active.
+    pub const QUICK_STOP_ACTIVE: u16 = 1 << 7;
+}
+
+/// What the PLC commands for one axis (load side, user units as configured).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisCommand {
+    pub command: u16,
+    /// 0 = ii, 1 = pid_ff, 2 = pid.
+    pub controller: u16,
+    /// Target position [user units].
+    pub target_position: f64,
+    /// Move limits [user units/s, /s^2, /s^3]; 0 means the configured limit.
+    pub velocity_limit: f64,
+    pub acceleration_limit: f64,
+    pub jerk_limit: f64,
+    /// Jog speed [user units/s].
+    pub jog_velocity: f64,
+}
+
+/// Everything the PLC commands.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CommandImage {
+    /// Any change of this counter feeds the gateway's PLC watchdog.
+    pub watchdog: u16,
+    pub axes: Vec<AxisCommand>,
+}
+
+/// What the PLC reads of one axis.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisStatus {
+    pub status: u16,
+    /// CiA 402 state (see the register map's description).
+    pub drive_state: u16,
+    /// Last fault: the EMCY error code of the drive, or a gateway code.
+    pub fault_code: u16,
+    /// [user units], [user units/s], [user units]
+    pub actual_position: f64,
+    pub actual_velocity: f64,
+    pub following_error: f64,
+    /// Torque command and its parts [N m, load side].
+    pub torque_command: f64,
+    pub torque_feedback: f64,
+    pub torque_feedforward: f64,
+    pub torque_friction: f64,
+    /// Friction estimates (sigma0 [N m/rad], sigma1, sigma2 [N m s/rad]).
+    pub sigma0_estimate: f64,
+    pub sigma1_estimate: f64,
+    pub sigma2_estimate: f64,
+}
+
+/// What the PLC reads of the gateway.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct GatewayStatus {
+    pub cycle_counter: u32,
+    /// Wake-up lateness of the cycle, worst over the last status interval [us].
+    pub cycle_jitter_us: f64,
+    /// Time the last cycle's computation took [us].
+    pub compute_time_us: f64,
+    /// Worst-case planned load per bus [fraction].
+    pub bus_load: Vec<f64>,
+    /// The last watchdog value the gateway saw, and whether it has expired.
+    pub watchdog_echo: u16,
+    pub watchdog_expired: bool,
+}
+
+/// A consistent snapshot of all status, published by the cycle.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StatusSnapshot {
+    pub gateway: GatewayStatus,
+    pub axes: Vec<AxisStatus>,
+}
+
+/// The shared process image.
+#[derive(Debug)]
+pub struct ProcessImage {
+    status: ArcSwap<StatusSnapshot>,
+    commands: Mutex<CommandImage>,
+    /// Bumped on every committed write; lets the cycle skip the lock when nothing changed.
+    command_seq: AtomicU64,
+}
+
+impl ProcessImage {
+    /// An image for `axes` axes and `buses` buses, all zero.
+    pub fn new(axes: usize, buses: usize) -> Arc<Self> {
+        let status = StatusSnapshot {
+            gateway: GatewayStatus {
+                bus_load: vec![0.0; buses],
+                ..Default::default()
+            },
+            axes: vec![AxisStatus::default(); axes],
+        };
+        Arc::new(Self {
+            status: ArcSwap::from_pointee(status),
+            commands: Mutex::new(CommandImage {
+                watchdog: 0,
+                axes: vec![AxisCommand::default(); axes],
+            }),
+            command_seq: AtomicU64::new(0),
+        })
+    }
+
+    /// The current status snapshot (never waits).
+    pub fn status(&self) -> Arc<StatusSnapshot> {
+        self.status.load_full()
+    }
+
+    /// Publishes a new status snapshot (never waits).
+    pub fn publish(&self, snapshot: StatusSnapshot) {
+        self.status.store(Arc::new(snapshot));
+    }
+
+    /// For the cycle: the commands if they changed since `seen_seq`, without waiting. Returns
+    /// `None` when nothing changed or a write is being committed at this instant.
+    pub fn try_commands(&self, seen_seq: &mut u64) -> Option<CommandImage> {
+        let seq = self.command_seq.load(Ordering::Acquire);
+        if seq == *seen_seq {
+            return None;
+        }
+        let guard = self.commands.try_lock().ok()?;
+        *seen_seq = self.command_seq.load(Ordering::Acquire);
+        Some(guard.clone())
+    }
+
+    /// A copy of the current commands (waits for a concurrent write; not for the cycle).
+    pub fn commands(&self) -> CommandImage {
+        self.lock().clone()
+    }
+
+    /// Applies `edit` to a copy of the commands and commits the copy only if `edit` succeeds:
+    /// a request is applied whole or not at all.
+    pub fn write_commands<E>(
+        &self,
+        edit: impl FnOnce(&mut CommandImage) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let mut guard = self.lock();
+        let mut copy = guard.clone();
+        edit(&mut copy)?;
+        *guard = copy;
+        self.command_seq.fetch_add(1, Ordering::Release);
+        Ok(())
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, CommandImage> {
+        // A panic while holding the lock cannot leave a half-applied write (edits work on a
+        // copy), so a poisoned lock still holds a consistent image.
+        self.commands.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_write_changes_nothing() {
+        let img = ProcessImage::new(2, 1);
+        let mut seq = 0;
+        let r: Result<(), &str> = img.write_commands(|c| {
+            c.axes[0].target_position = 5.0;
+            Err("out of range")
+        });
+        assert!(r.is_err());
+        assert_eq!(img.commands().axes[0].target_position, 0.0);
+        assert!(
+            img.try_commands(&mut seq).is_none(),
+            "no change was committed"
+        );
+    }
+
+    #[test]
+    fn the_cycle_sees_committed_writes_once() {
+        let img = ProcessImage::new(1, 1);
+        let mut seq = 0;
+        img.write_commands::<()>(|c| {
+            c.axes[0].target_position = 1.5;
+            c.axes[0].velocity_limit = 2.0;
+            Ok(())
+        })
+        .unwrap();
+        let seen = img.try_commands(&mut seq).unwrap();
+        assert_eq!(
+            (seen.axes[0].target_position, seen.axes[0].velocity_limit),
+            (1.5, 2.0)
+        );
+        assert!(img.try_commands(&mut seq).is_none());
+    }
+
+    #[test]
+    fn the_cycle_never_waits_for_a_writer() {
+        let img = ProcessImage::new(1, 1);
+        let mut seq = 0;
+        img.write_commands::<()>(|c| {
+            c.watchdog = 1;
+            Ok(())
+        })
+        .unwrap();
+        let guard = img.commands.lock().unwrap(); // a writer in the middle of a request
+        assert!(img.try_commands(&mut seq).is_none());
+        drop(guard);
+        assert_eq!(img.try_commands(&mut seq).unwrap().watchdog, 1);
+    }
+
+    #[test]
+    fn publish_and_read_status() {
+        let img = ProcessImage::new(1, 2);
+        let mut s = (*img.status()).clone();
+        s.axes[0].actual_position = 3.25;
+        s.gateway.cycle_counter = 7;
+        img.publish(s);
+        let now = img.status();
+        assert_eq!(now.axes[0].actual_position, 3.25);
+        assert_eq!(now.gateway.cycle_counter, 7);
+        assert_eq!(now.gateway.bus_load.len(), 2);
+    }
+}

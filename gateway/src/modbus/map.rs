@@ -1,0 +1,829 @@
+//! The register map: where each value of the process image lives for the PLC, its type and
+//! scale, and the checks a write must pass.
+//!
+//! Layout (addresses are 0-based protocol addresses; add 1 for the "4x/3x" numbering some PLC
+//! tools show):
+//! - the gateway block at address 0 of both tables;
+//! - the block of axis `i` at `AXIS_BASE + i * AXIS_STRIDE` in both tables.
+//!
+//! Holding registers carry what the PLC commands (and read back what it wrote); input registers
+//! carry status. 32-bit values take two registers, the high word first unless the server is
+//! configured `word_order = "low_first"`. Positions are 32-bit integers in thousandths of the
+//! axis' user unit (exact, and what a PLC's DINT holds); the other analogue values are IEEE-754
+//! single floats (REAL).
+use std::fmt::Write as _;
+
+use tokio_modbus::ExceptionCode;
+
+use crate::image::{command_bits, status_bits, AxisCommand, CommandImage, StatusSnapshot};
+use crate::settings::{AxisSettings, Settings, WordOrder};
+
+/// First address of axis 0's block.
+pub const AXIS_BASE: u16 = 100;
+/// Distance between the blocks of consecutive axes.
+pub const AXIS_STRIDE: u16 = 100;
+/// Scale of position registers: one count is this many user units.
+pub const POSITION_SCALE: f64 = 0.001;
+/// Most buses whose load is reported.
+pub const MAX_REPORTED_BUSES: usize = 8;
+
+/// The two register tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Table {
+    /// Read with function 3, written with 6, 16 and 23.
+    Holding,
+    /// Read with function 4.
+    Input,
+}
+
+/// Type of a value on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ValueType {
+    U16,
+    Bits16,
+    I32,
+    U32,
+    F32,
+}
+
+impl ValueType {
+    /// Registers the value takes.
+    pub fn count(self) -> u16 {
+        match self {
+            ValueType::U16 | ValueType::Bits16 => 1,
+            ValueType::I32 | ValueType::U32 | ValueType::F32 => 2,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            ValueType::U16 => "uint16",
+            ValueType::Bits16 => "bits16",
+            ValueType::I32 => "int32",
+            ValueType::U32 => "uint32",
+            ValueType::F32 => "float32",
+        }
+    }
+}
+
+/// Whether the PLC may write a register.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    ReadWrite,
+    ReadOnly,
+}
+
+/// Which value of the process image a register holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Field {
+    Watchdog,
+    VersionMajor,
+    VersionMinor,
+    VersionPatch,
+    AxisCount,
+    BusCount,
+    GatewayStatus,
+    WatchdogEcho,
+    ModbusClients,
+    CycleCounter,
+    CycleJitter,
+    ComputeTime,
+    BusLoad(usize),
+    Axis(usize, AxisField),
+}
+
+/// The per-axis values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AxisField {
+    Command,
+    Controller,
+    TargetPosition,
+    VelocityLimit,
+    AccelerationLimit,
+    JerkLimit,
+    JogVelocity,
+    Status,
+    DriveState,
+    FaultCode,
+    NodeId,
+    ActualPosition,
+    ActualVelocity,
+    FollowingError,
+    TorqueCommand,
+    TorqueFeedback,
+    TorqueFeedforward,
+    TorqueFriction,
+    Sigma0,
+    Sigma1,
+    Sigma2,
+}
+
+/// One entry of the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Register {
+    pub name: String,
+    pub table: Table,
+    pub address: u16,
+    pub ty: ValueType,
+    /// For integers standing for a physical value: one count is `scale` units.
+    pub scale: Option<f64>,
+    pub unit: String,
+    pub access: Access,
+    pub description: String,
+    pub field: Field,
+}
+
+/// Limits a write to an axis is checked against, in the axis' user units.
+#[derive(Debug, Clone, PartialEq)]
+struct AxisLimits {
+    soft_min: f64,
+    soft_max: f64,
+    velocity: f64,
+    acceleration: f64,
+    jerk: f64,
+}
+
+impl AxisLimits {
+    fn from_settings(a: &AxisSettings) -> Self {
+        let k = a.user_units_per_rev / std::f64::consts::TAU; // user units per rad
+        Self {
+            soft_min: a.soft_min_rad * k,
+            soft_max: a.soft_max_rad * k,
+            velocity: a.velocity_limit_rad_s * k,
+            acceleration: a.acceleration_limit_rad_s2 * k,
+            jerk: a.jerk_limit_rad_s3 * k,
+        }
+    }
+}
+
+/// The whole register map of a configuration.
+#[derive(Debug)]
+pub struct RegisterMap {
+    registers: Vec<Register>,
+    axis_limits: Vec<AxisLimits>,
+    word_order: WordOrder,
+    bus_count: usize,
+    node_ids: Vec<u8>,
+    /// Connected clients, kept up to date by the server.
+    pub modbus_clients: std::sync::atomic::AtomicU16,
+}
+
+/// Why a request is refused: the Modbus exception to answer with.
+pub type Exception = ExceptionCode;
+
+impl RegisterMap {
+    /// The map for a configuration.
+    pub fn new(settings: &Settings) -> Self {
+        let axes: Vec<&AxisSettings> = settings.buses.iter().flat_map(|b| b.axes.iter()).collect();
+        let mut regs = Vec::new();
+        let mut add = |name: String,
+                       table,
+                       address,
+                       ty,
+                       scale,
+                       unit: &str,
+                       access,
+                       description: String,
+                       field| {
+            regs.push(Register {
+                name,
+                table,
+                address,
+                ty,
+                scale,
+                unit: unit.to_string(),
+                access,
+                description,
+                field,
+            });
+        };
+        use Access::*;
+        use Table::*;
+        use ValueType::*;
+        add("gateway.watchdog".into(), Holding, 0, U16, None, "", ReadWrite,
+            "PLC watchdog: change it at least every modbus.watchdog_timeout_ms or every axis is quick-stopped".into(), Field::Watchdog);
+        add(
+            "gateway.version_major".into(),
+            Input,
+            0,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "linegate version, major".into(),
+            Field::VersionMajor,
+        );
+        add(
+            "gateway.version_minor".into(),
+            Input,
+            1,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "linegate version, minor".into(),
+            Field::VersionMinor,
+        );
+        add(
+            "gateway.version_patch".into(),
+            Input,
+            2,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "linegate version, patch".into(),
+            Field::VersionPatch,
+        );
+        add(
+            "gateway.axis_count".into(),
+            Input,
+            3,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "number of axes (blocks at 100, 200, ...)".into(),
+            Field::AxisCount,
+        );
+        add(
+            "gateway.bus_count".into(),
+            Input,
+            4,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "number of CAN buses".into(),
+            Field::BusCount,
+        );
+        add(
+            "gateway.status".into(),
+            Input,
+            5,
+            Bits16,
+            None,
+            "",
+            ReadOnly,
+            "bit 0: watchdog expired".into(),
+            Field::GatewayStatus,
+        );
+        add(
+            "gateway.watchdog_echo".into(),
+            Input,
+            6,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "last watchdog value the gateway saw".into(),
+            Field::WatchdogEcho,
+        );
+        add(
+            "gateway.modbus_clients".into(),
+            Input,
+            7,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "Modbus/TCP clients connected now".into(),
+            Field::ModbusClients,
+        );
+        add(
+            "gateway.cycle_counter".into(),
+            Input,
+            8,
+            U32,
+            None,
+            "",
+            ReadOnly,
+            "control cycles since start (wraps)".into(),
+            Field::CycleCounter,
+        );
+        add(
+            "gateway.cycle_jitter".into(),
+            Input,
+            10,
+            F32,
+            None,
+            "us",
+            ReadOnly,
+            "worst wake-up lateness of the cycle over the last status interval".into(),
+            Field::CycleJitter,
+        );
+        add(
+            "gateway.compute_time".into(),
+            Input,
+            12,
+            F32,
+            None,
+            "us",
+            ReadOnly,
+            "computation time of the last cycle".into(),
+            Field::ComputeTime,
+        );
+        let buses = settings.buses.len().min(MAX_REPORTED_BUSES);
+        for (b, bus) in settings.buses.iter().take(buses).enumerate() {
+            add(
+                format!("gateway.bus{b}_load"),
+                Input,
+                14 + b as u16,
+                U16,
+                Some(0.1),
+                "%",
+                ReadOnly,
+                format!("planned worst-case load of bus {:?}", bus.name),
+                Field::BusLoad(b),
+            );
+        }
+        for (i, a) in axes.iter().enumerate() {
+            let base = AXIS_BASE + i as u16 * AXIS_STRIDE;
+            let p = format!("axis{i}");
+            let u = a.user_unit.as_str();
+            let f = |af| Field::Axis(i, af);
+            add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
+                format!("{}: bit 0 enable, 1 fault reset (rising edge), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name),
+                f(AxisField::Command));
+            add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
+                "position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled".into(),
+                f(AxisField::Controller));
+            add(
+                format!("{p}.target_position"),
+                Holding,
+                base + 2,
+                I32,
+                Some(POSITION_SCALE),
+                u,
+                ReadWrite,
+                "target of the next move; must be within the soft limits".into(),
+                f(AxisField::TargetPosition),
+            );
+            add(
+                format!("{p}.velocity_limit"),
+                Holding,
+                base + 4,
+                F32,
+                None,
+                &format!("{u}/s"),
+                ReadWrite,
+                "velocity limit of the next move; 0 = configured limit; 0 to the configured limit"
+                    .into(),
+                f(AxisField::VelocityLimit),
+            );
+            add(
+                format!("{p}.acceleration_limit"),
+                Holding,
+                base + 6,
+                F32,
+                None,
+                &format!("{u}/s^2"),
+                ReadWrite,
+                "acceleration limit of the next move; 0 = configured limit".into(),
+                f(AxisField::AccelerationLimit),
+            );
+            add(
+                format!("{p}.jerk_limit"),
+                Holding,
+                base + 8,
+                F32,
+                None,
+                &format!("{u}/s^3"),
+                ReadWrite,
+                "jerk limit of the next move; 0 = configured limit".into(),
+                f(AxisField::JerkLimit),
+            );
+            add(
+                format!("{p}.jog_velocity"),
+                Holding,
+                base + 10,
+                F32,
+                None,
+                &format!("{u}/s"),
+                ReadWrite,
+                "jog speed; 0 to the configured velocity limit".into(),
+                f(AxisField::JogVelocity),
+            );
+            add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
+                "bit 0 enabled, 1 in position, 2 moving, 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active".into(),
+                f(AxisField::Status));
+            add(format!("{p}.drive_state"), Input, base + 1, U16, None, "", ReadOnly,
+                "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
+                f(AxisField::DriveState));
+            add(format!("{p}.fault_code"), Input, base + 2, U16, None, "", ReadOnly,
+                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog".into(),
+                f(AxisField::FaultCode));
+            add(
+                format!("{p}.node_id"),
+                Input,
+                base + 3,
+                U16,
+                None,
+                "",
+                ReadOnly,
+                "CANopen node id of the drive".into(),
+                f(AxisField::NodeId),
+            );
+            add(
+                format!("{p}.actual_position"),
+                Input,
+                base + 4,
+                I32,
+                Some(POSITION_SCALE),
+                u,
+                ReadOnly,
+                "actual position".into(),
+                f(AxisField::ActualPosition),
+            );
+            let floats = [
+                (
+                    6,
+                    "actual_velocity",
+                    format!("{u}/s"),
+                    "actual velocity",
+                    AxisField::ActualVelocity,
+                ),
+                (
+                    8,
+                    "following_error",
+                    u.to_string(),
+                    "reference minus actual position",
+                    AxisField::FollowingError,
+                ),
+                (
+                    10,
+                    "torque_command",
+                    "N m".into(),
+                    "torque commanded (load side, after limits)",
+                    AxisField::TorqueCommand,
+                ),
+                (
+                    12,
+                    "torque_feedback",
+                    "N m".into(),
+                    "part of the command from feedback",
+                    AxisField::TorqueFeedback,
+                ),
+                (
+                    14,
+                    "torque_feedforward",
+                    "N m".into(),
+                    "part of the command from the reference feedforward",
+                    AxisField::TorqueFeedforward,
+                ),
+                (
+                    16,
+                    "torque_friction",
+                    "N m".into(),
+                    "part of the command compensating friction",
+                    AxisField::TorqueFriction,
+                ),
+                (
+                    18,
+                    "sigma0_estimate",
+                    "N m/rad".into(),
+                    "estimated LuGre bristle stiffness",
+                    AxisField::Sigma0,
+                ),
+                (
+                    20,
+                    "sigma1_estimate",
+                    "N m s/rad".into(),
+                    "estimated LuGre bristle damping",
+                    AxisField::Sigma1,
+                ),
+                (
+                    22,
+                    "sigma2_estimate",
+                    "N m s/rad".into(),
+                    "estimated viscous friction",
+                    AxisField::Sigma2,
+                ),
+            ];
+            for (off, name, unit, desc, field) in floats {
+                add(
+                    format!("{p}.{name}"),
+                    Input,
+                    base + off,
+                    F32,
+                    None,
+                    &unit,
+                    ReadOnly,
+                    desc.into(),
+                    f(field),
+                );
+            }
+        }
+        regs.sort_by_key(|r| (r.table as u8, r.address));
+        Self {
+            registers: regs,
+            axis_limits: axes.iter().map(|a| AxisLimits::from_settings(a)).collect(),
+            word_order: settings
+                .modbus
+                .as_ref()
+                .map_or(WordOrder::HighFirst, |m| m.word_order),
+            bus_count: settings.buses.len(),
+            node_ids: axes.iter().map(|a| a.node_id).collect(),
+            modbus_clients: std::sync::atomic::AtomicU16::new(0),
+        }
+    }
+
+    /// Every register, by table then address.
+    pub fn registers(&self) -> &[Register] {
+        &self.registers
+    }
+
+    /// The register of that name.
+    pub fn by_name(&self, name: &str) -> Option<&Register> {
+        self.registers.iter().find(|r| r.name == name)
+    }
+
+    /// The registers covering `[start, start + count)` of `table`, or exception 02 if any
+    /// address in the range is unmapped.
+    fn covering(&self, table: Table, start: u16, count: u16) -> Result<Vec<&Register>, Exception> {
+        let end = u32::from(start) + u32::from(count);
+        let mut out: Vec<&Register> = Vec::new();
+        let mut next = u32::from(start);
+        for r in self.registers.iter().filter(|r| r.table == table) {
+            let (a, b) = (
+                u32::from(r.address),
+                u32::from(r.address) + u32::from(r.ty.count()),
+            );
+            if b <= next || a >= end {
+                continue;
+            }
+            if a > next {
+                return Err(ExceptionCode::IllegalDataAddress);
+            }
+            out.push(r);
+            next = b;
+            if next >= end {
+                break;
+            }
+        }
+        if next < end {
+            return Err(ExceptionCode::IllegalDataAddress);
+        }
+        Ok(out)
+    }
+
+    fn words(&self, ty: ValueType, bits: u32) -> [u16; 2] {
+        let (hi, lo) = ((bits >> 16) as u16, bits as u16);
+        match (ty.count(), self.word_order) {
+            (1, _) => [bits as u16, 0],
+            (_, WordOrder::HighFirst) => [hi, lo],
+            (_, WordOrder::LowFirst) => [lo, hi],
+        }
+    }
+
+    fn value_of(&self, field: Field, status: &StatusSnapshot, commands: &CommandImage) -> f64 {
+        let g = &status.gateway;
+        match field {
+            Field::Watchdog => f64::from(commands.watchdog),
+            Field::VersionMajor => env!("CARGO_PKG_VERSION_MAJOR").parse().unwrap_or(0.0),
+            Field::VersionMinor => env!("CARGO_PKG_VERSION_MINOR").parse().unwrap_or(0.0),
+            Field::VersionPatch => env!("CARGO_PKG_VERSION_PATCH").parse().unwrap_or(0.0),
+            Field::AxisCount => self.axis_limits.len() as f64,
+            Field::BusCount => self.bus_count as f64,
+            Field::GatewayStatus => f64::from(u8::from(g.watchdog_expired)),
+            Field::WatchdogEcho => f64::from(g.watchdog_echo),
+            Field::ModbusClients => f64::from(
+                self.modbus_clients
+                    .load(std::sync::atomic::Ordering::Relaxed),
+            ),
+            Field::CycleCounter => f64::from(g.cycle_counter),
+            Field::CycleJitter => g.cycle_jitter_us,
+            Field::ComputeTime => g.compute_time_us,
+            Field::BusLoad(b) => g.bus_load.get(b).copied().unwrap_or(0.0) * 100.0,
+            Field::Axis(i, af) => {
+                let (c, s) = (
+                    commands.axes.get(i).copied().unwrap_or_default(),
+                    status.axes.get(i).copied().unwrap_or_default(),
+                );
+                match af {
+                    AxisField::Command => f64::from(c.command),
+                    AxisField::Controller => f64::from(c.controller),
+                    AxisField::TargetPosition => c.target_position,
+                    AxisField::VelocityLimit => c.velocity_limit,
+                    AxisField::AccelerationLimit => c.acceleration_limit,
+                    AxisField::JerkLimit => c.jerk_limit,
+                    AxisField::JogVelocity => c.jog_velocity,
+                    AxisField::Status => f64::from(s.status),
+                    AxisField::DriveState => f64::from(s.drive_state),
+                    AxisField::FaultCode => f64::from(s.fault_code),
+                    AxisField::NodeId => f64::from(self.node_ids[i]),
+                    AxisField::ActualPosition => s.actual_position,
+                    AxisField::ActualVelocity => s.actual_velocity,
+                    AxisField::FollowingError => s.following_error,
+                    AxisField::TorqueCommand => s.torque_command,
+                    AxisField::TorqueFeedback => s.torque_feedback,
+                    AxisField::TorqueFeedforward => s.torque_feedforward,
+                    AxisField::TorqueFriction => s.torque_friction,
+                    AxisField::Sigma0 => s.sigma0_estimate,
+                    AxisField::Sigma1 => s.sigma1_estimate,
+                    AxisField::Sigma2 => s.sigma2_estimate,
+                }
+            }
+        }
+    }
+
+    fn encode(&self, r: &Register, value: f64) -> [u16; 2] {
+        let scaled = r.scale.map_or(value, |s| value / s);
+        let bits = match r.ty {
+            ValueType::U16 | ValueType::Bits16 => scaled.round().clamp(0.0, 65535.0) as u32,
+            ValueType::U32 => scaled.round().clamp(0.0, u32::MAX as f64) as u32,
+            ValueType::I32 => scaled.round().clamp(i32::MIN as f64, i32::MAX as f64) as i32 as u32,
+            ValueType::F32 => (value as f32).to_bits(),
+        };
+        self.words(r.ty, bits)
+    }
+
+    fn decode(&self, r: &Register, w: &[u16]) -> f64 {
+        let bits = match (r.ty.count(), self.word_order) {
+            (1, _) => u32::from(w[0]),
+            (_, WordOrder::HighFirst) => (u32::from(w[0]) << 16) | u32::from(w[1]),
+            (_, WordOrder::LowFirst) => (u32::from(w[1]) << 16) | u32::from(w[0]),
+        };
+        let raw = match r.ty {
+            ValueType::U16 | ValueType::Bits16 | ValueType::U32 => f64::from(bits),
+            ValueType::I32 => f64::from(bits as i32),
+            ValueType::F32 => f64::from(f32::from_bits(bits)),
+        };
+        r.scale.map_or(raw, |s| raw * s)
+    }
+
+    /// Reads `count` registers of `table` from `start`. Part of a 32-bit value may be read.
+    pub fn read(
+        &self,
+        table: Table,
+        start: u16,
+        count: u16,
+        status: &StatusSnapshot,
+        commands: &CommandImage,
+    ) -> Result<Vec<u16>, Exception> {
+        if count == 0 || count > 125 {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        let regs = self.covering(table, start, count)?;
+        let mut out = Vec::with_capacity(usize::from(count));
+        for r in regs {
+            let words = self.encode(r, self.value_of(r.field, status, commands));
+            for k in 0..r.ty.count() {
+                let addr = r.address + k;
+                if addr >= start && u32::from(addr) < u32::from(start) + u32::from(count) {
+                    out.push(words[usize::from(k)]);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Applies a write of `words` from `start` to the holding registers of `commands`.
+    /// The write must cover whole values (02 otherwise), only writable registers (02), with
+    /// values in range (03), and must not command an offline axis (0B). On any error nothing
+    /// is changed; the caller commits `commands` only on success.
+    pub fn write(
+        &self,
+        start: u16,
+        words: &[u16],
+        status: &StatusSnapshot,
+        commands: &mut CommandImage,
+    ) -> Result<(), Exception> {
+        let count = u16::try_from(words.len()).map_err(|_| ExceptionCode::IllegalDataValue)?;
+        if count == 0 || count > 123 {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        let regs = self.covering(Table::Holding, start, count)?;
+        let end = u32::from(start) + u32::from(count);
+        for r in &regs {
+            if r.address < start || u32::from(r.address) + u32::from(r.ty.count()) > end {
+                return Err(ExceptionCode::IllegalDataAddress);
+            }
+            if r.access == Access::ReadOnly {
+                return Err(ExceptionCode::IllegalDataAddress);
+            }
+        }
+        for r in regs {
+            let off = usize::from(r.address - start);
+            let value = self.decode(r, &words[off..off + usize::from(r.ty.count())]);
+            self.apply(r.field, value, status, commands)?;
+        }
+        Ok(())
+    }
+
+    fn apply(
+        &self,
+        field: Field,
+        v: f64,
+        status: &StatusSnapshot,
+        commands: &mut CommandImage,
+    ) -> Result<(), Exception> {
+        let bad = ExceptionCode::IllegalDataValue;
+        match field {
+            Field::Watchdog => {
+                commands.watchdog = v as u16;
+                Ok(())
+            }
+            Field::Axis(i, af) => {
+                let lim = &self.axis_limits[i];
+                let online = status
+                    .axes
+                    .get(i)
+                    .is_some_and(|s| s.status & status_bits::BUS_OK != 0);
+                let c: &mut AxisCommand = &mut commands.axes[i];
+                let within = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
+                match af {
+                    AxisField::Command => {
+                        let bits = v as u16;
+                        if bits & !command_bits::ALL != 0 {
+                            return Err(bad);
+                        }
+                        if bits != 0 && !online {
+                            return Err(ExceptionCode::GatewayTargetDevice);
+                        }
+                        c.command = bits;
+                    }
+                    AxisField::Controller if v <= 2.0 => c.controller = v as u16,
+                    AxisField::TargetPosition if within(v, lim.soft_min, lim.soft_max) => {
+                        c.target_position = v
+                    }
+                    AxisField::VelocityLimit if within(v, 0.0, lim.velocity) => {
+                        c.velocity_limit = v
+                    }
+                    AxisField::AccelerationLimit if within(v, 0.0, lim.acceleration) => {
+                        c.acceleration_limit = v
+                    }
+                    AxisField::JerkLimit if within(v, 0.0, lim.jerk) => c.jerk_limit = v,
+                    AxisField::JogVelocity if within(v, 0.0, lim.velocity) => c.jog_velocity = v,
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            _ => Err(ExceptionCode::IllegalDataAddress),
+        }
+    }
+
+    /// The map as CSV: `name,table,address,count,type,scale,unit,access,description`.
+    pub fn to_csv(&self) -> String {
+        let mut out = String::from("name,table,address,count,type,scale,unit,access,description\n");
+        for r in &self.registers {
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{},{},{},{}",
+                r.name,
+                table_name(r.table),
+                r.address,
+                r.ty.count(),
+                r.ty.name(),
+                r.scale.map(|s| s.to_string()).unwrap_or_default(),
+                csv_field(&r.unit),
+                access_name(r.access),
+                csv_field(&r.description)
+            );
+        }
+        out
+    }
+
+    /// The map as a Markdown table.
+    pub fn to_markdown(&self) -> String {
+        let mut out = String::from("| name | table | address | count | type | scale | unit | access | description |\n|---|---|---|---|---|---|---|---|---|\n");
+        for r in &self.registers {
+            let _ = writeln!(
+                out,
+                "| `{}` | {} | {} | {} | {} | {} | {} | {} | {} |",
+                r.name,
+                table_name(r.table),
+                r.address,
+                r.ty.count(),
+                r.ty.name(),
+                r.scale.map(|s| s.to_string()).unwrap_or_default(),
+                r.unit,
+                access_name(r.access),
+                r.description.replace('|', "\\|")
+            );
+        }
+        out
+    }
+}
+
+fn table_name(t: Table) -> &'static str {
+    match t {
+        Table::Holding => "holding",
+        Table::Input => "input",
+    }
+}
+
+fn access_name(a: Access) -> &'static str {
+    match a {
+        Access::ReadWrite => "rw",
+        Access::ReadOnly => "r",
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}

@@ -1,0 +1,258 @@
+use std::collections::HashMap;
+
+use tokio_modbus::ExceptionCode;
+
+use super::map::*;
+use crate::image::{status_bits, CommandImage, StatusSnapshot};
+use crate::settings::Settings;
+
+const CONFIG: &str = r#"
+[[bus]]
+name = "line"
+interface = "vcan0"
+[[bus.axis]]
+name = "knife"
+node_id = 3
+[bus.axis.limits]
+soft_min_rad = -3.14159265358979
+soft_max_rad = 3.14159265358979
+"#;
+
+fn setup(extra: &str) -> (RegisterMap, StatusSnapshot, CommandImage) {
+    let s = Settings::from_toml_str(
+        &format!("{extra}\n{CONFIG}"),
+        "t.toml",
+        Some(HashMap::new()),
+    )
+    .unwrap();
+    let map = RegisterMap::new(&s);
+    let mut status = StatusSnapshot {
+        axes: vec![Default::default()],
+        ..Default::default()
+    };
+    status.gateway.bus_load = vec![0.706];
+    status.axes[0].status = status_bits::BUS_OK;
+    let cmds = CommandImage {
+        watchdog: 0,
+        axes: vec![Default::default()],
+    };
+    (map, status, cmds)
+}
+
+fn f32_words(v: f32) -> [u16; 2] {
+    let b = v.to_bits();
+    [(b >> 16) as u16, b as u16]
+}
+
+#[test]
+fn every_block_is_dense_and_values_do_not_overlap() {
+    let (map, status, cmds) = setup("");
+    for table in [Table::Holding, Table::Input] {
+        let regs: Vec<_> = map
+            .registers()
+            .iter()
+            .filter(|r| r.table == table)
+            .collect();
+        for w in regs.windows(2) {
+            let end = w[0].address + w[0].ty.count();
+            assert!(end <= w[1].address, "{} overlaps {}", w[0].name, w[1].name);
+        }
+    }
+    // The whole gateway input block and axis block read in one request each.
+    let gw_len = map
+        .registers()
+        .iter()
+        .filter(|r| r.table == Table::Input && r.address < AXIS_BASE)
+        .map(|r| r.ty.count())
+        .sum();
+    assert_eq!(
+        map.read(Table::Input, 0, gw_len, &status, &cmds)
+            .unwrap()
+            .len(),
+        usize::from(gw_len)
+    );
+    assert_eq!(
+        map.read(Table::Input, 100, 24, &status, &cmds)
+            .unwrap()
+            .len(),
+        24
+    );
+    assert_eq!(
+        map.read(Table::Holding, 100, 12, &status, &cmds)
+            .unwrap()
+            .len(),
+        12
+    );
+}
+
+#[test]
+fn names_follow_the_documented_scheme() {
+    let (map, ..) = setup("");
+    for name in [
+        "axis0.command",
+        "axis0.target_position",
+        "axis0.actual_position",
+        "axis0.status",
+        "gateway.watchdog",
+    ] {
+        assert!(map.by_name(name).is_some(), "{name} missing");
+    }
+    let r = map.by_name("axis0.target_position").unwrap();
+    assert_eq!(
+        (r.table, r.address, r.ty, r.scale),
+        (Table::Holding, 102, ValueType::I32, Some(0.001))
+    );
+}
+
+#[test]
+fn reads_encode_values_with_scale_and_word_order() {
+    let (map, mut status, cmds) = setup("");
+    status.axes[0].actual_position = -1.5; // degrees
+    status.axes[0].torque_command = 0.75;
+    let w = map.read(Table::Input, 104, 2, &status, &cmds).unwrap();
+    assert_eq!(((u32::from(w[0]) << 16) | u32::from(w[1])) as i32, -1500);
+    let w = map.read(Table::Input, 110, 2, &status, &cmds).unwrap();
+    assert_eq!(w, f32_words(0.75));
+    assert_eq!(
+        map.read(Table::Input, 103, 1, &status, &cmds).unwrap(),
+        vec![3],
+        "node id"
+    );
+    assert_eq!(
+        map.read(Table::Input, 14, 1, &status, &cmds).unwrap(),
+        vec![706],
+        "bus load in 0.1 %"
+    );
+
+    let (map, status2, cmds) = setup("[modbus]\nword_order = \"low_first\"");
+    let mut status2 = status2;
+    status2.axes[0].torque_command = 0.75;
+    let w = map.read(Table::Input, 110, 2, &status2, &cmds).unwrap();
+    assert_eq!(w, [f32_words(0.75)[1], f32_words(0.75)[0]]);
+}
+
+#[test]
+fn reading_half_a_32_bit_value_is_allowed() {
+    let (map, mut status, cmds) = setup("");
+    status.axes[0].actual_position = 100.0; // 100000 = 0x0001_86A0
+    assert_eq!(
+        map.read(Table::Input, 105, 1, &status, &cmds).unwrap(),
+        vec![0x86A0]
+    );
+}
+
+#[test]
+fn unmapped_addresses_and_bad_quantities() {
+    let (map, status, cmds) = setup("");
+    assert_eq!(
+        map.read(Table::Input, 90, 20, &status, &cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    assert_eq!(
+        map.read(Table::Holding, 300, 1, &status, &cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    assert_eq!(
+        map.read(Table::Holding, 100, 0, &status, &cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(
+        map.read(Table::Holding, 100, 126, &status, &cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(
+        map.read(Table::Input, u16::MAX, 2, &status, &cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+}
+
+#[test]
+fn writes_are_checked_and_change_nothing_on_error() {
+    let (map, status, mut cmds) = setup("");
+    let before = cmds.clone();
+    // Target outside the soft limits (+-180 deg).
+    let mut words = vec![0u16; 2];
+    let raw = 200_000i32 as u32;
+    words[0] = (raw >> 16) as u16;
+    words[1] = raw as u16;
+    assert_eq!(
+        map.write(102, &words, &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    // Negative velocity limit.
+    assert_eq!(
+        map.write(104, &f32_words(-1.0), &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    // NaN.
+    assert_eq!(
+        map.write(104, &f32_words(f32::NAN), &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    // Unknown command bits.
+    assert_eq!(
+        map.write(100, &[0x8000], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    // Half of a 32-bit value.
+    assert_eq!(
+        map.write(103, &[0], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    // A range running past the mapped holding registers (only the watchdog lives at 0).
+    assert_eq!(
+        map.write(0, &[1, 2], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    assert_eq!(cmds, before);
+}
+
+#[test]
+fn a_multi_register_write_is_all_or_nothing() {
+    let (map, status, mut cmds) = setup("");
+    // target 90 deg (valid) followed by a negative velocity limit (invalid).
+    let raw = 90_000u32;
+    let mut words = vec![(raw >> 16) as u16, raw as u16];
+    words.extend_from_slice(&f32_words(-5.0));
+    let mut copy = cmds.clone();
+    assert!(map.write(102, &words, &status, &mut copy).is_err());
+    // The caller (ProcessImage::write_commands) discards the copy; a valid write commits both.
+    words[2..4].copy_from_slice(&f32_words(30.0));
+    map.write(102, &words, &status, &mut cmds).unwrap();
+    assert_eq!(cmds.axes[0].target_position, 90.0);
+    assert_eq!(cmds.axes[0].velocity_limit, 30.0);
+}
+
+#[test]
+fn commanding_an_offline_axis_is_0b_but_clearing_is_allowed() {
+    let (map, mut status, mut cmds) = setup("");
+    status.axes[0].status = 0; // not BUS_OK
+    assert_eq!(
+        map.write(100, &[1], &status, &mut cmds),
+        Err(ExceptionCode::GatewayTargetDevice)
+    );
+    assert_eq!(map.write(100, &[0], &status, &mut cmds), Ok(()));
+    status.axes[0].status = status_bits::BUS_OK;
+    assert_eq!(map.write(100, &[1], &status, &mut cmds), Ok(()));
+    assert_eq!(cmds.axes[0].command, 1);
+}
+
+#[test]
+fn csv_has_the_documented_columns() {
+    let (map, ..) = setup("");
+    let csv = map.to_csv();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "name,table,address,count,type,scale,unit,access,description"
+    );
+    let target = csv
+        .lines()
+        .find(|l| l.starts_with("axis0.target_position,"))
+        .unwrap();
+    assert!(
+        target.starts_with("axis0.target_position,holding,102,2,int32,0.001,deg,rw,"),
+        "{target}"
+    );
+    assert_eq!(csv.lines().count(), map.registers().len() + 1);
+}
