@@ -8,9 +8,14 @@
 //! only as an explicit `dt` argument, so every result here is deterministic and reproducible.
 #![forbid(unsafe_code)]
 
+pub mod arm;
+pub mod process;
 pub mod scenario;
 
 /// Every offline scenario known to `linegate simulate`, in the order they are listed.
 pub fn scenarios() -> Vec<scenario::ScenarioDef> {
-    Vec::new()
+    let mut v = Vec::new();
+    v.extend(arm::scenarios());
+    v.extend(process::scenarios());
+    v
 }
