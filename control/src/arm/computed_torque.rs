@@ -177,3 +177,96 @@ impl CtRbf {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn held_error_weight_norms(bound: WeightBound) -> (f64, f64) {
+        let model = ArmParams::default().scaled(0.8);
+        let mut c = CtRbf::new(
+            ComputedTorque::paper(model),
+            RbfNetwork::paper(),
+            50.0,
+            20.0,
+            bound,
+        )
+        .unwrap();
+        let r = JointReference {
+            q_rad: Vector2::new(1.0, 1.0),
+            qdot_rad_s: Vector2::zeros(),
+            qddot_rad_s2: Vector2::zeros(),
+        };
+        // An error the network is never allowed to remove (the state is held): the pure
+        // gradient law integrates it for ever, the classic parameter drift.
+        let s = ArmState {
+            q_rad: Vector2::new(1.05, 0.97),
+            qdot_rad_s: Vector2::new(0.01, 0.0),
+        };
+        let mut at_500 = 0.0;
+        for k in 0..100_000 {
+            c.step(&s, &r, 0.01);
+            if k == 49_999 {
+                at_500 = c.net.weights.norm();
+            }
+        }
+        (at_500, c.net.weights.norm())
+    }
+
+    /// Sigma-modification bounds the weights where the pure gradient law drifts: under a
+    /// persistent error, |W| grows linearly without the leak and settles at
+    /// `|h x^T P B| / sigma` with it.
+    #[test]
+    fn sigma_modification_stops_parameter_drift() {
+        let (free_500, free_1000) = held_error_weight_norms(WeightBound::None);
+        assert!(
+            (free_1000 / free_500 - 2.0).abs() < 1e-6,
+            "{free_500} {free_1000}"
+        );
+        let (sig_500, sig_1000) = held_error_weight_norms(WeightBound::Sigma(0.002));
+        assert!(sig_1000 < 0.5 * free_1000);
+        assert!(
+            (sig_1000 - sig_500).abs() < 0.01 * sig_1000,
+            "{sig_500} {sig_1000}"
+        );
+    }
+
+    /// The compound law's sign: with the network output fixed at the true model error `f`,
+    /// the closed loop is the exact linear error system (`tau = baseline - M0 fhat`,
+    /// `e'' + kv e' + kp e = f - fhat`).
+    #[test]
+    fn network_compensation_enters_with_the_derived_sign() {
+        let truth = ArmParams::default();
+        let model = truth.scaled(0.8);
+        let ct = ComputedTorque::paper(model);
+        let s = ArmState {
+            q_rad: Vector2::new(0.8, 1.2),
+            qdot_rad_s: Vector2::new(0.3, -0.2),
+        };
+        let r = JointReference {
+            q_rad: Vector2::new(0.9, 1.1),
+            qdot_rad_s: Vector2::new(0.1, 0.0),
+            qddot_rad_s2: Vector2::new(0.2, -0.1),
+        };
+        let fhat = Vector2::new(0.7, -1.3);
+        let out = ct.command_with(&s, &r, fhat);
+        let qdd = truth.acceleration_rad_s2(&s, &out.tau_nm, &Vector2::zeros());
+        let e_dd = qdd - r.qddot_rad_s2;
+        let residual = e_dd + out.edot_rad_s * ct.kv + out.e_rad * ct.kp;
+        // f = M0^-1 ((M0 - M) q'' + (C0 - C) q' + G0 - G)
+        let m0 = model.mass_matrix(&s.q_rad);
+        let f = m0.cholesky().unwrap().solve(
+            &((m0 - truth.mass_matrix(&s.q_rad)) * qdd
+                + (model.coriolis_matrix(&s.q_rad, &s.qdot_rad_s)
+                    - truth.coriolis_matrix(&s.q_rad, &s.qdot_rad_s))
+                    * s.qdot_rad_s
+                + model.gravity_nm(&s.q_rad)
+                - truth.gravity_nm(&s.q_rad)),
+        );
+        assert!(
+            (residual - (f - fhat)).amax() < 1e-9,
+            "{residual} vs {}",
+            f - fhat
+        );
+    }
+}

@@ -6,7 +6,7 @@
 
 use nalgebra::Vector2;
 
-use super::computed_torque::{ComputedTorque, CtOutput, CtRbf, JointReference};
+use super::computed_torque::{CtOutput, CtRbf, JointReference};
 use super::plant::{ArmParams, ArmPlant, ArmState};
 use crate::scenario::{Panel, ScenarioDef, ScenarioRun, Trace};
 
@@ -85,12 +85,26 @@ pub struct ArmRun {
     pub trace: Trace,
 }
 
+/// The controllers' model: 80 % of the true arm.
+pub fn nominal_model() -> ArmParams {
+    ArmParams::default().scaled(MODEL_FACTOR)
+}
+
 /// Simulates one controller for `run_s` seconds, with or without the disturbance.
 pub fn simulate(controller: ArmController, disturbed: bool, run_s: f64) -> ArmRun {
+    simulate_with(controller, CtRbf::paper(nominal_model()), disturbed, run_s)
+}
+
+/// As [`simulate`], with the compound controller given (to vary its settings); `ct` uses the
+/// same computed-torque part as `rbf`.
+pub fn simulate_with(
+    controller: ArmController,
+    mut rbf: CtRbf,
+    disturbed: bool,
+    run_s: f64,
+) -> ArmRun {
     let truth = ArmParams::default();
-    let model = truth.scaled(MODEL_FACTOR);
-    let ct = ComputedTorque::paper(model);
-    let mut rbf = CtRbf::paper(model);
+    let ct = rbf.ct.clone();
     let mut plant = ArmPlant::new(truth, initial_state(), PLANT_SUBSTEPS);
     let steps = (run_s / CONTROL_DT_S).round() as usize;
     let mut run = ArmRun {
@@ -266,6 +280,7 @@ pub fn scenarios() -> Vec<ScenarioDef> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::arm::computed_torque::ComputedTorque;
 
     fn metrics(disturbed: bool) -> (ArmRun, ArmRun) {
         (
@@ -405,6 +420,20 @@ mod tests {
         assert!((c.pb[(0, 0)] - 25.0 / 9.0).abs() < 1e-9);
         assert!((c.pb[(2, 0)] - 125.0 / 27.0).abs() < 1e-9);
         assert!(c.pb[(0, 1)].abs() < 1e-12 && c.pb[(1, 0)].abs() < 1e-12);
+    }
+
+    #[test]
+    fn scenarios_are_registered_with_plot_channels() {
+        let names: Vec<_> = crate::scenarios().iter().map(|d| d.name).collect();
+        assert!(names.contains(&"arm-nominal") && names.contains(&"arm-disturbed"));
+        let run = simulate(ArmController::CtRbf, true, 0.1);
+        for def in scenarios() {
+            for panel in &def.panels {
+                for ch in panel.channels.iter().chain(panel.shared_channels) {
+                    assert!(run.trace.channel(ch).is_some(), "{ch}");
+                }
+            }
+        }
     }
 
     #[test]
