@@ -20,7 +20,8 @@
 //! Gradient: `dJ/drho_x = s ds/drho_x` with `ds/drho_x = -(psi_x + T_h psi_x')`, where `psi_x`,
 //! the sensitivity of the temperature to `rho_x`, is the response of the nominal plant model
 //! (the one the loop was tuned for: gain, time constant and dead time) to the regressor
-//! `phi_x = du/drho_x` (`K_f,p e`, the integral state, `K_f,d ec`). While the command is
+//! `phi_x = du/drho_x` (`K_f,p e`, the integral of `K_f,i e` over the last integral time,
+//! `K_f,d ec`). While the command is
 //! saturated `phi_x = 0`: the gains have no effect on the plant then. This is the MIT rule
 //! with a filtered regressor; the model only has to get the sign of the gradient right, which
 //! it does for phase errors below 90 degrees at the loop's crossover.
@@ -124,6 +125,9 @@ pub struct FuzzyNnPid {
     pub rho: [f64; 3],
     /// Integral state [%].
     pub i_pct: f64,
+    /// Leaky integral of `K_f,i e` over the base integral time `Kp0/Ki0`, the regressor of
+    /// `rho_i` [%].
+    recent_integral_pct: f64,
     prev_measured_c: Option<f64>,
     sensitivities: Option<[Sensitivity; 3]>,
 }
@@ -139,6 +143,7 @@ impl FuzzyNnPid {
             ],
             rho: [1.0; 3],
             i_pct: initial_integral_pct,
+            recent_integral_pct: 0.0,
             prev_measured_c: None,
             sensitivities: None,
         }
@@ -170,21 +175,17 @@ impl FuzzyNnPid {
         let s = e + c.horizon_s * ec;
         let i_before = self.i_pct;
         self.i_pct += dt_s * (ki * e + (sat - raw) / c.tracking_time_s);
+        // What a change of rho_i changes: the integral of K_f,i e over about one integral time
+        // (a change of rho_i now does not rescale the integral action built up long ago).
+        let tau_i0_s = c.kp0 / c.ki0.max(1e-12);
+        self.recent_integral_pct += dt_s * (kf[1] * e - self.recent_integral_pct / tau_i0_s);
 
         // Learning: normalised gradient descent on s^2 / 2 through the sensitivity model.
         let saturated = sat != raw;
         let phi = if saturated {
             [0.0; 3]
         } else {
-            [
-                kf[0] * e,
-                if self.rho[1] > 0.0 {
-                    i_before / self.rho[1]
-                } else {
-                    0.0
-                },
-                kf[2] * ec,
-            ]
+            [kf[0] * e, self.recent_integral_pct, kf[2] * ec]
         };
         let sens = self
             .sensitivities

@@ -20,8 +20,9 @@
 //!   `ec` by 2 K/s (beyond them the outer sets saturate). Learning: rate 0.15 /s on each
 //!   multiplier, horizon `T_h = 2 theta = 4 s`, multipliers bounded to `[0.2, 2]`, the nominal
 //!   plant as sensitivity model. Rates 0.1-0.3 and horizons 3-5 s give the same picture
-//!   (mismatch settles in 60-115 s with 18 % overshoot); at rate 0.4 with `T_h` 4 s the
-//!   mismatch run goes unstable, so 0.15 leaves a factor 2.7 of margin.
+//!   (mismatch settles in 59-130 s with 18 % overshoot, iae 0.36-0.45 of the fixed PI); at
+//!   rate 0.4 it degrades (180 s to settle with `T_h` 4 s, never with 5 s), so 0.15 leaves a
+//!   factor of about 2.7 of margin.
 //! - Why the learning is a gain-multiplier layer and not adapted rule consequents: the
 //!   mismatch plant needs `Kp` cut to about a quarter, far outside the fuzzy universes; widening
 //!   the universes instead (to +-80 %) let the published tables drive the mismatch run to 80 %

@@ -13,7 +13,7 @@
 //! at 20 s cold film starts running through the jaws and keeps running: a step load of 20 %
 //! heater power (60 K of steady-state drop if uncompensated; it pulls the jaw about 5.5 K below
 //! the setpoint, twice the 2 % band), entering with the heater power. With a 10 % load the
-//! picture is the same (iae 48.0 fixed vs 44.5 fuzzy, the drop just grazes the band).
+//! picture is the same (iae 48.0 fixed vs 46.7 fuzzy) but the drop just grazes the band.
 
 use super::fuzzy_nn_pid::{FuzzyNnPid, FuzzyNnPidConfig, FuzzyNnPidOutput};
 use super::heater::{HeaterParams, HeaterPlant};
