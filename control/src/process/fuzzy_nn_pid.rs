@@ -6,9 +6,16 @@
 //!    ([`super::fuzzy`]), `e` and `ec` normalised to `[-3, 3]`.
 //! 2. Adaptive output layer: `K = rho (.) K_f`, one learned weight `rho` per gain, trained
 //!    online by gradient descent on `J = s^2 / 2` with `s = e + T_h ec`, the error predicted
-//!    `T_h` ahead. Because `s` contains `ec`, the learning reacts to how fast the temperature
-//!    approaches the setpoint (a fast approach with `s` of the opposite sign to `e` is an
-//!    overshoot on its way), not only to the error.
+//!    `T_h` ahead.
+//!
+//! How it reacts to the approach, not only to the error: the gradient is taken through a
+//! model of how the temperature responds to each gain (below), so a fast approach whose
+//! command was cut too late shows up as a sensitivity of the coming overshoot to the gains,
+//! and `rho_d`'s regressor is `ec` itself. The learning starts as soon as the command leaves
+//! saturation on the first approach, which is what cuts the mismatch overshoot from 25.7 %
+//! (tables alone) to 18.2 %. The horizon `T_h` decides what counts as a bad approach: with it,
+//! an approach that is on course to settle predicts no error and teaches nothing, so the
+//! learning leaves the loop alone on the plant it was tuned for (see the process module doc).
 //!
 //! Signals: `e = setpoint - measurement` [K], `ec = de/dt = -dT/dt` [K/s] (derivative on the
 //! measurement, so a setpoint step does not kick it).
@@ -21,8 +28,8 @@
 //! the sensitivity of the temperature to `rho_x`, is the response of the nominal plant model
 //! (the one the loop was tuned for: gain, time constant and dead time) to the regressor
 //! `phi_x = du/drho_x` (`K_f,p e`, the integral of `K_f,i e` over the last integral time,
-//! `K_f,d ec`). While the command is
-//! saturated `phi_x = 0`: the gains have no effect on the plant then. This is the MIT rule
+//! `K_f,d ec`). While the command is saturated `phi_x = 0`: the gains have no effect on the
+//! plant then. This is the MIT rule
 //! with a filtered regressor; the model only has to get the sign of the gradient right, which
 //! it does for phase errors below 90 degrees at the loop's crossover.
 //!

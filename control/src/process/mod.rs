@@ -18,11 +18,26 @@
 //!   `scale = Kp0`), `dKi` +-30 % of `Ki0`, `dKd` +-3.33 % s/K (`0.5 Kp0 theta`, so the
 //!   tables' derivative action leads by at most half a dead time); `e` normalised by 20 K and
 //!   `ec` by 2 K/s (beyond them the outer sets saturate). Learning: rate 0.15 /s on each
-//!   multiplier, horizon `T_h = 2 theta = 4 s`, multipliers bounded to `[0.2, 2]`, the nominal
-//!   plant as sensitivity model. Rates 0.1-0.3 and horizons 3-5 s give the same picture
-//!   (mismatch settles in 59-130 s with 18 % overshoot, iae 0.36-0.45 of the fixed PI); at
-//!   rate 0.4 it degrades (180 s to settle with `T_h` 4 s, never with 5 s), so 0.15 leaves a
-//!   factor of about 2.7 of margin.
+//!   multiplier, horizon `T_h = 2 theta = 4 s`, the nominal plant as sensitivity model,
+//!   multipliers bounded to `[0.2, 1.25]`: the learning may soften the SIMC tune to a fifth
+//!   (the mismatched jaw needs about that on `Kp`) but sharpen it by at most 25 % (SIMC tight is
+//!   already at the aggressive end; with a bound of 2, a shift of setpoint changes drove
+//!   `Kp` and `Ki` to nearly twice their tuned values and the mismatched jaw overshot 30 %).
+//! - Why that horizon: on the nominal jaw an approach on course to settle predicts little error
+//!   4 s ahead, so one commissioning step leaves the multipliers within a few % of 1; with
+//!   `T_h` 1 s the plain error of the approach pushes `rho_p` to its bound (test
+//!   `one_nominal_step_leaves_the_tuning_alone`). The price is a narrower range of stable
+//!   learning rates on the mismatched jaw (scan of the rate on `heater-mismatch`, settling s):
+//!   `T_h` 4 s: 0.1 -> 95, 0.15 -> 89, 0.2 -> 75, 0.3 -> 59, 0.4 -> 180; `T_h` 5 s fails from
+//!   0.4; `T_h` 0-2 s settle for every rate 0.1-0.5. Rate 0.15 keeps a factor of about 2.7
+//!   below the first failure.
+//! - Long-run behaviour (tests `a_shift_of_setpoint_changes_keeps_the_loop_well_behaved`,
+//!   `shifted_tuning_numbers`): over 2400 s of 160 <-> 130 C steps on the nominal jaw the
+//!   multipliers move to about (1.25, 0.87, 1.25): every step still settles, the mismatched
+//!   jaw is still handled, but the single-run margins shrink (heater-step settles in 52.4 s
+//!   against the 53.8 s limit, heater-load iae 1.07 x the fixed PI). The learning has no
+//!   forgetting; a leak back to the commissioned tune would trade that drift for relapses on
+//!   a truly mismatched jaw, which is why it is left out.
 //! - Why the learning is a gain-multiplier layer and not adapted rule consequents: the
 //!   mismatch plant needs `Kp` cut to about a quarter, far outside the fuzzy universes; widening
 //!   the universes instead (to +-80 %) let the published tables drive the mismatch run to 80 %

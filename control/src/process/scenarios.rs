@@ -51,7 +51,7 @@ pub fn fuzzy_config(plant: &HeaterParams) -> FuzzyNnPidConfig {
         ec_full_k_s: 2.0,
         eta: [0.15, 0.15, 0.15],
         rho_min: 0.2,
-        rho_max: 2.0,
+        rho_max: 1.25,
         horizon_s: 2.0 * plant.dead_time_s,
         model: *plant,
         tracking_time_s: pi.tracking_time_s,
@@ -449,23 +449,102 @@ mod tests {
         assert_eq!(fixed.settling_s, None);
     }
 
-    /// On the plant it was tuned for, the learning does not wander: after 1000 s at the
-    /// setpoint the multipliers stay within 10 % of 1.
-    #[test]
-    fn learning_stays_put_on_the_nominal_plant() {
-        let mut case = HeaterCase::step(HeaterParams::nominal());
-        case.run_s = 1000.0;
+    /// The largest `|rho - 1|` over `heater-step` (nominal jaw) with prediction horizon
+    /// `horizon_s`.
+    fn nominal_step_rho_excursion(horizon_s: f64) -> f64 {
+        let nominal = HeaterParams::nominal();
+        let mut config = fuzzy_config(&nominal);
+        config.horizon_s = horizon_s;
         let run = simulate(
-            &case,
-            HeaterController::FuzzyNnPid(Box::new(FuzzyNnPid::new(
-                fuzzy_config(&HeaterParams::nominal()),
-                0.0,
-            ))),
+            &HeaterCase::step(nominal),
+            HeaterController::FuzzyNnPid(Box::new(FuzzyNnPid::new(config, 0.0))),
         );
-        for ch in ["rho_p", "rho_i", "rho_d"] {
-            let v = run.trace.channel(ch).unwrap();
-            let worst = v.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
-            assert!(worst < 0.1, "{ch} moved by {worst}");
+        ["rho_p", "rho_i", "rho_d"]
+            .iter()
+            .flat_map(|ch| run.trace.channel(ch).unwrap().iter())
+            .map(|r| (r - 1.0).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// On the plant it was tuned for, one commissioning step does not retune the loop: the
+    /// multipliers stay within 10 % of 1. This is what the prediction horizon buys: an approach
+    /// on course to settle predicts no error 4 s ahead, so it teaches little. With `T_h` 1 s
+    /// the plain error of the approach pushes `rho_p` to its upper bound.
+    #[test]
+    fn one_nominal_step_leaves_the_tuning_alone() {
+        let config = fuzzy_config(&HeaterParams::nominal());
+        let worst = nominal_step_rho_excursion(config.horizon_s);
+        assert!(worst < 0.1, "rho moved by {worst}");
+        let short = nominal_step_rho_excursion(1.0);
+        assert!(short > 2.0 * worst, "T_h 1 s: {short}, T_h 4 s: {worst}");
+    }
+
+    /// A shift of setpoint changes on the nominal jaw: 25 -> 160 C, then 160 <-> 130 C every
+    /// 150 s for 2400 s. Returns the controller afterwards and the worst distance from the
+    /// setpoint at the end of each 150 s segment [K].
+    pub(crate) fn nominal_shift() -> (FuzzyNnPid, f64) {
+        let p = HeaterParams::nominal();
+        let mut c = FuzzyNnPid::new(fuzzy_config(&p), 0.0);
+        let dt = CONTROL_DT_S / PLANT_SUBSTEPS as f64;
+        let mut plant = HeaterPlant::new(p, p.ambient_c, 0.0, dt);
+        let mut worst_end_k: f64 = 0.0;
+        let per_segment = (150.0 / CONTROL_DT_S).round() as usize;
+        for k in 0..16 * per_segment {
+            let segment = k / per_segment;
+            let sp = if segment.is_multiple_of(2) {
+                160.0
+            } else {
+                130.0
+            };
+            let o = c.step(sp, plant.temp_c, CONTROL_DT_S);
+            for _ in 0..PLANT_SUBSTEPS {
+                plant.step(o.power_pct, 0.0);
+            }
+            if k % per_segment == per_segment - 1 {
+                worst_end_k = worst_end_k.max((sp - plant.temp_c).abs());
+            }
+        }
+        (c, worst_end_k)
+    }
+
+    /// Over a shift of setpoint changes the learning keeps the loop well behaved: every step
+    /// settles to within 0.1 K by the end of its 150 s, and a controller that has learned
+    /// through the shift still settles the mismatched jaw with less overshoot than the fixed
+    /// PI. (It does not keep the load rejection: see `shifted_tuning_numbers`.)
+    #[test]
+    fn a_shift_of_setpoint_changes_keeps_the_loop_well_behaved() {
+        let (learned, worst_end_k) = nominal_shift();
+        assert!(
+            worst_end_k < 0.1,
+            "{worst_end_k} K off at the end of a segment"
+        );
+        let mut fresh = FuzzyNnPid::new(fuzzy_config(&HeaterParams::nominal()), 0.0);
+        fresh.rho = learned.rho;
+        let case = HeaterCase::step(HeaterParams::mismatched());
+        let run = simulate(&case, HeaterController::FuzzyNnPid(Box::new(fresh)));
+        let (fixed, _) = both(&case);
+        assert!(run.settling_s.is_some());
+        assert!(run.overshoot_pct < fixed.overshoot_pct);
+    }
+
+    /// Prints (with `--nocapture`) what the shift does to the tuning, for the report.
+    #[test]
+    fn shifted_tuning_numbers() {
+        let (learned, _) = nominal_shift();
+        let i0 = HeaterParams::nominal().steady_power_pct(SETPOINT_C);
+        for (name, case) in [
+            ("heater-step", HeaterCase::step(HeaterParams::nominal())),
+            ("heater-load", HeaterCase::load()),
+        ] {
+            let i = if case.load.is_some() { i0 } else { 0.0 };
+            let mut c = FuzzyNnPid::new(fuzzy_config(&HeaterParams::nominal()), i);
+            c.rho = learned.rho;
+            let run = simulate(&case, HeaterController::FuzzyNnPid(Box::new(c)));
+            println!(
+                "after the shift, rho {:?}: {name} overshoot {:.2} % settling {:?} s iae {:.1}",
+                learned.rho, run.overshoot_pct, run.settling_s, run.iae_k_s
+            );
+            assert!(run.settling_s.is_some());
         }
     }
 
