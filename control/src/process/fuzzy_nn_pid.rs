@@ -33,8 +33,9 @@
 //! with a filtered regressor; the model only has to get the sign of the gradient right, which
 //! it does for phase errors below 90 degrees at the loop's crossover.
 //!
-//! Bounded learning: `rho` is clamped to `[rho_min, rho_max]`, and the step is normalised
-//! by `1 + (psi / e_full)^2` (normalised gradient) so that large errors cannot make it jump.
+//! Bounded learning: `rho` is clamped to `[rho_min, rho_max]` (`[0.2, 1.25]` in the scenarios),
+//! and each step is normalised by `1 + g^2`, `g = (psi + T_h psi') / e_full` (normalised
+//! gradient), so that large sensitivities cannot make it jump.
 
 use std::collections::VecDeque;
 
@@ -49,13 +50,13 @@ type Rules = [[f64; SETS]; SETS];
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FuzzyNnPidConfig {
     /// Base gains `K0`: [% per K], [% per K s], [% s per K].
-    pub kp0: f64,
-    pub ki0: f64,
-    pub kd0: f64,
+    pub kp0_pct_per_k: f64,
+    pub ki0_pct_per_k_s: f64,
+    pub kd0_pct_s_per_k: f64,
     /// Half-width of each gain's fuzzy output universe: `dK = (z / 3) dk_max`, `z` in `[-3, 3]`.
-    pub dkp_max: f64,
-    pub dki_max: f64,
-    pub dkd_max: f64,
+    pub dkp_max_pct_per_k: f64,
+    pub dki_max_pct_per_k_s: f64,
+    pub dkd_max_pct_s_per_k: f64,
     /// Error that maps to the edge of the universe (3) [K].
     pub e_full_k: f64,
     /// Error rate that maps to the edge of the universe [K/s].
@@ -84,9 +85,9 @@ pub struct FuzzyNnPidOutput {
     pub i_pct: f64,
     pub d_pct: f64,
     /// Gains in use this step: [% per K], [% per K s], [% s per K].
-    pub kp: f64,
-    pub ki: f64,
-    pub kd: f64,
+    pub kp_pct_per_k: f64,
+    pub ki_pct_per_k_s: f64,
+    pub kd_pct_s_per_k: f64,
     pub e_k: f64,
     pub ec_k_s: f64,
     /// Learning signal `s = e + T_h ec` [K].
@@ -160,8 +161,12 @@ impl FuzzyNnPid {
     pub fn fuzzy_gains(&self, e_k: f64, ec_k_s: f64) -> [f64; 3] {
         let c = &self.config;
         let w = firing_strengths(3.0 * e_k / c.e_full_k, 3.0 * ec_k_s / c.ec_full_k_s);
-        let k0 = [c.kp0, c.ki0, c.kd0];
-        let dk = [c.dkp_max, c.dki_max, c.dkd_max];
+        let k0 = [c.kp0_pct_per_k, c.ki0_pct_per_k_s, c.kd0_pct_s_per_k];
+        let dk = [
+            c.dkp_max_pct_per_k,
+            c.dki_max_pct_per_k_s,
+            c.dkd_max_pct_s_per_k,
+        ];
         [0, 1, 2].map(|g| (k0[g] + defuzzify(&w, &self.rules[g]) / 3.0 * dk[g]).max(0.0))
     }
 
@@ -174,17 +179,17 @@ impl FuzzyNnPid {
         };
         self.prev_measured_c = Some(measured_c);
         let kf = self.fuzzy_gains(e, ec);
-        let [kp, ki, kd] = [0, 1, 2].map(|g| self.rho[g] * kf[g]);
-        let p = kp * e;
-        let d = kd * ec;
+        let [kp_pct_per_k, ki_pct_per_k_s, kd_pct_s_per_k] = [0, 1, 2].map(|g| self.rho[g] * kf[g]);
+        let p = kp_pct_per_k * e;
+        let d = kd_pct_s_per_k * ec;
         let raw = p + self.i_pct + d;
         let sat = raw.clamp(c.power_min_pct, c.power_max_pct);
         let s = e + c.horizon_s * ec;
         let i_before = self.i_pct;
-        self.i_pct += dt_s * (ki * e + (sat - raw) / c.tracking_time_s);
+        self.i_pct += dt_s * (ki_pct_per_k_s * e + (sat - raw) / c.tracking_time_s);
         // What a change of rho_i changes: the integral of K_f,i e over about one integral time
         // (a change of rho_i now does not rescale the integral action built up long ago).
-        let tau_i0_s = c.kp0 / c.ki0.max(1e-12);
+        let tau_i0_s = c.kp0_pct_per_k / c.ki0_pct_per_k_s.max(1e-12);
         self.recent_integral_pct += dt_s * (kf[1] * e - self.recent_integral_pct / tau_i0_s);
 
         // Learning: normalised gradient descent on s^2 / 2 through the sensitivity model.
@@ -209,9 +214,9 @@ impl FuzzyNnPid {
             p_pct: p,
             i_pct: i_before,
             d_pct: d,
-            kp,
-            ki,
-            kd,
+            kp_pct_per_k,
+            ki_pct_per_k_s,
+            kd_pct_s_per_k,
             e_k: e,
             ec_k_s: ec,
             s_k: s,
@@ -234,7 +239,14 @@ mod tests {
     fn gains_at_rest_are_k0() {
         let c = controller();
         let k = c.fuzzy_gains(0.0, 0.0);
-        assert_eq!(k, [c.config.kp0, c.config.ki0, c.config.kd0]);
+        assert_eq!(
+            k,
+            [
+                c.config.kp0_pct_per_k,
+                c.config.ki0_pct_per_k_s,
+                c.config.kd0_pct_s_per_k
+            ]
+        );
     }
 
     /// A large error with the temperature rising fast is rule (e PB, ec NB): dKp ZO, dKi ZO,
@@ -244,12 +256,12 @@ mod tests {
         let c = controller();
         let cfg = c.config;
         let rising = c.fuzzy_gains(100.0, -100.0);
-        assert!((rising[0] - cfg.kp0).abs() < 1e-12);
-        assert!((rising[1] - cfg.ki0).abs() < 1e-12);
-        assert!((rising[2] - (cfg.kd0 + cfg.dkd_max)).abs() < 1e-12);
+        assert!((rising[0] - cfg.kp0_pct_per_k).abs() < 1e-12);
+        assert!((rising[1] - cfg.ki0_pct_per_k_s).abs() < 1e-12);
+        assert!((rising[2] - (cfg.kd0_pct_s_per_k + cfg.dkd_max_pct_s_per_k)).abs() < 1e-12);
         let falling = c.fuzzy_gains(100.0, 100.0);
-        assert!((falling[0] - (cfg.kp0 - cfg.dkp_max)).abs() < 1e-12);
-        assert!((falling[1] - (cfg.ki0 + cfg.dki_max)).abs() < 1e-12);
+        assert!((falling[0] - (cfg.kp0_pct_per_k - cfg.dkp_max_pct_per_k)).abs() < 1e-12);
+        assert!((falling[1] - (cfg.ki0_pct_per_k_s + cfg.dki_max_pct_per_k_s)).abs() < 1e-12);
     }
 
     /// The command is the sum of its parts, within the power limits.

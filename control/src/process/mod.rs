@@ -14,7 +14,7 @@
 //! - `pid_fixed`: SIMC "tight" (`tau_c = theta = 2 s`): `Kc = 3.33 %/K`, `tau_I = 16 s`,
 //!   back-calculation tracking time 8 s.
 //! - `fuzzy_nn_pid`: `K0` = the same SIMC PI (`Kp0 3.33 %/K`, `Ki0 0.208 %/(K s)`) with
-//!   `Kd0 = 0`; fuzzy output universes `dKp` +-30 % of `Kp0` (the note's `0.3 * scale` with
+//!   `Kd0 = 0` and the same anti-windup (`T_t` 8 s); fuzzy output universes `dKp` +-30 % of `Kp0` (the note's `0.3 * scale` with
 //!   `scale = Kp0`), `dKi` +-30 % of `Ki0`, `dKd` +-3.33 % s/K (`0.5 Kp0 theta`, so the
 //!   tables' derivative action leads by at most half a dead time); `e` normalised by 20 K and
 //!   `ec` by 2 K/s (beyond them the outer sets saturate). Learning: rate 0.15 /s on each
