@@ -14,9 +14,10 @@
 //! - `pid_fixed`: SIMC "tight" (`tau_c = theta = 2 s`): `Kc = 3.33 %/K`, `tau_I = 16 s`,
 //!   back-calculation tracking time 8 s.
 //! - `fuzzy_nn_pid`: `K0` = the same SIMC PI (`Kp0 3.33 %/K`, `Ki0 0.208 %/(K s)`) with
-//!   `Kd0 = 0` and the same anti-windup (`T_t` 8 s); fuzzy output universes `dKp` +-30 % of `Kp0` (the note's `0.3 * scale` with
-//!   `scale = Kp0`), `dKi` +-30 % of `Ki0`, `dKd` +-3.33 % s/K (`0.5 Kp0 theta`, so the
-//!   tables' derivative action leads by at most half a dead time); `e` normalised by 20 K and
+//!   `Kd0 = 0` and the same anti-windup (`T_t` 8 s); fuzzy output universes `dKp` +-30 % of
+//!   `Kp0` (the note's `0.3 * scale` with `scale = Kp0`), `dKi` +-30 % of `Ki0`, `dKd`
+//!   +-3.33 % s/K (`0.5 Kp0 theta`, so the tables' derivative action leads by at most half a
+//!   dead time); `e` normalised by 20 K and
 //!   `ec` by 2 K/s (beyond them the outer sets saturate). Learning: rate 0.15 /s on each
 //!   multiplier, horizon `T_h = 2 theta = 4 s`, the nominal plant as sensitivity model,
 //!   multipliers bounded to `[0.2, 1.25]`: the learning may soften the SIMC tune to a fifth
@@ -28,9 +29,10 @@
 //!   `T_h` 1 s the plain error of the approach pushes `rho_p` to its bound (test
 //!   `one_nominal_step_leaves_the_tuning_alone`). The price is a narrower range of stable
 //!   learning rates on the mismatched jaw (scan of the rate on `heater-mismatch`, settling s):
-//!   `T_h` 4 s: 0.1 -> 95, 0.15 -> 89, 0.2 -> 75, 0.3 -> 59, 0.4 -> 180; `T_h` 5 s fails from
-//!   0.4; `T_h` 0-2 s settle for every rate 0.1-0.5. Rate 0.15 keeps a factor of about 2.7
-//!   below the first failure.
+//!   `T_h` 4 s: 0.05 -> 102, 0.1 -> 96, 0.15 -> 88, 0.2 -> 75, 0.3 -> 71, 0.4 -> never (39 %
+//!   overshoot); the first failing rate is 0.4 for `T_h` 5 s, 0.5 for 3 s, 0.8 for 1-2 s.
+//!   Rate 0.15 keeps a factor of about 2.7 below the first failure. Across all these rates
+//!   the nominal step stays at or below 0.3 % overshoot and 26.5-29.5 s.
 //! - Long-run behaviour (tests `a_shift_of_setpoint_changes_keeps_the_loop_well_behaved`,
 //!   `shifted_tuning_numbers`): over 2400 s of 160 <-> 130 C steps on the nominal jaw the
 //!   multipliers move to about (1.25, 0.87, 1.25): every step still settles, the mismatched
