@@ -29,11 +29,15 @@ pub fn report(settings: &Settings) -> (String, bool) {
         );
         let _ = writeln!(
             out,
-            "  per cycle: {} frames ({}), {} bits worst case with stuffing, plus {:.3} heartbeat frames",
+            "  per cycle: {} cyclic frames ({}), {} bits worst case with stuffing, event and heartbeat frames included",
             load.frames,
-            plan.frames.iter().map(|f| format!("{} {}B", f.name, f.len)).collect::<Vec<_>>().join(", "),
+            plan.frames
+                .iter()
+                .filter(|f| f.per_cycle >= 1.0)
+                .map(|f| format!("{} {}B", f.name, f.len))
+                .collect::<Vec<_>>()
+                .join(", "),
             load.bits,
-            plan.heartbeats_per_cycle
         );
         let _ = writeln!(out, "  bus load: {:.1} % worst case", load.load * 100.0);
         if load.load > WARN_LOAD {

@@ -59,16 +59,38 @@ name = "infeed"
 node_id = 2
 "#;
 
+const THREE_AXES: &str = r#"
+[[bus]]
+name = "line"
+interface = "vcan0"
+[[bus.axis]]
+name = "knife"
+node_id = 1
+[[bus.axis]]
+name = "infeed"
+node_id = 2
+[[bus.axis]]
+name = "outfeed"
+node_id = 3
+"#;
+
 #[test]
 fn check_prints_the_plan_and_warns_above_70_percent() {
     let path = write_config("ok", TWO_AXES);
     let out = linegate(&["check", "--config", path.to_str().unwrap()]);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(out.status.success(), "{text}");
-    assert!(text.contains("7 frames"), "{text}");
-    assert!(text.contains("bus load: 70.6 %"), "{text}");
-    assert!(text.contains("warning: above 70 %"), "{text}");
+    // SYNC (55 bits) + 2 x (RPDO1 95 + TPDO1 135 + TPDO2 95 / 10 + heartbeat 65 / 100).
+    assert!(text.contains("5 cyclic frames"), "{text}");
+    assert!(text.contains("bus load: 53.5 %"), "{text}");
+    assert!(!text.contains("warning"), "{text}");
     assert!(text.contains("configuration OK"), "{text}");
+    let path = write_config("warn", THREE_AXES);
+    let out = linegate(&["check", "--config", path.to_str().unwrap()]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("bus load: 77.5 %"), "{text}");
+    assert!(text.contains("warning: above 70 %"), "{text}");
 }
 
 #[test]

@@ -232,7 +232,7 @@ fn modbus_settings_are_checked() {
 
 #[test]
 fn a_bus_plan_over_capacity_is_refused() {
-    // 12 axes at 1 ms on a 1 Mbit/s bus need about 4 times what the bus has.
+    // 12 axes at 1 ms on a 1 Mbit/s bus need about 3 times what the bus has.
     let mut text = String::from("[[bus]]\nname = \"big\"\ninterface = \"vcan0\"\n");
     for i in 1..=12 {
         text.push_str(&format!("[[bus.axis]]\nname = \"a{i}\"\nnode_id = {i}\n"));
@@ -240,7 +240,7 @@ fn a_bus_plan_over_capacity_is_refused() {
     let (key, reason) = refusal(&text);
     assert_eq!(key, "bus[0].axis");
     assert!(reason.contains("of the bus"), "{reason}");
-    // At a 5 ms cycle the same axes fit (about 80 %).
+    // At a 5 ms cycle the same axes fit (about 69 %).
     let relaxed = text.replace(
         "interface = \"vcan0\"\n",
         "interface = \"vcan0\"\ncycle_us = 5000\n",
