@@ -8,9 +8,16 @@
 //! only as an explicit `dt` argument, so every result here is deterministic and reproducible.
 #![forbid(unsafe_code)]
 
+pub mod axis;
+pub mod axis_scenarios;
+pub mod ii;
+pub mod lugre;
 pub mod scenario;
+pub mod trajectory;
 
 /// Every offline scenario known to `linegate simulate`, in the order they are listed.
 pub fn scenarios() -> Vec<scenario::ScenarioDef> {
-    Vec::new()
+    let mut v = Vec::new();
+    v.extend(axis_scenarios::all());
+    v
 }
