@@ -493,3 +493,48 @@ pub fn all() -> Vec<ScenarioDef> {
         },
     ]
 }
+
+/// One case of the robustness grid: the I&I with wrong nominal friction against the PID.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustnessCase {
+    /// Nominal `sigma0n` as a multiple of the true `sigma0`.
+    pub sigma0_factor: f64,
+    /// Nominal `Fc` as a multiple of the true `Fc`.
+    pub fc_factor: f64,
+    pub ii: AxisMetrics,
+    /// RMS of the best PID on the same run (it does not use the nominal friction).
+    pub pid_rms: f64,
+}
+
+/// The robustness grid of issue 3: the reversal on the packaging axis for `duration_s`, with the
+/// I&I's nominal `sigma0n` x0.5 and x2 and `Fc` -50 % and +50 % (the four corners), against the
+/// PID with the integral rate found best on the 10 s reversal.
+pub fn robustness_grid(duration_s: f64) -> Vec<RobustnessCase> {
+    let mut base = spec("reversal").expect("reversal");
+    let (ki, _) = best_pid(&base);
+    base.duration_s = duration_s;
+    let mut pid = Pid::new(base.model(), base.wn, ki);
+    let pid_rms = simulate(&base, &mut pid, 0, None).metrics.rms;
+    let truth = base.plant.friction;
+    let mut out = Vec::new();
+    for sigma0_factor in [0.5, 2.0] {
+        for fc_factor in [0.5, 1.5] {
+            let mut s = base.clone();
+            s.nominal = LuGreParams {
+                sigma0: truth.sigma0 * sigma0_factor,
+                fc_nm: truth.fc_nm * fc_factor,
+                ..truth
+            };
+            let cfg = s.ii_config();
+            let mut ii = IiController::new(cfg);
+            let ii_metrics = simulate(&s, &mut ii, 0, Some(cfg.theta_max)).metrics;
+            out.push(RobustnessCase {
+                sigma0_factor,
+                fc_factor,
+                ii: ii_metrics,
+                pid_rms,
+            });
+        }
+    }
+    out
+}
