@@ -9,9 +9,11 @@ pub struct Cli {
     pub command: Command,
 }
 
-/// The subcommands. More arrive with later issues (`run`, `check`, `regmap`, `simulate`, `eds`).
+/// The subcommands. More arrive with later issues (`run`, `check`, `regmap`, `eds`).
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Print version and build information.
     Info,
+    /// Run the offline control scenarios (no bus): print a table, optionally write JSON and plots.
+    Simulate(crate::simulate::SimulateArgs),
 }

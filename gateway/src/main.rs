@@ -8,5 +8,6 @@ fn main() -> anyhow::Result<()> {
             println!("linegate {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Simulate(args) => linegate::simulate::run(&args),
     }
 }
