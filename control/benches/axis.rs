@@ -33,7 +33,11 @@ fn plant_period(c: &mut Criterion) {
     c.bench_function("plant_period_1ms_20khz", |b| {
         b.iter(|| {
             k += 1;
-            let u = if (k / 500).is_multiple_of(2) { 0.8 } else { -0.8 };
+            let u = if (k / 500).is_multiple_of(2) {
+                0.8
+            } else {
+                -0.8
+            };
             plant.step(black_box(u), 1e-3);
             black_box(plant.velocity_estimate_radps())
         })

@@ -10,8 +10,9 @@
 //! Metrics (radians; command units, N m or V): `rms` and `max` of the true tracking error,
 //! `reversal_peak` (peak |e| within +-50 ms of each reversal of the reference velocity, the start
 //! from rest excluded), `rms_tail` (RMS over the last half), `du` (sum of |u_k - u_k-1|, chatter),
-//! `saturation` (fraction of periods with the command at its limit), `ki` (the PID's integral
-//! rate [1/s] chosen by grid search for lowest RMS; null for the others).
+//! `saturation` (fraction of periods with the command at its limit), `ki` (integral rate [1/s]:
+//! for `pid` and `pid_ff` the one the grid search over [`KI_GRID`] found best for `pid` on this
+//! scenario, for `ii` its fixed small integral action, null for the oracle).
 
 use crate::axis::controller::{AxisModel, Oracle, Pid};
 use crate::axis::{
@@ -98,6 +99,8 @@ pub struct AxisSpec {
     /// I&I adaptation gain `gamma` and `k1` (see [`IiConfig`]).
     pub ii_gamma: f64,
     pub ii_k1: f64,
+    /// I&I integral rate [1/s] (see [`IiConfig::integral_rate_per_s`]).
+    pub ii_ki: f64,
 }
 
 impl AxisSpec {
@@ -108,6 +111,7 @@ impl AxisSpec {
         AxisSpec {
             ii_gamma: d.gamma,
             ii_k1: d.k1,
+            ii_ki: d.integral_rate_per_s,
             nominal: plant.friction,
             plant,
             drift: None,
@@ -127,6 +131,7 @@ impl AxisSpec {
         IiConfig {
             gamma: self.ii_gamma,
             k1: self.ii_k1,
+            integral_rate_per_s: self.ii_ki,
             ..IiConfig::new(self.model(), self.nominal, self.wn)
         }
     }

@@ -44,14 +44,18 @@ pub struct IiConfig {
     pub nominal: LuGreParams,
     /// Upper corner of the projection box for `(sigma0, sigma1, sigma2)`; the lower corner is 0.
     pub theta_max: [f64; 3],
+    /// Optional integral action [1/s]: adds `-K0^-1*c*lambda*ki*integral(e)` to the feedback
+    /// (conditional anti-windup), the integral term of the paper's PID reading (eq. 57-58).
+    /// It removes the offset left in a dwell when the axis sticks with `zhat != z`.
+    pub integral_rate_per_s: f64,
 }
 
 impl IiConfig {
     /// Defaults at loop bandwidth `wn` (`lambda = c = wn`, design note section 4): adaptation
     /// rate `gamma*n0 = 100/s` (`gamma` 1 on the packaging axis), `k1` 3e5, box at 4x the nominal
-    /// parameters. These gains were tuned on the benchmark scenarios: `gamma` trades accuracy
-    /// against chatter, because the `beta` term passes velocity quantization noise straight into
-    /// the estimate.
+    /// parameters, integral rate 10/s. These gains were tuned on the benchmark scenarios: `gamma`
+    /// trades accuracy against chatter, because the `beta` term passes velocity quantization
+    /// noise straight into the estimate.
     pub fn new(model: AxisModel, nominal: LuGreParams, wn: f64) -> IiConfig {
         IiConfig {
             model,
@@ -65,6 +69,7 @@ impl IiConfig {
                 4.0 * nominal.sigma1,
                 4.0 * nominal.sigma2,
             ],
+            integral_rate_per_s: 10.0,
         }
     }
 }
@@ -77,6 +82,7 @@ pub struct IiController {
     theta_hat: [f64; 3],
     theta_est: [f64; 3],
     v_prev: Option<f64>,
+    error_integral: f64,
 }
 
 impl IiController {
@@ -89,6 +95,7 @@ impl IiController {
             theta_hat: theta,
             theta_est: theta,
             v_prev: None,
+            error_integral: 0.0,
         }
     }
 
@@ -201,8 +208,18 @@ impl AxisController for IiController {
         let m = self.cfg.model;
         self.update_estimate(meas.velocity_radps, meas.command_applied, dt_s);
         let est = self.friction_estimate(meas.velocity_radps);
-        let (feedback, feedforward) = tracking_terms(&m, self.cfg.lambda, self.cfg.c, meas, r);
+        let (mut feedback, feedforward) = tracking_terms(&m, self.cfg.lambda, self.cfg.c, meas, r);
         let friction_comp = m.n0 * est.friction_nm / m.k0;
+        if self.cfg.integral_rate_per_s > 0.0 {
+            let e = meas.position_rad - r.position_rad;
+            let ki = self.cfg.c * self.cfg.lambda * self.cfg.integral_rate_per_s / m.k0;
+            let candidate = self.error_integral + e * dt_s;
+            let trial = feedback - ki * candidate + feedforward + friction_comp;
+            if trial.abs() <= m.command_limit {
+                self.error_integral = candidate;
+            }
+            feedback -= ki * self.error_integral;
+        }
         let unsaturated = feedback + feedforward + friction_comp;
         ControlOutput {
             command: unsaturated.clamp(-m.command_limit, m.command_limit),

@@ -53,7 +53,7 @@ fn reversal_ii_beats_pid_and_approaches_oracle() {
     assert_no_chatter(&r);
     // the PID's integral rate is the grid's choice and is reported
     assert!(metric(&r, "pid", "ki") > 0.0);
-    assert_eq!(r[2].metric("ki"), None);
+    assert_eq!(r[3].metric("ki"), None);
 }
 
 #[test]
@@ -125,6 +125,38 @@ fn traces_carry_the_plotted_channels() {
                     assert!(v.iter().all(|x| x.is_finite()));
                 }
             }
+        }
+    }
+}
+
+/// The claims are not an accident of one gain: with the adaptation gain 20 % lower or 25 %
+/// higher the I&I still clears the reversal and SRV02 bars (the runs are sensitive to small
+/// changes because of quantization and stick-slip, so single numbers move by tens of percent).
+#[test]
+fn claims_hold_over_a_range_of_adaptation_gains() {
+    use control::axis_scenarios::{best_pid, simulate, spec};
+    use control::ii::IiController;
+    for name in ["reversal", "srv02-reversal"] {
+        let base = spec(name).unwrap();
+        let (_, pid) = best_pid(&base);
+        for factor in [0.8, 1.25] {
+            let mut s = base.clone();
+            s.ii_gamma *= factor;
+            let cfg = s.ii_config();
+            let ii = simulate(&s, &mut IiController::new(cfg), 0, Some(cfg.theta_max)).metrics;
+            let bar = if name == "reversal" { 0.25 } else { 1.0 };
+            assert!(
+                ii.rms <= bar * pid.rms,
+                "{name} gamma x{factor}: ii {:.3e} pid {:.3e}",
+                ii.rms,
+                pid.rms
+            );
+            assert!(
+                ii.du <= 3.0 * pid.du,
+                "{name} gamma x{factor}: du ii {:.1} pid {:.1}",
+                ii.du,
+                pid.du
+            );
         }
     }
 }
