@@ -1,5 +1,6 @@
 //! Explores one axis scenario with changed settings, printing every controller's metrics:
-//! `axis_tune SCENARIO VELOCITY_FILTER_S [GAMMA K1 [II_KI]]`.
+//! `axis_tune SCENARIO VELOCITY_FILTER_S [GAMMA K1 [II_KI]]`; `AXIS_NO_DELAY=1` applies each
+//! command at once instead of at the next SYNC.
 use control::axis_scenarios::{run_all, spec};
 
 fn main() {
@@ -16,6 +17,9 @@ fn main() {
     }
     if a.len() > 5 {
         s.ii_ki = a[5].parse().expect("integral rate");
+    }
+    if std::env::var_os("AXIS_NO_DELAY").is_some() {
+        s.bus_delay = false;
     }
     for (c, ki, r) in run_all(&s, 0) {
         let m = r.metrics;
