@@ -201,7 +201,8 @@ impl AxisController for Pid {
 
 /// The oracle (design note section 4 (c)): the I&I tracking law with exact compensation of the
 /// true friction torque (the true bristle state and parameters), the best any friction
-/// compensator could do with the same feedback, sensors and delay.
+/// compensator could do with the same feedback, sensors and delay. It reads
+/// [`AxisMeasurement::true_friction_nm`]; when that is `None` it applies no compensation.
 ///
 /// `u = K0^-1 * ( theta_d'' - lambda*e' - c*s + m0*x2 + n0*F_true )`
 #[derive(Debug, Clone)]
@@ -220,19 +221,24 @@ impl Oracle {
 impl AxisController for Oracle {
     fn step(&mut self, meas: &AxisMeasurement, r: &AxisReference, _dt_s: f64) -> ControlOutput {
         let m = self.model;
-        let f = meas
-            .true_friction_nm
-            .expect("the oracle needs the true friction torque in the measurement");
         let (feedback, feedforward) = tracking_terms(&m, self.lambda, self.c, meas, r);
+        // Without the truth (outside a simulation) the oracle degrades to the bare tracking law.
+        let (friction_comp, estimate) = match meas.true_friction_nm {
+            Some(f) => (
+                m.n0 * f / m.k0,
+                Some(FrictionEstimate {
+                    friction_nm: f,
+                    ..FrictionEstimate::default()
+                }),
+            ),
+            None => (0.0, None),
+        };
         ControlOutput::from_parts(
             feedback,
             feedforward,
-            m.n0 * f / m.k0,
+            friction_comp,
             m.command_limit,
-            Some(FrictionEstimate {
-                friction_nm: f,
-                ..FrictionEstimate::default()
-            }),
+            estimate,
         )
     }
 }
@@ -290,6 +296,19 @@ mod tests {
             assert_eq!(out.command, -6.0);
         }
         assert_eq!(pid.integral, 0.0);
+    }
+
+    #[test]
+    fn oracle_compensates_exactly_the_true_friction() {
+        let mut o = Oracle::new(model(), 30.0, 30.0);
+        let meas = AxisMeasurement {
+            true_friction_nm: Some(0.37),
+            ..Default::default()
+        };
+        let out = o.step(&meas, &AxisReference::default(), 1e-3);
+        assert!((out.friction_comp - 0.37).abs() < 1e-12);
+        let out = o.step(&AxisMeasurement::default(), &AxisReference::default(), 1e-3);
+        assert_eq!((out.friction_comp, out.estimate), (0.0, None));
     }
 
     #[test]

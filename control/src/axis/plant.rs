@@ -145,6 +145,14 @@ impl AxisPlant {
         }
     }
 
+    /// The same plant at rest at another angle (the encoder counts from there, as an absolute
+    /// encoder would).
+    pub fn with_position_rad(mut self, position_rad: f64) -> AxisPlant {
+        self.position_rad = position_rad;
+        self.counts = (position_rad / self.params.rad_per_count()).floor() as i64;
+        self
+    }
+
     /// Adds a friction drift.
     pub fn with_drift(mut self, drift: FrictionDrift) -> AxisPlant {
         self.drift = Some(drift);
@@ -300,6 +308,15 @@ mod tests {
             plant.step(0.60, 1e-3);
         }
         assert!(plant.position_rad() > 0.5, "{}", plant.position_rad());
+    }
+
+    #[test]
+    fn starts_at_rest_where_told() {
+        let plant = AxisPlant::new(AxisParams::packaging_axis()).with_position_rad(1.0);
+        assert!((plant.position_measured_rad() - 1.0).abs() < plant.params().rad_per_count());
+        let mut p2 = plant.clone();
+        p2.step(0.0, 1e-3);
+        assert_eq!(p2.velocity_estimate_radps(), 0.0);
     }
 
     #[test]
