@@ -10,7 +10,7 @@
 //! Metrics (radians; command units, N m or V): `rms` and `max` of the true tracking error,
 //! `reversal_peak` (peak |e| within +-50 ms of each reversal of the reference velocity, the start
 //! from rest excluded), `rms_tail` (RMS over the last half), `du` (sum of |u_k - u_k-1|, chatter),
-//! `saturation` (fraction of periods with the command at its limit), `ki` (integral rate [1/s]:
+//! `saturation` (fraction of periods with the command at its limit), `ki` (integral rate (1/s):
 //! for `pid` and `pid_ff` the one the grid search over [`KI_GRID`] found best for `pid` on this
 //! scenario, for `ii` its fixed small integral action, null for the oracle).
 
@@ -23,13 +23,13 @@ use crate::lugre::LuGreParams;
 use crate::scenario::{Panel, ScenarioDef, ScenarioRun, Trace};
 use crate::trajectory::{self, MotionLimits, PointToPoint};
 
-/// Control period [s] (1 kHz).
+/// Control period (s) (1 kHz).
 pub const DT_S: f64 = 1e-3;
-/// Default closed-loop bandwidth [rad/s].
+/// Default closed-loop bandwidth (rad/s).
 pub const WN: f64 = 30.0;
-/// Half-width of the reversal windows [s].
+/// Half-width of the reversal windows (s).
 pub const REVERSAL_WINDOW_S: f64 = 0.05;
-/// The PID integral rates [1/s] searched.
+/// The PID integral rates (1/s) searched.
 pub const KI_GRID: [f64; 16] = [
     0.0, 5.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 120.0, 150.0, 200.0,
     300.0,
@@ -92,14 +92,14 @@ pub struct AxisSpec {
     pub duration_s: f64,
     /// The one-period delay of a SYNC-synchronous drive (on in every scenario).
     pub bus_delay: bool,
-    /// Closed-loop bandwidth [rad/s].
+    /// Closed-loop bandwidth (rad/s).
     pub wn: f64,
     /// What the controllers believe the friction to be.
     pub nominal: LuGreParams,
     /// I&I adaptation gain `gamma` and `k1` (see [`IiConfig`]).
     pub ii_gamma: f64,
     pub ii_k1: f64,
-    /// I&I integral rate [1/s] (see [`IiConfig::integral_rate_per_s`]).
+    /// I&I integral rate (1/s) (see [`IiConfig::integral_rate_per_s`]).
     pub ii_ki: f64,
 }
 

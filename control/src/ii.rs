@@ -31,9 +31,9 @@ use crate::lugre::LuGreParams;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IiConfig {
     pub model: AxisModel,
-    /// Target-system rate `lambda` [1/s] (eq. 41).
+    /// Target-system rate `lambda` (1/s) (eq. 41).
     pub lambda: f64,
-    /// Manifold attraction rate `c` [1/s] (eq. 45).
+    /// Manifold attraction rate `c` (1/s) (eq. 45).
     pub c: f64,
     /// Adaptation gain `gamma`.
     pub gamma: f64,
@@ -44,7 +44,7 @@ pub struct IiConfig {
     pub nominal: LuGreParams,
     /// Upper corner of the projection box for `(sigma0, sigma1, sigma2)`; the lower corner is 0.
     pub theta_max: [f64; 3],
-    /// Optional integral action [1/s]: adds `-K0^-1*c*lambda*ki*integral(e)` to the feedback
+    /// Optional integral action (1/s): adds `-K0^-1*c*lambda*ki*integral(e)` to the feedback
     /// (conditional anti-windup), the integral term of the paper's PID reading (eq. 57-58).
     /// It removes the offset left in a dwell when the axis sticks with `zhat != z`.
     pub integral_rate_per_s: f64,
@@ -113,7 +113,7 @@ impl IiController {
         self.theta_hat
     }
 
-    /// Observer state `zhat` [rad].
+    /// Observer state `zhat` (rad).
     pub fn zhat_rad(&self) -> f64 {
         self.zhat_rad
     }

@@ -15,22 +15,22 @@
 //! standard remedy `sigma1*exp(-(v/vd)^2)` is available through [`LuGreParams::sigma1_decay_radps`]
 //! for studies of model mismatch.
 
-/// LuGre parameters. Forces are torques [N m] on a rotary axis, velocities [rad/s].
+/// LuGre parameters. Forces are torques (N m) on a rotary axis, velocities (rad/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LuGreParams {
-    /// Coulomb level `Fc` [N m].
+    /// Coulomb level `Fc` (N m).
     pub fc_nm: f64,
-    /// Static (breakaway) level `Fs` [N m].
+    /// Static (breakaway) level `Fs` (N m).
     pub fs_nm: f64,
-    /// Stribeck velocity `vs` [rad/s].
+    /// Stribeck velocity `vs` (rad/s).
     pub vs_radps: f64,
-    /// Bristle stiffness `sigma0` [N m/rad].
+    /// Bristle stiffness `sigma0` (N m/rad).
     pub sigma0: f64,
-    /// Bristle damping `sigma1` [N m s/rad].
+    /// Bristle damping `sigma1` (N m s/rad).
     pub sigma1: f64,
-    /// Viscous coefficient `sigma2` [N m s/rad].
+    /// Viscous coefficient `sigma2` (N m s/rad).
     pub sigma2: f64,
-    /// If set, the bristle damping is `sigma1*exp(-(v/vd)^2)` with this `vd` [rad/s] (the passivity
+    /// If set, the bristle damping is `sigma1*exp(-(v/vd)^2)` with this `vd` (rad/s) (the passivity
     /// remedy of design note section 2). `None`: constant `sigma1` (default).
     pub sigma1_decay_radps: Option<f64>,
 }
@@ -61,7 +61,7 @@ impl LuGreParams {
         sigma1_decay_radps: None,
     };
 
-    /// Stribeck curve `g(v) = Fc + (Fs - Fc)*exp(-(v/vs)^2)` [N m].
+    /// Stribeck curve `g(v) = Fc + (Fs - Fc)*exp(-(v/vs)^2)` (N m).
     #[inline]
     pub fn g(&self, v_radps: f64) -> f64 {
         let r = v_radps / self.vs_radps;
@@ -80,7 +80,7 @@ impl LuGreParams {
         }
     }
 
-    /// Bristle rate `z' = v - sigma0*|v|*z/g(v)` [rad/s].
+    /// Bristle rate `z' = v - sigma0*|v|*z/g(v)` (rad/s).
     #[inline]
     pub fn bristle_rate(&self, z_rad: f64, v_radps: f64) -> f64 {
         v_radps - self.sigma0 * v_radps.abs() * z_rad / self.g(v_radps)
@@ -99,7 +99,7 @@ impl LuGreParams {
         zss + (z_rad - zss) * (-h_s * self.sigma0 * v_radps.abs() / g).exp()
     }
 
-    /// Friction torque `F = sigma0*z + sigma1*z' + sigma2*v` [N m] for a bristle state and velocity.
+    /// Friction torque `F = sigma0*z + sigma1*z' + sigma2*v` (N m) for a bristle state and velocity.
     #[inline]
     pub fn friction_nm(&self, z_rad: f64, v_radps: f64) -> f64 {
         self.sigma0 * z_rad
@@ -107,7 +107,7 @@ impl LuGreParams {
             + self.sigma2 * v_radps
     }
 
-    /// Steady-state friction at constant velocity: `g(v)*sign(v) + sigma2*v` [N m].
+    /// Steady-state friction at constant velocity: `g(v)*sign(v) + sigma2*v` (N m).
     pub fn steady_state_nm(&self, v_radps: f64) -> f64 {
         if v_radps == 0.0 {
             return 0.0;
@@ -116,7 +116,7 @@ impl LuGreParams {
     }
 
     /// Static (Coulomb + viscous) friction model with these parameters, as a drive's friction
-    /// table or LinuxCNC's feedforward terms would give: `Fc*sign(v) + sigma2*v` [N m].
+    /// table or LinuxCNC's feedforward terms would give: `Fc*sign(v) + sigma2*v` (N m).
     pub fn coulomb_viscous_nm(&self, v_radps: f64) -> f64 {
         let sign = if v_radps > 0.0 {
             1.0

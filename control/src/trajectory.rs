@@ -14,7 +14,7 @@ pub struct PointToPoint {
     t0_s: f64,
     sign: f64,
     jerk: f64,
-    /// Segment durations [s].
+    /// Segment durations (s).
     durations: [f64; 7],
     /// State `(p, v, a)` at the start of each segment, relative to the start, for a positive move.
     knots: [(f64, f64, f64); 7],
@@ -90,12 +90,12 @@ impl PointToPoint {
         }
     }
 
-    /// Total move time [s].
+    /// Total move time (s).
     pub fn duration_s(&self) -> f64 {
         self.duration_s
     }
 
-    /// End time [s].
+    /// End time (s).
     pub fn end_s(&self) -> f64 {
         self.t0_s + self.duration_s
     }
@@ -139,7 +139,7 @@ fn advance((p, v, a): (f64, f64, f64), j: f64, t: f64) -> (f64, f64, f64) {
     )
 }
 
-/// The reversal reference `0.1*(1 - cos(pi*t))` [rad] (design note section 4): starts at rest,
+/// The reversal reference `0.1*(1 - cos(pi*t))` (rad) (design note section 4): starts at rest,
 /// reverses every second.
 pub fn reversal(t_s: f64) -> AxisReference {
     let a = 0.1;
@@ -150,7 +150,7 @@ pub fn reversal(t_s: f64) -> AxisReference {
     }
 }
 
-/// The slow sine `0.5*sin(0.2*pi*t)` [rad] (design note section 4).
+/// The slow sine `0.5*sin(0.2*pi*t)` (rad) (design note section 4).
 pub fn slow_sine(t_s: f64) -> AxisReference {
     let (a, w) = (0.5, 0.2 * PI);
     AxisReference {

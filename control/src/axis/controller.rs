@@ -32,14 +32,14 @@ impl From<&crate::axis::AxisParams> for AxisModel {
 /// The sample a drive delivers at a SYNC.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisMeasurement {
-    /// Encoder position [rad] (quantized).
+    /// Encoder position (rad) (quantized).
     pub position_rad: f64,
-    /// The drive's velocity estimate [rad/s].
+    /// The drive's velocity estimate (rad/s).
     pub velocity_radps: f64,
     /// The command the drive applied over the period that just ended, after its saturation
     /// (torque actual value, CiA 402 0x6077). The adaptive law uses this, not what it asked for.
     pub command_applied: f64,
-    /// The true friction torque [N m]; filled only by simulations, read only by the oracle.
+    /// The true friction torque (N m); filled only by simulations, read only by the oracle.
     pub true_friction_nm: Option<f64>,
 }
 
@@ -57,9 +57,9 @@ pub struct FrictionEstimate {
     pub sigma0: f64,
     pub sigma1: f64,
     pub sigma2: f64,
-    /// Estimated bristle state `zhat` [rad] (0 for static models).
+    /// Estimated bristle state `zhat` (rad) (0 for static models).
     pub bristle_rad: f64,
-    /// Estimated friction torque [N m].
+    /// Estimated friction torque (N m).
     pub friction_nm: f64,
 }
 
@@ -117,7 +117,7 @@ pub trait AxisController {
 /// `u = K0^-1 * ( theta_d'' + m0*theta_d' - wn^2*(e + ki*integral e) - 2*wn*e' )`
 ///
 /// i.e. `kp = J*wn^2`, `kd = 2*J*wn`, reference feedforward `J*theta_d'' + B*theta_d'` in torque
-/// mode. `ki` is an integral rate [1/s] (the integral gain is `kp*ki`). The integrator stops while
+/// mode. `ki` is an integral rate (1/s) (the integral gain is `kp*ki`). The integrator stops while
 /// the command saturates (conditional anti-windup). With `friction_ff` set it adds the static
 /// Coulomb + viscous feedforward `Fc*sign(theta_d') + sigma2*theta_d'` with nominal parameters
 /// (section 4 (b)).

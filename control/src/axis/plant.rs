@@ -17,19 +17,19 @@ use std::f64::consts::PI;
 /// Physical parameters of an axis in the `K0, m0, n0` form of eq. 37.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisParams {
-    /// Command gain `K0` [rad/s^2 per command unit]: `1/J` in torque mode.
+    /// Command gain `K0` (rad/s^2 per command unit): `1/J` in torque mode.
     pub k0: f64,
-    /// Viscous rate `m0` [1/s]: `B/J` in torque mode.
+    /// Viscous rate `m0` (1/s): `B/J` in torque mode.
     pub m0: f64,
-    /// Friction/disturbance gain `n0` [1/(kg m^2)]: `1/J`.
+    /// Friction/disturbance gain `n0` (1/(kg m^2)): `1/J`.
     pub n0: f64,
-    /// Command limit (torque [N m] or voltage [V]); the plant saturates at +-this.
+    /// Command limit (torque (N m) or voltage (V)); the plant saturates at +-this.
     pub command_limit: f64,
-    /// Encoder resolution [counts/rev] on the load side.
+    /// Encoder resolution (counts/rev) on the load side.
     pub counts_per_rev: u32,
-    /// Time constant of the drive's velocity filter [s].
+    /// Time constant of the drive's velocity filter (s).
     pub velocity_filter_s: f64,
-    /// Plant integration rate [Hz], >= 20 kHz (design note section 2).
+    /// Plant integration rate (Hz), >= 20 kHz (design note section 2).
     pub substep_hz: f64,
     /// True friction.
     pub friction: LuGreParams,
@@ -37,7 +37,7 @@ pub struct AxisParams {
 
 impl AxisParams {
     /// Default packaging-axis preset, torque mode (design note section 1): J 0.01 kg m^2,
-    /// B 0.005 N m s/rad, 6 N m, 2^17 counts/rev. `u` is torque [N m].
+    /// B 0.005 N m s/rad, 6 N m, 2^17 counts/rev. `u` is torque (N m).
     pub fn packaging_axis() -> AxisParams {
         let j = 0.01;
         let b = 0.005;
@@ -55,7 +55,7 @@ impl AxisParams {
 
     /// Quanser SRV02 (high gear) in voltage mode, the paper's plant (design note section 1):
     /// `K0 = eta_g*eta_m*kt*Kg/(Rm*Jeq)`, `m0 = (eta_g*eta_m*kt*km*Kg^2 + Beq*Rm)/(Rm*Jeq)`,
-    /// `n0 = 1/Jeq` (61.6, 40.3, 480). `u` is motor voltage [V]. The limit is 10 V: the 24 V / 4 A
+    /// `n0 = 1/Jeq` (61.6, 40.3, 480). `u` is motor voltage (V). The limit is 10 V: the 24 V / 4 A
     /// amplifier reaches its 4 A current limit at `4 A * 2.6 ohm = 10.4 V` at stall.
     pub fn srv02() -> AxisParams {
         let (rm, kt, km, kg, eta_g, eta_m, beq, jeq) =
@@ -72,12 +72,12 @@ impl AxisParams {
         }
     }
 
-    /// Inertia seen by the command, `n0/K0`-free form: `J = 1/n0` [kg m^2].
+    /// Inertia seen by the command, `n0/K0`-free form: `J = 1/n0` (kg m^2).
     pub fn inertia_kgm2(&self) -> f64 {
         1.0 / self.n0
     }
 
-    /// One encoder count [rad].
+    /// One encoder count (rad).
     pub fn rad_per_count(&self) -> f64 {
         2.0 * PI / f64::from(self.counts_per_rev)
     }
@@ -115,7 +115,7 @@ impl FrictionDrift {
 pub struct AxisPlant {
     params: AxisParams,
     drift: Option<FrictionDrift>,
-    /// Disturbance torque `d` [N m], held over a step; set it before each step.
+    /// Disturbance torque `d` (N m), held over a step; set it before each step.
     pub disturbance_nm: f64,
     time_s: f64,
     position_rad: f64,
@@ -203,17 +203,17 @@ impl AxisPlant {
         }
     }
 
-    /// Encoder position [counts] at the last sample.
+    /// Encoder position (counts) at the last sample.
     pub fn encoder_counts(&self) -> i64 {
         self.counts
     }
 
-    /// Encoder position [rad] (quantized).
+    /// Encoder position (rad) (quantized).
     pub fn position_measured_rad(&self) -> f64 {
         self.counts as f64 * self.params.rad_per_count()
     }
 
-    /// The drive's velocity estimate [rad/s] (filtered encoder derivative).
+    /// The drive's velocity estimate (rad/s) (filtered encoder derivative).
     pub fn velocity_estimate_radps(&self) -> f64 {
         self.velocity_estimate_radps
     }
@@ -224,27 +224,27 @@ impl AxisPlant {
         self.command_applied
     }
 
-    /// True load angle [rad] (for metrics; a controller must not read it).
+    /// True load angle (rad) (for metrics; a controller must not read it).
     pub fn position_rad(&self) -> f64 {
         self.position_rad
     }
 
-    /// True velocity [rad/s].
+    /// True velocity (rad/s).
     pub fn velocity_radps(&self) -> f64 {
         self.velocity_radps
     }
 
-    /// True bristle state `z` [rad].
+    /// True bristle state `z` (rad).
     pub fn bristle_rad(&self) -> f64 {
         self.bristle_rad
     }
 
-    /// True friction torque [N m] at the end of the last substep.
+    /// True friction torque (N m) at the end of the last substep.
     pub fn friction_nm(&self) -> f64 {
         self.friction_nm
     }
 
-    /// Simulated time [s].
+    /// Simulated time (s).
     pub fn time_s(&self) -> f64 {
         self.time_s
     }
