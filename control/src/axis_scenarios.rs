@@ -11,7 +11,7 @@
 //! `reversal_peak` (peak |e| within +-50 ms of each reversal of the reference velocity, the start
 //! from rest excluded), `rms_tail` (RMS over the last half), `du` (sum of |u_k - u_k-1|, chatter),
 //! `saturation` (fraction of periods with the command at its limit), `ki` (integral rate (1/s):
-//! for `pid` and `pid_ff` the one the grid search over [`KI_GRID`] found best for `pid` on this
+//! for `pid` and `pid_ff` the one the grid search over [`KI_GRID`] found best for each on this
 //! scenario, for `ii` its fixed small integral action, null for the oracle).
 
 use crate::axis::controller::{AxisModel, Oracle, Pid};
@@ -322,9 +322,17 @@ pub fn simulate(
 /// The best PID integral rate on this spec by grid search over [`KI_GRID`] (lowest RMS), with
 /// its metrics.
 pub fn best_pid(spec: &AxisSpec) -> (f64, AxisMetrics) {
+    best_pid_with(spec, false)
+}
+
+/// As [`best_pid`], for the PID with static friction feedforward if `friction_ff` is set.
+pub fn best_pid_with(spec: &AxisSpec, friction_ff: bool) -> (f64, AxisMetrics) {
     let mut best: Option<(f64, AxisMetrics)> = None;
     for &ki in KI_GRID.iter() {
         let mut pid = Pid::new(spec.model(), spec.wn, ki);
+        if friction_ff {
+            pid = pid.with_friction_ff(spec.nominal);
+        }
         let m = simulate(spec, &mut pid, 0, None).metrics;
         if best.as_ref().is_none_or(|(_, b)| m.rms < b.rms) {
             best = Some((ki, m));
@@ -334,9 +342,12 @@ pub fn best_pid(spec: &AxisSpec) -> (f64, AxisMetrics) {
 }
 
 /// The four controllers of the benchmark on one spec, in order pid, pid_ff, ii, oracle.
+/// `pid` and `pid_ff` have the same `kp, kd` and each its own best integral rate (the
+/// feedforward changes what the integrator has to do, so sharing `pid`'s would handicap it).
 /// `record_every` as in [`simulate`].
 pub fn run_all(spec: &AxisSpec, record_every: usize) -> Vec<(&'static str, Option<f64>, AxisRun)> {
     let (ki, _) = best_pid(spec);
+    let (ki_ff, _) = best_pid_with(spec, true);
     let model = spec.model();
     let mut out = Vec::new();
     let mut pid = Pid::new(model, spec.wn, ki);
@@ -345,17 +356,17 @@ pub fn run_all(spec: &AxisSpec, record_every: usize) -> Vec<(&'static str, Optio
         Some(ki),
         simulate(spec, &mut pid, record_every, None),
     ));
-    let mut pid_ff = Pid::new(model, spec.wn, ki).with_friction_ff(spec.nominal);
+    let mut pid_ff = Pid::new(model, spec.wn, ki_ff).with_friction_ff(spec.nominal);
     out.push((
         "pid_ff",
-        Some(ki),
+        Some(ki_ff),
         simulate(spec, &mut pid_ff, record_every, None),
     ));
     let cfg = spec.ii_config();
     let mut ii = IiController::new(cfg);
     out.push((
         "ii",
-        None,
+        Some(cfg.integral_rate_per_s),
         simulate(spec, &mut ii, record_every, Some(cfg.theta_max)),
     ));
     let mut oracle = Oracle::new(model, spec.wn, spec.wn);
