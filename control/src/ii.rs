@@ -52,7 +52,7 @@ pub struct IiConfig {
 
 impl IiConfig {
     /// Defaults at loop bandwidth `wn` (`lambda = c = wn`, design note section 4): adaptation
-    /// rate `gamma*n0 = 100/s` (`gamma` 1 on the packaging axis), `k1` 3e5, box at 4x the nominal
+    /// rate `gamma*n0 = 50/s` (`gamma` 0.5 on the packaging axis), `k1` 3e5, box at 4x the nominal
     /// parameters, integral rate 10/s. These gains were tuned on the benchmark scenarios: `gamma`
     /// trades accuracy against chatter, because the `beta` term passes velocity quantization
     /// noise straight into the estimate.
@@ -61,7 +61,7 @@ impl IiConfig {
             model,
             lambda: wn,
             c: wn,
-            gamma: 100.0 / model.n0,
+            gamma: 50.0 / model.n0,
             k1: 3.0e5,
             nominal,
             theta_max: [
