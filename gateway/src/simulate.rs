@@ -100,11 +100,11 @@ pub fn table(def: &ScenarioDef, runs: &[ScenarioRun]) -> String {
     out
 }
 
+/// Whole numbers (counts, grid choices) as integers, everything else in scientific notation so
+/// that a column of errors of different magnitudes lines up.
 fn format_value(v: f64) -> String {
-    if v == 0.0 {
-        "0".to_string()
-    } else if v.abs() >= 0.01 && v.abs() < 1e4 {
-        format!("{v:.4}")
+    if v.fract() == 0.0 && v.abs() < 1e6 {
+        format!("{v:.0}")
     } else {
         format!("{v:.3e}")
     }
