@@ -339,6 +339,23 @@ mod tests {
         assert!((plant.velocity_estimate_radps() - v).abs() < 0.02 * v.abs() + 0.05);
     }
 
+    /// A disturbance torque enters like the command in torque mode (`n0*d` with `n0 = K0`), so a
+    /// command that cancels it leaves the axis at rest.
+    #[test]
+    fn disturbance_torque_enters_as_n0_d() {
+        let run = |u: f64, d: f64| {
+            let mut plant = AxisPlant::new(AxisParams::packaging_axis());
+            plant.disturbance_nm = d;
+            for _ in 0..500 {
+                plant.step(u, 1e-3);
+            }
+            plant.position_rad()
+        };
+        assert!((run(1.0, 0.0) - run(0.0, 1.0)).abs() < 1e-12);
+        assert!(run(1.0, -1.0).abs() < 1e-12);
+        assert!(run(0.0, -1.0) < -0.1);
+    }
+
     #[test]
     fn sync_delay_applies_next_period() {
         let mut d = SyncDelay::new(true);
