@@ -520,6 +520,8 @@ pub struct RobustnessCase {
     pub ii: AxisMetrics,
     /// RMS of the best PID on the same run (it does not use the nominal friction).
     pub pid_rms: f64,
+    /// The PID's sum |du| on the same run.
+    pub pid_du: f64,
 }
 
 /// The robustness grid of issue 3: the reversal on the packaging axis for `duration_s`, with the
@@ -530,7 +532,7 @@ pub fn robustness_grid(duration_s: f64) -> Vec<RobustnessCase> {
     let (ki, _) = best_pid(&base);
     base.duration_s = duration_s;
     let mut pid = Pid::new(base.model(), base.wn, ki);
-    let pid_rms = simulate(&base, &mut pid, 0, None).metrics.rms;
+    let pid_metrics = simulate(&base, &mut pid, 0, None).metrics;
     let truth = base.plant.friction;
     let mut out = Vec::new();
     for sigma0_factor in [0.5, 2.0] {
@@ -548,7 +550,8 @@ pub fn robustness_grid(duration_s: f64) -> Vec<RobustnessCase> {
                 sigma0_factor,
                 fc_factor,
                 ii: ii_metrics,
-                pid_rms,
+                pid_rms: pid_metrics.rms,
+                pid_du: pid_metrics.du,
             });
         }
     }
