@@ -20,6 +20,8 @@ pub enum Command {
         #[arg(long, short)]
         config: PathBuf,
     },
+    /// Run the offline control scenarios (no bus): print a table, optionally write JSON and plots.
+    Simulate(crate::simulate::SimulateArgs),
     /// Print the Modbus register map of a configuration.
     Regmap {
         /// The configuration file (TOML).

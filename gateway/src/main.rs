@@ -29,5 +29,12 @@ fn main() -> ExitCode {
                 ExitCode::from(1)
             }
         },
+        Command::Simulate(args) => match linegate::simulate::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(1)
+            }
+        },
     }
 }
