@@ -6,4 +6,46 @@
 //! gateway and the device side used by `vcan-sim`.
 //!
 //! What this crate is not: it owns no socket, no timer and no thread, and reads no clock.
+//!
+//! ## Calling contract
+//!
+//! Every state machine follows the same shape (that of quinn-proto):
+//!
+//! * `handle_frame(now, &frame)` for each received frame (frames not addressed to the machine
+//!   are ignored, never an error);
+//! * `poll_transmit()` until `None`, sending the frames in order;
+//! * `poll_event()` until `None`;
+//! * `poll_timeout()` gives the next deadline; call `handle_timeout(now)` when it has passed.
+//!
+//! [`CanNode`] names this shape so a bus (real or simulated) can drive any of them.
 #![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod cia402;
+pub mod device;
+pub mod eds;
+pub mod emcy;
+pub mod frame;
+pub mod nmt;
+pub mod node_id;
+pub mod od;
+pub mod pdo;
+pub mod sdo;
+pub mod sync;
+pub mod time;
+
+pub use frame::{CanFrame, CanId, FrameError};
+pub use node_id::{CobId, NodeId};
+pub use time::Instant;
+
+/// The sans-IO shape shared by the state machines that talk on the bus.
+pub trait CanNode {
+    /// Handles one received frame.
+    fn handle_frame(&mut self, now: Instant, frame: &CanFrame);
+    /// Handles the passing of the deadline given by [`poll_timeout`](Self::poll_timeout).
+    fn handle_timeout(&mut self, now: Instant);
+    /// The next frame to send.
+    fn poll_transmit(&mut self) -> Option<CanFrame>;
+    /// The next deadline.
+    fn poll_timeout(&self) -> Option<Instant>;
+}
