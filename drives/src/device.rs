@@ -1,1 +1,683 @@
+//! A CANopen device (the slave side, CiA 301): one object dictionary served by the NMT slave,
+//! the default SDO server, heartbeat producer and consumer, EMCY producer and the PDOs
+//! configured in 1400h..1BFFh, all re-configured from the dictionary whenever it is written.
+//!
+//! Calling contract ([`CanNode`]): call [`Device::boot`] once, then feed every bus frame to
+//! `handle_frame`, call `handle_timeout(now)` when `poll_timeout` has passed **and after the
+//! application changed mapped objects** (event-driven TPDOs are sent from there), drain
+//! `poll_transmit` and `poll_event`.
 
+use crate::emcy::{Emcy, EmcyCode, EmcyProducer, ErrorRegister};
+use crate::frame::{CanFrame, CanId};
+use crate::nmt::{
+    HeartbeatConsumer, HeartbeatEvent, HeartbeatProducer, NmtSlave, NmtSlaveEvent, NmtState,
+    ResetKind,
+};
+use crate::node_id::{function, CobId, NodeId};
+use crate::od::{
+    AccessType, DataType, Object, ObjectAccess, ObjectDictionary, ObjectType, SubObject, Value,
+};
+use crate::pdo::{MappingEntry, PdoCommParams, PdoMapping, TransmissionType};
+use crate::sdo::{SdoAbortCode, SdoServer, SdoServerEvent, DEFAULT_TIMEOUT};
+use crate::sync::Sync;
+use crate::time::{earliest, Instant};
+use crate::CanNode;
+use core::time::Duration;
+use std::collections::VecDeque;
+
+/// What a device reports to its application.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DeviceEvent {
+    /// NMT state change or reset.
+    Nmt(NmtSlaveEvent),
+    /// An SDO download wrote an entry.
+    Written {
+        /// Index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+    },
+    /// An SDO transfer was aborted.
+    SdoAborted {
+        /// Index.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// Code.
+        code: u32,
+    },
+    /// RPDO `n` (0-based) was received and written into the dictionary.
+    RpdoWritten(usize),
+    /// A SYNC was received.
+    Sync(Sync),
+    /// Heartbeat consumer event (1016h).
+    Heartbeat(HeartbeatEvent),
+    /// An RPDO was dropped (length error, EMCY 8210h sent).
+    RpdoError(usize),
+}
+
+#[derive(Debug, Clone)]
+struct Rpdo {
+    params: PdoCommParams,
+    mapping: PdoMapping,
+    pending: Option<Vec<u8>>,
+}
+
+#[derive(Debug, Clone)]
+struct Tpdo {
+    params: PdoCommParams,
+    mapping: PdoMapping,
+    sync_count: u8,
+    last_sent: Option<Instant>,
+    last_data: Option<Vec<u8>>,
+    event_due: Option<Instant>,
+}
+
+/// A CANopen device.
+#[derive(Debug)]
+pub struct Device {
+    node: NodeId,
+    od: ObjectDictionary,
+    nmt: NmtSlave,
+    sdo: SdoServer,
+    heartbeat: HeartbeatProducer,
+    consumer: HeartbeatConsumer,
+    emcy: EmcyProducer,
+    sync_cob: CanId,
+    rpdos: Vec<Rpdo>,
+    tpdos: Vec<Tpdo>,
+    tx: VecDeque<CanFrame>,
+    events: VecDeque<DeviceEvent>,
+    now: Instant,
+}
+
+impl Device {
+    /// A device `node` serving `od` (values are reset to their defaults with `$NODEID`
+    /// resolved). It is in Initialising until [`boot`](Self::boot).
+    pub fn new(node: NodeId, mut od: ObjectDictionary) -> Self {
+        od.set_node_id(node);
+        Device {
+            node,
+            od,
+            nmt: NmtSlave::new(node),
+            sdo: SdoServer::new(node, DEFAULT_TIMEOUT),
+            heartbeat: HeartbeatProducer::new(node),
+            consumer: HeartbeatConsumer::new(),
+            emcy: EmcyProducer::new(node),
+            sync_cob: CanId::Standard(function::SYNC),
+            rpdos: Vec::new(),
+            tpdos: Vec::new(),
+            tx: VecDeque::new(),
+            events: VecDeque::new(),
+            now: Instant::ZERO,
+        }
+    }
+
+    /// The node-ID.
+    pub fn node_id(&self) -> NodeId {
+        self.node
+    }
+
+    /// The dictionary.
+    pub fn od(&self) -> &ObjectDictionary {
+        &self.od
+    }
+
+    /// The dictionary, for the application's own updates. Call `handle_timeout` afterwards so
+    /// event-driven TPDOs see the change.
+    pub fn od_mut(&mut self) -> &mut ObjectDictionary {
+        &mut self.od
+    }
+
+    /// The NMT state.
+    pub fn nmt_state(&self) -> NmtState {
+        self.nmt.state()
+    }
+
+    /// Finishes initialisation: configures services from the dictionary and sends the boot-up.
+    pub fn boot(&mut self, now: Instant) {
+        self.now = now;
+        self.configure(now);
+        self.nmt.boot();
+        self.collect();
+    }
+
+    /// Signals an emergency and sets the error register (1001h) if present.
+    pub fn signal_emcy(
+        &mut self,
+        now: Instant,
+        code: EmcyCode,
+        register: ErrorRegister,
+        data: [u8; 5],
+    ) {
+        let _ = self.od.set(0x1001, 0, Value::Unsigned8(register.0));
+        if self.nmt.state().sdo_allowed() {
+            self.emcy.signal(
+                now,
+                Emcy {
+                    code,
+                    register,
+                    data,
+                },
+            );
+        }
+        self.collect();
+    }
+
+    fn configure(&mut self, now: Instant) {
+        self.heartbeat
+            .set_period_ms(now, self.od.u32(0x1017, 0).unwrap_or(0) as u16);
+        if let Some(obj) = self.od.object(0x1016) {
+            let n = obj.subs.get(&0).and_then(|s| s.value.as_int()).unwrap_or(0);
+            let entries: Vec<u32> = (1..=n.clamp(0, 127) as u8)
+                .filter_map(|s| self.od.u32(0x1016, s))
+                .collect();
+            self.consumer.configure_from_entries(entries);
+        }
+        self.emcy.configure(
+            self.od
+                .u32(0x1014, 0)
+                .unwrap_or(u32::from(function::EMCY) + u32::from(self.node.raw())),
+            self.od.u32(0x1015, 0).unwrap_or(0) as u16,
+        );
+        self.sync_cob = CobId(self.od.u32(0x1005, 0).unwrap_or(0x80)).can_id();
+        self.configure_pdos();
+    }
+
+    fn configure_pdos(&mut self) {
+        self.rpdos = (0..512u16)
+            .filter_map(|n| {
+                let params = PdoCommParams::from_od(&self.od, 0x1400 + n)?;
+                let mapping = PdoMapping::from_od(&self.od, 0x1600 + n);
+                Some((
+                    n,
+                    Rpdo {
+                        params,
+                        mapping,
+                        pending: None,
+                    },
+                ))
+            })
+            .map(|(_, r)| r)
+            .collect();
+        let old: Vec<Tpdo> = core::mem::take(&mut self.tpdos);
+        self.tpdos = (0..512u16)
+            .filter_map(|n| {
+                let params = PdoCommParams::from_od(&self.od, 0x1800 + n)?;
+                let mapping = PdoMapping::from_od(&self.od, 0x1A00 + n);
+                let keep = old
+                    .get(usize::from(n))
+                    .filter(|t| t.params == params && t.mapping == mapping);
+                Some(keep.cloned().unwrap_or(Tpdo {
+                    params,
+                    mapping,
+                    sync_count: 0,
+                    last_sent: None,
+                    last_data: None,
+                    event_due: None,
+                }))
+            })
+            .collect();
+    }
+
+    fn collect(&mut self) {
+        while let Some(f) = self.nmt.poll_transmit() {
+            self.tx.push_back(f);
+        }
+        while let Some(f) = self.sdo.poll_transmit() {
+            self.tx.push_back(f);
+        }
+        while let Some(f) = self.emcy.poll_transmit() {
+            self.tx.push_back(f);
+        }
+        while let Some(f) = self.heartbeat.poll_transmit() {
+            self.tx.push_back(f);
+        }
+        while let Some(e) = self.consumer.poll_event() {
+            self.events.push_back(DeviceEvent::Heartbeat(e));
+        }
+    }
+
+    fn handle_nmt_events(&mut self, now: Instant) {
+        while let Some(e) = self.nmt.poll_event() {
+            self.events.push_back(DeviceEvent::Nmt(e));
+            match e {
+                NmtSlaveEvent::Reset(kind) => {
+                    self.sdo.reset();
+                    match kind {
+                        ResetKind::Application => self.od.reset_values(|_| true),
+                        ResetKind::Communication => {
+                            self.od.reset_values(|i| (0x1000..=0x1FFF).contains(&i))
+                        }
+                    }
+                    self.configure(now);
+                    self.nmt.boot();
+                }
+                NmtSlaveEvent::StateChanged {
+                    to: NmtState::Operational,
+                    ..
+                } => {
+                    // Event-driven TPDOs are sent once on entering operational.
+                    for t in &mut self.tpdos {
+                        t.last_data = None;
+                    }
+                    self.process_tpdos(now);
+                }
+                NmtSlaveEvent::StateChanged { .. } => {}
+            }
+        }
+    }
+
+    fn handle_sdo_events(&mut self, now: Instant) {
+        while let Some(e) = self.sdo.poll_event() {
+            match e {
+                SdoServerEvent::Written { index, sub } => {
+                    if (0x1000..=0x1FFF).contains(&index) {
+                        self.configure(now);
+                    }
+                    self.events.push_back(DeviceEvent::Written { index, sub });
+                }
+                SdoServerEvent::Aborted {
+                    index, sub, code, ..
+                } => self
+                    .events
+                    .push_back(DeviceEvent::SdoAborted { index, sub, code }),
+            }
+        }
+    }
+
+    fn on_sync(&mut self, now: Instant, sync: Sync) {
+        self.events.push_back(DeviceEvent::Sync(sync));
+        if !self.nmt.state().pdo_allowed() {
+            return;
+        }
+        // Synchronous RPDOs take effect at the SYNC after their reception (§7.2.2.2.4).
+        for n in 0..self.rpdos.len() {
+            if let Some(data) = self.rpdos[n].pending.take() {
+                self.apply_rpdo(n, &data);
+            }
+        }
+        let mut frames = Vec::new();
+        for t in &mut self.tpdos {
+            if !t.params.cob_id.is_valid() {
+                continue;
+            }
+            let send = match t.params.transmission {
+                TransmissionType::SynchronousCyclic(k) => {
+                    t.sync_count = t.sync_count.saturating_add(1);
+                    if t.sync_count >= k {
+                        t.sync_count = 0;
+                        true
+                    } else {
+                        false
+                    }
+                }
+                TransmissionType::SynchronousAcyclic => {
+                    let data = t.mapping.pack(&self.od).ok();
+                    data.is_some() && data != t.last_data
+                }
+                _ => false,
+            };
+            if send {
+                if let Ok(data) = t.mapping.pack(&self.od) {
+                    frames.push(pdo_frame(t.params.cob_id, &data));
+                    t.last_data = Some(data);
+                    t.last_sent = Some(now);
+                }
+            }
+        }
+        self.tx.extend(frames);
+    }
+
+    fn apply_rpdo(&mut self, n: usize, data: &[u8]) {
+        match self.rpdos[n].mapping.unpack(data, &mut self.od) {
+            Ok(()) => self.events.push_back(DeviceEvent::RpdoWritten(n)),
+            Err(_) => {
+                self.events.push_back(DeviceEvent::RpdoError(n));
+                let reg = ErrorRegister(ErrorRegister::COMMUNICATION | ErrorRegister::GENERIC);
+                self.emcy
+                    .signal(self.now, Emcy::new(EmcyCode::PDO_LENGTH_ERROR, reg));
+            }
+        }
+    }
+
+    /// Sends event-driven TPDOs whose data changed, or whose event timer elapsed, as far as
+    /// the inhibit time allows (§7.2.2.2.4, §7.5.2.37).
+    fn process_tpdos(&mut self, now: Instant) {
+        if !self.nmt.state().pdo_allowed() {
+            return;
+        }
+        let mut frames = Vec::new();
+        for t in &mut self.tpdos {
+            if !t.params.cob_id.is_valid() || !t.params.transmission.is_event() {
+                continue;
+            }
+            let Ok(data) = t.mapping.pack(&self.od) else {
+                continue;
+            };
+            let changed = t.last_data.as_ref() != Some(&data);
+            let timer = u64::from(t.params.event_timer_ms);
+            let timer_due = timer > 0
+                && t.last_sent
+                    .is_some_and(|l| now >= l + Duration::from_millis(timer));
+            if !(changed || timer_due) {
+                t.event_due = None;
+                continue;
+            }
+            let inhibit = Duration::from_micros(u64::from(t.params.inhibit_100us) * 100);
+            if let Some(l) = t.last_sent {
+                if now < l + inhibit {
+                    t.event_due = Some(l + inhibit);
+                    continue;
+                }
+            }
+            frames.push(pdo_frame(t.params.cob_id, &data));
+            t.last_data = Some(data);
+            t.last_sent = Some(now);
+            t.event_due = None;
+        }
+        self.tx.extend(frames);
+    }
+
+    fn tpdo_deadline(&self) -> Option<Instant> {
+        if !self.nmt.state().pdo_allowed() {
+            return None;
+        }
+        self.tpdos
+            .iter()
+            .filter(|t| t.params.cob_id.is_valid() && t.params.transmission.is_event())
+            .filter_map(|t| {
+                let timer = (t.params.event_timer_ms > 0)
+                    .then(|| {
+                        t.last_sent
+                            .map(|l| l + Duration::from_millis(u64::from(t.params.event_timer_ms)))
+                    })
+                    .flatten();
+                earliest(t.event_due, timer)
+            })
+            .min()
+    }
+}
+
+fn pdo_frame(cob: CobId, data: &[u8]) -> CanFrame {
+    CanFrame::with_id(cob.can_id(), data).unwrap_or_else(|_| CanFrame::std(0, &[]))
+}
+
+impl CanNode for Device {
+    fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
+        self.now = now;
+        self.nmt.handle_frame(frame);
+        self.handle_nmt_events(now);
+        let state = self.nmt.state();
+        if state == NmtState::Initialising {
+            self.collect();
+            return;
+        }
+        self.consumer.handle_frame(now, frame);
+        if state.sdo_allowed() {
+            let mut access = DeviceAccess { od: &mut self.od };
+            self.sdo.handle_frame(now, frame, &mut access);
+            self.handle_sdo_events(now);
+            if let Some(sync) = Sync::from_frame(self.sync_cob, frame) {
+                self.on_sync(now, sync);
+            }
+        }
+        if state.pdo_allowed() {
+            if frame.is_remote() {
+                let mut frames = Vec::new();
+                for t in &mut self.tpdos {
+                    if t.params.cob_id.is_valid()
+                        && t.params.cob_id.can_id() == frame.id()
+                        && !t.params.cob_id.bit30()
+                    {
+                        if let Ok(data) = t.mapping.pack(&self.od) {
+                            frames.push(pdo_frame(t.params.cob_id, &data));
+                            t.last_data = Some(data);
+                            t.last_sent = Some(now);
+                        }
+                    }
+                }
+                self.tx.extend(frames);
+            } else if let Some(n) = self
+                .rpdos
+                .iter()
+                .position(|r| r.params.cob_id.is_valid() && r.params.cob_id.can_id() == frame.id())
+            {
+                if self.rpdos[n].params.transmission.is_synchronous() {
+                    self.rpdos[n].pending = Some(frame.data().to_vec());
+                } else {
+                    self.apply_rpdo(n, frame.data());
+                }
+            }
+            self.process_tpdos(now);
+        }
+        self.collect();
+    }
+
+    fn handle_timeout(&mut self, now: Instant) {
+        self.now = now;
+        let state = self.nmt.state();
+        if state != NmtState::Initialising {
+            self.heartbeat.handle_timeout(now, state);
+            self.consumer.handle_timeout(now);
+        }
+        self.sdo.handle_timeout(now);
+        self.handle_sdo_events(now);
+        self.emcy.handle_timeout(now);
+        self.process_tpdos(now);
+        self.collect();
+    }
+
+    fn poll_transmit(&mut self) -> Option<CanFrame> {
+        self.tx.pop_front()
+    }
+
+    fn poll_timeout(&self) -> Option<Instant> {
+        [
+            self.heartbeat.poll_timeout(),
+            self.consumer.poll_timeout(),
+            self.sdo.poll_timeout(),
+            self.emcy.poll_timeout(),
+            self.tpdo_deadline(),
+        ]
+        .into_iter()
+        .fold(None, earliest)
+    }
+}
+
+impl Device {
+    /// Next event.
+    pub fn poll_event(&mut self) -> Option<DeviceEvent> {
+        self.events.pop_front()
+    }
+}
+
+/// SDO access to a device's dictionary with the PDO re-mapping rules of CiA 301 §7.5.2.36/38:
+/// a mapping may only change while its PDO is not valid (COB-ID bit 31 set), entries only
+/// while sub-index 0 is 0, and writing sub-index 0 validates the entries. Both refusals use
+/// 0800 0022h ("because of the present device state"), which the standard leaves open.
+struct DeviceAccess<'a> {
+    od: &'a mut ObjectDictionary,
+}
+
+impl DeviceAccess<'_> {
+    fn check_mapping_write(&self, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbortCode> {
+        let receive = (0x1600..=0x17FF).contains(&index);
+        let comm = index - 0x0200;
+        let valid = self.od.u32(comm, 1).is_some_and(|c| CobId(c).is_valid());
+        if valid {
+            return Err(SdoAbortCode::DataTransferDeviceState);
+        }
+        if sub == 0 {
+            let n = *data.first().ok_or(SdoAbortCode::LengthMismatch)?;
+            if data.len() != 1 {
+                return Err(SdoAbortCode::LengthMismatch);
+            }
+            if n > 64 {
+                return Err(SdoAbortCode::ValueTooHigh);
+            }
+            let mut entries = Vec::new();
+            for s in 1..=n {
+                entries.push(MappingEntry::from_u32(
+                    self.od.u32(index, s).ok_or(SdoAbortCode::InvalidValue)?,
+                ));
+            }
+            PdoMapping::new(entries).validate(self.od, receive)
+        } else if self.od.u32(index, 0).unwrap_or(0) != 0 {
+            Err(SdoAbortCode::DataTransferDeviceState)
+        } else {
+            Ok(())
+        }
+    }
+}
+
+impl ObjectAccess for DeviceAccess<'_> {
+    fn read(&mut self, index: u16, sub: u8) -> Result<Vec<u8>, SdoAbortCode> {
+        self.od.read(index, sub)
+    }
+
+    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbortCode> {
+        let s = self.od.sub(index, sub)?;
+        if !s.access.writable() {
+            return Err(SdoAbortCode::ReadOnly);
+        }
+        if (0x1600..=0x17FF).contains(&index) || (0x1A00..=0x1BFF).contains(&index) {
+            self.check_mapping_write(index, sub, data)?;
+        }
+        if ((0x1400..=0x15FF).contains(&index) || (0x1800..=0x19FF).contains(&index)) && sub == 2 {
+            let b = *data.first().ok_or(SdoAbortCode::LengthMismatch)?;
+            if TransmissionType::from_byte(b).is_none() {
+                return Err(SdoAbortCode::InvalidValue);
+            }
+        }
+        self.od.write(index, sub, data)
+    }
+
+    fn prepare_write(
+        &mut self,
+        index: u16,
+        sub: u8,
+        size: Option<usize>,
+    ) -> Result<(), SdoAbortCode> {
+        self.od.prepare_write(index, sub, size)
+    }
+}
+
+/// Adds the CiA 301 communication objects a device needs: 1000h, 1001h, 1005h, 1014h, 1015h,
+/// 1016h (one entry), 1017h, 1018h and `rpdos`/`tpdos` PDOs with empty mappings and the
+/// pre-defined COB-IDs (§7.3.5; PDOs beyond the fourth are created not valid).
+pub fn standard_objects(od: &mut ObjectDictionary, rpdos: u16, tpdos: u16) {
+    use AccessType::*;
+    use DataType::*;
+    let var = |index, name: &str, ty, access, v: Value| {
+        Object::var(index, SubObject::new(name, ty, access).with_default(v))
+    };
+    od.insert(var(
+        0x1000,
+        "Device type",
+        Unsigned32,
+        Ro,
+        Value::Unsigned32(0),
+    ));
+    od.insert(var(
+        0x1001,
+        "Error register",
+        Unsigned8,
+        Ro,
+        Value::Unsigned8(0),
+    ));
+    od.insert(var(
+        0x1005,
+        "COB-ID SYNC",
+        Unsigned32,
+        Rw,
+        Value::Unsigned32(0x80),
+    ));
+    od.insert(Object::var(
+        0x1014,
+        SubObject::new("COB-ID EMCY", Unsigned32, Rw).with_node_default(Value::Unsigned32(0x80)),
+    ));
+    od.insert(var(
+        0x1015,
+        "Inhibit time EMCY",
+        Unsigned16,
+        Rw,
+        Value::Unsigned16(0),
+    ));
+    od.insert(Object::compound(
+        0x1016,
+        "Consumer heartbeat time",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Consumer heartbeat time 1", Unsigned32, Rw),
+        )],
+    ));
+    od.insert(var(
+        0x1017,
+        "Producer heartbeat time",
+        Unsigned16,
+        Rw,
+        Value::Unsigned16(0),
+    ));
+    od.insert(Object::compound(
+        0x1018,
+        "Identity object",
+        ObjectType::Record,
+        [
+            (1, SubObject::new("Vendor-ID", Unsigned32, Ro)),
+            (2, SubObject::new("Product code", Unsigned32, Ro)),
+            (3, SubObject::new("Revision number", Unsigned32, Ro)),
+            (4, SubObject::new("Serial number", Unsigned32, Ro)),
+        ],
+    ));
+    for (count, comm_base, map_base, fn_base, name) in [
+        (rpdos, 0x1400u16, 0x1600u16, function::RPDO, "RPDO"),
+        (tpdos, 0x1800, 0x1A00, function::TPDO, "TPDO"),
+    ] {
+        for n in 0..count {
+            let cob = SubObject::new("COB-ID", Unsigned32, Rw);
+            let cob = match fn_base.get(usize::from(n)) {
+                Some(base) => cob.with_node_default(Value::Unsigned32(u32::from(*base))),
+                None => cob.with_default(Value::Unsigned32(CobId::INVALID)),
+            };
+            let mut subs = vec![
+                (1, cob),
+                (
+                    2,
+                    SubObject::new("Transmission type", Unsigned8, Rw)
+                        .with_default(Value::Unsigned8(0xFF)),
+                ),
+                (3, SubObject::new("Inhibit time", Unsigned16, Rw)),
+                (5, SubObject::new("Event timer", Unsigned16, Rw)),
+            ];
+            if comm_base == 0x1800 {
+                subs.push((6, SubObject::new("SYNC start value", Unsigned8, Rw)));
+            }
+            od.insert(Object::compound(
+                comm_base + n,
+                format!("{name}{} communication parameter", n + 1),
+                ObjectType::Record,
+                subs,
+            ));
+            let mut map = Object::compound(
+                map_base + n,
+                format!("{name}{} mapping parameter", n + 1),
+                ObjectType::Record,
+                (1..=8u8).map(|s| {
+                    (
+                        s,
+                        SubObject::new(format!("Mapped object {s}"), Unsigned32, Rw),
+                    )
+                }),
+            );
+            if let Some(s0) = map.subs.get_mut(&0) {
+                s0.access = Rw;
+                s0.value = Value::Unsigned8(0);
+                s0.default = Some(crate::od::DefaultValue::fixed(Value::Unsigned8(0)));
+                s0.high_limit = Some(Value::Unsigned8(8));
+            }
+            od.insert(map);
+        }
+    }
+}

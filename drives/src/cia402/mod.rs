@@ -1,1 +1,19 @@
+//! The CiA 402 drive profile (CiA 402-2 / IEC 61800-7-201): controlword (6040h), statusword
+//! (6041h), the drive state machine ("power drive system", §7.3 / Figure 8), the master-side
+//! sequencer that walks a drive through it, and the modes of operation (6060h/6061h).
 
+mod controlword;
+mod drive;
+mod modes;
+mod objects;
+mod sequencer;
+mod state;
+mod statusword;
+
+pub use controlword::{Command, Controlword};
+pub use drive::{Cia402Drive, DriveEvent, FaultReactionOption, QuickStopOption};
+pub use modes::ModeOfOperation;
+pub use objects::{drive_objects, index};
+pub use sequencer::{Goal, Sequencer, SequencerEvent};
+pub use state::DriveState;
+pub use statusword::Statusword;

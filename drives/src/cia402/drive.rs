@@ -1,0 +1,399 @@
+//! The device side of the drive state machine (CiA 402-2 §7.3, Figure 8, transitions 0..16),
+//! with the quick stop option code (605Ah) and fault reaction option code (605Eh).
+//!
+//! Calling contract: [`Cia402Drive::initialised`] once self-test is done (transition 1);
+//! [`handle_controlword`](Cia402Drive::handle_controlword) for every controlword received;
+//! [`fault`](Cia402Drive::fault) when the application detects a fault;
+//! [`motion_stopped`](Cia402Drive::motion_stopped) when a quick stop or fault reaction ramp has
+//! brought the motor to rest; publish [`statusword`](Cia402Drive::statusword) to 6041h.
+//! [`sync_with_od`](Cia402Drive::sync_with_od) does the dictionary part of this for a device.
+
+use super::{Command, Controlword, DriveState, ModeOfOperation, Statusword};
+use crate::emcy::EmcyCode;
+use crate::od::{ObjectDictionary, Value};
+use std::collections::VecDeque;
+
+/// Quick stop option code, 605Ah (§8.4.5, Table 37).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QuickStopOption {
+    /// 0: disable drive function (coast), then Switch on disabled.
+    Disable,
+    /// 1..=4: slow down (ramp, current or voltage limit), then Switch on disabled.
+    StopThenDisable(i16),
+    /// 5..=8: slow down and stay in Quick stop active.
+    StopAndStay(i16),
+}
+
+impl QuickStopOption {
+    /// From 605Ah; reserved and manufacturer values act like 2 (quick stop ramp, then disable).
+    pub fn from_i16(v: i16) -> Self {
+        match v {
+            0 => QuickStopOption::Disable,
+            5..=8 => QuickStopOption::StopAndStay(v),
+            1..=4 => QuickStopOption::StopThenDisable(v),
+            _ => QuickStopOption::StopThenDisable(2),
+        }
+    }
+}
+
+/// Fault reaction option code, 605Eh (§8.4.8, Table 40).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultReactionOption {
+    /// 0: disable drive function, motor free to rotate: Fault is entered at once.
+    Disable,
+    /// 1..=4: slow down, Fault is entered once the motor is at rest.
+    StopThenFault(i16),
+}
+
+impl FaultReactionOption {
+    /// From 605Eh; other values act like 2.
+    pub fn from_i16(v: i16) -> Self {
+        match v {
+            0 => FaultReactionOption::Disable,
+            1..=4 => FaultReactionOption::StopThenFault(v),
+            _ => FaultReactionOption::StopThenFault(2),
+        }
+    }
+}
+
+/// What the drive reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveEvent {
+    /// A transition of Figure 8 was taken.
+    Transition {
+        /// Transition number (0..=16).
+        number: u8,
+        /// Before.
+        from: DriveState,
+        /// After.
+        to: DriveState,
+    },
+}
+
+/// The device-side CiA 402 state machine.
+#[derive(Debug)]
+pub struct Cia402Drive {
+    state: DriveState,
+    last_cw: Controlword,
+    quick_stop: QuickStopOption,
+    fault_reaction: FaultReactionOption,
+    fault_code: Option<EmcyCode>,
+    fault_present: bool,
+    mode: ModeOfOperation,
+    extra_bits: u16,
+    events: VecDeque<DriveEvent>,
+}
+
+impl Default for Cia402Drive {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Cia402Drive {
+    /// A drive in Not ready to switch on (after transition 0), quick stop option 2, fault
+    /// reaction option 2.
+    pub fn new() -> Self {
+        Cia402Drive {
+            state: DriveState::NotReadyToSwitchOn,
+            last_cw: Controlword(0),
+            quick_stop: QuickStopOption::StopThenDisable(2),
+            fault_reaction: FaultReactionOption::StopThenFault(2),
+            fault_code: None,
+            fault_present: false,
+            mode: ModeOfOperation::NoMode,
+            extra_bits: Statusword::VOLTAGE_ENABLED | Statusword::REMOTE,
+            events: VecDeque::new(),
+        }
+    }
+
+    /// The state.
+    pub fn state(&self) -> DriveState {
+        self.state
+    }
+
+    /// The fault that caused the current Fault / Fault reaction active state.
+    pub fn fault_code(&self) -> Option<EmcyCode> {
+        self.fault_code
+    }
+
+    /// Sets the option codes (605Ah, 605Eh).
+    pub fn set_options(
+        &mut self,
+        quick_stop: QuickStopOption,
+        fault_reaction: FaultReactionOption,
+    ) {
+        self.quick_stop = quick_stop;
+        self.fault_reaction = fault_reaction;
+    }
+
+    /// Sets the non-state statusword bits the application owns (voltage enabled, warning,
+    /// remote, target reached, internal limit, mode-specific bits 12..15).
+    pub fn set_status_bits(&mut self, bits: u16) {
+        self.extra_bits = bits & !0x006F;
+    }
+
+    /// The active mode of operation (6061h).
+    pub fn mode(&self) -> ModeOfOperation {
+        self.mode
+    }
+
+    /// Requests a mode (6060h); the display follows at once in this model.
+    pub fn set_mode(&mut self, mode: ModeOfOperation) {
+        self.mode = mode;
+    }
+
+    fn go(&mut self, number: u8, to: DriveState) {
+        let from = self.state;
+        self.state = to;
+        self.events
+            .push_back(DriveEvent::Transition { number, from, to });
+    }
+
+    /// Transition 1: initialisation complete.
+    pub fn initialised(&mut self) {
+        if self.state == DriveState::NotReadyToSwitchOn {
+            self.go(1, DriveState::SwitchOnDisabled);
+        }
+    }
+
+    /// Applies a received controlword (Figure 8 transitions 2..12, 15, 16).
+    pub fn handle_controlword(&mut self, cw: Controlword) {
+        let rising_reset =
+            cw.has(Controlword::FAULT_RESET) && !self.last_cw.has(Controlword::FAULT_RESET);
+        self.last_cw = cw;
+        use DriveState::*;
+        let cmd = cw.command();
+        match (self.state, cmd) {
+            (Fault, Command::FaultReset) if rising_reset && !self.fault_present => {
+                self.fault_code = None;
+                self.go(15, SwitchOnDisabled);
+            }
+            (SwitchOnDisabled, Command::Shutdown) => self.go(2, ReadyToSwitchOn),
+            (ReadyToSwitchOn, Command::SwitchOn) => self.go(3, SwitchedOn),
+            (ReadyToSwitchOn, Command::SwitchOnEnableOperation) => {
+                self.go(3, SwitchedOn);
+                self.go(4, OperationEnabled);
+            }
+            (SwitchedOn, Command::SwitchOnEnableOperation) => self.go(4, OperationEnabled),
+            (OperationEnabled, Command::SwitchOn) => self.go(5, SwitchedOn),
+            (SwitchedOn, Command::Shutdown) => self.go(6, ReadyToSwitchOn),
+            (ReadyToSwitchOn, Command::DisableVoltage | Command::QuickStop) => {
+                self.go(7, SwitchOnDisabled)
+            }
+            (OperationEnabled, Command::Shutdown) => self.go(8, ReadyToSwitchOn),
+            (OperationEnabled, Command::DisableVoltage) => self.go(9, SwitchOnDisabled),
+            (SwitchedOn, Command::DisableVoltage | Command::QuickStop) => {
+                self.go(10, SwitchOnDisabled)
+            }
+            (OperationEnabled, Command::QuickStop) => {
+                self.go(11, QuickStopActive);
+                if self.quick_stop == QuickStopOption::Disable {
+                    self.go(12, SwitchOnDisabled);
+                }
+            }
+            (QuickStopActive, Command::DisableVoltage) => self.go(12, SwitchOnDisabled),
+            (QuickStopActive, Command::SwitchOnEnableOperation)
+                if matches!(self.quick_stop, QuickStopOption::StopAndStay(_)) =>
+            {
+                self.go(16, OperationEnabled)
+            }
+            _ => {}
+        }
+    }
+
+    /// A fault occurred (transition 13 from any state but Fault reaction active / Fault).
+    /// The fault stays present until [`clear_fault`](Self::clear_fault).
+    pub fn fault(&mut self, code: EmcyCode) {
+        self.fault_present = true;
+        if matches!(
+            self.state,
+            DriveState::Fault | DriveState::FaultReactionActive
+        ) {
+            return;
+        }
+        self.fault_code = Some(code);
+        self.go(13, DriveState::FaultReactionActive);
+        if self.fault_reaction == FaultReactionOption::Disable {
+            self.go(14, DriveState::Fault);
+        }
+    }
+
+    /// The fault condition has gone; a fault reset may now leave Fault.
+    pub fn clear_fault(&mut self) {
+        self.fault_present = false;
+    }
+
+    /// The motor has come to rest: ends a quick stop (transition 12 for options 1..=4) or a
+    /// fault reaction (transition 14).
+    pub fn motion_stopped(&mut self) {
+        match self.state {
+            DriveState::QuickStopActive
+                if matches!(self.quick_stop, QuickStopOption::StopThenDisable(_)) =>
+            {
+                self.go(12, DriveState::SwitchOnDisabled)
+            }
+            DriveState::FaultReactionActive => self.go(14, DriveState::Fault),
+            _ => {}
+        }
+    }
+
+    /// The statusword to publish.
+    pub fn statusword(&self) -> Statusword {
+        let mut extra = self.extra_bits;
+        if self.state == DriveState::Fault || self.state == DriveState::FaultReactionActive {
+            extra &= !Statusword::QUICK_STOP;
+        }
+        Statusword(self.state.status_bits() | extra)
+    }
+
+    /// Next event.
+    pub fn poll_event(&mut self) -> Option<DriveEvent> {
+        self.events.pop_front()
+    }
+
+    /// Reads 6040h, 6060h, 605Ah and 605Eh from `od`, applies them, and writes 6041h, 6061h
+    /// and 603Fh (error code). Missing objects are skipped.
+    pub fn sync_with_od(&mut self, od: &mut ObjectDictionary) {
+        if let Some(v) = od.int(0x605A, 0) {
+            self.quick_stop = QuickStopOption::from_i16(v as i16);
+        }
+        if let Some(v) = od.int(0x605E, 0) {
+            self.fault_reaction = FaultReactionOption::from_i16(v as i16);
+        }
+        if let Some(m) = od
+            .int(0x6060, 0)
+            .and_then(|v| ModeOfOperation::from_i8(v as i8))
+        {
+            self.mode = m;
+        }
+        if let Some(cw) = od.u32(0x6040, 0) {
+            let cw = Controlword(cw as u16);
+            if cw != self.last_cw {
+                self.handle_controlword(cw);
+            }
+        }
+        let _ = od.set(0x6041, 0, Value::Unsigned16(self.statusword().0));
+        let _ = od.set(0x6061, 0, Value::Integer8(self.mode.to_i8()));
+        let _ = od.set(
+            0x603F,
+            0,
+            Value::Unsigned16(self.fault_code.map_or(0, |c| c.0)),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use DriveState::*;
+
+    fn cw(cmd: Command) -> Controlword {
+        Controlword::of(cmd)
+    }
+
+    fn numbers(d: &mut Cia402Drive) -> Vec<u8> {
+        let mut v = vec![];
+        while let Some(DriveEvent::Transition { number, .. }) = d.poll_event() {
+            v.push(number);
+        }
+        v
+    }
+
+    #[test]
+    fn every_transition() {
+        let mut d = Cia402Drive::new();
+        d.handle_controlword(cw(Command::Shutdown));
+        assert_eq!(
+            d.state(),
+            NotReadyToSwitchOn,
+            "no command before initialisation"
+        );
+        d.initialised();
+        d.handle_controlword(cw(Command::Shutdown)); // 2
+        d.handle_controlword(cw(Command::SwitchOn)); // 3
+        d.handle_controlword(cw(Command::SwitchOnEnableOperation)); // 4
+        d.handle_controlword(cw(Command::SwitchOn)); // 5
+        d.handle_controlword(cw(Command::Shutdown)); // 6
+        d.handle_controlword(cw(Command::DisableVoltage)); // 7
+        d.handle_controlword(cw(Command::Shutdown)); // 2
+        d.handle_controlword(cw(Command::SwitchOnEnableOperation)); // 3+4
+        d.handle_controlword(cw(Command::Shutdown)); // 8
+        d.handle_controlword(cw(Command::SwitchOnEnableOperation)); // 3+4
+        d.handle_controlword(cw(Command::DisableVoltage)); // 9
+        d.handle_controlword(cw(Command::Shutdown)); // 2
+        d.handle_controlword(cw(Command::SwitchOn)); // 3
+        d.handle_controlword(cw(Command::QuickStop)); // 10
+        d.handle_controlword(cw(Command::Shutdown)); // 2
+        d.handle_controlword(cw(Command::SwitchOnEnableOperation)); // 3+4
+        d.handle_controlword(cw(Command::QuickStop)); // 11
+        assert_eq!(d.state(), QuickStopActive);
+        assert!(!d.statusword().has(Statusword::QUICK_STOP));
+        d.motion_stopped(); // 12
+        assert_eq!(d.state(), SwitchOnDisabled);
+        d.handle_controlword(cw(Command::Shutdown)); // 2
+        d.handle_controlword(cw(Command::SwitchOnEnableOperation)); // 3+4
+        d.fault(EmcyCode::FOLLOWING_ERROR); // 13
+        assert_eq!(d.statusword().state(), Some(FaultReactionActive));
+        d.handle_controlword(cw(Command::FaultReset));
+        assert_eq!(
+            d.state(),
+            FaultReactionActive,
+            "commands ignored during fault reaction"
+        );
+        d.motion_stopped(); // 14
+        d.handle_controlword(cw(Command::DisableVoltage));
+        d.handle_controlword(cw(Command::FaultReset));
+        assert_eq!(d.state(), Fault, "fault still present");
+        d.clear_fault();
+        d.handle_controlword(cw(Command::FaultReset));
+        assert_eq!(d.state(), Fault, "reset needs a rising edge of bit 7");
+        d.handle_controlword(cw(Command::DisableVoltage));
+        d.handle_controlword(cw(Command::FaultReset)); // 15
+        assert_eq!(d.state(), SwitchOnDisabled);
+        assert_eq!(d.fault_code(), None);
+        d.set_options(
+            QuickStopOption::StopAndStay(6),
+            FaultReactionOption::Disable,
+        );
+        d.handle_controlword(cw(Command::Shutdown)); // 2
+        d.handle_controlword(cw(Command::SwitchOnEnableOperation)); // 3+4
+        d.handle_controlword(cw(Command::QuickStop)); // 11
+        d.motion_stopped();
+        assert_eq!(
+            d.state(),
+            QuickStopActive,
+            "option 6 stays in quick stop active"
+        );
+        d.handle_controlword(cw(Command::SwitchOnEnableOperation)); // 16
+        d.handle_controlword(cw(Command::QuickStop)); // 11
+        d.handle_controlword(cw(Command::DisableVoltage)); // 12
+        d.fault(EmcyCode::DC_LINK_OVER_VOLTAGE); // 13 + 14 at once (option 0)
+        assert_eq!(
+            numbers(&mut d),
+            [
+                1, 2, 3, 4, 5, 6, 7, 2, 3, 4, 8, 3, 4, 9, 2, 3, 10, 2, 3, 4, 11, 12, 2, 3, 4, 13,
+                14, 15, 2, 3, 4, 11, 16, 11, 12, 13, 14
+            ]
+        );
+        assert_eq!(d.state(), Fault);
+    }
+
+    #[test]
+    fn quick_stop_option_0_disables_at_once() {
+        let mut d = Cia402Drive::new();
+        d.set_options(
+            QuickStopOption::Disable,
+            FaultReactionOption::StopThenFault(2),
+        );
+        d.initialised();
+        for c in [
+            Command::Shutdown,
+            Command::SwitchOnEnableOperation,
+            Command::QuickStop,
+        ] {
+            d.handle_controlword(cw(c));
+        }
+        assert_eq!(d.state(), SwitchOnDisabled);
+    }
+}
