@@ -35,15 +35,17 @@ pub(crate) fn parse_value(ty: DataType, s: &str) -> Option<Value> {
         DataType::UnicodeString => Some(Value::UnicodeString(s.encode_utf16().collect())),
         DataType::OctetString | DataType::Domain => {
             let t = s.trim_start_matches("0x");
-            let bytes =
-                if !t.is_empty() && t.len() % 2 == 0 && t.bytes().all(|b| b.is_ascii_hexdigit()) {
-                    (0..t.len())
-                        .step_by(2)
-                        .map(|i| u8::from_str_radix(&t[i..i + 2], 16).ok())
-                        .collect::<Option<Vec<u8>>>()?
-                } else {
-                    s.as_bytes().to_vec()
-                };
+            let bytes = if !t.is_empty()
+                && t.len().is_multiple_of(2)
+                && t.bytes().all(|b| b.is_ascii_hexdigit())
+            {
+                (0..t.len())
+                    .step_by(2)
+                    .map(|i| u8::from_str_radix(&t[i..i + 2], 16).ok())
+                    .collect::<Option<Vec<u8>>>()?
+            } else {
+                s.as_bytes().to_vec()
+            };
             Some(if ty == DataType::Domain {
                 Value::Domain(bytes)
             } else {

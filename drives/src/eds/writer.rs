@@ -58,6 +58,9 @@ fn write_object(out: &mut String, o: &Object) {
     }
 }
 
+/// An object list section and the indices it holds.
+type ObjectList = (&'static str, fn(u16) -> bool);
+
 /// The EDS text of `eds` (its file and device info, and every object of its dictionary).
 pub fn write_eds(eds: &Eds) -> String {
     let mut out = String::new();
@@ -75,15 +78,19 @@ pub fn write_eds(eds: &Eds) -> String {
         let _ = writeln!(out, "[DeviceComissioning]\nNodeID={}\n", n.raw());
     }
     let objects: Vec<&Object> = eds.od.objects().collect();
-    let mandatory = |i: u16| matches!(i, 0x1000 | 0x1001 | 0x1018);
-    let manufacturer = |i: u16| (0x2000..=0x5FFF).contains(&i);
-    let lists: [(&str, Box<dyn Fn(u16) -> bool>); 3] = [
-        ("MandatoryObjects", Box::new(mandatory)),
-        (
-            "OptionalObjects",
-            Box::new(move |i| !mandatory(i) && !manufacturer(i)),
-        ),
-        ("ManufacturerObjects", Box::new(manufacturer)),
+    fn mandatory(i: u16) -> bool {
+        matches!(i, 0x1000 | 0x1001 | 0x1018)
+    }
+    fn manufacturer(i: u16) -> bool {
+        (0x2000..=0x5FFF).contains(&i)
+    }
+    fn optional(i: u16) -> bool {
+        !mandatory(i) && !manufacturer(i)
+    }
+    let lists: [ObjectList; 3] = [
+        ("MandatoryObjects", mandatory),
+        ("OptionalObjects", optional),
+        ("ManufacturerObjects", manufacturer),
     ];
     for (name, pick) in lists.iter() {
         let list: Vec<u16> = objects

@@ -207,7 +207,7 @@ impl Value {
             T::OctetString => Value::OctetString(bytes.to_vec()),
             T::Domain => Value::Domain(bytes.to_vec()),
             T::UnicodeString => {
-                if bytes.len() % 2 != 0 {
+                if !bytes.len().is_multiple_of(2) {
                     return None;
                 }
                 Value::UnicodeString(
