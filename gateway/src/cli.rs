@@ -20,6 +20,12 @@ pub enum Command {
         #[arg(long, short)]
         config: PathBuf,
     },
+    /// Print a summary of an EDS or DCF file: device info, every object, the PDO mappings.
+    /// Exits with status 1, naming the line, on a file that does not parse.
+    Eds {
+        /// The EDS or DCF file.
+        path: PathBuf,
+    },
     /// Print the Modbus register map of a configuration.
     Regmap {
         /// The configuration file (TOML).

@@ -8,6 +8,7 @@
 pub mod bus_load;
 pub mod check;
 pub mod cli;
+pub mod eds_cmd;
 pub mod image;
 pub mod modbus;
 pub mod pacer;
