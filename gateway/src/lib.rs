@@ -14,3 +14,4 @@ pub mod modbus;
 pub mod pacer;
 pub mod plan;
 pub mod settings;
+pub mod transport;
