@@ -26,6 +26,7 @@ pub mod device;
 pub mod eds;
 pub mod emcy;
 pub mod frame;
+pub mod master;
 pub mod nmt;
 pub mod node_id;
 pub mod od;
