@@ -113,6 +113,24 @@ impl SyncProducer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn frame_round_trip(overflow in 2u8..=240, n in 1usize..500) {
+            let mut p = SyncProducer::new(0x80, Duration::from_millis(1), overflow).unwrap();
+            p.start(Instant::ZERO);
+            let mut last = 0u8;
+            for i in 0..n {
+                p.handle_timeout(Instant::from_millis(i as u64));
+                let f = p.poll_transmit().unwrap();
+                let c = Sync::from_frame(CanId::Standard(0x80), &f).unwrap().counter.unwrap();
+                prop_assert!((1..=overflow).contains(&c));
+                prop_assert_eq!(c, if last == overflow { 1 } else { last + 1 });
+                last = c;
+            }
+        }
+    }
 
     #[test]
     fn counter_wraps_at_overflow() {

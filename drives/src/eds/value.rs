@@ -146,6 +146,30 @@ pub(crate) fn format_default(d: &DefaultValue) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// What the writer spells, the reader reads back (every data type).
+        #[test]
+        fn format_parse_round_trip(i in proptest::sample::select(DataType::ALL.to_vec()), raw in any::<u64>(),
+                                   s in "[!-~][ -~]{0,20}[!-~]", f in any::<f32>(), g in any::<f64>(), node in any::<bool>()) {
+            let v = match i {
+                DataType::VisibleString => Value::VisibleString(s),
+                DataType::UnicodeString => Value::UnicodeString(s.encode_utf16().collect()),
+                DataType::OctetString => Value::OctetString(raw.to_le_bytes().to_vec()),
+                DataType::Domain => Value::Domain(raw.to_le_bytes().to_vec()),
+                DataType::Real32 => Value::Real32(f),
+                DataType::Real64 => Value::Real64(g),
+                ty => Value::from_bytes(ty, &raw.to_le_bytes()[..ty.bytes().unwrap()]).unwrap(),
+            };
+            let ty = v.data_type();
+            let d = DefaultValue { value: v, plus_node_id: node && (ty.is_signed() || ty.is_unsigned()) };
+            let back = parse_default(ty, &format_default(&d)).unwrap();
+            // Compare through the transfer syntax so NaN payloads count as equal.
+            prop_assert_eq!(back.value.to_bytes(), d.value.to_bytes());
+            prop_assert_eq!(back.plus_node_id, d.plus_node_id);
+        }
+    }
 
     #[test]
     fn notations() {

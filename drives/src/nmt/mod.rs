@@ -55,3 +55,21 @@ impl NmtState {
         self == NmtState::Operational
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::NmtState;
+
+    #[test]
+    fn heartbeat_byte_round_trip() {
+        for b in 0..=255u8 {
+            if let Some(s) = NmtState::from_heartbeat_byte(b) {
+                assert_eq!(s.heartbeat_byte(), b & 0x7F);
+            } else {
+                assert!(![0x00, 0x04, 0x05, 0x7F].contains(&(b & 0x7F)));
+            }
+        }
+        assert!(!NmtState::Stopped.sdo_allowed());
+        assert!(NmtState::PreOperational.sdo_allowed() && !NmtState::PreOperational.pdo_allowed());
+    }
+}

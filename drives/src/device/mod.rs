@@ -142,7 +142,10 @@ impl Device {
         self.collect();
     }
 
-    /// Signals an emergency and sets the error register (1001h) if present.
+    /// Signals an emergency: sets the error register (1001h), records the code in the
+    /// pre-defined error field (1003h, newest at sub-index 1, §7.5.2.4) when present, and sends
+    /// the EMCY (pre-operational and operational only, §7.3.2.2.3). An error-reset code
+    /// (0000h) is sent but not recorded.
     pub fn signal_emcy(
         &mut self,
         now: Instant,
@@ -151,6 +154,9 @@ impl Device {
         data: [u8; 5],
     ) {
         let _ = self.od.set(0x1001, 0, Value::Unsigned8(register.0));
+        if code != EmcyCode::NO_ERROR {
+            self.record_error(code, data);
+        }
         if self.nmt.state().sdo_allowed() {
             self.emcy.signal(
                 now,
@@ -162,6 +168,32 @@ impl Device {
             );
         }
         self.collect();
+    }
+
+    fn record_error(&mut self, code: EmcyCode, data: [u8; 5]) {
+        let Some(obj) = self.od.object(0x1003) else {
+            return;
+        };
+        let capacity = obj.subs.keys().filter(|k| **k > 0).count().min(254) as u8;
+        if capacity == 0 {
+            return;
+        }
+        let count = self
+            .od
+            .int(0x1003, 0)
+            .unwrap_or(0)
+            .clamp(0, i128::from(capacity)) as u8;
+        for s in (1..count.min(capacity - 1) + 1).rev() {
+            if let Some(v) = self.od.u32(0x1003, s) {
+                let _ = self.od.set(0x1003, s + 1, Value::Unsigned32(v));
+            }
+        }
+        // Bits 31..16 additional information (the first manufacturer bytes), 15..0 the code.
+        let entry = u32::from(u16::from_le_bytes([data[0], data[1]])) << 16 | u32::from(code.0);
+        let _ = self.od.set(0x1003, 1, Value::Unsigned32(entry));
+        let _ = self
+            .od
+            .set_int(0x1003, 0, i128::from((count + 1).min(capacity)));
     }
 
     fn configure(&mut self, now: Instant) {
@@ -681,3 +713,6 @@ pub fn standard_objects(od: &mut ObjectDictionary, rpdos: u16, tpdos: u16) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,197 @@
+//! The device's own services, driven frame by frame.
+
+use super::*;
+use crate::cia402;
+use crate::nmt::NmtRequest;
+
+fn node() -> NodeId {
+    NodeId::new(3).unwrap()
+}
+
+fn device() -> Device {
+    let mut od = ObjectDictionary::new();
+    standard_objects(&mut od, 2, 2);
+    cia402::drive_objects(&mut od);
+    od.insert(Object::compound(
+        0x1003,
+        "Pre-defined error field",
+        ObjectType::Array,
+        (1..=3).map(|s| {
+            (
+                s,
+                SubObject::new(format!("Error {s}"), DataType::Unsigned32, AccessType::Ro),
+            )
+        }),
+    ));
+    if let Ok(s) = od.sub_mut(0x1003, 0) {
+        s.access = AccessType::Rw;
+        s.default = Some(crate::od::DefaultValue::fixed(Value::Unsigned8(0)));
+    }
+    // RPDO1 = 607Ah synchronous; TPDO1 = 6064h event-driven, inhibit 5 ms, event timer 20 ms;
+    // TPDO2 = 6041h on RTR.
+    for (i, v) in [
+        (0x1600, 0x607A_0020u32),
+        (0x1A00, 0x6064_0020),
+        (0x1A01, 0x6041_0010),
+    ] {
+        od.sub_mut(i, 1).unwrap().default =
+            Some(crate::od::DefaultValue::fixed(Value::Unsigned32(v)));
+        od.sub_mut(i, 0).unwrap().default =
+            Some(crate::od::DefaultValue::fixed(Value::Unsigned8(1)));
+    }
+    let set = |od: &mut ObjectDictionary, i, s, v| {
+        od.sub_mut(i, s).unwrap().default = Some(crate::od::DefaultValue::fixed(v))
+    };
+    set(&mut od, 0x1400, 2, Value::Unsigned8(1));
+    set(&mut od, 0x1800, 3, Value::Unsigned16(50));
+    set(&mut od, 0x1800, 5, Value::Unsigned16(20));
+    set(&mut od, 0x1801, 2, Value::Unsigned8(0xFD));
+    let mut d = Device::new(node(), od);
+    d.boot(Instant::ZERO);
+    d
+}
+
+fn frames(d: &mut Device) -> Vec<CanFrame> {
+    core::iter::from_fn(|| d.poll_transmit()).collect()
+}
+
+fn nmt(d: &mut Device, now: Instant, command: crate::nmt::NmtCommand) {
+    d.handle_frame(
+        now,
+        &NmtRequest {
+            command,
+            node: Some(node()),
+        }
+        .to_frame(),
+    );
+}
+
+#[test]
+fn boot_up_and_reset_communication() {
+    let mut d = device();
+    assert_eq!(frames(&mut d), [CanFrame::new(0x703, &[0]).unwrap()]);
+    assert_eq!(d.nmt_state(), NmtState::PreOperational);
+    d.od_mut().set(0x1017, 0, Value::Unsigned16(99)).unwrap();
+    d.od_mut().set(0x6060, 0, Value::Integer8(9)).unwrap();
+    nmt(
+        &mut d,
+        Instant::ZERO,
+        crate::nmt::NmtCommand::ResetCommunication,
+    );
+    assert_eq!(frames(&mut d), [CanFrame::new(0x703, &[0]).unwrap()]);
+    assert_eq!(
+        d.od().u32(0x1017, 0),
+        Some(0),
+        "communication parameters reset"
+    );
+    assert_eq!(
+        d.od().int(0x6060, 0),
+        Some(9),
+        "application parameters kept"
+    );
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::ResetNode);
+    assert_eq!(
+        d.od().int(0x6060, 0),
+        Some(8),
+        "reset node resets everything"
+    );
+    assert!(matches!(d.poll_event(), Some(DeviceEvent::Nmt(_))));
+}
+
+#[test]
+fn synchronous_rpdo_takes_effect_at_the_next_sync() {
+    let mut d = device();
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    frames(&mut d);
+    d.handle_frame(
+        Instant::ZERO,
+        &CanFrame::new(0x203, &1000i32.to_le_bytes()).unwrap(),
+    );
+    assert_eq!(d.od().int(0x607A, 0), Some(0));
+    d.handle_frame(Instant::ZERO, &CanFrame::new(0x80, &[]).unwrap());
+    assert_eq!(d.od().int(0x607A, 0), Some(1000));
+    // A short RPDO is dropped with EMCY 8210h.
+    d.handle_frame(Instant::ZERO, &CanFrame::new(0x203, &[1, 2]).unwrap());
+    d.handle_frame(Instant::ZERO, &CanFrame::new(0x80, &[]).unwrap());
+    let emcy = frames(&mut d)
+        .into_iter()
+        .find(|f| f.std_id() == Some(0x83))
+        .unwrap();
+    assert_eq!(&emcy.data()[..2], &[0x10, 0x82]);
+    assert_eq!(d.od().int(0x607A, 0), Some(1000));
+}
+
+#[test]
+fn event_tpdo_honours_inhibit_time_and_event_timer() {
+    let mut d = device();
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    let tpdo = |fs: Vec<CanFrame>| fs.into_iter().filter(|f| f.std_id() == Some(0x183)).count();
+    assert_eq!(tpdo(frames(&mut d)), 1, "sent on entering operational");
+    d.od_mut().set(0x6064, 0, Value::Integer32(1)).unwrap();
+    d.handle_timeout(Instant::from_millis(1));
+    assert_eq!(tpdo(frames(&mut d)), 0, "inhibit time 5 ms");
+    assert_eq!(d.poll_timeout(), Some(Instant::from_millis(5)));
+    d.handle_timeout(Instant::from_millis(5));
+    assert_eq!(tpdo(frames(&mut d)), 1);
+    assert_eq!(
+        d.poll_timeout(),
+        Some(Instant::from_millis(25)),
+        "event timer 20 ms"
+    );
+    d.handle_timeout(Instant::from_millis(25));
+    assert_eq!(
+        tpdo(frames(&mut d)),
+        1,
+        "unchanged data resent by the event timer"
+    );
+}
+
+#[test]
+fn rtr_requests_a_tpdo() {
+    let mut d = device();
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    frames(&mut d);
+    d.od_mut()
+        .set(0x6041, 0, Value::Unsigned16(0x0237))
+        .unwrap();
+    d.handle_frame(
+        Instant::ZERO,
+        &CanFrame::remote(CanId::Standard(0x283), 2).unwrap(),
+    );
+    assert_eq!(
+        frames(&mut d),
+        [CanFrame::new(0x283, &[0x37, 0x02]).unwrap()]
+    );
+}
+
+#[test]
+fn stopped_device_serves_no_sdo_and_no_pdo() {
+    let mut d = device();
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Stop);
+    frames(&mut d);
+    d.handle_frame(
+        Instant::ZERO,
+        &CanFrame::new(0x603, &[0x40, 0, 0x10, 0, 0, 0, 0, 0]).unwrap(),
+    );
+    d.handle_frame(Instant::ZERO, &CanFrame::new(0x80, &[]).unwrap());
+    assert!(frames(&mut d).is_empty());
+}
+
+#[test]
+fn emcy_is_recorded_in_the_error_history() {
+    let mut d = device();
+    frames(&mut d);
+    let reg = ErrorRegister(ErrorRegister::GENERIC);
+    d.signal_emcy(Instant::ZERO, EmcyCode::MOTOR_BLOCKED, reg, [0; 5]);
+    d.signal_emcy(
+        Instant::ZERO,
+        EmcyCode::FOLLOWING_ERROR,
+        reg,
+        [0x34, 0x12, 0, 0, 0],
+    );
+    assert_eq!(d.od().u32(0x1003, 0), Some(2));
+    assert_eq!(d.od().u32(0x1003, 1), Some(0x1234_8611));
+    assert_eq!(d.od().u32(0x1003, 2), Some(0x7121));
+    assert_eq!(d.od().u32(0x1001, 0), Some(1));
+    assert_eq!(frames(&mut d).len(), 2);
+}
