@@ -56,6 +56,17 @@ impl FaultReactionOption {
     }
 }
 
+/// The command value of a cyclic synchronous mode (CiA 402-2 §11..13).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Setpoint {
+    /// CSP: target position 607Ah, in position units (increments).
+    Position(i32),
+    /// CSV: target velocity 60FFh, in velocity units (increments per second).
+    Velocity(i32),
+    /// CST: target torque 6071h, in per mille of the rated torque.
+    Torque(i16),
+}
+
 /// What the drive reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DriveEvent {
@@ -238,11 +249,20 @@ impl Cia402Drive {
         }
     }
 
-    /// The statusword to publish.
+    /// The statusword to publish. In Operation enabled with a cyclic synchronous mode, bit 12
+    /// is set: the drive follows the command value (CiA 402-2 §11/12/13, Tables for 6041h in
+    /// CSP, CSV and CST).
     pub fn statusword(&self) -> Statusword {
         let mut extra = self.extra_bits;
         if self.state == DriveState::Fault || self.state == DriveState::FaultReactionActive {
             extra &= !Statusword::QUICK_STOP;
+        }
+        if self.mode.cyclic_target().is_some() {
+            if self.state == DriveState::OperationEnabled {
+                extra |= Statusword::OP_MODE_12;
+            } else {
+                extra &= !Statusword::OP_MODE_12;
+            }
         }
         Statusword(self.state.status_bits() | extra)
     }
@@ -250,6 +270,17 @@ impl Cia402Drive {
     /// Next event.
     pub fn poll_event(&mut self) -> Option<DriveEvent> {
         self.events.pop_front()
+    }
+
+    /// The setpoint of the active cyclic synchronous mode, read from `od`.
+    pub fn setpoint(&self, od: &ObjectDictionary) -> Option<Setpoint> {
+        let target = self.mode.cyclic_target()?;
+        let v = od.int(target, 0)?;
+        Some(match self.mode {
+            ModeOfOperation::CyclicSynchronousPosition => Setpoint::Position(v as i32),
+            ModeOfOperation::CyclicSynchronousVelocity => Setpoint::Velocity(v as i32),
+            _ => Setpoint::Torque(v as i16),
+        })
     }
 
     /// Reads 6040h, 6060h, 605Ah and 605Eh from `od`, applies them, and writes 6041h, 6061h
@@ -265,7 +296,13 @@ impl Cia402Drive {
             .int(0x6060, 0)
             .and_then(|v| ModeOfOperation::from_i8(v as i8))
         {
-            self.mode = m;
+            // A mode the drive does not list in 6502h is not taken; 6061h keeps the old one.
+            let supported = od
+                .u32(0x6502, 0)
+                .is_none_or(|bits| bits & m.supported_bit() != 0);
+            if supported && m.supported_bit() != 0 {
+                self.mode = m;
+            }
         }
         if let Some(cw) = od.u32(0x6040, 0) {
             let cw = Controlword(cw as u16);
@@ -377,6 +414,42 @@ mod tests {
             ]
         );
         assert_eq!(d.state(), Fault);
+    }
+
+    #[test]
+    fn cyclic_modes_follow_their_target() {
+        let mut od = ObjectDictionary::new();
+        crate::cia402::drive_objects(&mut od);
+        let mut d = Cia402Drive::new();
+        d.initialised();
+        od.set(0x607A, 0, Value::Integer32(-5)).unwrap();
+        od.set(0x60FF, 0, Value::Integer32(300)).unwrap();
+        od.set(0x6071, 0, Value::Integer16(-250)).unwrap();
+        for (mode, sp) in [
+            (8, Setpoint::Position(-5)),
+            (9, Setpoint::Velocity(300)),
+            (10, Setpoint::Torque(-250)),
+        ] {
+            od.set(0x6060, 0, Value::Integer8(mode)).unwrap();
+            d.sync_with_od(&mut od);
+            assert_eq!(od.int(0x6061, 0), Some(i128::from(mode)));
+            assert_eq!(d.setpoint(&od), Some(sp));
+        }
+        // Profile torque (4) is not in 6502h = 0x380: the display keeps CST.
+        od.set(0x6060, 0, Value::Integer8(4)).unwrap();
+        d.sync_with_od(&mut od);
+        assert_eq!(od.int(0x6061, 0), Some(10));
+        assert!(!d.statusword().has(Statusword::OP_MODE_12));
+        for c in [Command::Shutdown, Command::SwitchOnEnableOperation] {
+            od.set(0x6040, 0, Value::Unsigned16(Controlword::of(c).0))
+                .unwrap();
+            d.sync_with_od(&mut od);
+        }
+        assert_eq!(
+            od.u32(0x6041, 0),
+            Some(0x1237),
+            "operation enabled, remote, voltage, bit 12"
+        );
     }
 
     #[test]

@@ -11,7 +11,7 @@ mod state;
 mod statusword;
 
 pub use controlword::{Command, Controlword};
-pub use drive::{Cia402Drive, DriveEvent, FaultReactionOption, QuickStopOption};
+pub use drive::{Cia402Drive, DriveEvent, FaultReactionOption, QuickStopOption, Setpoint};
 pub use modes::ModeOfOperation;
 pub use objects::{drive_objects, index};
 pub use sequencer::{Goal, Sequencer, SequencerEvent};
