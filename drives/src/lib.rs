@@ -18,6 +18,21 @@
 //! * `poll_timeout()` gives the next deadline; call `handle_timeout(now)` when it has passed.
 //!
 //! [`CanNode`] names this shape so a bus (real or simulated) can drive any of them.
+//!
+//! ## Modules
+//!
+//! | module | what |
+//! |---|---|
+//! | [`frame`], [`time`], [`node_id`] | the CAN frame, the caller's clock, `NodeId`/`CobId` |
+//! | [`od`] | object dictionary: data types, typed values, access, limits, `$NODEID` defaults |
+//! | [`sdo`] | SDO client and server: expedited, segmented, block (CRC); `SdoAbortCode` |
+//! | [`nmt`] | NMT commands, slave state machine with boot-up, heartbeat producer/consumer |
+//! | [`sync`], [`emcy`] | SYNC producer with counter; EMCY codec, producer, error codes by name |
+//! | [`pdo`] | PDO communication and mapping parameters, bit-exact packing |
+//! | [`device`] | a CANopen device: all of the above over one dictionary (for `vcan-sim`) |
+//! | [`master`] | a CANopen master: NMT, SDO clients, heartbeat, EMCY, SYNC (for the gateway) |
+//! | [`cia402`] | CiA 402 controlword/statusword, drive state machine, master sequencer, modes |
+//! | [`eds`] | EDS/DCF reader and writer, PDO summary |
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 

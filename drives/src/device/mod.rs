@@ -506,7 +506,10 @@ impl CanNode for Device {
 
     fn poll_timeout(&self) -> Option<Instant> {
         [
-            self.heartbeat.poll_timeout(),
+            // Nothing is produced before boot-up, so no deadline either.
+            self.heartbeat
+                .poll_timeout()
+                .filter(|_| self.nmt.state() != NmtState::Initialising),
             self.consumer.poll_timeout(),
             self.sdo.poll_timeout(),
             self.emcy.poll_timeout(),
@@ -592,6 +595,10 @@ impl ObjectAccess for DeviceAccess<'_> {
         size: Option<usize>,
     ) -> Result<(), SdoAbortCode> {
         self.od.prepare_write(index, sub, size)
+    }
+
+    fn data_size(&self, index: u16, sub: u8) -> Option<usize> {
+        self.od.data_size(index, sub)
     }
 }
 

@@ -329,6 +329,13 @@ pub trait ObjectAccess {
         let _ = (index, sub, size);
         Ok(())
     }
+
+    /// The size in bytes of a fixed-size entry, used for an expedited download that does
+    /// not indicate its size (CiA 301 §7.2.4.3.3, e=1 s=0).
+    fn data_size(&self, index: u16, sub: u8) -> Option<usize> {
+        let _ = (index, sub);
+        None
+    }
 }
 
 impl ObjectDictionary {
@@ -480,6 +487,10 @@ impl ObjectAccess for ObjectDictionary {
             (Some(n), Some(m)) if n != m => Err(SdoAbortCode::LengthMismatch),
             _ => Ok(()),
         }
+    }
+
+    fn data_size(&self, index: u16, sub: u8) -> Option<usize> {
+        self.sub(index, sub).ok().and_then(|s| s.data_type.bytes())
     }
 }
 

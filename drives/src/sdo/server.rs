@@ -266,12 +266,13 @@ impl SdoServer {
                 let e = b[0] & 0x02 != 0;
                 let s = b[0] & 0x01 != 0;
                 if e {
-                    let n = if s {
-                        usize::from((b[0] >> 2) & 0x03)
+                    // s=0: the size is not indicated; take the entry's own size.
+                    let len = if s {
+                        4 - usize::from((b[0] >> 2) & 0x03)
                     } else {
-                        0
+                        od.data_size(index, sub).unwrap_or(4).min(4)
                     };
-                    let data = &b[4..8 - n];
+                    let data = &b[4..4 + len];
                     match od.write(index, sub, data) {
                         Ok(()) => {
                             self.tx

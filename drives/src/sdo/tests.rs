@@ -202,3 +202,18 @@ proptest! {
         prop_assert!(!p.server.is_busy());
     }
 }
+
+#[test]
+fn expedited_download_without_size_takes_the_entry_size() {
+    let n = NodeId::new(5).unwrap();
+    let mut server = SdoServer::new(n, DEFAULT_TIMEOUT);
+    let mut od = od();
+    // e=1, s=0: 4 data bytes, size not indicated; 1017h is UNSIGNED16.
+    server.handle_frame(
+        Instant::ZERO,
+        &CanFrame::new(0x605, &[0x22, 0x17, 0x10, 0, 0xE8, 0x03, 0xAA, 0xBB]).unwrap(),
+        &mut od,
+    );
+    assert_eq!(server.poll_transmit().unwrap().data()[0], 0x60);
+    assert_eq!(od.u32(0x1017, 0), Some(1000));
+}
