@@ -8,7 +8,10 @@
 //! brought the motor to rest; publish [`statusword`](Cia402Drive::statusword) to 6041h.
 //! [`sync_with_od`](Cia402Drive::sync_with_od) does the dictionary part of this for a device.
 
-use super::{Command, Controlword, DriveState, ModeOfOperation, Statusword};
+use super::{
+    Command, Controlword, DriveState, Homing, HomingCommand, ModeOfOperation, PositionSetpoint,
+    ProfilePosition, Statusword,
+};
 use crate::emcy::EmcyCode;
 use crate::od::{ObjectDictionary, Value};
 use std::collections::VecDeque;
@@ -79,6 +82,12 @@ pub enum DriveEvent {
         /// After.
         to: DriveState,
     },
+    /// Profile position: a set-point became active; move to it, then call
+    /// [`Cia402Drive::position_reached`].
+    PositionSetpoint(PositionSetpoint),
+    /// Homing: start or interrupt the homing method (6098h); call
+    /// [`Cia402Drive::homing_finished`] when done.
+    Homing(HomingCommand),
 }
 
 /// The device-side CiA 402 state machine.
@@ -92,6 +101,8 @@ pub struct Cia402Drive {
     fault_present: bool,
     mode: ModeOfOperation,
     extra_bits: u16,
+    pp: ProfilePosition,
+    homing: Homing,
     events: VecDeque<DriveEvent>,
 }
 
@@ -114,6 +125,8 @@ impl Cia402Drive {
             fault_present: false,
             mode: ModeOfOperation::NoMode,
             extra_bits: Statusword::VOLTAGE_ENABLED | Statusword::REMOTE,
+            pp: ProfilePosition::default(),
+            homing: Homing::default(),
             events: VecDeque::new(),
         }
     }
@@ -257,6 +270,13 @@ impl Cia402Drive {
         if self.state == DriveState::Fault || self.state == DriveState::FaultReactionActive {
             extra &= !Statusword::QUICK_STOP;
         }
+        match self.mode {
+            ModeOfOperation::ProfilePosition => {
+                extra = (extra & !0x1400) | self.pp.status_bits();
+            }
+            ModeOfOperation::Homing => extra = (extra & !0x3400) | self.homing.status_bits(),
+            _ => {}
+        }
         if self.mode.cyclic_target().is_some() {
             if self.state == DriveState::OperationEnabled {
                 extra |= Statusword::OP_MODE_12;
@@ -270,6 +290,45 @@ impl Cia402Drive {
     /// Next event.
     pub fn poll_event(&mut self) -> Option<DriveEvent> {
         self.events.pop_front()
+    }
+
+    /// Profile position: the active target is reached; a buffered set-point becomes active
+    /// (reported as [`DriveEvent::PositionSetpoint`]).
+    pub fn position_reached(&mut self) {
+        if let Some(sp) = self.pp.target_reached() {
+            self.events.push_back(DriveEvent::PositionSetpoint(sp));
+        }
+    }
+
+    /// Homing: the method finished, successfully or not.
+    pub fn homing_finished(&mut self, ok: bool) {
+        self.homing.finished(ok);
+    }
+
+    /// The mode-specific part of a controlword (profile position set-points, homing start),
+    /// in Operation enabled only; `target` is 607Ah.
+    fn handle_mode_bits(&mut self, cw: Controlword, target: i32) {
+        if self.state != DriveState::OperationEnabled {
+            self.pp.reset();
+            if self.homing.interrupt() {
+                self.events
+                    .push_back(DriveEvent::Homing(HomingCommand::Interrupt));
+            }
+            return;
+        }
+        match self.mode {
+            ModeOfOperation::ProfilePosition => {
+                if let Some(sp) = self.pp.handle_controlword(cw, target) {
+                    self.events.push_back(DriveEvent::PositionSetpoint(sp));
+                }
+            }
+            ModeOfOperation::Homing => {
+                if let Some(c) = self.homing.handle_controlword(cw) {
+                    self.events.push_back(DriveEvent::Homing(c));
+                }
+            }
+            _ => {}
+        }
     }
 
     /// The setpoint of the active cyclic synchronous mode, read from `od`.
@@ -308,6 +367,8 @@ impl Cia402Drive {
             let cw = Controlword(cw as u16);
             if cw != self.last_cw {
                 self.handle_controlword(cw);
+                let target = od.int(0x607A, 0).unwrap_or(0) as i32;
+                self.handle_mode_bits(cw, target);
             }
         }
         let _ = od.set(0x6041, 0, Value::Unsigned16(self.statusword().0));
@@ -435,7 +496,7 @@ mod tests {
             assert_eq!(od.int(0x6061, 0), Some(i128::from(mode)));
             assert_eq!(d.setpoint(&od), Some(sp));
         }
-        // Profile torque (4) is not in 6502h = 0x380: the display keeps CST.
+        // Profile torque (4) is not in 6502h = 0x3A1: the display keeps CST.
         od.set(0x6060, 0, Value::Integer8(4)).unwrap();
         d.sync_with_od(&mut od);
         assert_eq!(od.int(0x6061, 0), Some(10));
@@ -449,6 +510,62 @@ mod tests {
             od.u32(0x6041, 0),
             Some(0x1237),
             "operation enabled, remote, voltage, bit 12"
+        );
+    }
+
+    #[test]
+    fn profile_position_and_homing_through_the_dictionary() {
+        let mut od = ObjectDictionary::new();
+        crate::cia402::drive_objects(&mut od);
+        let mut d = Cia402Drive::new();
+        d.initialised();
+        let send = |od: &mut ObjectDictionary, d: &mut Cia402Drive, cw: u16| {
+            od.set(0x6040, 0, Value::Unsigned16(cw)).unwrap();
+            d.sync_with_od(od);
+            od.u32(0x6041, 0).unwrap() as u16
+        };
+        od.set(0x6060, 0, Value::Integer8(1)).unwrap();
+        send(&mut od, &mut d, 0x06);
+        assert_eq!(
+            send(&mut od, &mut d, 0x0F) & 0x1400,
+            0x0400,
+            "target reached, no set-point"
+        );
+        od.set(0x607A, 0, Value::Integer32(4096)).unwrap();
+        assert_eq!(
+            send(&mut od, &mut d, 0x1F) & 0x1400,
+            0x1000,
+            "acknowledged, moving"
+        );
+        let evs: Vec<_> = core::iter::from_fn(|| d.poll_event()).collect();
+        assert!(
+            evs.contains(&DriveEvent::PositionSetpoint(PositionSetpoint {
+                target: 4096,
+                relative: false,
+                immediate: false
+            }))
+        );
+        send(&mut od, &mut d, 0x0F);
+        d.position_reached();
+        d.sync_with_od(&mut od);
+        assert_eq!(od.u32(0x6041, 0).unwrap() & 0x1400, 0x0400);
+        od.set(0x6060, 0, Value::Integer8(6)).unwrap();
+        send(&mut od, &mut d, 0x0F);
+        assert_eq!(
+            send(&mut od, &mut d, 0x1F) & 0x3400,
+            0,
+            "homing in progress"
+        );
+        assert_eq!(
+            d.poll_event(),
+            Some(DriveEvent::Homing(HomingCommand::Start))
+        );
+        d.homing_finished(true);
+        d.sync_with_od(&mut od);
+        assert_eq!(
+            od.u32(0x6041, 0).unwrap() & 0x3400,
+            0x1400,
+            "homing attained"
         );
     }
 

@@ -4,16 +4,22 @@
 
 mod controlword;
 mod drive;
+mod homing;
 mod modes;
 mod objects;
+mod profile_position;
 mod sequencer;
 mod state;
 mod statusword;
 
 pub use controlword::{Command, Controlword};
 pub use drive::{Cia402Drive, DriveEvent, FaultReactionOption, QuickStopOption, Setpoint};
+pub use homing::{Homing, HomingCommand, HomingStatus, HOMING_START};
 pub use modes::ModeOfOperation;
 pub use objects::{drive_objects, index};
+pub use profile_position::{
+    PositionSetpoint, ProfilePosition, CHANGE_IMMEDIATELY, NEW_SETPOINT, RELATIVE,
+};
 pub use sequencer::{Goal, Sequencer, SequencerEvent};
 pub use state::DriveState;
 pub use statusword::Statusword;

@@ -30,11 +30,17 @@ pub mod index {
     pub const TARGET_POSITION: u16 = 0x607A;
     /// Target velocity (inc/s).
     pub const TARGET_VELOCITY: u16 = 0x60FF;
+    /// Profile velocity (PP).
+    pub const PROFILE_VELOCITY: u16 = 0x6081;
+    /// Profile acceleration (PP).
+    pub const PROFILE_ACCELERATION: u16 = 0x6083;
+    /// Homing method.
+    pub const HOMING_METHOD: u16 = 0x6098;
     /// Supported drive modes.
     pub const SUPPORTED_DRIVE_MODES: u16 = 0x6502;
 }
 
-/// Adds the CiA 402 objects of a CSP/CSV/CST drive to `od`.
+/// Adds the CiA 402 objects of a CSP/CSV/CST drive with profile position and homing to `od`.
 pub fn drive_objects(od: &mut ObjectDictionary) {
     use AccessType::*;
     use DataType::*;
@@ -147,11 +153,35 @@ pub fn drive_objects(od: &mut ObjectDictionary) {
         Value::Integer32(0),
     ));
     od.insert(v(
+        index::PROFILE_VELOCITY,
+        "Profile velocity",
+        Unsigned32,
+        Rww,
+        true,
+        Value::Unsigned32(0),
+    ));
+    od.insert(v(
+        index::PROFILE_ACCELERATION,
+        "Profile acceleration",
+        Unsigned32,
+        Rww,
+        true,
+        Value::Unsigned32(0),
+    ));
+    od.insert(v(
+        index::HOMING_METHOD,
+        "Homing method",
+        Integer8,
+        Rw,
+        false,
+        Value::Integer8(0),
+    ));
+    od.insert(v(
         index::SUPPORTED_DRIVE_MODES,
         "Supported drive modes",
         Unsigned32,
         Ro,
         false,
-        Value::Unsigned32(0x380),
+        Value::Unsigned32(0x3A1),
     ));
 }
