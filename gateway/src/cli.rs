@@ -22,6 +22,12 @@ pub enum Command {
     },
     /// Run the offline control scenarios (no bus): print a table, optionally write JSON and plots.
     Simulate(crate::simulate::SimulateArgs),
+    /// Print a summary of an EDS or DCF file: device info, every object, the PDO mappings.
+    /// Exits with status 1, naming the line, on a file that does not parse.
+    Eds {
+        /// The EDS or DCF file.
+        path: PathBuf,
+    },
     /// Print the Modbus register map of a configuration.
     Regmap {
         /// The configuration file (TOML).

@@ -8,9 +8,11 @@
 pub mod bus_load;
 pub mod check;
 pub mod cli;
+pub mod eds_cmd;
 pub mod image;
 pub mod modbus;
 pub mod pacer;
 pub mod plan;
 pub mod settings;
 pub mod simulate;
+pub mod transport;

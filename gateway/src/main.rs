@@ -5,6 +5,10 @@ use linegate::cli::{Cli, Command, RegmapFormat};
 use linegate::modbus::RegisterMap;
 use linegate::settings::Settings;
 
+/// Exit status for bad input (a configuration or file that cannot be used); clap uses 2 for
+/// command-line usage errors.
+const EXIT_BAD_INPUT: u8 = 1;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
@@ -12,9 +16,28 @@ fn main() -> ExitCode {
             Ok(code) => ExitCode::from(code as u8),
             Err(e) => {
                 eprintln!("error: {e}");
-                ExitCode::from(1)
+                ExitCode::from(EXIT_BAD_INPUT)
             }
         },
+        Command::Eds { path } => {
+            let bytes = match std::fs::read(&path) {
+                Ok(b) => b,
+                Err(e) => {
+                    eprintln!("error: cannot read {}: {e}", path.display());
+                    return ExitCode::from(EXIT_BAD_INPUT);
+                }
+            };
+            match drives::eds::read_eds(&String::from_utf8_lossy(&bytes)) {
+                Ok(eds) => {
+                    print!("{}", linegate::eds_cmd::format_summary(&eds));
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {}: {e}", path.display());
+                    ExitCode::from(EXIT_BAD_INPUT)
+                }
+            }
+        }
         Command::Regmap { config, format } => match Settings::load(&config) {
             Ok(settings) => {
                 let map = RegisterMap::new(&settings);
@@ -26,7 +49,7 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 eprintln!("error: {e}");
-                ExitCode::from(1)
+                ExitCode::from(EXIT_BAD_INPUT)
             }
         },
         Command::Simulate(args) => match linegate::simulate::run(&args) {
