@@ -33,6 +33,7 @@
 //! | [`master`] | a CANopen master: NMT, SDO clients, heartbeat, EMCY, SYNC (for the gateway) |
 //! | [`cia402`] | CiA 402 controlword/statusword, drive state machine, master sequencer, modes |
 //! | [`eds`] | EDS/DCF reader and writer, PDO summary |
+//! | `socketcan` | with the `socketcan` feature: frame conversion to and from the `socketcan` crate (no sockets) |
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
@@ -47,6 +48,8 @@ pub mod node_id;
 pub mod od;
 pub mod pdo;
 pub mod sdo;
+#[cfg(feature = "socketcan")]
+pub mod socketcan;
 pub mod sync;
 pub mod time;
 

@@ -1,8 +1,8 @@
 //! A Linux SocketCAN interface as a [`CanTransport`].
 use std::time::Duration;
 
-use ::socketcan::{CanFrame as SockFrame, EmbeddedFrame, ExtendedId, Id, Socket, StandardId};
-use drives::{CanFrame, CanId};
+use ::socketcan::Socket;
+use drives::CanFrame;
 
 use super::{CanTransport, TransportError};
 use crate::pacer::MonoTime;
@@ -45,36 +45,7 @@ impl SocketCanTransport {
     }
 }
 
-/// Converts a protocol frame to a SocketCAN frame.
-pub fn to_socketcan(frame: &CanFrame) -> SockFrame {
-    let id: Id = match frame.id() {
-        CanId::Standard(raw) => {
-            Id::Standard(StandardId::new(raw).expect("CanFrame holds a valid 11-bit id"))
-        }
-        CanId::Extended(raw) => {
-            Id::Extended(ExtendedId::new(raw).expect("CanFrame holds a valid 29-bit id"))
-        }
-    };
-    let out = if frame.is_remote() {
-        SockFrame::new_remote(id, usize::from(frame.dlc()))
-    } else {
-        SockFrame::new(id, frame.data())
-    };
-    out.expect("CanFrame holds at most 8 bytes")
-}
-
-/// Converts a SocketCAN frame to a protocol frame; `None` for error frames.
-pub fn from_socketcan(frame: &SockFrame) -> Option<CanFrame> {
-    let id = match frame.id() {
-        Id::Standard(s) => CanId::Standard(s.as_raw()),
-        Id::Extended(e) => CanId::Extended(e.as_raw()),
-    };
-    match frame {
-        SockFrame::Data(_) => CanFrame::with_id(id, frame.data()).ok(),
-        SockFrame::Remote(_) => CanFrame::remote(id, frame.dlc() as u8).ok(),
-        SockFrame::Error(_) => None,
-    }
-}
+pub use drives::socketcan::{from_socketcan, to_socketcan};
 
 impl CanTransport for SocketCanTransport {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
