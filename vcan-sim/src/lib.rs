@@ -1,6 +1,73 @@
 //! # vcan-sim
 //!
-//! Simulated CANopen servo drives: the device-side state machines of the `drives` crate joined to
-//! the physical plants of the `control` crate. The library is sans-IO so tests and the gateway's
-//! embedded default can run drives in-process; the `vcan-sim` binary puts them on a CAN bus.
+//! Simulated CANopen servo drives: the device-side state machines of the `drives` crate joined
+//! to the physical plants of the `control` crate, so that a CANopen master cannot tell them from
+//! a set of real CiA 402 drives, except that the motors and loads are the same LuGre axes as
+//! `linegate simulate`.
+//!
+//! What this crate is not: the library owns no socket, no thread and reads no clock (the
+//! `vcan-sim` binary does, thinly). [`Simulator`] is `Send` and driven like quinn-proto:
+//!
+//! * [`handle_frame(now, &frame)`](drives::CanNode::handle_frame) for every frame on the bus
+//!   (frames sent by the simulator itself are delivered to its other nodes internally: do not
+//!   feed them back);
+//! * [`poll_transmit()`](drives::CanNode::poll_transmit) until `None`, sending in order;
+//! * [`poll_timeout()`](drives::CanNode::poll_timeout), and
+//!   [`handle_timeout(now)`](drives::CanNode::handle_timeout) once it has passed.
+//!
+//! ```
+//! use drives::{CanFrame, CanNode, Instant};
+//! use vcan_sim::{SimConfig, Simulator};
+//!
+//! let mut sim = Simulator::from_config(&SimConfig::axes(2)).unwrap();
+//! sim.boot(Instant::ZERO);
+//! let boot_ups: Vec<CanFrame> = std::iter::from_fn(|| sim.poll_transmit()).collect();
+//! assert_eq!(boot_ups.len(), 2); // 701h and 702h, data [0]
+//! ```
+//!
+//! ## Timing: lockstep with SYNC
+//!
+//! On each SYNC (COB-ID 1005h) a node, in this order: (1) advances its plant by exactly one
+//! SYNC period with the command it had latched, (2) sends its synchronous TPDOs with the new
+//! state, (3) latches the latest synchronous RPDO received since the previous SYNC for the next
+//! period (CiA 301 §7.2.2.2.4: a synchronous RPDO takes effect at the next SYNC). Between
+//! SYNCs nothing moves, so a run is reproducible whatever the host's scheduling. The period is
+//! the communication cycle period 1006h (us, CiA 301 §7.5.2.8), writable by SDO, initialised
+//! from `cycle_us` of the configuration (1000 us by default); the wall-clock time between
+//! SYNCs is not used. A master that samples at SYNC k and writes its RPDO before SYNC k+1 sees
+//! its command act over the period from SYNC k+1 to k+2: exactly `control::axis::SyncDelay`,
+//! which the offline runs use, so offline and on-bus results compare one to one (the bus run
+//! has one extra zero-torque period at its very start, the first SYNC).
+//!
+//! ## Units (CiA 402-2 §8.6, §6.2 factor group)
+//!
+//! * 6064h position actual value: encoder increments of the motor, `608Fh` increments per
+//!   motor revolution; `6091h` motor revolutions per load revolution (stored as x/1000 over
+//!   1000). So `counts = load_rad * counts_per_rev * gear / 2 pi`.
+//! * 606Ch velocity actual value: increments per second (the drive's filtered estimate).
+//! * 6071h target torque and 6077h torque actual: per mille of the motor rated torque 6076h
+//!   (mN m). The load sees `motor torque * gear` (no losses); the motor torque is limited by
+//!   6072h max torque (per mille, default 3000) and by the fault limit 2006h.
+//! * 607Ah target position (increments), 60FFh target velocity (increments per second).
+//!
+//! ## Modules
+//!
+//! | module | what |
+//! |---|---|
+//! | [`objects`] | the built-in dictionaries, the default PDO set, the fault objects 2000h.. |
+//! | [`node`] | one node: CiA 301 device + CiA 402 drive + drive loops + faults |
+//! | [`mechanism`] | the physics: axis, two-joint arm, heater |
+//! | [`simulator`] | nodes plus mechanisms on one bus |
+//! | [`config`] | `config/sim.toml` |
 #![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod mechanism;
+pub mod node;
+pub mod objects;
+pub mod simulator;
+
+pub use config::{ConfigError, NodeConfig, SimConfig};
+pub use node::{Feedback, NodeKind, SimNode};
+pub use simulator::Simulator;

@@ -1,0 +1,191 @@
+//! The simulator's configuration (`config/sim.toml`): file structs with unknown keys refused
+//! and named defaults. Parsing TOML text is pure, so it lives in the library; reading the file
+//! is the binary's.
+
+use serde::Deserialize;
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// CAN interface the binary uses unless `--iface` is given.
+    #[serde(default = "default_iface")]
+    pub iface: String,
+    /// Default SYNC period (us): the communication cycle period 1006h of every node starts
+    /// at this value; the plant advances by 1006h per SYNC (by this value if 1006h is 0).
+    #[serde(default = "default_cycle_us")]
+    pub cycle_us: u32,
+    /// The nodes.
+    #[serde(default, rename = "node")]
+    pub nodes: Vec<NodeConfig>,
+    /// Two-joint arms, each coupling two `kind = "arm_joint"` nodes.
+    #[serde(default, rename = "arm")]
+    pub arms: Vec<ArmConfig>,
+}
+
+/// What a node simulates.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NodeKindConfig {
+    /// A servo drive on its own axis (the packaging-axis preset).
+    #[default]
+    Axis,
+    /// A servo drive that is one joint of an `[[arm]]`.
+    ArmJoint,
+    /// An analog I/O node on a sealing-jaw heater.
+    Heater,
+}
+
+/// One node.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NodeConfig {
+    /// Node-ID, 1..=127, unique.
+    pub node_id: u8,
+    /// What it simulates.
+    #[serde(default)]
+    pub kind: NodeKindConfig,
+    /// Name (1008h); default "vcan-sim servo" / "vcan-sim heater".
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Encoder increments per motor revolution (608Fh).
+    #[serde(default = "default_counts")]
+    pub encoder_counts_per_rev: u32,
+    /// Motor revolutions per load revolution (6091h).
+    #[serde(default = "default_gear")]
+    pub gear_ratio: f64,
+    /// Motor rated torque (6076h), N m.
+    #[serde(default = "default_rated")]
+    pub rated_torque_nm: f64,
+    /// Initial load angle (rad).
+    #[serde(default)]
+    pub start_position_rad: f64,
+    /// Heater: initial jaw temperature (degC), at steady state.
+    #[serde(default = "default_temp")]
+    pub start_temperature_c: f64,
+    /// Heater: film load (% of heater power).
+    #[serde(default)]
+    pub heater_load_pct: f64,
+    /// Faults from the start (the same as writing the 2000h.. objects).
+    #[serde(default)]
+    pub faults: FaultConfig,
+}
+
+/// Faults of a node (see the README's fault object table).
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct FaultConfig {
+    /// Per mille of TPDOs dropped (2000h sub 1).
+    #[serde(default)]
+    pub tpdo_drop_per_mille: u16,
+    /// Per mille of TPDOs delayed (2000h sub 2).
+    #[serde(default)]
+    pub tpdo_delay_per_mille: u16,
+    /// Delay of a delayed TPDO, us (2000h sub 3).
+    #[serde(default)]
+    pub tpdo_delay_us: u32,
+    /// Seed of the fault generator (2000h sub 4).
+    #[serde(default)]
+    pub seed: Option<u32>,
+    /// 1: no heartbeat; 2: silent (2001h).
+    #[serde(default)]
+    pub crash: u8,
+    /// Encoder noise, counts standard deviation (2005h).
+    #[serde(default)]
+    pub encoder_noise_counts: f32,
+    /// Torque limit per mille of rated torque, 0 = off (2006h).
+    #[serde(default)]
+    pub torque_limit_per_mille: u16,
+    /// Friction drift: factor and ramp (2004h).
+    #[serde(default)]
+    pub friction_drift: Option<DriftConfig>,
+}
+
+/// A friction drift.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DriftConfig {
+    /// Final multiplier of the Coulomb and static friction.
+    pub factor: f32,
+    /// Ramp time (s).
+    #[serde(default)]
+    pub ramp_s: f32,
+}
+
+/// A two-joint arm.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ArmConfig {
+    /// Node-IDs of joint 1 and joint 2.
+    pub joints: [u8; 2],
+}
+
+fn default_iface() -> String {
+    "vcan0".into()
+}
+fn default_cycle_us() -> u32 {
+    1000
+}
+fn default_counts() -> u32 {
+    1 << 17
+}
+fn default_gear() -> f64 {
+    1.0
+}
+fn default_rated() -> f64 {
+    2.0
+}
+fn default_temp() -> f64 {
+    25.0
+}
+
+/// A configuration that cannot be simulated, with the key and the reason.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ConfigError {
+    /// TOML syntax or an unknown/mistyped key.
+    #[error("{0}")]
+    Parse(String),
+    /// A value out of range.
+    #[error("{key}: {reason}")]
+    Invalid {
+        /// The key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl SimConfig {
+    /// Parses `text`.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))
+    }
+
+    /// `n` independent axes, node-IDs 1..=n, every default.
+    pub fn axes(n: u8) -> Self {
+        SimConfig {
+            iface: default_iface(),
+            cycle_us: default_cycle_us(),
+            nodes: (1..=n).map(NodeConfig::axis).collect(),
+            arms: Vec::new(),
+        }
+    }
+}
+
+impl NodeConfig {
+    /// An axis node with every default.
+    pub fn axis(node_id: u8) -> Self {
+        NodeConfig {
+            node_id,
+            kind: NodeKindConfig::Axis,
+            name: None,
+            encoder_counts_per_rev: default_counts(),
+            gear_ratio: default_gear(),
+            rated_torque_nm: default_rated(),
+            start_position_rad: 0.0,
+            start_temperature_c: default_temp(),
+            heater_load_pct: 0.0,
+            faults: FaultConfig::default(),
+        }
+    }
+}

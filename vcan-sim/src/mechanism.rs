@@ -1,0 +1,164 @@
+//! The physics behind the nodes, stepped at each SYNC (see the crate doc, "Timing"): an
+//! independent axis per drive ([`control::axis::AxisPlant`]), a two-joint arm whose joints are
+//! two drives ([`control::arm::ArmPlant`]), or a heater behind an analog I/O node
+//! ([`control::process::HeaterPlant`]).
+
+use crate::node::{Feedback, LoopGains, SimNode};
+use control::arm::plant::{ArmPlant, ArmState};
+use control::axis::{AxisPlant, FrictionDrift};
+use control::process::heater::HeaterPlant;
+use drives::cia402::{DriveState, ModeOfOperation};
+use drives::Instant;
+use nalgebra::Vector2;
+
+/// The drive-side loop rate of CSP and CSV inside one SYNC period: the period is cut into
+/// steps of at most this many microseconds (a drive's velocity loop runs faster than the bus).
+pub const DRIVE_LOOP_US: f64 = 250.0;
+
+/// RK4 substeps of the arm per SYNC period.
+const ARM_SUBSTEPS: usize = 4;
+
+/// One mechanism and the indices (into the simulator's node list) of its nodes.
+#[derive(Debug, Clone)]
+pub enum Mechanism {
+    /// One drive, one axis.
+    Axis {
+        /// The drive.
+        node: usize,
+        /// The axis.
+        plant: AxisPlant,
+    },
+    /// A two-joint arm: joint 1 on `nodes[0]`, joint 2 on `nodes[1]` (load side, gear 1 in
+    /// the arm's own units).
+    Arm {
+        /// The two drives.
+        nodes: [usize; 2],
+        /// The arm.
+        plant: ArmPlant,
+    },
+    /// A heater behind an analog I/O node.
+    Heater {
+        /// The I/O node.
+        node: usize,
+        /// The jaw.
+        plant: HeaterPlant,
+        /// Load (film) in % of heater power.
+        load_pct: f64,
+    },
+}
+
+impl Mechanism {
+    /// The nodes it drives.
+    pub fn nodes(&self) -> Vec<usize> {
+        match self {
+            Mechanism::Axis { node, .. } | Mechanism::Heater { node, .. } => vec![*node],
+            Mechanism::Arm { nodes, .. } => nodes.to_vec(),
+        }
+    }
+
+    /// Sets the drive gains of its nodes from the plant's inertia.
+    pub fn tune(&self, nodes: &mut [SimNode]) {
+        match self {
+            Mechanism::Axis { node, plant } => {
+                nodes[*node].set_gains(LoopGains::for_inertia(plant.params().inertia_kgm2()))
+            }
+            Mechanism::Arm { nodes: ids, plant } => {
+                let m = plant.params.mass_matrix(&plant.state.q_rad);
+                for (k, id) in ids.iter().enumerate() {
+                    nodes[*id].set_gains(LoopGains::for_inertia(m[(k, k)]));
+                }
+            }
+            Mechanism::Heater { .. } => {}
+        }
+    }
+
+    /// Publishes the initial measurement (before the first SYNC).
+    pub fn publish(&self, now: Instant, nodes: &mut [SimNode]) {
+        match self {
+            Mechanism::Axis { node, plant } => nodes[*node].set_feedback(now, &axis_feedback(plant)),
+            Mechanism::Arm { nodes: ids, plant } => {
+                for (k, id) in ids.iter().enumerate() {
+                    nodes[*id].set_feedback(now, &arm_feedback(&plant.state, k, 0.0));
+                }
+            }
+            Mechanism::Heater { node, plant, .. } => nodes[*node].set_temperature(now, plant.temp_c),
+        }
+    }
+
+    /// Advances by one SYNC period of its (first) node with the commands latched in the
+    /// nodes, then publishes the new measurement to them.
+    pub fn step(&mut self, now: Instant, nodes: &mut [SimNode]) {
+        match self {
+            Mechanism::Axis { node, plant } => {
+                let n = &mut nodes[*node];
+                let dt = n.cycle_s();
+                if let Some((factor, ramp_s)) = n.take_drift_request() {
+                    let start_s = plant.time_s();
+                    *plant = plant.clone().with_drift(FrictionDrift {
+                        start_s,
+                        ramp_s,
+                        factor,
+                    });
+                }
+                let cst = n.drive_state() != Some(DriveState::OperationEnabled)
+                    || n.od().int(0x6061, 0) == Some(i128::from(ModeOfOperation::CyclicSynchronousTorque.to_i8()));
+                // CST: the torque is held over the whole period, exactly as offline.
+                let steps = if cst {
+                    1
+                } else {
+                    ((dt * 1e6 / DRIVE_LOOP_US).ceil() as usize).max(1)
+                };
+                let h = dt / steps as f64;
+                for _ in 0..steps {
+                    let u = n.drive_torque_nm(&axis_feedback(plant), h);
+                    plant.step(u, h);
+                }
+                n.set_feedback(now, &axis_feedback(plant));
+            }
+            Mechanism::Arm { nodes: ids, plant } => {
+                let dt = nodes[ids[0]].cycle_s();
+                let fb0 = arm_feedback(&plant.state, 0, 0.0);
+                let fb1 = arm_feedback(&plant.state, 1, 0.0);
+                let tau = Vector2::new(
+                    nodes[ids[0]].drive_torque_nm(&fb0, dt),
+                    nodes[ids[1]].drive_torque_nm(&fb1, dt),
+                );
+                plant.substeps = ARM_SUBSTEPS;
+                plant.step(&tau, dt, |_, _| Vector2::zeros());
+                for (k, id) in ids.iter().enumerate() {
+                    nodes[*id].set_feedback(now, &arm_feedback(&plant.state, k, tau[k]));
+                }
+            }
+            Mechanism::Heater {
+                node,
+                plant,
+                load_pct,
+            } => {
+                let n = &mut nodes[*node];
+                let dt = n.cycle_s();
+                if (plant.dt_s() - dt).abs() > 1e-9 {
+                    let p = plant.params;
+                    *plant = HeaterPlant::new(p, plant.temp_c, p.steady_power_pct(plant.temp_c), dt);
+                }
+                let temp = plant.step(n.heater_power_pct(), *load_pct);
+                n.set_temperature(now, temp);
+            }
+        }
+    }
+}
+
+fn axis_feedback(plant: &AxisPlant) -> Feedback {
+    Feedback {
+        position_rad: plant.position_measured_rad(),
+        velocity_radps: plant.velocity_estimate_radps(),
+        torque_nm: plant.command_applied(),
+    }
+}
+
+fn arm_feedback(s: &ArmState, k: usize, tau: f64) -> Feedback {
+    Feedback {
+        position_rad: s.q_rad[k],
+        velocity_radps: s.qdot_rad_s[k],
+        torque_nm: tau,
+    }
+}

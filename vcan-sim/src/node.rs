@@ -1,0 +1,591 @@
+//! One simulated CANopen node: a [`Device`] (CiA 301 services over the dictionary), the
+//! device-side CiA 402 state machine, the drive-side control loops of CSP and CSV, unit
+//! conversion, and fault injection. The physics is not here: a mechanism
+//! ([`crate::mechanism`]) asks the node for its torque, steps its plant and hands the
+//! measurement back, at each SYNC, before the node handles that SYNC (see the crate doc,
+//! "Timing").
+//!
+//! Calling contract: that of [`CanNode`]; [`SimNode::boot`] once first. The mechanism calls
+//! [`SimNode::drive_torque_nm`] (one or more times per SYNC period) and then
+//! [`SimNode::set_feedback`] before the SYNC frame is passed to `handle_frame`.
+
+use crate::objects::{index, DriveUnits};
+use drives::cia402::{Cia402Drive, DriveState, ModeOfOperation, Statusword};
+use drives::device::{Device, DeviceEvent};
+use drives::emcy::{EmcyCode, ErrorRegister};
+use drives::nmt::{NmtCommand, NmtRequest, NmtSlaveEvent, ResetKind};
+use drives::node_id::CobId;
+use drives::od::{ObjectDictionary, Value};
+use drives::sync::Sync;
+use drives::time::earliest;
+use drives::{CanFrame, CanId, CanNode, Instant, NodeId};
+use std::collections::VecDeque;
+use std::f64::consts::PI;
+use std::time::Duration;
+
+/// What a node measures (load side, SI units), set by its mechanism at each SYNC.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Feedback {
+    /// Encoder position of the load (rad), quantized by the encoder.
+    pub position_rad: f64,
+    /// The drive's velocity estimate (rad/s).
+    pub velocity_radps: f64,
+    /// Torque applied to the load over the last period (N m).
+    pub torque_nm: f64,
+}
+
+/// Gains of the drive-side loops used in CSP and CSV and for quick stop / fault reaction
+/// ramps (load side): velocity PI, then position P with velocity feedforward.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopGains {
+    /// Position loop gain (1/s).
+    pub kp_position_per_s: f64,
+    /// Velocity loop gain (N m s/rad).
+    pub kp_velocity_nms: f64,
+    /// Velocity loop integral time (s).
+    pub ti_velocity_s: f64,
+}
+
+impl LoopGains {
+    /// Gains for a load of inertia `j_kgm2`: velocity bandwidth 40 Hz, integral time 4/w,
+    /// position gain w/4.
+    pub fn for_inertia(j_kgm2: f64) -> Self {
+        let w = 2.0 * PI * 40.0;
+        LoopGains {
+            kp_position_per_s: w / 4.0,
+            kp_velocity_nms: j_kgm2 * w,
+            ti_velocity_s: 4.0 / w,
+        }
+    }
+}
+
+/// Which kind of node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeKind {
+    /// A CiA 402 servo drive.
+    Servo,
+    /// A CiA 401-style analog I/O node driving a heater.
+    Heater,
+}
+
+/// TPDO faults in force (from 2000h).
+#[derive(Debug, Clone, Copy, Default)]
+struct TpdoFaults {
+    drop_per_mille: u16,
+    delay_per_mille: u16,
+    delay_us: u32,
+}
+
+/// Velocity under which a stopping ramp counts as at rest (rad/s).
+const AT_REST_RADPS: f64 = 0.05;
+
+/// A simulated node.
+#[derive(Debug)]
+pub struct SimNode {
+    kind: NodeKind,
+    device: Device,
+    drive: Option<Cia402Drive>,
+    gains: LoopGains,
+    default_cycle_us: u32,
+    tpdo_faults: TpdoFaults,
+    crash: u8,
+    rng: fastrand::Rng,
+    noise_counts: f64,
+    held: Vec<(Instant, CanFrame)>,
+    tx: VecDeque<CanFrame>,
+    integral: f64,
+    prev_target: Option<i32>,
+    following_since: Option<Instant>,
+    drift_request: Option<(f64, f64)>,
+    last_state: Option<DriveState>,
+    now: Instant,
+    tpdos_sent: u64,
+    tpdos_dropped: u64,
+}
+
+impl SimNode {
+    /// A node `node` of `kind` serving `od`; `default_cycle_us` is the SYNC period used when
+    /// 1006h is absent or 0. It is in Initialising until [`boot`](Self::boot).
+    pub fn new(kind: NodeKind, node: NodeId, od: ObjectDictionary, default_cycle_us: u32) -> Self {
+        let drive = (kind == NodeKind::Servo).then(Cia402Drive::new);
+        SimNode {
+            kind,
+            device: Device::new(node, od),
+            drive,
+            gains: LoopGains::for_inertia(0.01),
+            default_cycle_us: default_cycle_us.max(1),
+            tpdo_faults: TpdoFaults::default(),
+            crash: 0,
+            rng: fastrand::Rng::with_seed(1),
+            noise_counts: 0.0,
+            held: Vec::new(),
+            tx: VecDeque::new(),
+            integral: 0.0,
+            prev_target: None,
+            following_since: None,
+            drift_request: None,
+            last_state: None,
+            now: Instant::ZERO,
+            tpdos_sent: 0,
+            tpdos_dropped: 0,
+        }
+    }
+
+    /// Sets the drive loop gains (the mechanism knows the inertia).
+    pub fn set_gains(&mut self, gains: LoopGains) {
+        self.gains = gains;
+    }
+
+    /// The node-ID.
+    pub fn node_id(&self) -> NodeId {
+        self.device.node_id()
+    }
+
+    /// The kind.
+    pub fn kind(&self) -> NodeKind {
+        self.kind
+    }
+
+    /// The dictionary.
+    pub fn od(&self) -> &ObjectDictionary {
+        self.device.od()
+    }
+
+    /// The NMT state.
+    pub fn nmt_state(&self) -> drives::nmt::NmtState {
+        self.device.nmt_state()
+    }
+
+    /// The CiA 402 state (`None` for a heater).
+    pub fn drive_state(&self) -> Option<DriveState> {
+        self.drive.as_ref().map(Cia402Drive::state)
+    }
+
+    /// TPDOs produced and TPDOs dropped by fault injection so far.
+    pub fn tpdo_counts(&self) -> (u64, u64) {
+        (self.tpdos_sent, self.tpdos_dropped)
+    }
+
+    /// Boot: initialisation done, boot-up message, pre-operational (CiA 301 §7.3.2.2.1).
+    pub fn boot(&mut self, now: Instant) {
+        self.now = now;
+        self.device.boot(now);
+        self.reset_application();
+        // A configured friction drift starts with the first boot (a reboot leaves the
+        // mechanics alone).
+        let factor = self.od().value(index::FRICTION_DRIFT, 1).and_then(Value::as_f64);
+        if factor.is_some_and(|f| f != 1.0) {
+            self.fault_written(now, index::FRICTION_DRIFT);
+        }
+        self.after(now);
+    }
+
+    /// Applies fault settings from the configuration by writing the fault objects (so an SDO
+    /// upload shows them). Unknown entries are ignored.
+    pub fn write_fault_object(&mut self, now: Instant, index: u16, sub: u8, v: Value) {
+        if self.device.od_mut().set(index, sub, v).is_ok() {
+            self.fault_written(now, index);
+            self.after(now);
+        }
+    }
+
+    /// The SYNC period (s): 1006h, or the configured default when 1006h is absent or 0.
+    pub fn cycle_s(&self) -> f64 {
+        let us = self
+            .od()
+            .u32(index::CYCLE_PERIOD, 0)
+            .filter(|v| *v > 0)
+            .unwrap_or(self.default_cycle_us);
+        f64::from(us) / 1e6
+    }
+
+    /// Whether `frame` is this node's SYNC (COB-ID 1005h, CiA 301 §7.5.2.5).
+    pub fn is_sync(&self, frame: &CanFrame) -> bool {
+        let cob = CobId(self.od().u32(0x1005, 0).unwrap_or(0x80));
+        Sync::from_frame(cob.can_id(), frame).is_some()
+    }
+
+    /// The drive's units, read from its dictionary (608Fh, 6091h, 6076h).
+    pub fn units(&self) -> DriveUnits {
+        let od = self.od();
+        let d = DriveUnits::default();
+        let num = od.u32(index::ENCODER_RESOLUTION, 1).filter(|v| *v > 0);
+        let den = od.u32(index::ENCODER_RESOLUTION, 2).filter(|v| *v > 0).unwrap_or(1);
+        let gm = od.u32(index::GEAR_RATIO, 1).filter(|v| *v > 0);
+        let gs = od.u32(index::GEAR_RATIO, 2).filter(|v| *v > 0).unwrap_or(1);
+        DriveUnits {
+            counts_per_rev: num.map_or(d.counts_per_rev, |n| (n / den).max(1)),
+            gear_ratio: gm.map_or(1.0, |m| f64::from(m) / f64::from(gs)),
+            rated_torque_mnm: od
+                .u32(index::RATED_TORQUE, 0)
+                .filter(|v| *v > 0)
+                .unwrap_or(d.rated_torque_mnm),
+        }
+    }
+
+    /// Counts per load radian.
+    fn counts_per_rad(&self) -> f64 {
+        self.units().counts_per_rad()
+    }
+
+    /// Motor torque (N m) of one per mille of rated torque.
+    fn nm_per_mille(&self) -> f64 {
+        self.units().motor_nm_per_mille()
+    }
+
+    /// The motor torque limit (N m): 6072h, tightened by the fault object 2006h.
+    fn torque_limit_nm(&self) -> f64 {
+        let od = self.od();
+        let max = od.int(index::MAX_TORQUE, 0).unwrap_or(3000).max(0) as f64;
+        let fault = od.int(index::TORQUE_LIMIT, 0).unwrap_or(0).max(0) as f64;
+        let per_mille = if fault > 0.0 { max.min(fault) } else { max };
+        per_mille * self.nm_per_mille()
+    }
+
+    /// A friction drift requested over 2004h (factor, ramp in s), taken by the mechanism.
+    pub fn take_drift_request(&mut self) -> Option<(f64, f64)> {
+        self.drift_request.take()
+    }
+
+    /// The load torque (N m) the drive applies now given the measurement `fb`, advancing its
+    /// loops by `dt_s`. CST: 6071h (per mille of 6076h, motor side) times the gear ratio. CSV:
+    /// velocity PI on 60FFh. CSP: position P on 607Ah with the set-point difference as velocity
+    /// feedforward, then the velocity PI (CiA 402-2 §11..13, the drive-side loops). Quick stop
+    /// and fault reaction: the velocity loop brings the motor to rest. Otherwise no torque.
+    /// The motor torque is limited by 6072h/2006h (statusword bit 11 "internal limit active").
+    pub fn drive_torque_nm(&mut self, fb: &Feedback, dt_s: f64) -> f64 {
+        let Some(drive) = &self.drive else {
+            return 0.0;
+        };
+        let gear = self.units().gear_ratio;
+        let cpr = self.counts_per_rad();
+        let od = self.device.od();
+        let g = self.gains;
+        let mut increment = 0.0;
+        let mut velocity_pi = |integral: &mut f64, v_ref: f64| {
+            let e = v_ref - fb.velocity_radps;
+            increment = e * dt_s;
+            *integral += increment;
+            g.kp_velocity_nms * (e + *integral / g.ti_velocity_s)
+        };
+        let load_nm = match drive.state() {
+            DriveState::OperationEnabled => match drive.mode() {
+                ModeOfOperation::CyclicSynchronousTorque => {
+                    self.units().load_torque_nm(od.int(0x6071, 0).unwrap_or(0) as f64)
+                }
+                ModeOfOperation::CyclicSynchronousVelocity => {
+                    let v_ref = od.int(0x60FF, 0).unwrap_or(0) as f64 / cpr;
+                    velocity_pi(&mut self.integral, v_ref)
+                }
+                ModeOfOperation::CyclicSynchronousPosition => {
+                    let target = od.int(0x607A, 0).unwrap_or(0) as i32;
+                    let cycle = self.cycle_s();
+                    let ff = self
+                        .prev_target
+                        .map_or(0.0, |p| f64::from(target.wrapping_sub(p)) / cpr / cycle);
+                    let e = f64::from(target.wrapping_sub(self.position_counts(fb))) / cpr;
+                    velocity_pi(&mut self.integral, g.kp_position_per_s * e + ff)
+                }
+                _ => {
+                    self.integral = 0.0;
+                    0.0
+                }
+            },
+            DriveState::QuickStopActive | DriveState::FaultReactionActive => {
+                velocity_pi(&mut self.integral, 0.0)
+            }
+            _ => {
+                self.integral = 0.0;
+                0.0
+            }
+        };
+        let lim = self.torque_limit_nm() * gear;
+        let limited = load_nm.clamp(-lim, lim);
+        if let Some(d) = &mut self.drive {
+            let mut bits = Statusword::VOLTAGE_ENABLED | Statusword::REMOTE;
+            if limited != load_nm {
+                bits |= Statusword::INTERNAL_LIMIT;
+                // Anti-windup: no integration while the torque is limited.
+                self.integral -= increment;
+            }
+            d.set_status_bits(bits);
+        }
+        limited
+    }
+
+    fn position_counts(&self, fb: &Feedback) -> i32 {
+        (fb.position_rad * self.counts_per_rad()).round() as i64 as i32
+    }
+
+    /// Publishes the measurement taken at the SYNC about to be handled: 6064h (counts, with
+    /// encoder noise), 606Ch (counts/s), 6077h (per mille). Checks the following error (CSP,
+    /// 6065h/6066h) and ends stopping ramps once at rest.
+    pub fn set_feedback(&mut self, now: Instant, fb: &Feedback) {
+        self.now = now;
+        let cpr = self.counts_per_rad();
+        let mut counts = self.position_counts(fb);
+        if self.noise_counts > 0.0 {
+            // Sum of 12 uniforms - 6: unit variance, nearly normal.
+            let n: f64 = (0..12).map(|_| self.rng.f64()).sum::<f64>() - 6.0;
+            counts = counts.wrapping_add((n * self.noise_counts).round() as i32);
+        }
+        let vel = (fb.velocity_radps * cpr).round().clamp(i32::MIN as f64, i32::MAX as f64);
+        let gear = self.units().gear_ratio;
+        let torque = (fb.torque_nm / gear / self.nm_per_mille()).round().clamp(-32768.0, 32767.0);
+        let od = self.device.od_mut();
+        let _ = od.set_int(0x6064, 0, i128::from(counts));
+        let _ = od.set_int(0x606C, 0, vel as i128);
+        let _ = od.set_int(0x6077, 0, torque as i128);
+        let Some(drive) = &mut self.drive else {
+            return;
+        };
+        match drive.state() {
+            DriveState::QuickStopActive | DriveState::FaultReactionActive
+                if fb.velocity_radps.abs() < AT_REST_RADPS =>
+            {
+                drive.motion_stopped();
+            }
+            DriveState::OperationEnabled
+                if drive.mode() == ModeOfOperation::CyclicSynchronousPosition =>
+            {
+                let od = self.device.od();
+                let target = od.int(0x607A, 0).unwrap_or(0) as i32;
+                self.prev_target = Some(target);
+                let window = od.u32(index::FOLLOWING_ERROR_WINDOW, 0).unwrap_or(u32::MAX);
+                let timeout = od.int(index::FOLLOWING_ERROR_TIMEOUT, 0).unwrap_or(0).max(0) as u64;
+                let err = i64::from(target) - i64::from(self.position_counts(fb));
+                if window != u32::MAX && err.unsigned_abs() > u64::from(window) {
+                    let since = *self.following_since.get_or_insert(now);
+                    if now >= since + Duration::from_millis(timeout) {
+                        self.following_since = None;
+                        self.raise(now, EmcyCode::FOLLOWING_ERROR);
+                    }
+                } else {
+                    self.following_since = None;
+                }
+            }
+            _ => {
+                self.prev_target = None;
+                self.following_since = None;
+            }
+        }
+        self.after(now);
+    }
+
+    /// Heater: the commanded power (%), from 6411h sub 1 (0.01 %).
+    pub fn heater_power_pct(&self) -> f64 {
+        self.od().int(index::ANALOG_OUTPUT, 1).unwrap_or(0) as f64 * 0.01
+    }
+
+    /// Heater: publishes the jaw temperature in 6401h sub 1 (0.1 degC).
+    pub fn set_temperature(&mut self, now: Instant, temp_c: f64) {
+        let v = (temp_c * 10.0).round().clamp(-32768.0, 32767.0) as i128;
+        let _ = self.device.od_mut().set_int(index::ANALOG_INPUT, 1, v);
+        self.after(now);
+    }
+
+    /// Raises an emergency `code` and takes the drive to Fault (CiA 402-2 §7.3 transition 13,
+    /// CiA 301 §7.2.7). The fault is transient: a fault reset (controlword bit 7) clears it.
+    pub fn raise(&mut self, now: Instant, code: EmcyCode) {
+        let mut reg = ErrorRegister::GENERIC;
+        match code.0 >> 12 {
+            2 => reg |= ErrorRegister::CURRENT,
+            3 => reg |= ErrorRegister::VOLTAGE,
+            4 => reg |= ErrorRegister::TEMPERATURE,
+            8 => reg |= ErrorRegister::DEVICE_PROFILE,
+            _ => {}
+        }
+        self.device
+            .signal_emcy(now, code, ErrorRegister(reg), [0; 5]);
+        if let Some(d) = &mut self.drive {
+            d.fault(code);
+            d.clear_fault();
+        }
+    }
+
+    /// Power cycle: boot-up message, pre-operational, every value back to its default
+    /// (the PDO mappings included), CiA 402 state machine restarted.
+    pub fn reboot(&mut self, now: Instant) {
+        self.held.clear();
+        let reset = NmtRequest {
+            command: NmtCommand::ResetNode,
+            node: Some(self.node_id()),
+        }
+        .to_frame();
+        self.device.handle_frame(now, &reset);
+        self.after(now);
+    }
+
+    fn reset_application(&mut self) {
+        if self.kind == NodeKind::Servo {
+            let mut d = Cia402Drive::new();
+            d.initialised();
+            self.drive = Some(d);
+        }
+        self.integral = 0.0;
+        self.prev_target = None;
+        self.following_since = None;
+        self.last_state = None;
+        self.crash = 0;
+        self.load_faults();
+        let seed = self.od().u32(index::TPDO_FAULTS, 4).unwrap_or(1);
+        self.rng = fastrand::Rng::with_seed(u64::from(seed));
+    }
+
+    fn load_faults(&mut self) {
+        let od = self.device.od();
+        self.tpdo_faults = TpdoFaults {
+            drop_per_mille: od.int(index::TPDO_FAULTS, 1).unwrap_or(0) as u16,
+            delay_per_mille: od.int(index::TPDO_FAULTS, 2).unwrap_or(0) as u16,
+            delay_us: od.u32(index::TPDO_FAULTS, 3).unwrap_or(0),
+        };
+        self.crash = od.int(index::CRASH, 0).unwrap_or(0) as u8;
+        self.noise_counts = od
+            .value(index::ENCODER_NOISE, 0)
+            .and_then(Value::as_f64)
+            .unwrap_or(0.0)
+            .max(0.0);
+    }
+
+    fn fault_written(&mut self, now: Instant, idx: u16) {
+        match idx {
+            index::TPDO_FAULTS => {
+                self.load_faults();
+                let seed = self.od().u32(index::TPDO_FAULTS, 4).unwrap_or(1);
+                self.rng = fastrand::Rng::with_seed(u64::from(seed));
+            }
+            index::CRASH | index::ENCODER_NOISE => self.load_faults(),
+            index::REBOOT => {
+                if self.od().int(index::REBOOT, 0).unwrap_or(0) != 0 {
+                    self.reboot(now);
+                }
+            }
+            index::RAISE_EMCY => {
+                let code = self.od().int(index::RAISE_EMCY, 0).unwrap_or(0) as u16;
+                if code != 0 {
+                    self.raise(now, EmcyCode(code));
+                }
+            }
+            index::FRICTION_DRIFT => {
+                let get = |s| {
+                    self.od()
+                        .value(index::FRICTION_DRIFT, s)
+                        .and_then(Value::as_f64)
+                };
+                if let (Some(f), Some(r)) = (get(1), get(2)) {
+                    if f.is_finite() && f > 0.0 && r.is_finite() {
+                        self.drift_request = Some((f, r.max(0.0)));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// After any input: device events, the CiA 402 state machine against the dictionary,
+    /// event TPDOs for a changed statusword, then the device's frames through the faults.
+    fn after(&mut self, now: Instant) {
+        for _ in 0..64 {
+            let Some(e) = self.device.poll_event() else {
+                break;
+            };
+            match e {
+                DeviceEvent::Nmt(NmtSlaveEvent::Reset(ResetKind::Application)) => {
+                    self.reset_application()
+                }
+                DeviceEvent::Nmt(NmtSlaveEvent::Reset(ResetKind::Communication)) => {
+                    self.held.clear()
+                }
+                DeviceEvent::Written { index: i, .. } if (0x2000..=0x20FF).contains(&i) => {
+                    self.fault_written(now, i)
+                }
+                _ => {}
+            }
+        }
+        if let Some(d) = &mut self.drive {
+            let before = self.device.od().u32(0x6041, 0);
+            d.sync_with_od(self.device.od_mut());
+            while d.poll_event().is_some() {}
+            let state = d.state();
+            if self.last_state == Some(DriveState::Fault) && state != DriveState::Fault {
+                // Fault reset: an error-reset EMCY (CiA 301 §7.2.7.1).
+                self.device
+                    .signal_emcy(now, EmcyCode::NO_ERROR, ErrorRegister(0), [0; 5]);
+            }
+            self.last_state = Some(state);
+            if self.device.od().u32(0x6041, 0) != before {
+                self.device.handle_timeout(now);
+            }
+        }
+        self.collect(now);
+    }
+
+    fn is_tpdo(&self, frame: &CanFrame) -> bool {
+        let od = self.device.od();
+        (0..512u16)
+            .map_while(|n| od.u32(0x1800 + n, 1))
+            .any(|c| CobId(c).is_valid() && CobId(c).can_id() == frame.id())
+    }
+
+    fn collect(&mut self, now: Instant) {
+        let hb = CanId::Standard(0x700 + u16::from(self.node_id().raw()));
+        while let Some(f) = self.device.poll_transmit() {
+            if self.crash >= 2 || (self.crash == 1 && f.id() == hb && f.data() != [0]) {
+                continue;
+            }
+            if self.is_tpdo(&f) {
+                self.tpdos_sent += 1;
+                let t = self.tpdo_faults;
+                if t.drop_per_mille > 0 && self.rng.u16(0..1000) < t.drop_per_mille {
+                    self.tpdos_dropped += 1;
+                    continue;
+                }
+                if t.delay_per_mille > 0 && self.rng.u16(0..1000) < t.delay_per_mille {
+                    self.held
+                        .push((now + Duration::from_micros(u64::from(t.delay_us)), f));
+                    continue;
+                }
+            }
+            self.tx.push_back(f);
+        }
+    }
+
+    fn release_held(&mut self, now: Instant) {
+        let mut i = 0;
+        while i < self.held.len() {
+            if self.held[i].0 <= now {
+                let (_, f) = self.held.remove(i);
+                self.tx.push_back(f);
+            } else {
+                i += 1;
+            }
+        }
+    }
+}
+
+impl CanNode for SimNode {
+    fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
+        self.now = now;
+        if self.crash >= 2 {
+            return;
+        }
+        self.device.handle_frame(now, frame);
+        self.after(now);
+    }
+
+    fn handle_timeout(&mut self, now: Instant) {
+        self.now = now;
+        self.release_held(now);
+        self.device.handle_timeout(now);
+        self.after(now);
+    }
+
+    fn poll_transmit(&mut self) -> Option<CanFrame> {
+        self.tx.pop_front()
+    }
+
+    fn poll_timeout(&self) -> Option<Instant> {
+        let held = self.held.iter().map(|(t, _)| *t).min();
+        earliest(self.device.poll_timeout(), held)
+    }
+}

@@ -1,0 +1,346 @@
+//! The object dictionary of the built-in simulated drive and heater, and the manufacturer
+//! objects (2000h..2006h) that inject faults at run time.
+//!
+//! | index | sub | type | name | meaning |
+//! |---|---|---|---|---|
+//! | 2000h | 1 | U16 | TPDO drop probability | per mille of TPDOs silently dropped |
+//! | 2000h | 2 | U16 | TPDO delay probability | per mille of TPDOs sent late |
+//! | 2000h | 3 | U32 | TPDO delay | how late (us) |
+//! | 2000h | 4 | U32 | Fault seed | seed of the fault generator (written: generator restarted) |
+//! | 2001h | 0 | U8 | Crash | 1: heartbeat stops; 2: the node falls silent altogether |
+//! | 2002h | 0 | U8 | Reboot | any non-zero write: power cycle after the SDO answer |
+//! | 2003h | 0 | U16 | Raise EMCY | write an EMCY code: sent, 603Fh set, the drive enters Fault |
+//! | 2004h | 1 | REAL32 | Friction drift factor | Coulomb/static friction multiplier (1.0 = nominal) |
+//! | 2004h | 2 | REAL32 | Friction drift ramp | seconds (plant time) to reach the factor |
+//! | 2005h | 0 | REAL32 | Encoder noise | standard deviation added to 6064h (counts) |
+//! | 2006h | 0 | U16 | Torque limit | per mille of 6076h, 0 = off; min with 6072h |
+
+use drives::cia402;
+use drives::device::standard_objects;
+use drives::od::{
+    AccessType, DataType, DefaultValue, Object, ObjectDictionary, ObjectType, SubObject, Value,
+};
+
+/// Manufacturer object indices (see the module table).
+pub mod index {
+    /// TPDO drop/delay probabilities, delay, seed.
+    pub const TPDO_FAULTS: u16 = 0x2000;
+    /// Crash: heartbeat stops (1) or the node goes silent (2).
+    pub const CRASH: u16 = 0x2001;
+    /// Reboot on write.
+    pub const REBOOT: u16 = 0x2002;
+    /// Raise an EMCY and enter Fault.
+    pub const RAISE_EMCY: u16 = 0x2003;
+    /// Friction drift factor and ramp.
+    pub const FRICTION_DRIFT: u16 = 0x2004;
+    /// Encoder noise (counts, standard deviation).
+    pub const ENCODER_NOISE: u16 = 0x2005;
+    /// Torque limit (per mille of rated torque).
+    pub const TORQUE_LIMIT: u16 = 0x2006;
+    /// Communication cycle period (us), CiA 301 §7.5.2.8.
+    pub const CYCLE_PERIOD: u16 = 0x1006;
+    /// Max torque (per mille of rated torque), CiA 402-2 §8.6.
+    pub const MAX_TORQUE: u16 = 0x6072;
+    /// Motor rated torque (mN m), CiA 402-2 §8.6.
+    pub const RATED_TORQUE: u16 = 0x6076;
+    /// Following error window (inc), CiA 402-2 §9.
+    pub const FOLLOWING_ERROR_WINDOW: u16 = 0x6065;
+    /// Following error time out (ms).
+    pub const FOLLOWING_ERROR_TIMEOUT: u16 = 0x6066;
+    /// Position encoder resolution: encoder increments (sub 1) per motor revolutions (sub 2).
+    pub const ENCODER_RESOLUTION: u16 = 0x608F;
+    /// Gear ratio: motor revolutions (sub 1) per shaft revolutions (sub 2).
+    pub const GEAR_RATIO: u16 = 0x6091;
+    /// CiA 401 read analog input 16 bit (heater temperature, 0.1 degC).
+    pub const ANALOG_INPUT: u16 = 0x6401;
+    /// CiA 401 write analog output 16 bit (heater power, 0.01 %).
+    pub const ANALOG_OUTPUT: u16 = 0x6411;
+}
+
+fn var(index: u16, name: &str, ty: DataType, acc: AccessType, d: Value) -> Object {
+    Object::var(index, SubObject::new(name, ty, acc).with_default(d))
+}
+
+fn set_default(od: &mut ObjectDictionary, index: u16, sub: u8, v: Value) {
+    if let Ok(s) = od.sub_mut(index, sub) {
+        s.default = Some(DefaultValue::fixed(v));
+    }
+}
+
+/// Sets PDO `comm`/`map` defaults: transmission type, inhibit (100 us), event timer (ms) and
+/// the mapped entries.
+fn pdo_default(od: &mut ObjectDictionary, comm: u16, tt: u8, inhibit: u16, timer: u16, map: &[u32]) {
+    set_default(od, comm, 2, Value::Unsigned8(tt));
+    set_default(od, comm, 3, Value::Unsigned16(inhibit));
+    set_default(od, comm, 5, Value::Unsigned16(timer));
+    let m = comm + 0x200;
+    for (i, e) in map.iter().enumerate() {
+        set_default(od, m, i as u8 + 1, Value::Unsigned32(*e));
+    }
+    set_default(od, m, 0, Value::Unsigned8(map.len() as u8));
+}
+
+/// Identity of a simulated node (1018h) and its names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Identity {
+    /// Vendor-ID (1018h sub 1).
+    pub vendor_id: u32,
+    /// Product code (sub 2).
+    pub product_code: u32,
+    /// Revision (sub 3).
+    pub revision: u32,
+    /// Serial number (sub 4).
+    pub serial: u32,
+    /// Device name (1008h).
+    pub device_name: String,
+}
+
+impl Identity {
+    /// The built-in servo drive. Vendor-ID 0 is "not assigned" in CiA's list: no real vendor.
+    pub fn servo() -> Self {
+        Identity {
+            vendor_id: 0,
+            product_code: 0x5653_0402,
+            revision: 0x0001_0000,
+            serial: 1,
+            device_name: "vcan-sim servo".into(),
+        }
+    }
+    /// The built-in heater I/O node.
+    pub fn heater() -> Self {
+        Identity {
+            product_code: 0x5653_0401,
+            device_name: "vcan-sim heater".into(),
+            ..Self::servo()
+        }
+    }
+}
+
+fn identity_objects(od: &mut ObjectDictionary, id: &Identity, device_type: u32) {
+    set_default(od, 0x1000, 0, Value::Unsigned32(device_type));
+    set_default(od, 0x1018, 1, Value::Unsigned32(id.vendor_id));
+    set_default(od, 0x1018, 2, Value::Unsigned32(id.product_code));
+    set_default(od, 0x1018, 3, Value::Unsigned32(id.revision));
+    set_default(od, 0x1018, 4, Value::Unsigned32(id.serial));
+    od.insert(var(
+        0x1008,
+        "Manufacturer device name",
+        DataType::VisibleString,
+        AccessType::Const,
+        Value::VisibleString(id.device_name.clone()),
+    ));
+}
+
+/// CiA 301 objects every simulated node has beyond [`standard_objects`]: 1003h (error
+/// history, 8 entries), 1006h (communication cycle period, us, §7.5.2.8).
+fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
+    let mut hist = Object::compound(
+        0x1003,
+        "Pre-defined error field",
+        ObjectType::Array,
+        (1..=8).map(|s| {
+            (
+                s,
+                SubObject::new(format!("Standard error field {s}"), DataType::Unsigned32, AccessType::Ro),
+            )
+        }),
+    );
+    if let Some(s0) = hist.subs.get_mut(&0) {
+        s0.access = AccessType::Rw;
+        s0.value = Value::Unsigned8(0);
+        s0.default = Some(DefaultValue::fixed(Value::Unsigned8(0)));
+    }
+    od.insert(hist);
+    od.insert(var(
+        index::CYCLE_PERIOD,
+        "Communication cycle period",
+        DataType::Unsigned32,
+        AccessType::Rw,
+        Value::Unsigned32(cycle_us),
+    ));
+}
+
+/// The fault-injection objects 2000h..2006h (module table). Axis-only entries are harmless on
+/// a heater.
+pub fn fault_objects(od: &mut ObjectDictionary) {
+    use AccessType::Rw;
+    use DataType::*;
+    od.insert(Object::compound(
+        index::TPDO_FAULTS,
+        "TPDO faults",
+        ObjectType::Record,
+        [
+            (1, SubObject::new("Drop probability (per mille)", Unsigned16, Rw).with_limits(Value::Unsigned16(0), Value::Unsigned16(1000))),
+            (2, SubObject::new("Delay probability (per mille)", Unsigned16, Rw).with_limits(Value::Unsigned16(0), Value::Unsigned16(1000))),
+            (3, SubObject::new("Delay (us)", Unsigned32, Rw)),
+            (4, SubObject::new("Fault seed", Unsigned32, Rw).with_default(Value::Unsigned32(1))),
+        ],
+    ));
+    let u8_lim = SubObject::new("Crash", Unsigned8, Rw)
+        .with_default(Value::Unsigned8(0))
+        .with_limits(Value::Unsigned8(0), Value::Unsigned8(2));
+    od.insert(Object::var(index::CRASH, u8_lim));
+    od.insert(var(index::REBOOT, "Reboot", Unsigned8, Rw, Value::Unsigned8(0)));
+    od.insert(var(index::RAISE_EMCY, "Raise EMCY", Unsigned16, Rw, Value::Unsigned16(0)));
+    od.insert(Object::compound(
+        index::FRICTION_DRIFT,
+        "Friction drift",
+        ObjectType::Record,
+        [
+            (1, SubObject::new("Factor", Real32, Rw).with_default(Value::Real32(1.0))),
+            (2, SubObject::new("Ramp (s)", Real32, Rw).with_default(Value::Real32(0.0))),
+        ],
+    ));
+    od.insert(var(index::ENCODER_NOISE, "Encoder noise (counts)", Real32, Rw, Value::Real32(0.0)));
+    od.insert(var(index::TORQUE_LIMIT, "Torque limit (per mille)", Unsigned16, Rw, Value::Unsigned16(0)));
+}
+
+/// Units of a drive: what its 6064h/606Ch/6071h mean (see the crate doc, "Units").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveUnits {
+    /// Encoder increments per motor revolution (608Fh sub 1, sub 2 = 1).
+    pub counts_per_rev: u32,
+    /// Motor revolutions per load revolution (6091h sub 1 / sub 2, as integers over 1000).
+    pub gear_ratio: f64,
+    /// Motor rated torque (6076h, mN m).
+    pub rated_torque_mnm: u32,
+}
+
+impl DriveUnits {
+    /// Position increments per load radian: `counts_per_rev * gear / 2 pi`.
+    pub fn counts_per_rad(&self) -> f64 {
+        f64::from(self.counts_per_rev) * self.gear_ratio / (2.0 * std::f64::consts::PI)
+    }
+
+    /// Motor torque (N m) of one per mille of the rated torque 6076h.
+    pub fn motor_nm_per_mille(&self) -> f64 {
+        f64::from(self.rated_torque_mnm) / 1e6
+    }
+
+    /// The load torque (N m) of a 6071h/6077h value (per mille, motor side).
+    pub fn load_torque_nm(&self, per_mille: f64) -> f64 {
+        per_mille * self.motor_nm_per_mille() * self.gear_ratio
+    }
+}
+
+impl Default for DriveUnits {
+    /// The gateway's defaults: 2^17 counts/rev, gear 1, 2 N m rated torque.
+    fn default() -> Self {
+        DriveUnits {
+            counts_per_rev: 1 << 17,
+            gear_ratio: 1.0,
+            rated_torque_mnm: 2000,
+        }
+    }
+}
+
+/// CiA 402 objects beyond [`cia402::drive_objects`] that the simulated drive serves: 6072h,
+/// 6076h, 6065h/6066h, 608Fh, 6091h; 6502h narrowed to CSP, CSV and CST (the modes simulated).
+fn drive_extra_objects(od: &mut ObjectDictionary, units: &DriveUnits) {
+    use AccessType::*;
+    use DataType::*;
+    od.insert(Object::var(
+        index::MAX_TORQUE,
+        SubObject::new("Max torque", Unsigned16, Rww)
+            .with_default(Value::Unsigned16(3000))
+            .mappable(),
+    ));
+    od.insert(var(index::RATED_TORQUE, "Motor rated torque", Unsigned32, Rw, Value::Unsigned32(units.rated_torque_mnm)));
+    od.insert(var(index::FOLLOWING_ERROR_WINDOW, "Following error window", Unsigned32, Rw, Value::Unsigned32(units.counts_per_rev)));
+    od.insert(var(index::FOLLOWING_ERROR_TIMEOUT, "Following error time out", Unsigned16, Rw, Value::Unsigned16(10)));
+    od.insert(Object::compound(
+        index::ENCODER_RESOLUTION,
+        "Position encoder resolution",
+        ObjectType::Array,
+        [
+            (1, SubObject::new("Encoder increments", Unsigned32, Ro).with_default(Value::Unsigned32(units.counts_per_rev))),
+            (2, SubObject::new("Motor revolutions", Unsigned32, Ro).with_default(Value::Unsigned32(1))),
+        ],
+    ));
+    let milli = (units.gear_ratio * 1000.0).round().clamp(1.0, f64::from(u32::MAX)) as u32;
+    od.insert(Object::compound(
+        index::GEAR_RATIO,
+        "Gear ratio",
+        ObjectType::Array,
+        [
+            (1, SubObject::new("Motor revolutions", Unsigned32, Ro).with_default(Value::Unsigned32(milli))),
+            (2, SubObject::new("Shaft revolutions", Unsigned32, Ro).with_default(Value::Unsigned32(1000))),
+        ],
+    ));
+    set_default(od, 0x6502, 0, Value::Unsigned32(0x380));
+    set_default(od, 0x6060, 0, Value::Integer8(10));
+}
+
+/// The default PDO set of the drive (the gateway's plan):
+/// RPDO1 = 6040h + 6071h, synchronous (type 1); TPDO1 = 6064h + 606Ch, type 1;
+/// TPDO2 = 6041h + 603Fh, type 255, inhibit 10 ms, event timer 100 ms.
+pub fn drive_default_pdos(od: &mut ObjectDictionary) {
+    pdo_default(od, 0x1400, 1, 0, 0, &[0x6040_0010, 0x6071_0010]);
+    pdo_default(od, 0x1800, 1, 0, 0, &[0x6064_0020, 0x606C_0020]);
+    pdo_default(od, 0x1801, 255, 100, 100, &[0x6041_0010, 0x603F_0010]);
+}
+
+/// The dictionary of the built-in servo drive (device type 402, CiA 402-2 §8): CiA 301
+/// communication objects with 4 RPDOs and 4 TPDOs, the CiA 402 objects, the fault objects and
+/// the default PDO set of [`drive_default_pdos`]. `cycle_us` is the 1006h default.
+pub fn drive_od(units: &DriveUnits, identity: &Identity, cycle_us: u32) -> ObjectDictionary {
+    let mut od = ObjectDictionary::new();
+    standard_objects(&mut od, 4, 4);
+    extra_comm_objects(&mut od, cycle_us);
+    identity_objects(&mut od, identity, 0x0002_0192);
+    cia402::drive_objects(&mut od);
+    drive_extra_objects(&mut od, units);
+    fault_objects(&mut od);
+    drive_default_pdos(&mut od);
+    od
+}
+
+/// Adds what the simulation needs to a vendor's dictionary (from an EDS), keeping every
+/// object the vendor defines: missing CiA 301/402 objects, 6076h etc. and the fault objects.
+pub fn complete_vendor_od(od: &mut ObjectDictionary, units: &DriveUnits, cycle_us: u32) {
+    let mut ours = drive_od(units, &Identity::servo(), cycle_us);
+    // Keep the vendor's PDO defaults: take ours only where the vendor has nothing.
+    let missing: Vec<u16> = ours
+        .objects()
+        .map(|o| o.index)
+        .filter(|i| od.object(*i).is_none())
+        .collect();
+    for i in missing {
+        if let Some(o) = ours.object_mut(i) {
+            od.insert(o.clone());
+        }
+    }
+}
+
+/// The dictionary of the heater node (device type 401, CiA 401-style analog I/O): 6401h sub 1
+/// temperature (INTEGER16, 0.1 degC) and 6411h sub 1 power (INTEGER16, 0.01 %, 0..=10000).
+/// RPDO1 = 6411h:1 synchronous, TPDO1 = 6401h:1 synchronous (type 1).
+pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
+    use AccessType::*;
+    use DataType::*;
+    let mut od = ObjectDictionary::new();
+    standard_objects(&mut od, 1, 1);
+    extra_comm_objects(&mut od, cycle_us);
+    identity_objects(&mut od, identity, 0x000C_0191);
+    od.insert(Object::compound(
+        index::ANALOG_INPUT,
+        "Read analog input 16 bit",
+        ObjectType::Array,
+        [(1, SubObject::new("Jaw temperature (0.1 degC)", Integer16, Ro).mappable())],
+    ));
+    od.insert(Object::compound(
+        index::ANALOG_OUTPUT,
+        "Write analog output 16 bit",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Heater power (0.01 %)", Integer16, Rww)
+                .mappable()
+                .with_limits(Value::Integer16(0), Value::Integer16(10_000)),
+        )],
+    ));
+    fault_objects(&mut od);
+    pdo_default(&mut od, 0x1400, 1, 0, 0, &[0x6411_0110]);
+    pdo_default(&mut od, 0x1800, 1, 0, 0, &[0x6401_0110]);
+    od
+}

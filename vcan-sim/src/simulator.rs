@@ -1,0 +1,305 @@
+//! A set of simulated nodes and their mechanisms on one CAN bus, as one [`CanNode`].
+//!
+//! Calling contract: [`Simulator::boot`] once, then that of [`CanNode`]. On a SYNC frame each
+//! mechanism whose node recognises the frame as its SYNC is stepped first (plant advanced with
+//! the latched commands, measurement published to the dictionaries), then every node handles
+//! the frame (latches its RPDOs, sends its synchronous TPDOs). Frames a node sends are also
+//! delivered to the simulator's other nodes, as on a real bus.
+
+use crate::config::{ConfigError, NodeConfig, NodeKindConfig, SimConfig};
+use crate::mechanism::Mechanism;
+use crate::node::{NodeKind, SimNode};
+use crate::objects::{self, index, DriveUnits, Identity};
+use control::arm::plant::{ArmParams, ArmPlant, ArmState};
+use control::axis::{AxisParams, AxisPlant};
+use control::process::heater::{HeaterParams, HeaterPlant};
+use drives::od::{DefaultValue, ObjectDictionary, Value};
+use drives::time::earliest;
+use drives::{CanFrame, CanNode, Instant, NodeId};
+use nalgebra::Vector2;
+use std::collections::VecDeque;
+
+/// Nodes plus mechanisms.
+#[derive(Debug, Default)]
+pub struct Simulator {
+    nodes: Vec<SimNode>,
+    mechanisms: Vec<Mechanism>,
+    tx: VecDeque<CanFrame>,
+    syncs: u64,
+}
+
+fn set_default(od: &mut ObjectDictionary, index: u16, sub: u8, v: Value) {
+    if let Ok(s) = od.sub_mut(index, sub) {
+        s.default = Some(DefaultValue::fixed(v));
+    }
+}
+
+/// Writes the configured faults as the defaults of the fault objects, so that they survive a
+/// reboot like stored parameters would.
+fn fault_defaults(od: &mut ObjectDictionary, c: &NodeConfig) {
+    let f = &c.faults;
+    set_default(od, index::TPDO_FAULTS, 1, Value::Unsigned16(f.tpdo_drop_per_mille.min(1000)));
+    set_default(od, index::TPDO_FAULTS, 2, Value::Unsigned16(f.tpdo_delay_per_mille.min(1000)));
+    set_default(od, index::TPDO_FAULTS, 3, Value::Unsigned32(f.tpdo_delay_us));
+    set_default(
+        od,
+        index::TPDO_FAULTS,
+        4,
+        Value::Unsigned32(f.seed.unwrap_or(u32::from(c.node_id))),
+    );
+    set_default(od, index::CRASH, 0, Value::Unsigned8(f.crash.min(2)));
+    set_default(od, index::ENCODER_NOISE, 0, Value::Real32(f.encoder_noise_counts.max(0.0)));
+    set_default(od, index::TORQUE_LIMIT, 0, Value::Unsigned16(f.torque_limit_per_mille));
+    if let Some(d) = f.friction_drift {
+        set_default(od, index::FRICTION_DRIFT, 1, Value::Real32(d.factor));
+        set_default(od, index::FRICTION_DRIFT, 2, Value::Real32(d.ramp_s));
+    }
+}
+
+fn invalid(key: String, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key,
+        reason: reason.into(),
+    }
+}
+
+impl Simulator {
+    /// An empty simulator.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a node; returns its index.
+    pub fn add_node(&mut self, node: SimNode) -> usize {
+        self.nodes.push(node);
+        self.nodes.len() - 1
+    }
+
+    /// Adds a mechanism over nodes already added (indices from [`add_node`](Self::add_node)).
+    /// Returns `None` when an index is out of range.
+    pub fn add_mechanism(&mut self, m: Mechanism) -> Option<()> {
+        if m.nodes().iter().any(|i| *i >= self.nodes.len()) {
+            return None;
+        }
+        m.tune(&mut self.nodes);
+        self.mechanisms.push(m);
+        Some(())
+    }
+
+    /// A servo drive with the built-in dictionary.
+    pub fn servo_node(c: &NodeConfig, cycle_us: u32) -> Result<SimNode, ConfigError> {
+        let id = node_id(c)?;
+        let units = units(c)?;
+        let mut identity = Identity::servo();
+        identity.serial = u32::from(c.node_id);
+        if let Some(n) = &c.name {
+            identity.device_name = n.clone();
+        }
+        let mut od = objects::drive_od(&units, &identity, cycle_us);
+        fault_defaults(&mut od, c);
+        Ok(SimNode::new(NodeKind::Servo, id, od, cycle_us))
+    }
+
+    /// The packaging-axis plant of a node's configuration.
+    pub fn axis_plant(c: &NodeConfig) -> AxisPlant {
+        let mut p = AxisParams::packaging_axis();
+        p.counts_per_rev = ((f64::from(c.encoder_counts_per_rev) * c.gear_ratio).round() as u32).max(1);
+        AxisPlant::new(p).with_position_rad(c.start_position_rad)
+    }
+
+    /// Builds the nodes and mechanisms of `config` (not booted).
+    pub fn from_config(config: &SimConfig) -> Result<Self, ConfigError> {
+        let mut sim = Simulator::new();
+        let cycle = config.cycle_us;
+        if !(100..=1_000_000).contains(&cycle) {
+            return Err(invalid("cycle_us".into(), "must be 100..=1000000 us"));
+        }
+        let mut seen = Vec::new();
+        let mut joints = Vec::new();
+        for (i, c) in config.nodes.iter().enumerate() {
+            if seen.contains(&c.node_id) {
+                return Err(invalid(format!("node[{i}].node_id"), format!("{} is used twice", c.node_id)));
+            }
+            seen.push(c.node_id);
+            match c.kind {
+                NodeKindConfig::Axis => {
+                    let n = sim.add_node(Self::servo_node(c, cycle)?);
+                    sim.add_mechanism(Mechanism::Axis { node: n, plant: Self::axis_plant(c) });
+                }
+                NodeKindConfig::ArmJoint => {
+                    let n = sim.add_node(Self::servo_node(c, cycle)?);
+                    joints.push((c.node_id, n, c.start_position_rad));
+                }
+                NodeKindConfig::Heater => {
+                    let id = node_id(c)?;
+                    let mut identity = Identity::heater();
+                    identity.serial = u32::from(c.node_id);
+                    if let Some(nm) = &c.name {
+                        identity.device_name = nm.clone();
+                    }
+                    let mut od = objects::heater_od(&identity, cycle);
+                    fault_defaults(&mut od, c);
+                    let n = sim.add_node(SimNode::new(NodeKind::Heater, id, od, cycle));
+                    let p = HeaterParams::nominal();
+                    let t = c.start_temperature_c;
+                    sim.add_mechanism(Mechanism::Heater {
+                        node: n,
+                        plant: HeaterPlant::new(p, t, p.steady_power_pct(t), f64::from(cycle) * 1e-6),
+                        load_pct: c.heater_load_pct,
+                    });
+                }
+            }
+        }
+        for (a, arm) in config.arms.iter().enumerate() {
+            let mut idx = [0usize; 2];
+            let mut q = Vector2::zeros();
+            for k in 0..2 {
+                let pos = joints
+                    .iter()
+                    .position(|(id, _, _)| *id == arm.joints[k])
+                    .ok_or_else(|| invalid(format!("arm[{a}].joints"), format!("node {} is not a free arm_joint node", arm.joints[k])))?;
+                let (_, n, q0) = joints.remove(pos);
+                idx[k] = n;
+                q[k] = q0;
+            }
+            let state = ArmState { q_rad: q, qdot_rad_s: Vector2::zeros() };
+            sim.add_mechanism(Mechanism::Arm { nodes: idx, plant: ArmPlant::new(ArmParams::default(), state, 4) });
+        }
+        if let Some((id, _, _)) = joints.first() {
+            return Err(invalid("arm".into(), format!("arm_joint node {id} is in no [[arm]]")));
+        }
+        Ok(sim)
+    }
+
+    /// Boots every node (boot-up messages) and publishes the initial measurements.
+    pub fn boot(&mut self, now: Instant) {
+        for n in &mut self.nodes {
+            n.boot(now);
+        }
+        for m in &self.mechanisms {
+            m.publish(now, &mut self.nodes);
+        }
+        self.collect(now);
+    }
+
+    /// The nodes.
+    pub fn nodes(&self) -> &[SimNode] {
+        &self.nodes
+    }
+
+    /// The node with `id`.
+    pub fn node(&self, id: NodeId) -> Option<&SimNode> {
+        self.nodes.iter().find(|n| n.node_id() == id)
+    }
+
+    /// The node with `id`, mutable (fault injection from a test).
+    pub fn node_mut(&mut self, id: NodeId) -> Option<&mut SimNode> {
+        self.nodes.iter_mut().find(|n| n.node_id() == id)
+    }
+
+    /// The mechanisms.
+    pub fn mechanisms(&self) -> &[Mechanism] {
+        &self.mechanisms
+    }
+
+    /// The axis plant of node `id`, if it drives an independent axis (true state, for tests).
+    pub fn axis(&self, id: NodeId) -> Option<&AxisPlant> {
+        self.mechanisms.iter().find_map(|m| match m {
+            Mechanism::Axis { node, plant } if self.nodes[*node].node_id() == id => Some(plant),
+            _ => None,
+        })
+    }
+
+    /// SYNC frames seen.
+    pub fn syncs(&self) -> u64 {
+        self.syncs
+    }
+
+    /// Drains node output; each frame is delivered to the other nodes (bounded: a node's
+    /// answers to another node are delivered in later rounds, at most 16).
+    fn collect(&mut self, now: Instant) {
+        for _round in 0..16 {
+            let mut out = Vec::new();
+            for (i, n) in self.nodes.iter_mut().enumerate() {
+                while let Some(f) = n.poll_transmit() {
+                    out.push((i, f));
+                }
+            }
+            if out.is_empty() {
+                return;
+            }
+            for (i, f) in &out {
+                if self.nodes.len() > 1 {
+                    for (j, n) in self.nodes.iter_mut().enumerate() {
+                        if j != *i {
+                            n.handle_frame(now, f);
+                        }
+                    }
+                }
+                self.tx.push_back(*f);
+            }
+        }
+    }
+}
+
+fn node_id(c: &NodeConfig) -> Result<NodeId, ConfigError> {
+    NodeId::new(c.node_id).map_err(|_| invalid("node.node_id".into(), format!("{} is not in 1..=127", c.node_id)))
+}
+
+fn units(c: &NodeConfig) -> Result<DriveUnits, ConfigError> {
+    let key = |k: &str| format!("node {}: {k}", c.node_id);
+    if c.encoder_counts_per_rev == 0 {
+        return Err(invalid(key("encoder_counts_per_rev"), "must be > 0"));
+    }
+    if !(c.gear_ratio.is_finite() && (0.001..=1000.0).contains(&c.gear_ratio)) {
+        return Err(invalid(key("gear_ratio"), "must be 0.001..=1000"));
+    }
+    if !(c.rated_torque_nm.is_finite() && (0.001..=1000.0).contains(&c.rated_torque_nm)) {
+        return Err(invalid(key("rated_torque_nm"), "must be 0.001..=1000 N m"));
+    }
+    Ok(DriveUnits {
+        counts_per_rev: c.encoder_counts_per_rev,
+        gear_ratio: c.gear_ratio,
+        rated_torque_mnm: (c.rated_torque_nm * 1000.0).round() as u32,
+    })
+}
+
+impl CanNode for Simulator {
+    fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
+        let mut sync = false;
+        for m in &mut self.mechanisms {
+            let first = m.nodes()[0];
+            if self.nodes[first].is_sync(frame) {
+                sync = true;
+                m.step(now, &mut self.nodes);
+            }
+        }
+        if sync {
+            self.syncs += 1;
+        }
+        for n in &mut self.nodes {
+            n.handle_frame(now, frame);
+        }
+        self.collect(now);
+    }
+
+    fn handle_timeout(&mut self, now: Instant) {
+        for n in &mut self.nodes {
+            if n.poll_timeout().is_some_and(|t| t <= now) {
+                n.handle_timeout(now);
+            }
+        }
+        self.collect(now);
+    }
+
+    fn poll_transmit(&mut self) -> Option<CanFrame> {
+        self.tx.pop_front()
+    }
+
+    fn poll_timeout(&self) -> Option<Instant> {
+        self.nodes
+            .iter()
+            .map(CanNode::poll_timeout)
+            .fold(None, earliest)
+    }
+}

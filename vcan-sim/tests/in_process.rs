@@ -1,0 +1,325 @@
+//! The simulator against the drives crate's master on a virtual clock: boot, SDO, NMT, the
+//! default PDO set, lockstep timing against the offline model, CSP after a remap, faults.
+
+mod common;
+
+use common::{ms, node, Pair};
+use control::axis::SyncDelay;
+use drives::cia402::{DriveState, Sequencer, Statusword};
+use drives::emcy::Emcy;
+use drives::master::MasterEvent;
+use drives::nmt::{HeartbeatEvent, NmtCommand};
+use drives::{CanFrame, Instant};
+use vcan_sim::objects::DriveUnits;
+use vcan_sim::{NodeConfig, SimConfig, Simulator};
+
+fn i32_at(d: &[u8], at: usize) -> i32 {
+    i32::from_le_bytes([d[at], d[at + 1], d[at + 2], d[at + 3]])
+}
+
+#[test]
+fn boots_and_answers_sdo_like_a_drive() {
+    let mut p = Pair::new(&SimConfig::axes(2));
+    let boot: Vec<_> = p.log.iter().map(|(_, _, f)| *f).collect();
+    assert_eq!(
+        boot,
+        [CanFrame::new(0x701, &[0]).unwrap(), CanFrame::new(0x702, &[0]).unwrap()]
+    );
+    assert_eq!(p.read(1, 0x1000, 0), 0x0002_0192u32.to_le_bytes());
+    assert_eq!(p.read(2, 0x1018, 4), 2u32.to_le_bytes(), "serial = node-ID");
+    assert_eq!(p.read(1, 0x1008, 0), b"vcan-sim servo", "segmented upload");
+    assert_eq!(p.read(1, 0x6076, 0), 2000u32.to_le_bytes());
+    assert_eq!(p.read(1, 0x1A00, 1), 0x6064_0020u32.to_le_bytes());
+    assert_eq!(p.read(1, 0x1801, 3), 100u16.to_le_bytes(), "inhibit 10 ms");
+    assert_eq!(p.read(1, 0x6502, 0), 0x380u32.to_le_bytes());
+    // A mapping may not change while its PDO is valid (CiA 301 §7.5.2.36).
+    p.master
+        .download(p.now, node(1), 0x1600, 0, vec![0])
+        .unwrap();
+    p.settle();
+    assert!(p.events.iter().any(|e| matches!(e, MasterEvent::Sdo { event: drives::sdo::SdoClientEvent::Aborted { .. }, .. })));
+}
+
+/// Runs the CST loop on the bus (in-process) and offline with `SyncDelay`, and returns the
+/// positions (counts) the master saw at each SYNC and the offline encoder at each step.
+#[test]
+fn cst_lockstep_matches_the_offline_model_exactly() {
+    let units = DriveUnits::default();
+    let cpr = units.counts_per_rad();
+    let reference = |t_s: f64| if t_s < 0.010 { 0.0 } else { 1.0 - (-(t_s - 0.010) / 0.05).exp() };
+    let law = |r: f64, pos: i32, vel: i32| -> i16 {
+        let u_nm = 40.0 * (r - f64::from(pos) / cpr) - 1.2 * f64::from(vel) / cpr;
+        (u_nm / units.motor_nm_per_mille()).round().clamp(-3000.0, 3000.0) as i16
+    };
+    let steps = 300;
+
+    // Offline: measure at k, command, apply through the one-period delay.
+    let mut plant = Simulator::axis_plant(&NodeConfig::axis(1));
+    let mut delay = SyncDelay::new(true);
+    let mut offline = Vec::new();
+    for k in 0..steps {
+        let pos = plant.encoder_counts() as i32;
+        let vel = (plant.velocity_estimate_radps() * cpr).round() as i32;
+        offline.push(pos);
+        let u = law(reference(k as f64 * 1e-3), pos, vel);
+        let u_apply = delay.push(units.load_torque_nm(f64::from(u)));
+        plant.step(u_apply, 1e-3);
+    }
+
+    // On the bus: enable by SDO, NMT start, SYNC at 1 ms, RPDO1 = controlword + torque.
+    let mut p = Pair::new(&SimConfig::axes(1));
+    p.write(1, 0x6040, 0, &6u16.to_le_bytes());
+    p.write(1, 0x6040, 0, &0x0Fu16.to_le_bytes());
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    p.events.clear();
+    let t0 = p.now;
+    p.start_sync(1000);
+    let mut seen = Vec::new();
+    let mut k = 0usize;
+    p.advance_with(ms(steps as u64 + 1), |p| {
+        for e in std::mem::take(&mut p.events) {
+            if let MasterEvent::Frame(f) = e {
+                if f.std_id() == Some(0x181) {
+                    let (pos, vel) = (i32_at(f.data(), 0), i32_at(f.data(), 4));
+                    seen.push(pos);
+                    // This TPDO is sample k+1 of the offline run (the first SYNC is a
+                    // zero-torque period); its reference time is that of sample k+1.
+                    k += 1;
+                    let u = law(reference(k as f64 * 1e-3), pos, vel);
+                    let mut d = 0x0Fu16.to_le_bytes().to_vec();
+                    d.extend(u.to_le_bytes());
+                    p.master.send(CanFrame::new(0x201, &d).unwrap());
+                }
+            }
+        }
+    });
+    let _ = t0;
+    assert!(seen.len() >= steps, "{} TPDOs", seen.len());
+    let moved = offline.iter().map(|c| c.abs()).max().unwrap();
+    assert!(moved > 10_000, "the axis moved ({moved} counts)");
+    for k in 1..steps {
+        assert_eq!(seen[k - 1], offline[k], "sample {k}");
+    }
+}
+
+#[test]
+fn default_pdos_and_the_cia402_sequence_over_pdo() {
+    let mut p = Pair::new(&SimConfig::axes(1));
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    let t0 = p.now;
+    p.start_sync(1000);
+    let mut seq = Sequencer::new(ms(100));
+    seq.request(p.now, drives::cia402::Goal::OperationEnabled);
+    let mut states = Vec::new();
+    p.advance_with(ms(200), |p| {
+        for e in std::mem::take(&mut p.events) {
+            if let MasterEvent::Frame(f) = e {
+                if f.std_id() == Some(0x281) {
+                    let sw = Statusword(u16::from_le_bytes([f.data()[0], f.data()[1]]));
+                    seq.handle_statusword(p.now, sw);
+                    states.push(sw.state());
+                }
+                if f.std_id() == Some(0x181) {
+                    let mut d = seq.controlword().0.to_le_bytes().to_vec();
+                    d.extend(0i16.to_le_bytes());
+                    p.master.send(CanFrame::new(0x201, &d).unwrap());
+                }
+            }
+        }
+    });
+    assert_eq!(states.last(), Some(&Some(DriveState::OperationEnabled)), "{states:?}");
+    let tpdo1 = p.sent(0x181, t0);
+    assert!((199..=202).contains(&tpdo1.len()), "one TPDO1 per SYNC: {}", tpdo1.len());
+    assert!(tpdo1.iter().all(|(_, f)| f.data().len() == 8));
+    // TPDO2: event-driven, at least 10 ms apart (inhibit), at least every 100 ms (timer).
+    let tpdo2 = p.sent(0x281, t0);
+    assert!(tpdo2.len() >= 3, "{}", tpdo2.len());
+    for w in tpdo2.windows(2) {
+        let gap = w[1].0.saturating_since(w[0].0).as_micros();
+        assert!((10_000..=100_000).contains(&gap), "TPDO2 gap {gap} us");
+        assert_eq!(w[1].1.data().len(), 4);
+    }
+}
+
+#[test]
+fn csp_after_a_remap_follows_the_target() {
+    let mut p = Pair::new(&SimConfig::axes(1));
+    // RPDO1 := controlword + target position (CiA 301 §7.5.2.36 sequence).
+    p.write(1, 0x1400, 1, &(0x8000_0201u32).to_le_bytes());
+    p.write(1, 0x1600, 0, &[0]);
+    p.write(1, 0x1600, 2, &0x607A_0020u32.to_le_bytes());
+    p.write(1, 0x1600, 0, &[2]);
+    p.write(1, 0x1400, 1, &0x201u32.to_le_bytes());
+    p.write(1, 0x6060, 0, &[8]);
+    assert_eq!(p.read(1, 0x6061, 0), [8]);
+    p.write(1, 0x6040, 0, &6u16.to_le_bytes());
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    p.start_sync(1000);
+    let cpr = DriveUnits::default().counts_per_rad();
+    let mut last = (0i32, 0i32);
+    let mut k = 0u32;
+    p.advance_with(ms(1500), |p| {
+        for e in std::mem::take(&mut p.events) {
+            if let MasterEvent::Frame(f) = e {
+                if f.std_id() == Some(0x181) {
+                    k += 1;
+                    // A 1 rad/s ramp for 1 s, then hold.
+                    let t = f64::from(k) * 1e-3;
+                    let target = (t.min(1.0) * cpr).round() as i32;
+                    last = (target, i32_at(f.data(), 0));
+                    let mut d = 0x0Fu16.to_le_bytes().to_vec();
+                    d.extend(target.to_le_bytes());
+                    p.master.send(CanFrame::new(0x201, &d).unwrap());
+                }
+            }
+        }
+    });
+    let err_rad = f64::from(last.0 - last.1) / cpr;
+    assert!(last.1 > (0.9 * cpr) as i32, "moved to {} counts", last.1);
+    assert!(err_rad.abs() < 0.01, "settled within 10 mrad: {err_rad}");
+    assert_eq!(p.sim.node(node(1)).unwrap().drive_state(), Some(DriveState::OperationEnabled));
+}
+
+#[test]
+fn emcy_fault_reset_heartbeat_stop_and_reboot() {
+    let mut p = Pair::new(&SimConfig::axes(2));
+    p.write(1, 0x1017, 0, &50u16.to_le_bytes());
+    p.master.monitor(node(1), ms(150));
+    p.write(1, 0x6040, 0, &6u16.to_le_bytes());
+    p.write(1, 0x6040, 0, &0x0Fu16.to_le_bytes());
+    p.master.nmt(NmtCommand::Start, None);
+    p.settle();
+    p.advance(ms(200));
+    // Over-temperature on demand: EMCY, Fault, 603Fh.
+    p.events.clear();
+    p.write(1, 0x2003, 0, &0x4310u16.to_le_bytes());
+    let emcy: Vec<Emcy> = p
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            MasterEvent::Emcy { emcy, .. } => Some(*emcy),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(emcy.len(), 1, "{:?}", p.events);
+    assert_eq!(emcy[0].code.0, 0x4310);
+    assert!(emcy[0].register.has(drives::emcy::ErrorRegister::TEMPERATURE));
+    // Fault reaction (605Eh = 2): the axis is at rest, so Fault follows at the next SYNC.
+    p.start_sync(1000);
+    p.advance(ms(20));
+    assert_eq!(p.read(1, 0x603F, 0), 0x4310u16.to_le_bytes());
+    let sw = u16::from_le_bytes(p.read(1, 0x6041, 0).try_into().unwrap());
+    assert_eq!(Statusword(sw).state(), Some(DriveState::Fault));
+    p.write(1, 0x6040, 0, &0x80u16.to_le_bytes());
+    assert!(p.events.iter().any(|e| matches!(e, MasterEvent::Emcy { emcy, .. } if emcy.code.0 == 0)), "error reset EMCY");
+    let sw = u16::from_le_bytes(p.read(1, 0x6041, 0).try_into().unwrap());
+    assert_eq!(Statusword(sw).state(), Some(DriveState::SwitchOnDisabled));
+    // A crashed drive: the heartbeat stops, the consumer times out.
+    p.events.clear();
+    p.write(1, 0x2001, 0, &[1]);
+    p.advance(ms(300));
+    assert!(p.master.heartbeat_lost(node(1)));
+    assert!(p.events.iter().any(|e| matches!(e, MasterEvent::Heartbeat(HeartbeatEvent::Timeout { .. }))), "{:?}", p.events);
+    // Reboot: boot-up, pre-operational, defaults (heartbeat 0 again, crash cleared).
+    let t = p.now;
+    p.write(2, 0x1017, 0, &77u16.to_le_bytes());
+    p.master
+        .download(p.now, node(2), 0x2002, 0, vec![1])
+        .unwrap();
+    p.settle();
+    let boot = p.sent(0x702, t);
+    assert_eq!(boot.len(), 1);
+    assert_eq!(boot[0].1.data(), [0]);
+    assert_eq!(p.read(2, 0x1017, 0), 0u16.to_le_bytes());
+    assert_eq!(p.sim.node(node(2)).unwrap().nmt_state(), drives::nmt::NmtState::PreOperational);
+}
+
+#[test]
+fn tpdo_drops_are_seeded_and_close_to_their_probability() {
+    let run = || {
+        let mut p = Pair::new(&SimConfig::axes(1));
+        p.write(1, 0x2000, 4, &7u32.to_le_bytes());
+        p.write(1, 0x2000, 1, &250u16.to_le_bytes());
+        p.master.nmt(NmtCommand::Start, Some(node(1)));
+        p.settle();
+        let t0 = p.now;
+        p.start_sync(1000);
+        p.advance(ms(2000));
+        let got: Vec<Instant> = p.sent(0x181, t0).into_iter().map(|(t, _)| t).collect();
+        (got, p.sim.node(node(1)).unwrap().tpdo_counts())
+    };
+    let (a, (sent, dropped)) = run();
+    let (b, _) = run();
+    assert_eq!(a, b, "same seed, same drops");
+    let rate = dropped as f64 / sent as f64;
+    assert!((0.2..0.3).contains(&rate), "drop rate {rate} of {sent}");
+}
+
+#[test]
+fn delayed_tpdos_arrive_late() {
+    let mut p = Pair::new(&SimConfig::axes(1));
+    p.write(1, 0x2000, 3, &300u32.to_le_bytes());
+    p.write(1, 0x2000, 2, &1000u16.to_le_bytes());
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    let t0 = p.now;
+    p.start_sync(1000);
+    p.advance(ms(10));
+    let got = p.sent(0x181, t0);
+    assert!(got.len() >= 9);
+    for (t, _) in got {
+        assert_eq!((t.as_micros() - t0.as_micros()) % 1000, 300, "300 us after its SYNC");
+    }
+}
+
+#[test]
+fn a_two_joint_arm_falls_and_a_heater_heats() {
+    let cfg = SimConfig::from_toml(
+        r#"
+        [[node]]
+        node_id = 3
+        kind = "arm_joint"
+        [[node]]
+        node_id = 4
+        kind = "arm_joint"
+        [[node]]
+        node_id = 5
+        kind = "heater"
+        [[arm]]
+        joints = [3, 4]
+        "#,
+    )
+    .unwrap();
+    let mut p = Pair::new(&cfg);
+    // Heater: 50 % power by SDO into the analog output (0.01 %).
+    p.write(5, 0x6411, 1, &5000i16.to_le_bytes());
+    p.master.nmt(NmtCommand::Start, None);
+    p.settle();
+    p.start_sync(1000);
+    p.advance(ms(500));
+    let q1 = i32::from_le_bytes(p.read(3, 0x6064, 0).try_into().unwrap());
+    assert!(q1 < -1000, "joint 1 falls under gravity with no torque: {q1}");
+    p.advance(ms(4500));
+    let temp = i16::from_le_bytes(p.read(5, 0x6401, 1).try_into().unwrap());
+    assert!(temp > 260, "heated above 26 degC after the 2 s dead time: {temp}");
+}
+
+#[test]
+fn config_errors_name_their_key() {
+    let e = SimConfig::from_toml("[[node]]\nnode_id = 1\nbogus = 2\n").unwrap_err();
+    assert!(e.to_string().contains("bogus"), "{e}");
+    let c = SimConfig::from_toml("[[node]]\nnode_id = 1\n[[node]]\nnode_id = 1\n").unwrap();
+    let e = Simulator::from_config(&c).unwrap_err();
+    assert!(e.to_string().contains("node[1].node_id"), "{e}");
+    let c = SimConfig::from_toml("[[node]]\nnode_id = 0\n").unwrap();
+    assert!(Simulator::from_config(&c).is_err());
+}
+
+#[test]
+fn simulator_is_send() {
+    fn send<T: Send>() {}
+    send::<Simulator>();
+}
