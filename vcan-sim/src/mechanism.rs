@@ -75,13 +75,17 @@ impl Mechanism {
     /// Publishes the initial measurement (before the first SYNC).
     pub fn publish(&self, now: Instant, nodes: &mut [SimNode]) {
         match self {
-            Mechanism::Axis { node, plant } => nodes[*node].set_feedback(now, &axis_feedback(plant)),
+            Mechanism::Axis { node, plant } => {
+                nodes[*node].set_feedback(now, &axis_feedback(plant))
+            }
             Mechanism::Arm { nodes: ids, plant } => {
                 for (k, id) in ids.iter().enumerate() {
                     nodes[*id].set_feedback(now, &arm_feedback(&plant.state, k, 0.0));
                 }
             }
-            Mechanism::Heater { node, plant, .. } => nodes[*node].set_temperature(now, plant.temp_c),
+            Mechanism::Heater { node, plant, .. } => {
+                nodes[*node].set_temperature(now, plant.temp_c)
+            }
         }
     }
 
@@ -101,7 +105,8 @@ impl Mechanism {
                     });
                 }
                 let cst = n.drive_state() != Some(DriveState::OperationEnabled)
-                    || n.od().int(0x6061, 0) == Some(i128::from(ModeOfOperation::CyclicSynchronousTorque.to_i8()));
+                    || n.od().int(0x6061, 0)
+                        == Some(i128::from(ModeOfOperation::CyclicSynchronousTorque.to_i8()));
                 // CST: the torque is held over the whole period, exactly as offline.
                 let steps = if cst {
                     1
@@ -138,7 +143,8 @@ impl Mechanism {
                 let dt = n.cycle_s();
                 if (plant.dt_s() - dt).abs() > 1e-9 {
                     let p = plant.params;
-                    *plant = HeaterPlant::new(p, plant.temp_c, p.steady_power_pct(plant.temp_c), dt);
+                    *plant =
+                        HeaterPlant::new(p, plant.temp_c, p.steady_power_pct(plant.temp_c), dt);
                 }
                 let temp = plant.step(n.heater_power_pct(), *load_pct);
                 n.set_temperature(now, temp);

@@ -173,7 +173,10 @@ impl SimNode {
         self.reset_application();
         // A configured friction drift starts with the first boot (a reboot leaves the
         // mechanics alone).
-        let factor = self.od().value(index::FRICTION_DRIFT, 1).and_then(Value::as_f64);
+        let factor = self
+            .od()
+            .value(index::FRICTION_DRIFT, 1)
+            .and_then(Value::as_f64);
         if factor.is_some_and(|f| f != 1.0) {
             self.fault_written(now, index::FRICTION_DRIFT);
         }
@@ -210,7 +213,10 @@ impl SimNode {
         let od = self.od();
         let d = DriveUnits::default();
         let num = od.u32(index::ENCODER_RESOLUTION, 1).filter(|v| *v > 0);
-        let den = od.u32(index::ENCODER_RESOLUTION, 2).filter(|v| *v > 0).unwrap_or(1);
+        let den = od
+            .u32(index::ENCODER_RESOLUTION, 2)
+            .filter(|v| *v > 0)
+            .unwrap_or(1);
         let gm = od.u32(index::GEAR_RATIO, 1).filter(|v| *v > 0);
         let gs = od.u32(index::GEAR_RATIO, 2).filter(|v| *v > 0).unwrap_or(1);
         DriveUnits {
@@ -270,9 +276,9 @@ impl SimNode {
         };
         let load_nm = match drive.state() {
             DriveState::OperationEnabled => match drive.mode() {
-                ModeOfOperation::CyclicSynchronousTorque => {
-                    self.units().load_torque_nm(od.int(0x6071, 0).unwrap_or(0) as f64)
-                }
+                ModeOfOperation::CyclicSynchronousTorque => self
+                    .units()
+                    .load_torque_nm(od.int(0x6071, 0).unwrap_or(0) as f64),
                 ModeOfOperation::CyclicSynchronousVelocity => {
                     let v_ref = od.int(0x60FF, 0).unwrap_or(0) as f64 / cpr;
                     velocity_pi(&mut self.integral, v_ref)
@@ -329,9 +335,13 @@ impl SimNode {
             let n: f64 = (0..12).map(|_| self.rng.f64()).sum::<f64>() - 6.0;
             counts = counts.wrapping_add((n * self.noise_counts).round() as i32);
         }
-        let vel = (fb.velocity_radps * cpr).round().clamp(i32::MIN as f64, i32::MAX as f64);
+        let vel = (fb.velocity_radps * cpr)
+            .round()
+            .clamp(i32::MIN as f64, i32::MAX as f64);
         let gear = self.units().gear_ratio;
-        let torque = (fb.torque_nm / gear / self.nm_per_mille()).round().clamp(-32768.0, 32767.0);
+        let torque = (fb.torque_nm / gear / self.nm_per_mille())
+            .round()
+            .clamp(-32768.0, 32767.0);
         let od = self.device.od_mut();
         let _ = od.set_int(0x6064, 0, i128::from(counts));
         let _ = od.set_int(0x606C, 0, vel as i128);
@@ -352,7 +362,10 @@ impl SimNode {
                 let target = od.int(0x607A, 0).unwrap_or(0) as i32;
                 self.prev_target = Some(target);
                 let window = od.u32(index::FOLLOWING_ERROR_WINDOW, 0).unwrap_or(u32::MAX);
-                let timeout = od.int(index::FOLLOWING_ERROR_TIMEOUT, 0).unwrap_or(0).max(0) as u64;
+                let timeout = od
+                    .int(index::FOLLOWING_ERROR_TIMEOUT, 0)
+                    .unwrap_or(0)
+                    .max(0) as u64;
                 let err = i64::from(target) - i64::from(self.position_counts(fb));
                 if window != u32::MAX && err.unsigned_abs() > u64::from(window) {
                     let since = *self.following_since.get_or_insert(now);
@@ -455,11 +468,7 @@ impl SimNode {
                 self.rng = fastrand::Rng::with_seed(u64::from(seed));
             }
             index::CRASH | index::ENCODER_NOISE => self.load_faults(),
-            index::REBOOT => {
-                if self.od().int(index::REBOOT, 0).unwrap_or(0) != 0 {
-                    self.reboot(now);
-                }
-            }
+            index::REBOOT if self.od().int(index::REBOOT, 0).unwrap_or(0) != 0 => self.reboot(now),
             index::RAISE_EMCY => {
                 let code = self.od().int(index::RAISE_EMCY, 0).unwrap_or(0) as u16;
                 if code != 0 {

@@ -69,7 +69,14 @@ fn set_default(od: &mut ObjectDictionary, index: u16, sub: u8, v: Value) {
 
 /// Sets PDO `comm`/`map` defaults: transmission type, inhibit (100 us), event timer (ms) and
 /// the mapped entries.
-fn pdo_default(od: &mut ObjectDictionary, comm: u16, tt: u8, inhibit: u16, timer: u16, map: &[u32]) {
+fn pdo_default(
+    od: &mut ObjectDictionary,
+    comm: u16,
+    tt: u8,
+    inhibit: u16,
+    timer: u16,
+    map: &[u32],
+) {
     set_default(od, comm, 2, Value::Unsigned8(tt));
     set_default(od, comm, 3, Value::Unsigned16(inhibit));
     set_default(od, comm, 5, Value::Unsigned16(timer));
@@ -141,7 +148,11 @@ fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
         (1..=8).map(|s| {
             (
                 s,
-                SubObject::new(format!("Standard error field {s}"), DataType::Unsigned32, AccessType::Ro),
+                SubObject::new(
+                    format!("Standard error field {s}"),
+                    DataType::Unsigned32,
+                    AccessType::Ro,
+                ),
             )
         }),
     );
@@ -170,29 +181,70 @@ pub fn fault_objects(od: &mut ObjectDictionary) {
         "TPDO faults",
         ObjectType::Record,
         [
-            (1, SubObject::new("Drop probability (per mille)", Unsigned16, Rw).with_limits(Value::Unsigned16(0), Value::Unsigned16(1000))),
-            (2, SubObject::new("Delay probability (per mille)", Unsigned16, Rw).with_limits(Value::Unsigned16(0), Value::Unsigned16(1000))),
+            (
+                1,
+                SubObject::new("Drop probability (per mille)", Unsigned16, Rw)
+                    .with_limits(Value::Unsigned16(0), Value::Unsigned16(1000)),
+            ),
+            (
+                2,
+                SubObject::new("Delay probability (per mille)", Unsigned16, Rw)
+                    .with_limits(Value::Unsigned16(0), Value::Unsigned16(1000)),
+            ),
             (3, SubObject::new("Delay (us)", Unsigned32, Rw)),
-            (4, SubObject::new("Fault seed", Unsigned32, Rw).with_default(Value::Unsigned32(1))),
+            (
+                4,
+                SubObject::new("Fault seed", Unsigned32, Rw).with_default(Value::Unsigned32(1)),
+            ),
         ],
     ));
     let u8_lim = SubObject::new("Crash", Unsigned8, Rw)
         .with_default(Value::Unsigned8(0))
         .with_limits(Value::Unsigned8(0), Value::Unsigned8(2));
     od.insert(Object::var(index::CRASH, u8_lim));
-    od.insert(var(index::REBOOT, "Reboot", Unsigned8, Rw, Value::Unsigned8(0)));
-    od.insert(var(index::RAISE_EMCY, "Raise EMCY", Unsigned16, Rw, Value::Unsigned16(0)));
+    od.insert(var(
+        index::REBOOT,
+        "Reboot",
+        Unsigned8,
+        Rw,
+        Value::Unsigned8(0),
+    ));
+    od.insert(var(
+        index::RAISE_EMCY,
+        "Raise EMCY",
+        Unsigned16,
+        Rw,
+        Value::Unsigned16(0),
+    ));
     od.insert(Object::compound(
         index::FRICTION_DRIFT,
         "Friction drift",
         ObjectType::Record,
         [
-            (1, SubObject::new("Factor", Real32, Rw).with_default(Value::Real32(1.0))),
-            (2, SubObject::new("Ramp (s)", Real32, Rw).with_default(Value::Real32(0.0))),
+            (
+                1,
+                SubObject::new("Factor", Real32, Rw).with_default(Value::Real32(1.0)),
+            ),
+            (
+                2,
+                SubObject::new("Ramp (s)", Real32, Rw).with_default(Value::Real32(0.0)),
+            ),
         ],
     ));
-    od.insert(var(index::ENCODER_NOISE, "Encoder noise (counts)", Real32, Rw, Value::Real32(0.0)));
-    od.insert(var(index::TORQUE_LIMIT, "Torque limit (per mille)", Unsigned16, Rw, Value::Unsigned16(0)));
+    od.insert(var(
+        index::ENCODER_NOISE,
+        "Encoder noise (counts)",
+        Real32,
+        Rw,
+        Value::Real32(0.0),
+    ));
+    od.insert(var(
+        index::TORQUE_LIMIT,
+        "Torque limit (per mille)",
+        Unsigned16,
+        Rw,
+        Value::Unsigned16(0),
+    ));
 }
 
 /// Units of a drive: what its 6064h/606Ch/6071h mean (see the crate doc, "Units").
@@ -245,26 +297,62 @@ fn drive_extra_objects(od: &mut ObjectDictionary, units: &DriveUnits) {
             .with_default(Value::Unsigned16(3000))
             .mappable(),
     ));
-    od.insert(var(index::RATED_TORQUE, "Motor rated torque", Unsigned32, Rw, Value::Unsigned32(units.rated_torque_mnm)));
-    od.insert(var(index::FOLLOWING_ERROR_WINDOW, "Following error window", Unsigned32, Rw, Value::Unsigned32(units.counts_per_rev)));
-    od.insert(var(index::FOLLOWING_ERROR_TIMEOUT, "Following error time out", Unsigned16, Rw, Value::Unsigned16(10)));
+    od.insert(var(
+        index::RATED_TORQUE,
+        "Motor rated torque",
+        Unsigned32,
+        Rw,
+        Value::Unsigned32(units.rated_torque_mnm),
+    ));
+    od.insert(var(
+        index::FOLLOWING_ERROR_WINDOW,
+        "Following error window",
+        Unsigned32,
+        Rw,
+        Value::Unsigned32(units.counts_per_rev),
+    ));
+    od.insert(var(
+        index::FOLLOWING_ERROR_TIMEOUT,
+        "Following error time out",
+        Unsigned16,
+        Rw,
+        Value::Unsigned16(10),
+    ));
     od.insert(Object::compound(
         index::ENCODER_RESOLUTION,
         "Position encoder resolution",
         ObjectType::Array,
         [
-            (1, SubObject::new("Encoder increments", Unsigned32, Ro).with_default(Value::Unsigned32(units.counts_per_rev))),
-            (2, SubObject::new("Motor revolutions", Unsigned32, Ro).with_default(Value::Unsigned32(1))),
+            (
+                1,
+                SubObject::new("Encoder increments", Unsigned32, Ro)
+                    .with_default(Value::Unsigned32(units.counts_per_rev)),
+            ),
+            (
+                2,
+                SubObject::new("Motor revolutions", Unsigned32, Ro)
+                    .with_default(Value::Unsigned32(1)),
+            ),
         ],
     ));
-    let milli = (units.gear_ratio * 1000.0).round().clamp(1.0, f64::from(u32::MAX)) as u32;
+    let milli = (units.gear_ratio * 1000.0)
+        .round()
+        .clamp(1.0, f64::from(u32::MAX)) as u32;
     od.insert(Object::compound(
         index::GEAR_RATIO,
         "Gear ratio",
         ObjectType::Array,
         [
-            (1, SubObject::new("Motor revolutions", Unsigned32, Ro).with_default(Value::Unsigned32(milli))),
-            (2, SubObject::new("Shaft revolutions", Unsigned32, Ro).with_default(Value::Unsigned32(1000))),
+            (
+                1,
+                SubObject::new("Motor revolutions", Unsigned32, Ro)
+                    .with_default(Value::Unsigned32(milli)),
+            ),
+            (
+                2,
+                SubObject::new("Shaft revolutions", Unsigned32, Ro)
+                    .with_default(Value::Unsigned32(1000)),
+            ),
         ],
     ));
     set_default(od, 0x6502, 0, Value::Unsigned32(0x380));
@@ -326,7 +414,10 @@ pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
         index::ANALOG_INPUT,
         "Read analog input 16 bit",
         ObjectType::Array,
-        [(1, SubObject::new("Jaw temperature (0.1 degC)", Integer16, Ro).mappable())],
+        [(
+            1,
+            SubObject::new("Jaw temperature (0.1 degC)", Integer16, Ro).mappable(),
+        )],
     ));
     od.insert(Object::compound(
         index::ANALOG_OUTPUT,
@@ -343,4 +434,51 @@ pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
     pdo_default(&mut od, 0x1400, 1, 0, 0, &[0x6411_0110]);
     pdo_default(&mut od, 0x1800, 1, 0, 0, &[0x6401_0110]);
     od
+}
+
+/// The EDS (CiA 306) of the built-in servo drive with the default units; with `node`, a
+/// `[DeviceComissioning]` section names the node-ID.
+pub fn drive_eds(node: Option<drives::NodeId>) -> String {
+    let id = Identity::servo();
+    let od = drive_od(&DriveUnits::default(), &id, 1000);
+    let s = |k: &str, v: String| (k.to_string(), v);
+    let eds = drives::eds::Eds {
+        file_info: vec![
+            s("FileName", "vcan-sim.eds".into()),
+            s("FileVersion", "1".into()),
+            s("FileRevision", "0".into()),
+            s("EDSVersion", "4.0".into()),
+            s(
+                "Description",
+                "vcan-sim simulated CiA 402 servo drive".into(),
+            ),
+            s("CreatedBy", "vcan-sim".into()),
+        ],
+        device_info: vec![
+            s("VendorName", "linegate (simulated)".into()),
+            s("VendorNumber", format!("0x{:08X}", id.vendor_id)),
+            s("ProductName", id.device_name.clone()),
+            s("ProductNumber", format!("0x{:08X}", id.product_code)),
+            s("RevisionNumber", format!("0x{:08X}", id.revision)),
+            s("BaudRate_10", "0".into()),
+            s("BaudRate_20", "0".into()),
+            s("BaudRate_50", "0".into()),
+            s("BaudRate_125", "1".into()),
+            s("BaudRate_250", "1".into()),
+            s("BaudRate_500", "1".into()),
+            s("BaudRate_800", "0".into()),
+            s("BaudRate_1000", "1".into()),
+            s("SimpleBootUpMaster", "0".into()),
+            s("SimpleBootUpSlave", "1".into()),
+            s("Granularity", "8".into()),
+            s("DynamicChannelsSupported", "0".into()),
+            s("GroupMessaging", "0".into()),
+            s("NrOfRXPDO", "4".into()),
+            s("NrOfTXPDO", "4".into()),
+            s("LSS_Supported", "0".into()),
+        ],
+        node_id: node,
+        od,
+    };
+    drives::eds::write_eds(&eds)
 }

@@ -38,9 +38,24 @@ fn set_default(od: &mut ObjectDictionary, index: u16, sub: u8, v: Value) {
 /// reboot like stored parameters would.
 fn fault_defaults(od: &mut ObjectDictionary, c: &NodeConfig) {
     let f = &c.faults;
-    set_default(od, index::TPDO_FAULTS, 1, Value::Unsigned16(f.tpdo_drop_per_mille.min(1000)));
-    set_default(od, index::TPDO_FAULTS, 2, Value::Unsigned16(f.tpdo_delay_per_mille.min(1000)));
-    set_default(od, index::TPDO_FAULTS, 3, Value::Unsigned32(f.tpdo_delay_us));
+    set_default(
+        od,
+        index::TPDO_FAULTS,
+        1,
+        Value::Unsigned16(f.tpdo_drop_per_mille.min(1000)),
+    );
+    set_default(
+        od,
+        index::TPDO_FAULTS,
+        2,
+        Value::Unsigned16(f.tpdo_delay_per_mille.min(1000)),
+    );
+    set_default(
+        od,
+        index::TPDO_FAULTS,
+        3,
+        Value::Unsigned32(f.tpdo_delay_us),
+    );
     set_default(
         od,
         index::TPDO_FAULTS,
@@ -48,8 +63,18 @@ fn fault_defaults(od: &mut ObjectDictionary, c: &NodeConfig) {
         Value::Unsigned32(f.seed.unwrap_or(u32::from(c.node_id))),
     );
     set_default(od, index::CRASH, 0, Value::Unsigned8(f.crash.min(2)));
-    set_default(od, index::ENCODER_NOISE, 0, Value::Real32(f.encoder_noise_counts.max(0.0)));
-    set_default(od, index::TORQUE_LIMIT, 0, Value::Unsigned16(f.torque_limit_per_mille));
+    set_default(
+        od,
+        index::ENCODER_NOISE,
+        0,
+        Value::Real32(f.encoder_noise_counts.max(0.0)),
+    );
+    set_default(
+        od,
+        index::TORQUE_LIMIT,
+        0,
+        Value::Unsigned16(f.torque_limit_per_mille),
+    );
     if let Some(d) = f.friction_drift {
         set_default(od, index::FRICTION_DRIFT, 1, Value::Real32(d.factor));
         set_default(od, index::FRICTION_DRIFT, 2, Value::Real32(d.ramp_s));
@@ -103,7 +128,8 @@ impl Simulator {
     /// The packaging-axis plant of a node's configuration.
     pub fn axis_plant(c: &NodeConfig) -> AxisPlant {
         let mut p = AxisParams::packaging_axis();
-        p.counts_per_rev = ((f64::from(c.encoder_counts_per_rev) * c.gear_ratio).round() as u32).max(1);
+        p.counts_per_rev =
+            ((f64::from(c.encoder_counts_per_rev) * c.gear_ratio).round() as u32).max(1);
         AxisPlant::new(p).with_position_rad(c.start_position_rad)
     }
 
@@ -118,13 +144,19 @@ impl Simulator {
         let mut joints = Vec::new();
         for (i, c) in config.nodes.iter().enumerate() {
             if seen.contains(&c.node_id) {
-                return Err(invalid(format!("node[{i}].node_id"), format!("{} is used twice", c.node_id)));
+                return Err(invalid(
+                    format!("node[{i}].node_id"),
+                    format!("{} is used twice", c.node_id),
+                ));
             }
             seen.push(c.node_id);
             match c.kind {
                 NodeKindConfig::Axis => {
                     let n = sim.add_node(Self::servo_node(c, cycle)?);
-                    sim.add_mechanism(Mechanism::Axis { node: n, plant: Self::axis_plant(c) });
+                    sim.add_mechanism(Mechanism::Axis {
+                        node: n,
+                        plant: Self::axis_plant(c),
+                    });
                 }
                 NodeKindConfig::ArmJoint => {
                     let n = sim.add_node(Self::servo_node(c, cycle)?);
@@ -144,7 +176,12 @@ impl Simulator {
                     let t = c.start_temperature_c;
                     sim.add_mechanism(Mechanism::Heater {
                         node: n,
-                        plant: HeaterPlant::new(p, t, p.steady_power_pct(t), f64::from(cycle) * 1e-6),
+                        plant: HeaterPlant::new(
+                            p,
+                            t,
+                            p.steady_power_pct(t),
+                            f64::from(cycle) * 1e-6,
+                        ),
                         load_pct: c.heater_load_pct,
                     });
                 }
@@ -157,16 +194,30 @@ impl Simulator {
                 let pos = joints
                     .iter()
                     .position(|(id, _, _)| *id == arm.joints[k])
-                    .ok_or_else(|| invalid(format!("arm[{a}].joints"), format!("node {} is not a free arm_joint node", arm.joints[k])))?;
+                    .ok_or_else(|| {
+                        invalid(
+                            format!("arm[{a}].joints"),
+                            format!("node {} is not a free arm_joint node", arm.joints[k]),
+                        )
+                    })?;
                 let (_, n, q0) = joints.remove(pos);
                 idx[k] = n;
                 q[k] = q0;
             }
-            let state = ArmState { q_rad: q, qdot_rad_s: Vector2::zeros() };
-            sim.add_mechanism(Mechanism::Arm { nodes: idx, plant: ArmPlant::new(ArmParams::default(), state, 4) });
+            let state = ArmState {
+                q_rad: q,
+                qdot_rad_s: Vector2::zeros(),
+            };
+            sim.add_mechanism(Mechanism::Arm {
+                nodes: idx,
+                plant: ArmPlant::new(ArmParams::default(), state, 4),
+            });
         }
         if let Some((id, _, _)) = joints.first() {
-            return Err(invalid("arm".into(), format!("arm_joint node {id} is in no [[arm]]")));
+            return Err(invalid(
+                "arm".into(),
+                format!("arm_joint node {id} is in no [[arm]]"),
+            ));
         }
         Ok(sim)
     }
@@ -243,7 +294,12 @@ impl Simulator {
 }
 
 fn node_id(c: &NodeConfig) -> Result<NodeId, ConfigError> {
-    NodeId::new(c.node_id).map_err(|_| invalid("node.node_id".into(), format!("{} is not in 1..=127", c.node_id)))
+    NodeId::new(c.node_id).map_err(|_| {
+        invalid(
+            "node.node_id".into(),
+            format!("{} is not in 1..=127", c.node_id),
+        )
+    })
 }
 
 fn units(c: &NodeConfig) -> Result<DriveUnits, ConfigError> {

@@ -23,7 +23,10 @@ fn boots_and_answers_sdo_like_a_drive() {
     let boot: Vec<_> = p.log.iter().map(|(_, _, f)| *f).collect();
     assert_eq!(
         boot,
-        [CanFrame::new(0x701, &[0]).unwrap(), CanFrame::new(0x702, &[0]).unwrap()]
+        [
+            CanFrame::new(0x701, &[0]).unwrap(),
+            CanFrame::new(0x702, &[0]).unwrap()
+        ]
     );
     assert_eq!(p.read(1, 0x1000, 0), 0x0002_0192u32.to_le_bytes());
     assert_eq!(p.read(2, 0x1018, 4), 2u32.to_le_bytes(), "serial = node-ID");
@@ -37,7 +40,13 @@ fn boots_and_answers_sdo_like_a_drive() {
         .download(p.now, node(1), 0x1600, 0, vec![0])
         .unwrap();
     p.settle();
-    assert!(p.events.iter().any(|e| matches!(e, MasterEvent::Sdo { event: drives::sdo::SdoClientEvent::Aborted { .. }, .. })));
+    assert!(p.events.iter().any(|e| matches!(
+        e,
+        MasterEvent::Sdo {
+            event: drives::sdo::SdoClientEvent::Aborted { .. },
+            ..
+        }
+    )));
 }
 
 /// Runs the CST loop on the bus (in-process) and offline with `SyncDelay`, and returns the
@@ -46,10 +55,18 @@ fn boots_and_answers_sdo_like_a_drive() {
 fn cst_lockstep_matches_the_offline_model_exactly() {
     let units = DriveUnits::default();
     let cpr = units.counts_per_rad();
-    let reference = |t_s: f64| if t_s < 0.010 { 0.0 } else { 1.0 - (-(t_s - 0.010) / 0.05).exp() };
+    let reference = |t_s: f64| {
+        if t_s < 0.010 {
+            0.0
+        } else {
+            1.0 - (-(t_s - 0.010) / 0.05).exp()
+        }
+    };
     let law = |r: f64, pos: i32, vel: i32| -> i16 {
         let u_nm = 40.0 * (r - f64::from(pos) / cpr) - 1.2 * f64::from(vel) / cpr;
-        (u_nm / units.motor_nm_per_mille()).round().clamp(-3000.0, 3000.0) as i16
+        (u_nm / units.motor_nm_per_mille())
+            .round()
+            .clamp(-3000.0, 3000.0) as i16
     };
     let steps = 300;
 
@@ -129,9 +146,17 @@ fn default_pdos_and_the_cia402_sequence_over_pdo() {
             }
         }
     });
-    assert_eq!(states.last(), Some(&Some(DriveState::OperationEnabled)), "{states:?}");
+    assert_eq!(
+        states.last(),
+        Some(&Some(DriveState::OperationEnabled)),
+        "{states:?}"
+    );
     let tpdo1 = p.sent(0x181, t0);
-    assert!((199..=202).contains(&tpdo1.len()), "one TPDO1 per SYNC: {}", tpdo1.len());
+    assert!(
+        (199..=202).contains(&tpdo1.len()),
+        "one TPDO1 per SYNC: {}",
+        tpdo1.len()
+    );
     assert!(tpdo1.iter().all(|(_, f)| f.data().len() == 8));
     // TPDO2: event-driven, at least 10 ms apart (inhibit), at least every 100 ms (timer).
     let tpdo2 = p.sent(0x281, t0);
@@ -180,7 +205,10 @@ fn csp_after_a_remap_follows_the_target() {
     let err_rad = f64::from(last.0 - last.1) / cpr;
     assert!(last.1 > (0.9 * cpr) as i32, "moved to {} counts", last.1);
     assert!(err_rad.abs() < 0.01, "settled within 10 mrad: {err_rad}");
-    assert_eq!(p.sim.node(node(1)).unwrap().drive_state(), Some(DriveState::OperationEnabled));
+    assert_eq!(
+        p.sim.node(node(1)).unwrap().drive_state(),
+        Some(DriveState::OperationEnabled)
+    );
 }
 
 #[test]
@@ -206,7 +234,9 @@ fn emcy_fault_reset_heartbeat_stop_and_reboot() {
         .collect();
     assert_eq!(emcy.len(), 1, "{:?}", p.events);
     assert_eq!(emcy[0].code.0, 0x4310);
-    assert!(emcy[0].register.has(drives::emcy::ErrorRegister::TEMPERATURE));
+    assert!(emcy[0]
+        .register
+        .has(drives::emcy::ErrorRegister::TEMPERATURE));
     // Fault reaction (605Eh = 2): the axis is at rest, so Fault follows at the next SYNC.
     p.start_sync(1000);
     p.advance(ms(20));
@@ -214,7 +244,12 @@ fn emcy_fault_reset_heartbeat_stop_and_reboot() {
     let sw = u16::from_le_bytes(p.read(1, 0x6041, 0).try_into().unwrap());
     assert_eq!(Statusword(sw).state(), Some(DriveState::Fault));
     p.write(1, 0x6040, 0, &0x80u16.to_le_bytes());
-    assert!(p.events.iter().any(|e| matches!(e, MasterEvent::Emcy { emcy, .. } if emcy.code.0 == 0)), "error reset EMCY");
+    assert!(
+        p.events
+            .iter()
+            .any(|e| matches!(e, MasterEvent::Emcy { emcy, .. } if emcy.code.0 == 0)),
+        "error reset EMCY"
+    );
     let sw = u16::from_le_bytes(p.read(1, 0x6041, 0).try_into().unwrap());
     assert_eq!(Statusword(sw).state(), Some(DriveState::SwitchOnDisabled));
     // A crashed drive: the heartbeat stops, the consumer times out.
@@ -222,7 +257,13 @@ fn emcy_fault_reset_heartbeat_stop_and_reboot() {
     p.write(1, 0x2001, 0, &[1]);
     p.advance(ms(300));
     assert!(p.master.heartbeat_lost(node(1)));
-    assert!(p.events.iter().any(|e| matches!(e, MasterEvent::Heartbeat(HeartbeatEvent::Timeout { .. }))), "{:?}", p.events);
+    assert!(
+        p.events
+            .iter()
+            .any(|e| matches!(e, MasterEvent::Heartbeat(HeartbeatEvent::Timeout { .. }))),
+        "{:?}",
+        p.events
+    );
     // Reboot: boot-up, pre-operational, defaults (heartbeat 0 again, crash cleared).
     let t = p.now;
     p.write(2, 0x1017, 0, &77u16.to_le_bytes());
@@ -234,7 +275,10 @@ fn emcy_fault_reset_heartbeat_stop_and_reboot() {
     assert_eq!(boot.len(), 1);
     assert_eq!(boot[0].1.data(), [0]);
     assert_eq!(p.read(2, 0x1017, 0), 0u16.to_le_bytes());
-    assert_eq!(p.sim.node(node(2)).unwrap().nmt_state(), drives::nmt::NmtState::PreOperational);
+    assert_eq!(
+        p.sim.node(node(2)).unwrap().nmt_state(),
+        drives::nmt::NmtState::PreOperational
+    );
 }
 
 #[test]
@@ -271,7 +315,11 @@ fn delayed_tpdos_arrive_late() {
     let got = p.sent(0x181, t0);
     assert!(got.len() >= 9);
     for (t, _) in got {
-        assert_eq!((t.as_micros() - t0.as_micros()) % 1000, 300, "300 us after its SYNC");
+        assert_eq!(
+            (t.as_micros() - t0.as_micros()) % 1000,
+            300,
+            "300 us after its SYNC"
+        );
     }
 }
 
@@ -301,10 +349,16 @@ fn a_two_joint_arm_falls_and_a_heater_heats() {
     p.start_sync(1000);
     p.advance(ms(500));
     let q1 = i32::from_le_bytes(p.read(3, 0x6064, 0).try_into().unwrap());
-    assert!(q1 < -1000, "joint 1 falls under gravity with no torque: {q1}");
+    assert!(
+        q1 < -1000,
+        "joint 1 falls under gravity with no torque: {q1}"
+    );
     p.advance(ms(4500));
     let temp = i16::from_le_bytes(p.read(5, 0x6401, 1).try_into().unwrap());
-    assert!(temp > 260, "heated above 26 degC after the 2 s dead time: {temp}");
+    assert!(
+        temp > 260,
+        "heated above 26 degC after the 2 s dead time: {temp}"
+    );
 }
 
 #[test]

@@ -102,7 +102,13 @@ impl Pair {
             .unwrap();
         self.settle();
         let ok = self.events.iter().any(|e| {
-            matches!(e, MasterEvent::Sdo { event: SdoClientEvent::Downloaded { .. }, .. })
+            matches!(
+                e,
+                MasterEvent::Sdo {
+                    event: SdoClientEvent::Downloaded { .. },
+                    ..
+                }
+            )
         });
         assert!(ok, "download {index:04X}:{sub} to {n}: {:?}", self.events);
     }
