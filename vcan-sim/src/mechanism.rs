@@ -15,8 +15,12 @@ use nalgebra::Vector2;
 /// steps of at most this many microseconds (a drive's velocity loop runs faster than the bus).
 pub const DRIVE_LOOP_US: f64 = 250.0;
 
-/// RK4 substeps of the arm per SYNC period.
-const ARM_SUBSTEPS: usize = 4;
+/// Longest RK4 step of the arm (s).
+const ARM_STEP_S: f64 = 250e-6;
+/// Top joint speed of the arm (rad/s).
+const ARM_MAX_RADPS: f64 = 20.0;
+/// Largest joint torque the arm accepts (N m); its gravity torques are about 230 N m.
+const ARM_MAX_TORQUE_NM: f64 = 2000.0;
 
 /// One mechanism and the indices (into the simulator's node list) of its nodes.
 #[derive(Debug, Clone)]
@@ -128,8 +132,17 @@ impl Mechanism {
                     nodes[ids[0]].drive_torque_nm(&fb0, dt),
                     nodes[ids[1]].drive_torque_nm(&fb1, dt),
                 );
-                plant.substeps = ARM_SUBSTEPS;
-                plant.step(&tau, dt, |_, _| Vector2::zeros());
+                // RK4 in steps of at most 250 us, with the joint speeds and torques bounded
+                // (a real arm has a top speed): whatever a master commands, the integration
+                // stays finite.
+                let tau = tau.map(|t| t.clamp(-ARM_MAX_TORQUE_NM, ARM_MAX_TORQUE_NM));
+                let chunks = ((dt / ARM_STEP_S).ceil() as usize).max(1);
+                plant.substeps = 1;
+                for _ in 0..chunks {
+                    plant.step(&tau, dt / chunks as f64, |_, _| Vector2::zeros());
+                    let s = &mut plant.state;
+                    s.qdot_rad_s = s.qdot_rad_s.map(|v| v.clamp(-ARM_MAX_RADPS, ARM_MAX_RADPS));
+                }
                 for (k, id) in ids.iter().enumerate() {
                     nodes[*id].set_feedback(now, &arm_feedback(&plant.state, k, tau[k]));
                 }

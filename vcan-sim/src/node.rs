@@ -101,6 +101,9 @@ pub struct SimNode {
     now: Instant,
     tpdos_sent: u64,
     tpdos_dropped: u64,
+    /// COB-IDs of other nodes' frames this node consumes (RPDOs, heartbeats of 1016h).
+    listens: Vec<CanId>,
+    tpdo_cobs: Vec<CanId>,
 }
 
 impl SimNode {
@@ -128,6 +131,8 @@ impl SimNode {
             now: Instant::ZERO,
             tpdos_sent: 0,
             tpdos_dropped: 0,
+            listens: Vec::new(),
+            tpdo_cobs: Vec::new(),
         }
     }
 
@@ -494,22 +499,31 @@ impl SimNode {
     /// After any input: device events, the CiA 402 state machine against the dictionary,
     /// event TPDOs for a changed statusword, then the device's frames through the faults.
     fn after(&mut self, now: Instant) {
+        let mut reconfigured = false;
         for _ in 0..64 {
             let Some(e) = self.device.poll_event() else {
                 break;
             };
             match e {
                 DeviceEvent::Nmt(NmtSlaveEvent::Reset(ResetKind::Application)) => {
-                    self.reset_application()
+                    self.reset_application();
+                    reconfigured = true;
                 }
                 DeviceEvent::Nmt(NmtSlaveEvent::Reset(ResetKind::Communication)) => {
-                    self.held.clear()
+                    self.held.clear();
+                    reconfigured = true;
+                }
+                DeviceEvent::Written { index: i, .. } if (0x1000..=0x1FFF).contains(&i) => {
+                    reconfigured = true
                 }
                 DeviceEvent::Written { index: i, .. } if (0x2000..=0x20FF).contains(&i) => {
                     self.fault_written(now, i)
                 }
                 _ => {}
             }
+        }
+        if reconfigured || self.tpdo_cobs.is_empty() {
+            self.refresh_cobs();
         }
         if let Some(d) = &mut self.drive {
             let before = self.device.od().u32(0x6041, 0);
@@ -529,11 +543,39 @@ impl SimNode {
         self.collect(now);
     }
 
-    fn is_tpdo(&self, frame: &CanFrame) -> bool {
+    fn refresh_cobs(&mut self) {
         let od = self.device.od();
-        (0..512u16)
-            .map_while(|n| od.u32(0x1800 + n, 1))
-            .any(|c| CobId(c).is_valid() && CobId(c).can_id() == frame.id())
+        let valid = |base: u16| -> Vec<CanId> {
+            (0..512u16)
+                .map_while(|n| od.u32(base + n, 1))
+                .map(CobId)
+                .filter(|c| c.is_valid())
+                .map(CobId::can_id)
+                .collect()
+        };
+        self.tpdo_cobs = valid(0x1800);
+        let mut listens = valid(0x1400);
+        if let Some(o) = od.object(0x1016) {
+            for s in o.subs.keys().filter(|s| **s > 0) {
+                let e = od.u32(0x1016, *s).unwrap_or(0);
+                let (id, ms) = ((e >> 16) & 0x7F, e & 0xFFFF);
+                if id > 0 && ms > 0 {
+                    listens.push(CanId::Standard(0x700 + id as u16));
+                }
+            }
+        }
+        self.listens = listens;
+    }
+
+    /// Whether a frame sent by another node on the same simulator concerns this node: one of
+    /// its RPDOs, or a heartbeat its consumer (1016h) monitors. (Nodes never send NMT, SYNC
+    /// or SDO requests, the other frames a device consumes.)
+    pub fn listens_to(&self, frame: &CanFrame) -> bool {
+        self.listens.contains(&frame.id())
+    }
+
+    fn is_tpdo(&self, frame: &CanFrame) -> bool {
+        self.tpdo_cobs.contains(&frame.id())
     }
 
     fn collect(&mut self, now: Instant) {

@@ -162,12 +162,16 @@ fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
         s0.default = Some(DefaultValue::fixed(Value::Unsigned8(0)));
     }
     od.insert(hist);
-    od.insert(var(
+    // Limited to 1 s so one SYNC never asks a plant to integrate an absurd step.
+    od.insert(Object::var(
         index::CYCLE_PERIOD,
-        "Communication cycle period",
-        DataType::Unsigned32,
-        AccessType::Rw,
-        Value::Unsigned32(cycle_us),
+        SubObject::new(
+            "Communication cycle period",
+            DataType::Unsigned32,
+            AccessType::Rw,
+        )
+        .with_default(Value::Unsigned32(cycle_us))
+        .with_limits(Value::Unsigned32(0), Value::Unsigned32(1_000_000)),
     ));
 }
 

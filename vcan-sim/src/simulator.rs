@@ -280,11 +280,9 @@ impl Simulator {
                 return;
             }
             for (i, f) in &out {
-                if self.nodes.len() > 1 {
-                    for (j, n) in self.nodes.iter_mut().enumerate() {
-                        if j != *i {
-                            n.handle_frame(now, f);
-                        }
+                for (j, n) in self.nodes.iter_mut().enumerate() {
+                    if j != *i && n.listens_to(f) {
+                        n.handle_frame(now, f);
                     }
                 }
                 self.tx.push_back(*f);

@@ -377,3 +377,78 @@ fn simulator_is_send() {
     fn send<T: Send>() {}
     send::<Simulator>();
 }
+
+/// Enables node 1 in CST, starts SYNC, and sends `torque` (per mille) in every RPDO1 for
+/// `ms_run`; returns the TPDO1 positions and the last 6077h/6041h read by SDO.
+fn run_torque(setup: &[(u16, u8, Vec<u8>)], torque: i16, ms_run: u64) -> (Vec<i32>, i16, u16) {
+    let mut p = Pair::new(&SimConfig::axes(1));
+    for (i, s, d) in setup {
+        p.write(1, *i, *s, d);
+    }
+    p.write(1, 0x6040, 0, &6u16.to_le_bytes());
+    p.write(1, 0x6040, 0, &0x0Fu16.to_le_bytes());
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    p.start_sync(1000);
+    let mut pos = Vec::new();
+    p.advance_with(ms(ms_run), |p| {
+        for e in std::mem::take(&mut p.events) {
+            if let MasterEvent::Frame(f) = e {
+                if f.std_id() == Some(0x181) {
+                    pos.push(i32_at(f.data(), 0));
+                    let mut d = 0x0Fu16.to_le_bytes().to_vec();
+                    d.extend(torque.to_le_bytes());
+                    p.master.send(CanFrame::new(0x201, &d).unwrap());
+                }
+            }
+        }
+    });
+    p.master.stop_sync();
+    let t = i16::from_le_bytes(p.read(1, 0x6077, 0).try_into().unwrap());
+    let sw = u16::from_le_bytes(p.read(1, 0x6041, 0).try_into().unwrap());
+    (pos, t, sw)
+}
+
+#[test]
+fn torque_limit_fault_caps_the_torque_and_says_so() {
+    let (_, t, sw) = run_torque(&[(0x2006, 0, 100u16.to_le_bytes().to_vec())], 3000, 50);
+    assert_eq!(t, 100, "torque actual capped at 100 per mille");
+    assert!(Statusword(sw).has(Statusword::INTERNAL_LIMIT), "{sw:#06x}");
+    let (_, t, sw) = run_torque(&[], 300, 50);
+    assert_eq!(t, 300);
+    assert!(!Statusword(sw).has(Statusword::INTERNAL_LIMIT));
+}
+
+#[test]
+fn friction_drift_makes_the_axis_stick() {
+    // 350 per mille = 0.7 N m breaks away from the nominal 0.45 N m static friction, not
+    // from three times that.
+    let (free, _, _) = run_torque(&[], 350, 200);
+    let (stuck, _, _) = run_torque(
+        &[
+            (0x2004, 2, 0f32.to_le_bytes().to_vec()),
+            (0x2004, 1, 3f32.to_le_bytes().to_vec()),
+        ],
+        350,
+        200,
+    );
+    let (a, b) = (*free.last().unwrap(), *stuck.last().unwrap());
+    assert!(a > 5_000, "nominal friction: the axis turns ({a} counts)");
+    assert!(b.abs() < 2_000, "tripled friction: it sticks ({b} counts)");
+}
+
+#[test]
+fn encoder_noise_has_its_standard_deviation() {
+    let (pos, _, _) = run_torque(&[(0x2005, 0, 50f32.to_le_bytes().to_vec())], 0, 2000);
+    let n = pos.len() as f64;
+    let mean = pos.iter().map(|p| f64::from(*p)).sum::<f64>() / n;
+    let sd = (pos
+        .iter()
+        .map(|p| (f64::from(*p) - mean).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    assert!((40.0..60.0).contains(&sd), "noise sd {sd} counts");
+    let (quiet, _, _) = run_torque(&[], 0, 200);
+    assert!(quiet.iter().all(|p| *p == quiet[0]), "no noise by default");
+}

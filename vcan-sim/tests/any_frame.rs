@@ -1,0 +1,111 @@
+//! Nothing a bus can carry makes the simulator panic: random frames (biased towards the COB-IDs
+//! a node consumes: NMT, SYNC, SDO requests, RPDOs), interleaved with SYNCs and timeouts, into a
+//! simulator of every node kind.
+
+use drives::{CanFrame, CanId, CanNode, Instant};
+use proptest::prelude::*;
+use vcan_sim::{SimConfig, Simulator};
+
+fn sim() -> Simulator {
+    let cfg = SimConfig::from_toml(
+        r#"
+        [[node]]
+        node_id = 1
+        [[node]]
+        node_id = 2
+        kind = "arm_joint"
+        [[node]]
+        node_id = 3
+        kind = "arm_joint"
+        [[node]]
+        node_id = 4
+        kind = "heater"
+        [[arm]]
+        joints = [2, 3]
+        "#,
+    )
+    .unwrap();
+    let mut s = Simulator::from_config(&cfg).unwrap();
+    s.boot(Instant::ZERO);
+    s
+}
+
+fn frame() -> impl Strategy<Value = CanFrame> {
+    let id = prop_oneof![
+        Just(0x000u16),
+        Just(0x080),
+        (0x601u16..=0x604),
+        (0x201u16..=0x204),
+        (0x301u16..=0x304),
+        (0u16..0x800),
+    ];
+    (
+        id,
+        proptest::collection::vec(any::<u8>(), 0..=8),
+        any::<bool>(),
+        0u8..=8,
+    )
+        .prop_map(|(id, data, remote, dlc)| {
+            if remote {
+                CanFrame::remote(CanId::Standard(id), dlc).unwrap()
+            } else {
+                CanFrame::new(id, &data).unwrap()
+            }
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    #[test]
+    fn random_traffic_never_panics(frames in proptest::collection::vec(frame(), 1..300)) {
+        let mut s = sim();
+        // Start everything so PDOs are live, and make NMT/SDO frames likelier to do something.
+        s.handle_frame(Instant::ZERO, &CanFrame::new(0, &[1, 0]).unwrap());
+        let mut now = Instant::ZERO;
+        for (k, f) in frames.iter().enumerate() {
+            now = Instant::from_micros(now.as_micros() + 250);
+            s.handle_frame(now, f);
+            if k % 4 == 0 {
+                s.handle_frame(now, &CanFrame::new(0x80, &[]).unwrap());
+            }
+            if s.poll_timeout().is_some_and(|t| t <= now) {
+                s.handle_timeout(now);
+            }
+            while s.poll_transmit().is_some() {}
+        }
+    }
+}
+
+/// The SDO writes that reach the manufacturer objects with random values (including NaN and
+/// huge floats into 2004h/2005h) are taken or refused, never a panic.
+#[test]
+fn fault_objects_take_any_value() {
+    let mut s = sim();
+    let mut now = Instant::ZERO;
+    for (index, sub, data) in [
+        (0x2004u16, 1u8, f32::NAN.to_le_bytes().to_vec()),
+        (0x2004, 2, f32::INFINITY.to_le_bytes().to_vec()),
+        (0x2004, 1, (-3.0f32).to_le_bytes().to_vec()),
+        (0x2005, 0, f32::MAX.to_le_bytes().to_vec()),
+        (0x2006, 0, u16::MAX.to_le_bytes().to_vec()),
+        (0x2003, 0, 0xFFFFu16.to_le_bytes().to_vec()),
+        (0x2000, 3, u32::MAX.to_le_bytes().to_vec()),
+        (0x2000, 2, 1000u16.to_le_bytes().to_vec()),
+        (0x1006, 0, 1u32.to_le_bytes().to_vec()),
+        (0x1006, 0, u32::MAX.to_le_bytes().to_vec()),
+    ] {
+        // Expedited download with size indicated.
+        let n = data.len() as u8;
+        let cmd = 0x23 | ((4 - n) << 2);
+        let mut d = vec![cmd, index as u8, (index >> 8) as u8, sub];
+        d.extend(&data);
+        d.resize(8, 0);
+        for node in 1..=4u16 {
+            now = Instant::from_micros(now.as_micros() + 1000);
+            s.handle_frame(now, &CanFrame::new(0x600 + node, &d).unwrap());
+            s.handle_frame(now, &CanFrame::new(0x80, &[]).unwrap());
+            s.handle_timeout(now);
+            while s.poll_transmit().is_some() {}
+        }
+    }
+}
