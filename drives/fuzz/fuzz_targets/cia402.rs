@@ -11,10 +11,23 @@ fuzz_target!(|data: &[u8]| {
     let mut d = Cia402Drive::new();
     let mut s = Sequencer::new(Duration::from_millis(5));
     let mut now = Instant::ZERO;
+    let mut od = drives::od::ObjectDictionary::new();
+    drives::cia402::drive_objects(&mut od);
     for pair in data.chunks(3) {
         let op = pair[0];
         let w = u16::from_le_bytes([*pair.get(1).unwrap_or(&0), *pair.get(2).unwrap_or(&0)]);
-        match op % 10 {
+        match op % 14 {
+            10 => {
+                let _ = od.set(0x6040, 0, drives::od::Value::Unsigned16(w));
+                d.sync_with_od(&mut od);
+            }
+            11 => {
+                let _ = od.set(0x6060, 0, drives::od::Value::Integer8(w as i8));
+                let _ = od.set(0x607A, 0, drives::od::Value::Integer32(i32::from(w)));
+                d.sync_with_od(&mut od);
+            }
+            12 => d.position_reached(),
+            13 => d.homing_finished(w & 1 == 0),
             0 => d.initialised(),
             1 => d.handle_controlword(Controlword(w)),
             2 => d.fault(EmcyCode(w)),
