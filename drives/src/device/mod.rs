@@ -54,6 +54,8 @@ pub enum DeviceEvent {
     Heartbeat(HeartbeatEvent),
     /// An RPDO was dropped (length error, EMCY 8210h sent).
     RpdoError(usize),
+    /// RPDO `n` was not received within its event timer (EMCY 8250h sent).
+    RpdoTimeout(usize),
 }
 
 #[derive(Debug, Clone)]
@@ -61,6 +63,9 @@ struct Rpdo {
     params: PdoCommParams,
     mapping: PdoMapping,
     pending: Option<Vec<u8>>,
+    /// Last reception, for the event-timer deadline monitoring (§7.5.2.35 sub 5).
+    last_rx: Option<Instant>,
+    timed_out: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -132,6 +137,12 @@ impl Device {
     /// The NMT state.
     pub fn nmt_state(&self) -> NmtState {
         self.nmt.state()
+    }
+
+    /// Re-reads the communication objects (heartbeat, EMCY, SYNC, PDOs) after the application
+    /// changed them locally; SDO writes do this by themselves.
+    pub fn reload(&mut self, now: Instant) {
+        self.configure(now);
     }
 
     /// Finishes initialisation: configures services from the dictionary and sends the boot-up.
@@ -227,6 +238,8 @@ impl Device {
                         params,
                         mapping,
                         pending: None,
+                        last_rx: None,
+                        timed_out: false,
                     },
                 ))
             })
@@ -411,6 +424,39 @@ impl Device {
         self.tx.extend(frames);
     }
 
+    fn rpdo_deadline(&self) -> Option<Instant> {
+        if !self.nmt.state().pdo_allowed() {
+            return None;
+        }
+        self.rpdos
+            .iter()
+            .filter(|r| r.params.event_timer_ms > 0 && !r.timed_out)
+            .filter_map(|r| {
+                r.last_rx
+                    .map(|l| l + Duration::from_millis(u64::from(r.params.event_timer_ms)))
+            })
+            .min()
+    }
+
+    /// A communication error (heartbeat loss): EMCY, then the error behaviour of 1029h
+    /// sub-index 1 (§7.5.2.32): 0 (also when 1029h is absent) = pre-operational if
+    /// operational, 1 = no change, 2 = stopped.
+    fn communication_error(&mut self, now: Instant, code: EmcyCode) {
+        let reg = ErrorRegister(ErrorRegister::COMMUNICATION | ErrorRegister::GENERIC);
+        let _ = self.od.set(0x1001, 0, Value::Unsigned8(reg.0));
+        self.record_error(code, [0; 5]);
+        self.emcy.signal(now, Emcy::new(code, reg));
+        let to = match self.od.u32(0x1029, 1).unwrap_or(0) {
+            0 if self.nmt.state() == NmtState::Operational => Some(NmtState::PreOperational),
+            2 => Some(NmtState::Stopped),
+            _ => None,
+        };
+        if let Some(to) = to {
+            self.nmt.enter_locally(to);
+            self.handle_nmt_events(now);
+        }
+    }
+
     fn tpdo_deadline(&self) -> Option<Instant> {
         if !self.nmt.state().pdo_allowed() {
             return None;
@@ -475,6 +521,8 @@ impl CanNode for Device {
                 .iter()
                 .position(|r| r.params.cob_id.is_valid() && r.params.cob_id.can_id() == frame.id())
             {
+                self.rpdos[n].last_rx = Some(now);
+                self.rpdos[n].timed_out = false;
                 if self.rpdos[n].params.transmission.is_synchronous() {
                     self.rpdos[n].pending = Some(frame.data().to_vec());
                 } else {
@@ -492,6 +540,30 @@ impl CanNode for Device {
         if state != NmtState::Initialising {
             self.heartbeat.handle_timeout(now, state);
             self.consumer.handle_timeout(now);
+            while let Some(e) = self.consumer.poll_event() {
+                if let HeartbeatEvent::Timeout(_) = e {
+                    self.communication_error(now, EmcyCode::LIFE_GUARD_OR_HEARTBEAT);
+                }
+                self.events.push_back(DeviceEvent::Heartbeat(e));
+            }
+        }
+        if state.pdo_allowed() {
+            let timer = |r: &Rpdo| Duration::from_millis(u64::from(r.params.event_timer_ms));
+            let expired: Vec<usize> = (0..self.rpdos.len())
+                .filter(|&n| {
+                    let r = &self.rpdos[n];
+                    r.params.event_timer_ms > 0
+                        && !r.timed_out
+                        && r.last_rx.is_some_and(|l| now >= l + timer(r))
+                })
+                .collect();
+            for n in expired {
+                self.rpdos[n].timed_out = true;
+                self.events.push_back(DeviceEvent::RpdoTimeout(n));
+                let reg = ErrorRegister(ErrorRegister::COMMUNICATION | ErrorRegister::GENERIC);
+                self.emcy
+                    .signal(now, Emcy::new(EmcyCode::RPDO_TIMEOUT, reg));
+            }
         }
         self.sdo.handle_timeout(now);
         self.handle_sdo_events(now);
@@ -506,6 +578,7 @@ impl CanNode for Device {
 
     fn poll_timeout(&self) -> Option<Instant> {
         [
+            self.rpdo_deadline(),
             // Nothing is produced before boot-up, so no deadline either.
             self.heartbeat
                 .poll_timeout()

@@ -195,3 +195,58 @@ fn emcy_is_recorded_in_the_error_history() {
     assert_eq!(d.od().u32(0x1001, 0), Some(1));
     assert_eq!(frames(&mut d).len(), 2);
 }
+
+#[test]
+fn rpdo_deadline_monitoring() {
+    let mut d = device();
+    d.od_mut().set(0x1400, 5, Value::Unsigned16(10)).unwrap();
+    d.od_mut().set(0x1400, 2, Value::Unsigned8(0xFF)).unwrap();
+    d.reload(Instant::ZERO);
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    frames(&mut d);
+    assert_eq!(
+        d.poll_timeout().filter(|t| *t < Instant::from_millis(20)),
+        None,
+        "monitoring starts with the first RPDO"
+    );
+    d.handle_frame(
+        Instant::from_millis(1),
+        &CanFrame::new(0x203, &7i32.to_le_bytes()).unwrap(),
+    );
+    assert_eq!(d.poll_timeout(), Some(Instant::from_millis(11)));
+    d.handle_timeout(Instant::from_millis(11));
+    let emcy = frames(&mut d)
+        .into_iter()
+        .find(|f| f.std_id() == Some(0x83))
+        .unwrap();
+    assert_eq!(&emcy.data()[..2], &[0x50, 0x82]);
+    assert!(core::iter::from_fn(|| d.poll_event()).any(|e| e == DeviceEvent::RpdoTimeout(0)));
+}
+
+#[test]
+fn heartbeat_loss_of_the_master_leaves_operational() {
+    let mut d = device();
+    d.od_mut()
+        .set(0x1016, 1, Value::Unsigned32(0x007F_0032))
+        .unwrap(); // node 127, 50 ms
+    d.reload(Instant::ZERO);
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    d.handle_frame(
+        Instant::from_millis(5),
+        &CanFrame::new(0x77F, &[0x05]).unwrap(),
+    );
+    frames(&mut d);
+    d.handle_timeout(Instant::from_millis(54));
+    assert_eq!(d.nmt_state(), NmtState::Operational);
+    d.handle_timeout(Instant::from_millis(55));
+    assert_eq!(
+        d.nmt_state(),
+        NmtState::PreOperational,
+        "error behaviour 0 (1029h absent)"
+    );
+    let emcy = frames(&mut d)
+        .into_iter()
+        .find(|f| f.std_id() == Some(0x83))
+        .unwrap();
+    assert_eq!(&emcy.data()[..3], &[0x30, 0x81, 0x11]);
+}

@@ -85,6 +85,16 @@ impl NmtSlave {
         }
     }
 
+    /// A state change decided by the device itself (error behaviour, CiA 301 §7.5.2.32):
+    /// only pre-operational or stopped, and not from Initialising.
+    pub fn enter_locally(&mut self, to: NmtState) {
+        if self.state != NmtState::Initialising
+            && matches!(to, NmtState::PreOperational | NmtState::Stopped)
+        {
+            self.set(to);
+        }
+    }
+
     /// Handles NMT commands addressed to this node; other frames are ignored.
     pub fn handle_frame(&mut self, frame: &CanFrame) {
         let Ok(req) = NmtRequest::from_frame(frame) else {
