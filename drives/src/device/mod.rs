@@ -652,7 +652,19 @@ impl ObjectAccess for DeviceAccess<'_> {
         if (0x1600..=0x17FF).contains(&index) || (0x1A00..=0x1BFF).contains(&index) {
             self.check_mapping_write(index, sub, data)?;
         }
-        if ((0x1400..=0x15FF).contains(&index) || (0x1800..=0x19FF).contains(&index)) && sub == 2 {
+        let comm = (0x1400..=0x15FF).contains(&index) || (0x1800..=0x19FF).contains(&index);
+        if comm && sub == 1 {
+            // Bits 0..29 may not change while the PDO exists (bit 31 clear), §7.5.2.35.
+            let new =
+                u32::from_le_bytes(data.try_into().map_err(|_| SdoAbortCode::LengthMismatch)?);
+            if let Some(old) = self.od.u32(index, 1) {
+                let ids_differ = (old ^ new) & 0x3FFF_FFFF != 0;
+                if CobId(old).is_valid() && CobId(new).is_valid() && ids_differ {
+                    return Err(SdoAbortCode::InvalidValue);
+                }
+            }
+        }
+        if comm && sub == 2 {
             let b = *data.first().ok_or(SdoAbortCode::LengthMismatch)?;
             if TransmissionType::from_byte(b).is_none() {
                 return Err(SdoAbortCode::InvalidValue);

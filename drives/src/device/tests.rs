@@ -250,3 +250,30 @@ fn heartbeat_loss_of_the_master_leaves_operational() {
         .unwrap();
     assert_eq!(&emcy.data()[..3], &[0x30, 0x81, 0x11]);
 }
+
+#[test]
+fn cob_id_of_a_valid_pdo_cannot_change() {
+    let mut d = device();
+    frames(&mut d);
+    let sdo = |d: &mut Device, data: [u8; 8]| {
+        d.handle_frame(Instant::ZERO, &CanFrame::new(0x603, &data).unwrap());
+        frames(d).pop().unwrap().data().to_vec()
+    };
+    // Write 1800h.1 = 0x191 while valid: 0609 0030h.
+    let r = sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x91, 0x01, 0, 0]);
+    assert_eq!(r, [0x80, 0x00, 0x18, 0x01, 0x30, 0x00, 0x09, 0x06]);
+    // Invalidate, change, validate.
+    assert_eq!(
+        sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x83, 0x01, 0, 0x80])[0],
+        0x60
+    );
+    assert_eq!(
+        sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x91, 0x01, 0, 0x80])[0],
+        0x60
+    );
+    assert_eq!(
+        sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x91, 0x01, 0, 0])[0],
+        0x60
+    );
+    assert_eq!(d.od().u32(0x1800, 1), Some(0x191));
+}

@@ -261,6 +261,13 @@ impl SdoServer {
 
     fn handle_command(&mut self, ccs: u8, b: &[u8; 8], od: &mut dyn ObjectAccess) {
         let (index, sub) = multiplexer(b);
+        // A new initiate while busy: the client gave up on the old transfer (its abort may
+        // have been lost), so the old one is dropped and the new one served.
+        let is_initiate = matches!(ccs, cs::CCS_INIT_DOWNLOAD | cs::CCS_INIT_UPLOAD)
+            || (matches!(ccs, cs::CCS_BLOCK_UPLOAD | cs::CCS_BLOCK_DOWNLOAD) && b[0] & 0x03 == 0);
+        if is_initiate && self.is_busy() {
+            self.state = State::Idle;
+        }
         match (ccs, &mut self.state) {
             (cs::CCS_INIT_DOWNLOAD, State::Idle) => {
                 let e = b[0] & 0x02 != 0;

@@ -217,3 +217,25 @@ fn expedited_download_without_size_takes_the_entry_size() {
     assert_eq!(server.poll_transmit().unwrap().data()[0], 0x60);
     assert_eq!(od.u32(0x1017, 0), Some(1000));
 }
+
+#[test]
+fn new_initiate_replaces_a_stalled_transfer() {
+    let mut p = Pair::new();
+    // A segmented download left hanging (the client's abort was lost).
+    p.server.handle_frame(
+        p.now,
+        &CanFrame::new(0x605, &[0x21, 0, 0x20, 0, 20, 0, 0, 0]).unwrap(),
+        &mut p.od,
+    );
+    p.server.poll_transmit();
+    assert!(p.server.is_busy());
+    p.client.upload(p.now, 0x1017, 0).unwrap();
+    assert_eq!(
+        p.run(),
+        SdoClientEvent::Uploaded {
+            index: 0x1017,
+            sub: 0,
+            data: vec![0, 0]
+        }
+    );
+}
