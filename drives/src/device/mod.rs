@@ -14,16 +14,20 @@ use crate::nmt::{
     ResetKind,
 };
 use crate::node_id::{function, CobId, NodeId};
-use crate::od::{
-    AccessType, DataType, Object, ObjectAccess, ObjectDictionary, ObjectType, SubObject, Value,
-};
-use crate::pdo::{MappingEntry, PdoCommParams, PdoMapping, TransmissionType};
-use crate::sdo::{SdoAbortCode, SdoServer, SdoServerEvent, DEFAULT_TIMEOUT};
+use crate::od::{ObjectDictionary, Value};
+use crate::pdo::{PdoCommParams, PdoMapping, TransmissionType};
+use crate::sdo::{SdoServer, SdoServerEvent, DEFAULT_TIMEOUT};
 use crate::sync::Sync;
 use crate::time::{earliest, Instant};
 use crate::CanNode;
+use access::DeviceAccess;
 use core::time::Duration;
 use std::collections::VecDeque;
+
+mod access;
+mod objects;
+
+pub use objects::standard_objects;
 
 /// What a device reports to its application.
 #[derive(Debug, Clone, PartialEq)]
@@ -597,212 +601,6 @@ impl Device {
     /// Next event.
     pub fn poll_event(&mut self) -> Option<DeviceEvent> {
         self.events.pop_front()
-    }
-}
-
-/// SDO access to a device's dictionary with the PDO re-mapping rules of CiA 301 §7.5.2.36/38:
-/// a mapping may only change while its PDO is not valid (COB-ID bit 31 set), entries only
-/// while sub-index 0 is 0, and writing sub-index 0 validates the entries. Both refusals use
-/// 0800 0022h ("because of the present device state"), which the standard leaves open.
-struct DeviceAccess<'a> {
-    od: &'a mut ObjectDictionary,
-}
-
-impl DeviceAccess<'_> {
-    fn check_mapping_write(&self, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbortCode> {
-        let receive = (0x1600..=0x17FF).contains(&index);
-        let comm = index - 0x0200;
-        let valid = self.od.u32(comm, 1).is_some_and(|c| CobId(c).is_valid());
-        if valid {
-            return Err(SdoAbortCode::DataTransferDeviceState);
-        }
-        if sub == 0 {
-            let n = *data.first().ok_or(SdoAbortCode::LengthMismatch)?;
-            if data.len() != 1 {
-                return Err(SdoAbortCode::LengthMismatch);
-            }
-            if n > 64 {
-                return Err(SdoAbortCode::ValueTooHigh);
-            }
-            let mut entries = Vec::new();
-            for s in 1..=n {
-                entries.push(MappingEntry::from_u32(
-                    self.od.u32(index, s).ok_or(SdoAbortCode::InvalidValue)?,
-                ));
-            }
-            PdoMapping::new(entries).validate(self.od, receive)
-        } else if self.od.u32(index, 0).unwrap_or(0) != 0 {
-            Err(SdoAbortCode::DataTransferDeviceState)
-        } else {
-            Ok(())
-        }
-    }
-}
-
-impl ObjectAccess for DeviceAccess<'_> {
-    fn read(&mut self, index: u16, sub: u8) -> Result<Vec<u8>, SdoAbortCode> {
-        self.od.read(index, sub)
-    }
-
-    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbortCode> {
-        let s = self.od.sub(index, sub)?;
-        if !s.access.writable() {
-            return Err(SdoAbortCode::ReadOnly);
-        }
-        if (0x1600..=0x17FF).contains(&index) || (0x1A00..=0x1BFF).contains(&index) {
-            self.check_mapping_write(index, sub, data)?;
-        }
-        let comm = (0x1400..=0x15FF).contains(&index) || (0x1800..=0x19FF).contains(&index);
-        if comm && sub == 1 {
-            // Bits 0..29 may not change while the PDO exists (bit 31 clear), §7.5.2.35.
-            let new =
-                u32::from_le_bytes(data.try_into().map_err(|_| SdoAbortCode::LengthMismatch)?);
-            if let Some(old) = self.od.u32(index, 1) {
-                let ids_differ = (old ^ new) & 0x3FFF_FFFF != 0;
-                if CobId(old).is_valid() && CobId(new).is_valid() && ids_differ {
-                    return Err(SdoAbortCode::InvalidValue);
-                }
-            }
-        }
-        if comm && sub == 2 {
-            let b = *data.first().ok_or(SdoAbortCode::LengthMismatch)?;
-            if TransmissionType::from_byte(b).is_none() {
-                return Err(SdoAbortCode::InvalidValue);
-            }
-        }
-        self.od.write(index, sub, data)
-    }
-
-    fn prepare_write(
-        &mut self,
-        index: u16,
-        sub: u8,
-        size: Option<usize>,
-    ) -> Result<(), SdoAbortCode> {
-        self.od.prepare_write(index, sub, size)
-    }
-
-    fn data_size(&self, index: u16, sub: u8) -> Option<usize> {
-        self.od.data_size(index, sub)
-    }
-}
-
-/// Adds the CiA 301 communication objects a device needs: 1000h, 1001h, 1005h, 1014h, 1015h,
-/// 1016h (one entry), 1017h, 1018h and `rpdos`/`tpdos` PDOs with empty mappings and the
-/// pre-defined COB-IDs (§7.3.5; PDOs beyond the fourth are created not valid).
-pub fn standard_objects(od: &mut ObjectDictionary, rpdos: u16, tpdos: u16) {
-    use AccessType::*;
-    use DataType::*;
-    let var = |index, name: &str, ty, access, v: Value| {
-        Object::var(index, SubObject::new(name, ty, access).with_default(v))
-    };
-    od.insert(var(
-        0x1000,
-        "Device type",
-        Unsigned32,
-        Ro,
-        Value::Unsigned32(0),
-    ));
-    od.insert(var(
-        0x1001,
-        "Error register",
-        Unsigned8,
-        Ro,
-        Value::Unsigned8(0),
-    ));
-    od.insert(var(
-        0x1005,
-        "COB-ID SYNC",
-        Unsigned32,
-        Rw,
-        Value::Unsigned32(0x80),
-    ));
-    od.insert(Object::var(
-        0x1014,
-        SubObject::new("COB-ID EMCY", Unsigned32, Rw).with_node_default(Value::Unsigned32(0x80)),
-    ));
-    od.insert(var(
-        0x1015,
-        "Inhibit time EMCY",
-        Unsigned16,
-        Rw,
-        Value::Unsigned16(0),
-    ));
-    od.insert(Object::compound(
-        0x1016,
-        "Consumer heartbeat time",
-        ObjectType::Array,
-        [(
-            1,
-            SubObject::new("Consumer heartbeat time 1", Unsigned32, Rw),
-        )],
-    ));
-    od.insert(var(
-        0x1017,
-        "Producer heartbeat time",
-        Unsigned16,
-        Rw,
-        Value::Unsigned16(0),
-    ));
-    od.insert(Object::compound(
-        0x1018,
-        "Identity object",
-        ObjectType::Record,
-        [
-            (1, SubObject::new("Vendor-ID", Unsigned32, Ro)),
-            (2, SubObject::new("Product code", Unsigned32, Ro)),
-            (3, SubObject::new("Revision number", Unsigned32, Ro)),
-            (4, SubObject::new("Serial number", Unsigned32, Ro)),
-        ],
-    ));
-    for (count, comm_base, map_base, fn_base, name) in [
-        (rpdos, 0x1400u16, 0x1600u16, function::RPDO, "RPDO"),
-        (tpdos, 0x1800, 0x1A00, function::TPDO, "TPDO"),
-    ] {
-        for n in 0..count {
-            let cob = SubObject::new("COB-ID", Unsigned32, Rw);
-            let cob = match fn_base.get(usize::from(n)) {
-                Some(base) => cob.with_node_default(Value::Unsigned32(u32::from(*base))),
-                None => cob.with_default(Value::Unsigned32(CobId::INVALID)),
-            };
-            let mut subs = vec![
-                (1, cob),
-                (
-                    2,
-                    SubObject::new("Transmission type", Unsigned8, Rw)
-                        .with_default(Value::Unsigned8(0xFF)),
-                ),
-                (3, SubObject::new("Inhibit time", Unsigned16, Rw)),
-                (5, SubObject::new("Event timer", Unsigned16, Rw)),
-            ];
-            if comm_base == 0x1800 {
-                subs.push((6, SubObject::new("SYNC start value", Unsigned8, Rw)));
-            }
-            od.insert(Object::compound(
-                comm_base + n,
-                format!("{name}{} communication parameter", n + 1),
-                ObjectType::Record,
-                subs,
-            ));
-            let mut map = Object::compound(
-                map_base + n,
-                format!("{name}{} mapping parameter", n + 1),
-                ObjectType::Record,
-                (1..=8u8).map(|s| {
-                    (
-                        s,
-                        SubObject::new(format!("Mapped object {s}"), Unsigned32, Rw),
-                    )
-                }),
-            );
-            if let Some(s0) = map.subs.get_mut(&0) {
-                s0.access = Rw;
-                s0.value = Value::Unsigned8(0);
-                s0.default = Some(crate::od::DefaultValue::fixed(Value::Unsigned8(0)));
-                s0.high_limit = Some(Value::Unsigned8(8));
-            }
-            od.insert(map);
-        }
     }
 }
 

@@ -3,6 +3,7 @@
 use super::*;
 use crate::cia402;
 use crate::nmt::NmtRequest;
+use crate::od::{AccessType, DataType, Object, ObjectType, SubObject};
 
 fn node() -> NodeId {
     NodeId::new(3).unwrap()
