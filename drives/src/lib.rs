@@ -24,6 +24,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`frame`], [`time`], [`node_id`] | the CAN frame, the caller's clock, `NodeId`/`CobId` |
+//! | [`candump`] | the `candump -L` log format, for fixtures and replay |
 //! | [`od`] | object dictionary: data types, typed values, access, limits, `$NODEID` defaults |
 //! | [`sdo`] | SDO client and server: expedited, segmented, block (CRC); `SdoAbortCode` |
 //! | [`nmt`] | NMT commands, slave state machine with boot-up, heartbeat producer/consumer |
@@ -36,6 +37,7 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod candump;
 pub mod cia402;
 pub mod device;
 pub mod eds;

@@ -103,6 +103,29 @@ fn segmented_upload_of_a_long_string() {
         .filter(|(_, _, f)| f.std_id() == Some(0x585))
         .count();
     assert_eq!(segments, 1 + NAME.len().div_ceil(7));
+    // The wire, byte for byte (CiA 301 §7.2.4.3.5-7): 74 bytes = 10 full segments + 4 bytes.
+    let log: Vec<String> = bus
+        .candump()
+        .iter()
+        .skip(1)
+        .map(|l| l.split(' ').nth(2).unwrap().to_string())
+        .collect();
+    assert_eq!(
+        log[..6],
+        [
+            "605#4008100000000000", // initiate upload 1008h.0
+            "585#410810004A000000", // segmented, size 74
+            "605#6000000000000000", // segment request, toggle 0
+            "585#006C696E65676174", // 7 bytes, toggle 0
+            "605#7000000000000000", // toggle 1
+            "585#10652073696D756C", // 7 bytes, toggle 1
+        ]
+    );
+    assert_eq!(
+        log[log.len() - 2..],
+        ["605#6000000000000000", "585#076E747329000000"],
+        "last segment: toggle 0, n=3, c=1"
+    );
 }
 
 #[test]
@@ -118,6 +141,27 @@ fn block_upload_of_the_same_string() {
             data: NAME.as_bytes().to_vec()
         }
     );
+    // CiA 301 §7.2.4.3.13-15: initiate (crc, blksize 127), size, start, 11 segments, ack of
+    // seq 11, end with n=3 and the CRC, end response.
+    let crc = drives::sdo::crc::crc16(0, NAME.as_bytes()).to_le_bytes();
+    let log: Vec<String> = bus
+        .candump()
+        .iter()
+        .skip(1)
+        .map(|l| l.split(' ').nth(2).unwrap().to_string())
+        .collect();
+    assert_eq!(log[0], "605#A40810007F000000");
+    assert_eq!(log[1], "585#C60810004A000000");
+    assert_eq!(log[2], "605#A300000000000000");
+    assert_eq!(log[3], "585#016C696E65676174");
+    assert_eq!(log[13], "585#8B6E747329000000");
+    assert_eq!(log[14], "605#A20B7F0000000000");
+    assert_eq!(
+        log[15],
+        format!("585#CD{:02X}{:02X}0000000000", crc[0], crc[1])
+    );
+    assert_eq!(log[16], "605#A100000000000000");
+    assert_eq!(log.len(), 17);
 }
 
 #[test]

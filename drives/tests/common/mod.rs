@@ -86,6 +86,16 @@ impl Bus {
     }
 }
 
+impl Bus {
+    /// The traffic so far in `candump -L` format (one line per frame, sender as `nodeN`).
+    pub fn candump(&self) -> Vec<String> {
+        self.log
+            .iter()
+            .map(|(t, i, f)| drives::candump::format_line(*t, &format!("node{i}"), f))
+            .collect()
+    }
+}
+
 pub fn ms(n: u64) -> Duration {
     Duration::from_millis(n)
 }
