@@ -235,3 +235,74 @@ impl CanNode for Master {
         .fold(None, earliest)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::emcy::{EmcyCode, ErrorRegister};
+
+    fn n(i: u8) -> NodeId {
+        NodeId::new(i).unwrap()
+    }
+
+    #[test]
+    fn routes_frames_and_produces_nmt_and_sync() {
+        let mut m = Master::new(Duration::from_millis(50));
+        m.nmt(NmtCommand::ResetCommunication, None);
+        assert_eq!(
+            m.poll_transmit(),
+            Some(CanFrame::new(0, &[0x82, 0]).unwrap())
+        );
+        m.upload(Instant::ZERO, n(2), 0x1000, 0).unwrap();
+        m.upload(Instant::ZERO, n(3), 0x1018, 1).unwrap();
+        assert_eq!(
+            m.upload(Instant::ZERO, n(3), 0x1018, 2),
+            Err(SdoClientError::Busy)
+        );
+        assert_eq!(m.poll_transmit().unwrap().std_id(), Some(0x602));
+        assert_eq!(m.poll_transmit().unwrap().std_id(), Some(0x603));
+        // Node 3 answers first; node 2's client stays busy.
+        m.handle_frame(
+            Instant::ZERO,
+            &CanFrame::new(0x583, &[0x43, 0x18, 0x10, 1, 0x60, 3, 0, 0]).unwrap(),
+        );
+        assert_eq!(
+            m.poll_event(),
+            Some(MasterEvent::Sdo {
+                node: n(3),
+                event: SdoClientEvent::Uploaded {
+                    index: 0x1018,
+                    sub: 1,
+                    data: vec![0x60, 3, 0, 0]
+                }
+            })
+        );
+        let emcy = Emcy::new(
+            EmcyCode::EXCESS_DRIVE_TEMPERATURE,
+            ErrorRegister(ErrorRegister::TEMPERATURE),
+        );
+        m.handle_frame(
+            Instant::ZERO,
+            &CanFrame::new(0x82, &emcy.to_bytes()).unwrap(),
+        );
+        assert_eq!(m.poll_event(), Some(MasterEvent::Emcy { node: n(2), emcy }));
+        let tpdo = CanFrame::new(0x182, &[1, 2]).unwrap();
+        m.handle_frame(Instant::ZERO, &tpdo);
+        assert_eq!(m.poll_event(), Some(MasterEvent::Frame(tpdo)));
+        m.start_sync(
+            Instant::ZERO,
+            SyncProducer::new(0x80, Duration::from_millis(1), 0).unwrap(),
+        );
+        assert_eq!(m.poll_timeout(), Some(Instant::ZERO));
+        m.handle_timeout(Instant::ZERO);
+        assert_eq!(m.poll_transmit(), Some(CanFrame::new(0x80, &[]).unwrap()));
+        // Node 2 never answers: 0504 0000h at 50 ms.
+        m.stop_sync();
+        assert_eq!(m.poll_timeout(), Some(Instant::from_millis(50)));
+        m.handle_timeout(Instant::from_millis(50));
+        assert!(matches!(
+            m.poll_event(),
+            Some(MasterEvent::Sdo { node, event: SdoClientEvent::Aborted { code: crate::sdo::ReceivedAbort::Known(crate::sdo::SdoAbortCode::ProtocolTimedOut), .. } }) if node == n(2)
+        ));
+    }
+}
