@@ -1,7 +1,9 @@
 //! Arbitrary controlwords, faults and stops into the drive state machine, its statuswords into
 //! the sequencer; the sequencer's own controlwords go back to the drive.
 #![no_main]
-use drives::cia402::{Cia402Drive, Controlword, Goal, QuickStopOption, FaultReactionOption, Sequencer, Statusword};
+use drives::cia402::{
+    Cia402Drive, Controlword, FaultReactionOption, Goal, QuickStopOption, Sequencer, Statusword,
+};
 use drives::emcy::EmcyCode;
 use drives::Instant;
 use libfuzzer_sys::fuzz_target;
@@ -33,8 +35,19 @@ fuzz_target!(|data: &[u8]| {
             2 => d.fault(EmcyCode(w)),
             3 => d.motion_stopped(),
             4 => d.clear_fault(),
-            5 => d.set_options(QuickStopOption::from_i16(w as i16), FaultReactionOption::from_i16((w >> 8) as i16)),
-            6 => s.request(now, [Goal::OperationEnabled, Goal::QuickStop, Goal::Disabled, Goal::FaultReset][usize::from(w % 4)]),
+            5 => d.set_options(
+                QuickStopOption::from_i16(w as i16),
+                FaultReactionOption::from_i16((w >> 8) as i16),
+            ),
+            6 => s.request(
+                now,
+                [
+                    Goal::OperationEnabled,
+                    Goal::QuickStop,
+                    Goal::Disabled,
+                    Goal::FaultReset,
+                ][usize::from(w % 4)],
+            ),
             7 => s.handle_statusword(now, Statusword(w)),
             8 => {
                 now = now + Duration::from_micros(u64::from(w));
@@ -45,7 +58,10 @@ fuzz_target!(|data: &[u8]| {
                 d.handle_controlword(s.controlword());
             }
         }
-        assert!(d.statusword().state().is_some(), "the drive always reports a valid state");
+        assert!(
+            d.statusword().state().is_some(),
+            "the drive always reports a valid state"
+        );
         while d.poll_event().is_some() {}
         while s.poll_event().is_some() {}
     }

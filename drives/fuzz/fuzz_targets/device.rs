@@ -12,7 +12,9 @@ fuzz_target!(|data: &[u8]| {
     cia402::drive_objects(&mut od);
     let mut dev = Device::new(NodeId::new(1).unwrap(), od);
     dev.boot(drives::Instant::ZERO);
-    let ids = [0x000, 0x080, 0x201, 0x301, 0x181, 0x601, 0x601, 0x601, 0x702];
+    let ids = [
+        0x000, 0x080, 0x201, 0x301, 0x181, 0x601, 0x601, 0x601, 0x702,
+    ];
     run_node(&mut dev, &inputs(data, &ids));
     while dev.poll_event().is_some() {}
 });

@@ -7,7 +7,9 @@ use libfuzzer_sys::fuzz_target;
 use std::time::Duration;
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&mode, rest)) = data.split_first() else { return };
+    let Some((&mode, rest)) = data.split_first() else {
+        return;
+    };
     let mut c = SdoClient::new(NodeId::new(1).unwrap(), Duration::from_millis(10));
     let mut now = drives::Instant::ZERO;
     let payload: Vec<u8> = (0..usize::from(mode >> 2) * 3).map(|i| i as u8).collect();

@@ -9,10 +9,24 @@ use std::time::Duration;
 
 fuzz_target!(|data: &[u8]| {
     let mut od = ObjectDictionary::new();
-    od.insert(Object::var(0x1000, SubObject::new("ro", DataType::Unsigned32, AccessType::Ro)));
-    od.insert(Object::var(0x1008, SubObject::new("s", DataType::VisibleString, AccessType::Rw).with_default(Value::VisibleString("0123456789abcdefghij".into()))));
-    od.insert(Object::var(0x2000, SubObject::new("d", DataType::Domain, AccessType::Rw)));
-    od.insert(Object::var(0x2001, SubObject::new("w", DataType::Integer16, AccessType::Wo).with_limits(Value::Integer16(-5), Value::Integer16(5))));
+    od.insert(Object::var(
+        0x1000,
+        SubObject::new("ro", DataType::Unsigned32, AccessType::Ro),
+    ));
+    od.insert(Object::var(
+        0x1008,
+        SubObject::new("s", DataType::VisibleString, AccessType::Rw)
+            .with_default(Value::VisibleString("0123456789abcdefghij".into())),
+    ));
+    od.insert(Object::var(
+        0x2000,
+        SubObject::new("d", DataType::Domain, AccessType::Rw),
+    ));
+    od.insert(Object::var(
+        0x2001,
+        SubObject::new("w", DataType::Integer16, AccessType::Wo)
+            .with_limits(Value::Integer16(-5), Value::Integer16(5)),
+    ));
     let mut server = SdoServer::new(NodeId::new(1).unwrap(), Duration::from_millis(10));
     let mut now = drives::Instant::ZERO;
     for i in inputs(data, &[0x601, 0x601, 0x601, 0x602]) {

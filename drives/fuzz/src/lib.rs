@@ -27,7 +27,9 @@ pub fn inputs(mut data: &[u8], ids: &[u16]) -> Vec<Input> {
             }
             t => {
                 let len = usize::from(tag >> 4) % 9;
-                let Some((&sel, rest)) = data.split_first() else { break };
+                let Some((&sel, rest)) = data.split_first() else {
+                    break;
+                };
                 data = rest;
                 let (payload, rest) = data.split_at(data.len().min(len));
                 data = rest;
