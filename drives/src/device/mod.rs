@@ -77,6 +77,8 @@ struct Tpdo {
     params: PdoCommParams,
     mapping: PdoMapping,
     sync_count: u8,
+    /// The SYNC start value (sub 6) has been seen.
+    started: bool,
     last_sent: Option<Instant>,
     last_data: Option<Vec<u8>>,
     event_due: Option<Instant>,
@@ -261,6 +263,7 @@ impl Device {
                     params,
                     mapping,
                     sync_count: 0,
+                    started: false,
                     last_sent: None,
                     last_data: None,
                     event_due: None,
@@ -353,12 +356,21 @@ impl Device {
             }
             let send = match t.params.transmission {
                 TransmissionType::SynchronousCyclic(k) => {
-                    t.sync_count = t.sync_count.saturating_add(1);
-                    if t.sync_count >= k {
+                    // With a SYNC start value and a SYNC counter, the first transmission is at
+                    // the SYNC whose counter equals it (§7.5.2.37 sub 6).
+                    let start = t.params.sync_start;
+                    if start > 0 && !t.started && sync.counter.is_some() {
+                        t.started = sync.counter == Some(start);
                         t.sync_count = 0;
-                        true
+                        t.started
                     } else {
-                        false
+                        t.sync_count = t.sync_count.saturating_add(1);
+                        if t.sync_count >= k {
+                            t.sync_count = 0;
+                            true
+                        } else {
+                            false
+                        }
                     }
                 }
                 TransmissionType::SynchronousAcyclic => {
@@ -502,6 +514,10 @@ impl CanNode for Device {
             self.handle_sdo_events(now);
             if let Some(sync) = Sync::from_frame(self.sync_cob, frame) {
                 self.on_sync(now, sync);
+            } else if frame.id() == self.sync_cob && !frame.is_remote() {
+                let reg = ErrorRegister(ErrorRegister::COMMUNICATION | ErrorRegister::GENERIC);
+                self.emcy
+                    .signal(now, Emcy::new(EmcyCode::UNEXPECTED_SYNC_LENGTH, reg));
             }
         }
         if state.pdo_allowed() {

@@ -278,3 +278,32 @@ fn cob_id_of_a_valid_pdo_cannot_change() {
     );
     assert_eq!(d.od().u32(0x1800, 1), Some(0x191));
 }
+
+#[test]
+fn sync_start_value_and_cyclic_transmission() {
+    let mut d = device();
+    // TPDO1 every 2nd SYNC, first at counter 3.
+    d.od_mut().set(0x1800, 2, Value::Unsigned8(2)).unwrap();
+    d.od_mut().set(0x1800, 6, Value::Unsigned8(3)).unwrap();
+    d.reload(Instant::ZERO);
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    frames(&mut d);
+    let mut sent = vec![];
+    for c in 1..=8u8 {
+        d.handle_frame(Instant::ZERO, &CanFrame::new(0x80, &[c]).unwrap());
+        if frames(&mut d).iter().any(|f| f.std_id() == Some(0x183)) {
+            sent.push(c);
+        }
+    }
+    assert_eq!(sent, [3, 5, 7]);
+    d.handle_frame(Instant::ZERO, &CanFrame::new(0x80, &[1, 2]).unwrap());
+    let emcy = frames(&mut d)
+        .into_iter()
+        .find(|f| f.std_id() == Some(0x83))
+        .unwrap();
+    assert_eq!(
+        &emcy.data()[..2],
+        &[0x40, 0x82],
+        "8240h unexpected SYNC length"
+    );
+}
