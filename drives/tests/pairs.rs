@@ -619,3 +619,54 @@ fn cia402_sequence_through_a_fault_and_back() {
         ]
     );
 }
+
+#[test]
+fn a_device_built_from_a_real_eds_serves_its_dictionary() {
+    let path = format!(
+        "{}/../tests/fixtures/eds/ros2_canopen-cia402_slave.eds",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let eds =
+        drives::eds::read_eds(&String::from_utf8_lossy(&std::fs::read(path).unwrap())).unwrap();
+    let mut bus = Bus::new();
+    let mut m = Master::new(ms(100));
+    let mut d = Device::new(node(), eds.od);
+    d.boot(bus.now);
+    m.upload(bus.now, node(), 0x1018, 1).unwrap();
+    let (ev, _) = sdo_outcome(&mut bus, &mut m, &mut d);
+    assert_eq!(
+        ev,
+        SdoClientEvent::Uploaded {
+            index: 0x1018,
+            sub: 1,
+            data: vec![0x55, 0x05, 0, 0]
+        }
+    );
+    m.upload(bus.now, node(), 0x1014, 0).unwrap();
+    let (ev, _) = sdo_outcome(&mut bus, &mut m, &mut d);
+    assert_eq!(
+        ev,
+        SdoClientEvent::Uploaded {
+            index: 0x1014,
+            sub: 0,
+            data: vec![0x85, 0, 0, 0]
+        },
+        "$NODEID+0x80"
+    );
+    // TPDO1 of the file: 6041h on every SYNC, COB-ID $NODEID+0x40000180.
+    m.nmt(NmtCommand::Start, Some(node()));
+    bus.settle(&mut [&mut m, &mut d]);
+    d.od_mut()
+        .set(0x6041, 0, Value::Unsigned16(0x0640))
+        .unwrap();
+    while m.poll_event().is_some() {}
+    m.start_sync(bus.now, SyncProducer::new(0x80, ms(10), 0).unwrap());
+    bus.advance(&mut [&mut m, &mut d], ms(5));
+    let tpdo1 = core::iter::from_fn(|| m.poll_event())
+        .find_map(|e| match e {
+            MasterEvent::Frame(f) if f.std_id() == Some(0x185) => Some(f),
+            _ => None,
+        })
+        .expect("TPDO1 on SYNC");
+    assert_eq!(tpdo1.data(), &[0x40, 0x06]);
+}
