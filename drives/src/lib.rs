@@ -32,7 +32,7 @@
 //! | [`pdo`] | PDO communication and mapping parameters, bit-exact packing |
 //! | [`device`] | a CANopen device: all of the above over one dictionary (for `vcan-sim`) |
 //! | [`master`] | a CANopen master: NMT, SDO clients, heartbeat, EMCY, SYNC (for the gateway) |
-//! | [`cia402`] | CiA 402 controlword/statusword, drive state machine, master sequencer, modes |
+//! | [`cia402`] | CiA 402 controlword/statusword, drive state machine, master sequencer, modes, and `Cia402Node` (a drive on the bus, for `vcan-sim`) |
 //! | [`eds`] | EDS/DCF reader and writer, PDO summary |
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]

@@ -3,16 +3,16 @@
 mod common;
 
 use common::{ms, Bus};
-use drives::cia402::{self, Cia402Drive, DriveState, Goal, Sequencer, SequencerEvent, Statusword};
+use drives::cia402::{self, Cia402Node, DriveState, Goal, Sequencer, SequencerEvent, Statusword};
 use drives::device::{standard_objects, Device};
-use drives::emcy::{EmcyCode, ErrorRegister};
+use drives::emcy::EmcyCode;
 use drives::master::{Master, MasterEvent};
 use drives::nmt::{HeartbeatEvent, NmtCommand, NmtState};
 use drives::od::{AccessType, DataType, Object, ObjectDictionary, SubObject, Value};
 use drives::pdo::{MappingEntry, PdoMapping};
 use drives::sdo::{AbortOrigin, ReceivedAbort, SdoAbortCode, SdoClientEvent};
 use drives::sync::SyncProducer;
-use drives::{CanFrame, CanNode, Instant, NodeId};
+use drives::{CanFrame, Instant, NodeId};
 
 const NAME: &str = "linegate simulated servo drive, firmware 1.2.3 (a string of many segments)";
 
@@ -474,37 +474,6 @@ fn pdo_remapped_in_pre_operational_then_used_in_operational() {
     );
 }
 
-/// A CiA 402 drive: the device plus its drive state machine, glued through 6040h/6041h the way
-/// a simulated drive does it.
-struct Drive {
-    dev: Device,
-    sm: Cia402Drive,
-}
-
-impl Drive {
-    fn glue(&mut self, now: Instant) {
-        self.sm.sync_with_od(self.dev.od_mut());
-        self.dev.handle_timeout(now);
-    }
-}
-
-impl CanNode for Drive {
-    fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
-        self.dev.handle_frame(now, frame);
-        self.glue(now);
-    }
-    fn handle_timeout(&mut self, now: Instant) {
-        self.dev.handle_timeout(now);
-        self.glue(now);
-    }
-    fn poll_transmit(&mut self) -> Option<CanFrame> {
-        self.dev.poll_transmit()
-    }
-    fn poll_timeout(&self) -> Option<Instant> {
-        self.dev.poll_timeout()
-    }
-}
-
 #[test]
 fn cia402_sequence_through_a_fault_and_back() {
     let mut bus = Bus::new();
@@ -521,78 +490,67 @@ fn cia402_sequence_through_a_fault_and_back() {
     }
     od.sub_mut(0x1800, 3).unwrap().default =
         Some(drives::od::DefaultValue::fixed(Value::Unsigned16(10)));
-    let mut drive = Drive {
-        dev: Device::new(node(), od),
-        sm: Cia402Drive::new(),
-    };
-    drive.sm.initialised();
-    drive.glue(bus.now);
-    drive.dev.boot(bus.now);
+    let mut drive = Cia402Node::new(node(), od, bus.now);
     m.nmt(NmtCommand::Start, Some(node()));
     bus.settle(&mut [&mut m, &mut drive]);
-    assert_eq!(drive.dev.nmt_state(), NmtState::Operational);
+    assert_eq!(drive.device().nmt_state(), NmtState::Operational);
 
     let mut seq = Sequencer::new(ms(200));
     let mut seen = Vec::new();
     // The master's loop: read statuswords from TPDO1, answer with the sequencer's controlword.
-    let mut run =
-        |bus: &mut Bus, m: &mut Master, drive: &mut Drive, seq: &mut Sequencer, steps: usize| {
-            let mut events = Vec::new();
-            for _ in 0..steps {
-                bus.advance(&mut [m, drive], ms(1));
-                let before = seq.controlword();
-                while let Some(e) = m.poll_event() {
-                    match e {
-                        MasterEvent::Frame(f) if f.std_id() == Some(0x185) => {
-                            seq.handle_statusword(
-                                bus.now,
-                                Statusword(u16::from_le_bytes([f.data()[0], f.data()[1]])),
-                            );
-                        }
-                        MasterEvent::Emcy { emcy, .. } => {
-                            events.push(format!("emcy {:#06X}", emcy.code.0))
-                        }
-                        _ => {}
+    let mut run = |bus: &mut Bus,
+                   m: &mut Master,
+                   drive: &mut Cia402Node,
+                   seq: &mut Sequencer,
+                   steps: usize| {
+        let mut events = Vec::new();
+        for _ in 0..steps {
+            bus.advance(&mut [m, drive], ms(1));
+            let before = seq.controlword();
+            while let Some(e) = m.poll_event() {
+                match e {
+                    MasterEvent::Frame(f) if f.std_id() == Some(0x185) => {
+                        seq.handle_statusword(
+                            bus.now,
+                            Statusword(u16::from_le_bytes([f.data()[0], f.data()[1]])),
+                        );
                     }
-                }
-                seq.handle_timeout(bus.now);
-                while let Some(e) = seq.poll_event() {
-                    match e {
-                        SequencerEvent::StateChanged(s) => seen.push(s),
-                        other => events.push(format!("{other:?}")),
+                    MasterEvent::Emcy { emcy, .. } => {
+                        events.push(format!("emcy {:#06X}", emcy.code.0))
                     }
-                }
-                if seq.controlword() != before || bus.now == Instant::from_millis(1) {
-                    m.send(CanFrame::new(0x205, &seq.controlword().0.to_le_bytes()).unwrap());
+                    _ => {}
                 }
             }
-            events
-        };
+            seq.handle_timeout(bus.now);
+            while let Some(e) = seq.poll_event() {
+                match e {
+                    SequencerEvent::StateChanged(s) => seen.push(s),
+                    other => events.push(format!("{other:?}")),
+                }
+            }
+            if seq.controlword() != before || bus.now == Instant::from_millis(1) {
+                m.send(CanFrame::new(0x205, &seq.controlword().0.to_le_bytes()).unwrap());
+            }
+        }
+        events
+    };
     // The drive sends its statusword when entering operational; the sequencer needs one.
-    seq.handle_statusword(bus.now, drive.sm.statusword());
+    seq.handle_statusword(bus.now, drive.drive().statusword());
     seq.request(bus.now, Goal::OperationEnabled);
     m.send(CanFrame::new(0x205, &seq.controlword().0.to_le_bytes()).unwrap());
     let ev = run(&mut bus, &mut m, &mut drive, &mut seq, 50);
     assert_eq!(ev, vec!["Reached(OperationEnabled)"]);
-    assert_eq!(drive.sm.state(), DriveState::OperationEnabled);
+    assert_eq!(drive.drive().state(), DriveState::OperationEnabled);
 
     // A following error: the drive reacts, signals EMCY, and ends in Fault.
-    drive.sm.fault(EmcyCode::FOLLOWING_ERROR);
-    drive.dev.signal_emcy(
-        bus.now,
-        EmcyCode::FOLLOWING_ERROR,
-        ErrorRegister(ErrorRegister::GENERIC | ErrorRegister::DEVICE_PROFILE),
-        [0; 5],
-    );
-    drive.glue(bus.now);
+    drive.fault(bus.now, EmcyCode::FOLLOWING_ERROR);
     let ev = run(&mut bus, &mut m, &mut drive, &mut seq, 5);
     assert_eq!(ev, vec!["emcy 0x8611"]);
-    drive.sm.motion_stopped();
-    drive.sm.clear_fault();
-    drive.glue(bus.now);
+    drive.motion_stopped(bus.now);
+    drive.clear_fault(bus.now);
     run(&mut bus, &mut m, &mut drive, &mut seq, 5);
     assert_eq!(seq.state(), Some(DriveState::Fault));
-    assert_eq!(drive.dev.od().u32(0x603F, 0), Some(0x8611));
+    assert_eq!(drive.device().od().u32(0x603F, 0), Some(0x8611));
 
     seq.request(bus.now, Goal::FaultReset);
     m.send(CanFrame::new(0x205, &seq.controlword().0.to_le_bytes()).unwrap());

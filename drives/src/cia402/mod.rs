@@ -6,6 +6,7 @@ mod controlword;
 mod drive;
 mod homing;
 mod modes;
+mod node;
 mod objects;
 mod profile_position;
 mod sequencer;
@@ -16,6 +17,7 @@ pub use controlword::{Command, Controlword};
 pub use drive::{Cia402Drive, DriveEvent, FaultReactionOption, QuickStopOption, Setpoint};
 pub use homing::{Homing, HomingCommand, HomingStatus, HOMING_START};
 pub use modes::ModeOfOperation;
+pub use node::{Cia402Event, Cia402Node};
 pub use objects::{drive_objects, index};
 pub use profile_position::{
     PositionSetpoint, ProfilePosition, CHANGE_IMMEDIATELY, NEW_SETPOINT, RELATIVE,
