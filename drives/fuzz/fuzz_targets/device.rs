@@ -1,20 +1,14 @@
-//! Arbitrary bus traffic into a complete CANopen CiA 402 device (NMT, SDO, SYNC, PDO, heartbeat).
+//! Arbitrary bus traffic into a complete CiA 402 drive node (NMT, SDO, SYNC, PDO, heartbeat,
+//! EMCY and the drive state machine behind 6040h/6041h).
 #![no_main]
-use drives::device::{standard_objects, Device};
-use drives::od::ObjectDictionary;
-use drives::{cia402, NodeId};
+use drives::cia402::Cia402Node;
+use drives::{Instant, NodeId};
 use drives_fuzz::{inputs, run_node};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let mut od = ObjectDictionary::new();
-    standard_objects(&mut od, 4, 4);
-    cia402::drive_objects(&mut od);
-    let mut dev = Device::new(NodeId::new(1).unwrap(), od);
-    dev.boot(drives::Instant::ZERO);
-    let ids = [
-        0x000, 0x080, 0x201, 0x301, 0x181, 0x601, 0x601, 0x601, 0x702,
-    ];
-    run_node(&mut dev, &inputs(data, &ids));
-    while dev.poll_event().is_some() {}
+    let mut node = Cia402Node::standard(NodeId::new(1).unwrap(), Instant::ZERO);
+    let ids = [0x000, 0x080, 0x201, 0x301, 0x181, 0x601, 0x601, 0x601, 0x702];
+    run_node(&mut node, &inputs(data, &ids));
+    while node.poll_event().is_some() {}
 });
