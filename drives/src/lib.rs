@@ -24,6 +24,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`frame`], [`time`], [`node_id`] | the CAN frame, the caller's clock, `NodeId`/`CobId` |
+//! | [`candump`] | the `candump -L` log format, for fixtures and replay |
 //! | [`od`] | object dictionary: data types, typed values, access, limits, `$NODEID` defaults |
 //! | [`sdo`] | SDO client and server: expedited, segmented, block (CRC); `SdoAbortCode` |
 //! | [`nmt`] | NMT commands, slave state machine with boot-up, heartbeat producer/consumer |
@@ -31,12 +32,13 @@
 //! | [`pdo`] | PDO communication and mapping parameters, bit-exact packing |
 //! | [`device`] | a CANopen device: all of the above over one dictionary (for `vcan-sim`) |
 //! | [`master`] | a CANopen master: NMT, SDO clients, heartbeat, EMCY, SYNC (for the gateway) |
-//! | [`cia402`] | CiA 402 controlword/statusword, drive state machine, master sequencer, modes |
+//! | [`cia402`] | CiA 402 controlword/statusword, drive state machine, master sequencer, modes, and `Cia402Node` (a drive on the bus, for `vcan-sim`) |
 //! | [`eds`] | EDS/DCF reader and writer, PDO summary |
 //! | `socketcan` | with the `socketcan` feature: frame conversion to and from the `socketcan` crate (no sockets) |
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod candump;
 pub mod cia402;
 pub mod device;
 pub mod eds;

@@ -14,16 +14,20 @@ use crate::nmt::{
     ResetKind,
 };
 use crate::node_id::{function, CobId, NodeId};
-use crate::od::{
-    AccessType, DataType, Object, ObjectAccess, ObjectDictionary, ObjectType, SubObject, Value,
-};
-use crate::pdo::{MappingEntry, PdoCommParams, PdoMapping, TransmissionType};
-use crate::sdo::{SdoAbortCode, SdoServer, SdoServerEvent, DEFAULT_TIMEOUT};
+use crate::od::{ObjectDictionary, Value};
+use crate::pdo::{PdoCommParams, PdoMapping, TransmissionType};
+use crate::sdo::{SdoServer, SdoServerEvent, DEFAULT_TIMEOUT};
 use crate::sync::Sync;
 use crate::time::{earliest, Instant};
 use crate::CanNode;
+use access::DeviceAccess;
 use core::time::Duration;
 use std::collections::VecDeque;
+
+mod access;
+mod objects;
+
+pub use objects::standard_objects;
 
 /// What a device reports to its application.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +58,8 @@ pub enum DeviceEvent {
     Heartbeat(HeartbeatEvent),
     /// An RPDO was dropped (length error, EMCY 8210h sent).
     RpdoError(usize),
+    /// RPDO `n` was not received within its event timer (EMCY 8250h sent).
+    RpdoTimeout(usize),
 }
 
 #[derive(Debug, Clone)]
@@ -61,6 +67,9 @@ struct Rpdo {
     params: PdoCommParams,
     mapping: PdoMapping,
     pending: Option<Vec<u8>>,
+    /// Last reception, for the event-timer deadline monitoring (§7.5.2.35 sub 5).
+    last_rx: Option<Instant>,
+    timed_out: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -68,6 +77,8 @@ struct Tpdo {
     params: PdoCommParams,
     mapping: PdoMapping,
     sync_count: u8,
+    /// The SYNC start value (sub 6) has been seen.
+    started: bool,
     last_sent: Option<Instant>,
     last_data: Option<Vec<u8>>,
     event_due: Option<Instant>,
@@ -132,6 +143,12 @@ impl Device {
     /// The NMT state.
     pub fn nmt_state(&self) -> NmtState {
         self.nmt.state()
+    }
+
+    /// Re-reads the communication objects (heartbeat, EMCY, SYNC, PDOs) after the application
+    /// changed them locally; SDO writes do this by themselves.
+    pub fn reload(&mut self, now: Instant) {
+        self.configure(now);
     }
 
     /// Finishes initialisation: configures services from the dictionary and sends the boot-up.
@@ -227,6 +244,8 @@ impl Device {
                         params,
                         mapping,
                         pending: None,
+                        last_rx: None,
+                        timed_out: false,
                     },
                 ))
             })
@@ -244,6 +263,7 @@ impl Device {
                     params,
                     mapping,
                     sync_count: 0,
+                    started: false,
                     last_sent: None,
                     last_data: None,
                     event_due: None,
@@ -336,12 +356,21 @@ impl Device {
             }
             let send = match t.params.transmission {
                 TransmissionType::SynchronousCyclic(k) => {
-                    t.sync_count = t.sync_count.saturating_add(1);
-                    if t.sync_count >= k {
+                    // With a SYNC start value and a SYNC counter, the first transmission is at
+                    // the SYNC whose counter equals it (§7.5.2.37 sub 6).
+                    let start = t.params.sync_start;
+                    if start > 0 && !t.started && sync.counter.is_some() {
+                        t.started = sync.counter == Some(start);
                         t.sync_count = 0;
-                        true
+                        t.started
                     } else {
-                        false
+                        t.sync_count = t.sync_count.saturating_add(1);
+                        if t.sync_count >= k {
+                            t.sync_count = 0;
+                            true
+                        } else {
+                            false
+                        }
                     }
                 }
                 TransmissionType::SynchronousAcyclic => {
@@ -411,6 +440,39 @@ impl Device {
         self.tx.extend(frames);
     }
 
+    fn rpdo_deadline(&self) -> Option<Instant> {
+        if !self.nmt.state().pdo_allowed() {
+            return None;
+        }
+        self.rpdos
+            .iter()
+            .filter(|r| r.params.event_timer_ms > 0 && !r.timed_out)
+            .filter_map(|r| {
+                r.last_rx
+                    .map(|l| l + Duration::from_millis(u64::from(r.params.event_timer_ms)))
+            })
+            .min()
+    }
+
+    /// A communication error (heartbeat loss): EMCY, then the error behaviour of 1029h
+    /// sub-index 1 (§7.5.2.32): 0 (also when 1029h is absent) = pre-operational if
+    /// operational, 1 = no change, 2 = stopped.
+    fn communication_error(&mut self, now: Instant, code: EmcyCode) {
+        let reg = ErrorRegister(ErrorRegister::COMMUNICATION | ErrorRegister::GENERIC);
+        let _ = self.od.set(0x1001, 0, Value::Unsigned8(reg.0));
+        self.record_error(code, [0; 5]);
+        self.emcy.signal(now, Emcy::new(code, reg));
+        let to = match self.od.u32(0x1029, 1).unwrap_or(0) {
+            0 if self.nmt.state() == NmtState::Operational => Some(NmtState::PreOperational),
+            2 => Some(NmtState::Stopped),
+            _ => None,
+        };
+        if let Some(to) = to {
+            self.nmt.enter_locally(to);
+            self.handle_nmt_events(now);
+        }
+    }
+
     fn tpdo_deadline(&self) -> Option<Instant> {
         if !self.nmt.state().pdo_allowed() {
             return None;
@@ -452,6 +514,10 @@ impl CanNode for Device {
             self.handle_sdo_events(now);
             if let Some(sync) = Sync::from_frame(self.sync_cob, frame) {
                 self.on_sync(now, sync);
+            } else if frame.id() == self.sync_cob && !frame.is_remote() {
+                let reg = ErrorRegister(ErrorRegister::COMMUNICATION | ErrorRegister::GENERIC);
+                self.emcy
+                    .signal(now, Emcy::new(EmcyCode::UNEXPECTED_SYNC_LENGTH, reg));
             }
         }
         if state.pdo_allowed() {
@@ -475,6 +541,8 @@ impl CanNode for Device {
                 .iter()
                 .position(|r| r.params.cob_id.is_valid() && r.params.cob_id.can_id() == frame.id())
             {
+                self.rpdos[n].last_rx = Some(now);
+                self.rpdos[n].timed_out = false;
                 if self.rpdos[n].params.transmission.is_synchronous() {
                     self.rpdos[n].pending = Some(frame.data().to_vec());
                 } else {
@@ -492,6 +560,30 @@ impl CanNode for Device {
         if state != NmtState::Initialising {
             self.heartbeat.handle_timeout(now, state);
             self.consumer.handle_timeout(now);
+            while let Some(e) = self.consumer.poll_event() {
+                if let HeartbeatEvent::Timeout(_) = e {
+                    self.communication_error(now, EmcyCode::LIFE_GUARD_OR_HEARTBEAT);
+                }
+                self.events.push_back(DeviceEvent::Heartbeat(e));
+            }
+        }
+        if state.pdo_allowed() {
+            let timer = |r: &Rpdo| Duration::from_millis(u64::from(r.params.event_timer_ms));
+            let expired: Vec<usize> = (0..self.rpdos.len())
+                .filter(|&n| {
+                    let r = &self.rpdos[n];
+                    r.params.event_timer_ms > 0
+                        && !r.timed_out
+                        && r.last_rx.is_some_and(|l| now >= l + timer(r))
+                })
+                .collect();
+            for n in expired {
+                self.rpdos[n].timed_out = true;
+                self.events.push_back(DeviceEvent::RpdoTimeout(n));
+                let reg = ErrorRegister(ErrorRegister::COMMUNICATION | ErrorRegister::GENERIC);
+                self.emcy
+                    .signal(now, Emcy::new(EmcyCode::RPDO_TIMEOUT, reg));
+            }
         }
         self.sdo.handle_timeout(now);
         self.handle_sdo_events(now);
@@ -506,6 +598,7 @@ impl CanNode for Device {
 
     fn poll_timeout(&self) -> Option<Instant> {
         [
+            self.rpdo_deadline(),
             // Nothing is produced before boot-up, so no deadline either.
             self.heartbeat
                 .poll_timeout()
@@ -524,200 +617,6 @@ impl Device {
     /// Next event.
     pub fn poll_event(&mut self) -> Option<DeviceEvent> {
         self.events.pop_front()
-    }
-}
-
-/// SDO access to a device's dictionary with the PDO re-mapping rules of CiA 301 §7.5.2.36/38:
-/// a mapping may only change while its PDO is not valid (COB-ID bit 31 set), entries only
-/// while sub-index 0 is 0, and writing sub-index 0 validates the entries. Both refusals use
-/// 0800 0022h ("because of the present device state"), which the standard leaves open.
-struct DeviceAccess<'a> {
-    od: &'a mut ObjectDictionary,
-}
-
-impl DeviceAccess<'_> {
-    fn check_mapping_write(&self, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbortCode> {
-        let receive = (0x1600..=0x17FF).contains(&index);
-        let comm = index - 0x0200;
-        let valid = self.od.u32(comm, 1).is_some_and(|c| CobId(c).is_valid());
-        if valid {
-            return Err(SdoAbortCode::DataTransferDeviceState);
-        }
-        if sub == 0 {
-            let n = *data.first().ok_or(SdoAbortCode::LengthMismatch)?;
-            if data.len() != 1 {
-                return Err(SdoAbortCode::LengthMismatch);
-            }
-            if n > 64 {
-                return Err(SdoAbortCode::ValueTooHigh);
-            }
-            let mut entries = Vec::new();
-            for s in 1..=n {
-                entries.push(MappingEntry::from_u32(
-                    self.od.u32(index, s).ok_or(SdoAbortCode::InvalidValue)?,
-                ));
-            }
-            PdoMapping::new(entries).validate(self.od, receive)
-        } else if self.od.u32(index, 0).unwrap_or(0) != 0 {
-            Err(SdoAbortCode::DataTransferDeviceState)
-        } else {
-            Ok(())
-        }
-    }
-}
-
-impl ObjectAccess for DeviceAccess<'_> {
-    fn read(&mut self, index: u16, sub: u8) -> Result<Vec<u8>, SdoAbortCode> {
-        self.od.read(index, sub)
-    }
-
-    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbortCode> {
-        let s = self.od.sub(index, sub)?;
-        if !s.access.writable() {
-            return Err(SdoAbortCode::ReadOnly);
-        }
-        if (0x1600..=0x17FF).contains(&index) || (0x1A00..=0x1BFF).contains(&index) {
-            self.check_mapping_write(index, sub, data)?;
-        }
-        if ((0x1400..=0x15FF).contains(&index) || (0x1800..=0x19FF).contains(&index)) && sub == 2 {
-            let b = *data.first().ok_or(SdoAbortCode::LengthMismatch)?;
-            if TransmissionType::from_byte(b).is_none() {
-                return Err(SdoAbortCode::InvalidValue);
-            }
-        }
-        self.od.write(index, sub, data)
-    }
-
-    fn prepare_write(
-        &mut self,
-        index: u16,
-        sub: u8,
-        size: Option<usize>,
-    ) -> Result<(), SdoAbortCode> {
-        self.od.prepare_write(index, sub, size)
-    }
-
-    fn data_size(&self, index: u16, sub: u8) -> Option<usize> {
-        self.od.data_size(index, sub)
-    }
-}
-
-/// Adds the CiA 301 communication objects a device needs: 1000h, 1001h, 1005h, 1014h, 1015h,
-/// 1016h (one entry), 1017h, 1018h and `rpdos`/`tpdos` PDOs with empty mappings and the
-/// pre-defined COB-IDs (§7.3.5; PDOs beyond the fourth are created not valid).
-pub fn standard_objects(od: &mut ObjectDictionary, rpdos: u16, tpdos: u16) {
-    use AccessType::*;
-    use DataType::*;
-    let var = |index, name: &str, ty, access, v: Value| {
-        Object::var(index, SubObject::new(name, ty, access).with_default(v))
-    };
-    od.insert(var(
-        0x1000,
-        "Device type",
-        Unsigned32,
-        Ro,
-        Value::Unsigned32(0),
-    ));
-    od.insert(var(
-        0x1001,
-        "Error register",
-        Unsigned8,
-        Ro,
-        Value::Unsigned8(0),
-    ));
-    od.insert(var(
-        0x1005,
-        "COB-ID SYNC",
-        Unsigned32,
-        Rw,
-        Value::Unsigned32(0x80),
-    ));
-    od.insert(Object::var(
-        0x1014,
-        SubObject::new("COB-ID EMCY", Unsigned32, Rw).with_node_default(Value::Unsigned32(0x80)),
-    ));
-    od.insert(var(
-        0x1015,
-        "Inhibit time EMCY",
-        Unsigned16,
-        Rw,
-        Value::Unsigned16(0),
-    ));
-    od.insert(Object::compound(
-        0x1016,
-        "Consumer heartbeat time",
-        ObjectType::Array,
-        [(
-            1,
-            SubObject::new("Consumer heartbeat time 1", Unsigned32, Rw),
-        )],
-    ));
-    od.insert(var(
-        0x1017,
-        "Producer heartbeat time",
-        Unsigned16,
-        Rw,
-        Value::Unsigned16(0),
-    ));
-    od.insert(Object::compound(
-        0x1018,
-        "Identity object",
-        ObjectType::Record,
-        [
-            (1, SubObject::new("Vendor-ID", Unsigned32, Ro)),
-            (2, SubObject::new("Product code", Unsigned32, Ro)),
-            (3, SubObject::new("Revision number", Unsigned32, Ro)),
-            (4, SubObject::new("Serial number", Unsigned32, Ro)),
-        ],
-    ));
-    for (count, comm_base, map_base, fn_base, name) in [
-        (rpdos, 0x1400u16, 0x1600u16, function::RPDO, "RPDO"),
-        (tpdos, 0x1800, 0x1A00, function::TPDO, "TPDO"),
-    ] {
-        for n in 0..count {
-            let cob = SubObject::new("COB-ID", Unsigned32, Rw);
-            let cob = match fn_base.get(usize::from(n)) {
-                Some(base) => cob.with_node_default(Value::Unsigned32(u32::from(*base))),
-                None => cob.with_default(Value::Unsigned32(CobId::INVALID)),
-            };
-            let mut subs = vec![
-                (1, cob),
-                (
-                    2,
-                    SubObject::new("Transmission type", Unsigned8, Rw)
-                        .with_default(Value::Unsigned8(0xFF)),
-                ),
-                (3, SubObject::new("Inhibit time", Unsigned16, Rw)),
-                (5, SubObject::new("Event timer", Unsigned16, Rw)),
-            ];
-            if comm_base == 0x1800 {
-                subs.push((6, SubObject::new("SYNC start value", Unsigned8, Rw)));
-            }
-            od.insert(Object::compound(
-                comm_base + n,
-                format!("{name}{} communication parameter", n + 1),
-                ObjectType::Record,
-                subs,
-            ));
-            let mut map = Object::compound(
-                map_base + n,
-                format!("{name}{} mapping parameter", n + 1),
-                ObjectType::Record,
-                (1..=8u8).map(|s| {
-                    (
-                        s,
-                        SubObject::new(format!("Mapped object {s}"), Unsigned32, Rw),
-                    )
-                }),
-            );
-            if let Some(s0) = map.subs.get_mut(&0) {
-                s0.access = Rw;
-                s0.value = Value::Unsigned8(0);
-                s0.default = Some(crate::od::DefaultValue::fixed(Value::Unsigned8(0)));
-                s0.high_limit = Some(Value::Unsigned8(8));
-            }
-            od.insert(map);
-        }
     }
 }
 
