@@ -9,7 +9,8 @@
 //!   target/debug/examples/capacity --iface vcan0                       # host vcan0
 //!   LINEGATE_CAN_HARNESS=uml scripts/can-runner target/debug/examples/capacity   # in UML
 //!
-//! Arguments: `--iface IFACE` (vcan0), `--seconds S` (3), `--nodes 1,2,4,...`.
+//! Arguments: `--iface IFACE` (vcan0), `--seconds S` (3), `--nodes 1,2,4,...`, `--rpdo off`
+//! (by default the master also sends one RPDO1 per node after each SYNC, as the gateway does).
 use drives::socketcan::{from_socketcan, to_socketcan};
 use drives::{CanFrame, CanNode, Instant};
 use socketcan::{CanSocket, Socket};
@@ -41,7 +42,7 @@ fn in_process_us_per_sync(n: u8) -> f64 {
     t.elapsed().as_secs_f64() * 1e6 / reps as f64
 }
 
-fn on_bus(iface: &str, n: u8, seconds: f64) -> (u64, u64, u64) {
+fn on_bus(iface: &str, n: u8, seconds: f64, rpdos: bool) -> (u64, u64, u64) {
     let sock = CanSocket::open(iface).expect("open CAN socket");
     let exe = std::env::current_exe().expect("exe");
     let sim_exe = exe
@@ -115,6 +116,13 @@ fn on_bus(iface: &str, n: u8, seconds: f64) -> (u64, u64, u64) {
         }
         if k < periods {
             send(CanFrame::new(0x80, &[]).expect("frame"));
+            // And what a master sends in each cycle: one RPDO1 per drive (controlword 0,
+            // torque 0), as the gateway does.
+            if rpdos {
+                for id in 1..=u16::from(n) {
+                    send(CanFrame::new(0x200 + id, &[0, 0, 0, 0]).expect("frame"));
+                }
+            }
         }
     }
     stop.store(true, Ordering::Relaxed);
@@ -132,10 +140,15 @@ fn main() {
         .split(',')
         .filter_map(|s| s.parse().ok())
         .collect();
+    let rpdos = arg("--rpdo").is_none_or(|v| v != "off");
+    println!(
+        "RPDO1 per node and cycle: {}",
+        if rpdos { "yes" } else { "no" }
+    );
     println!("nodes | library us/SYNC | periods | missed | SYNC sent >0.5 ms late");
     for n in counts {
         let lib = in_process_us_per_sync(n);
-        let (periods, missed, late) = on_bus(&iface, n, seconds);
+        let (periods, missed, late) = on_bus(&iface, n, seconds, rpdos);
         println!(
             "{n:5} | {lib:15.1} | {periods:7} | {missed:6} ({:.2} %) | {late}",
             100.0 * missed as f64 / periods as f64

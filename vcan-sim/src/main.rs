@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use drives::socketcan::{from_socketcan, to_socketcan};
 use drives::{CanNode, Instant, NodeId};
 use socketcan::{CanSocket, Socket};
+use std::os::fd::AsRawFd;
 use std::time::Duration;
 use vcan_sim::mechanism::Mechanism;
 use vcan_sim::objects::{complete_vendor_od, DriveUnits};
@@ -92,15 +93,25 @@ fn run(mut sim: Simulator, iface: &str) -> anyhow::Result<()> {
     sim.boot(now());
     let ids: Vec<u8> = sim.nodes().iter().map(|n| n.node_id().raw()).collect();
     eprintln!("vcan-sim: {} node(s) {ids:?} on {iface}", ids.len());
-    let flush = |sim: &mut Simulator| -> anyhow::Result<()> {
-        while let Some(f) = sim.poll_transmit() {
-            sock.write_frame_insist(&to_socketcan(&f))
-                .with_context(|| format!("writing to {iface}"))?;
+    let mut batch = Vec::new();
+    let mut flush = |sim: &mut Simulator| -> anyhow::Result<()> {
+        batch.clear();
+        batch.extend(std::iter::from_fn(|| sim.poll_transmit()));
+        if batch.is_empty() {
+            return Ok(());
+        }
+        // One sendmmsg(2) for all of a SYNC's TPDOs; frame by frame if that is refused.
+        if let Err(sent) = batch::send(sock.as_raw_fd(), &batch) {
+            for f in &batch[sent..] {
+                sock.write_frame_insist(&to_socketcan(f))
+                    .with_context(|| format!("writing to {iface}"))?;
+            }
         }
         Ok(())
     };
     flush(&mut sim)?;
     let max_wait = Duration::from_millis(100);
+    let mut timeout_set = Duration::ZERO;
     loop {
         let t = now();
         let wait = sim
@@ -111,7 +122,13 @@ fn run(mut sim: Simulator, iface: &str) -> anyhow::Result<()> {
             flush(&mut sim)?;
             continue;
         }
-        sock.set_read_timeout(wait)?;
+        // Socket timeouts have jiffy granularity anyway: whole milliseconds, and a
+        // setsockopt only when the value changes (each system call is dear in UML).
+        let wait = Duration::from_millis(wait.as_micros().div_ceil(1000) as u64);
+        if wait != timeout_set {
+            sock.set_read_timeout(wait)?;
+            timeout_set = wait;
+        }
         match sock.read_frame() {
             Ok(f) => {
                 if let Some(f) = from_socketcan(&f) {
@@ -131,5 +148,89 @@ fn run(mut sim: Simulator, iface: &str) -> anyhow::Result<()> {
             sim.handle_timeout(t);
         }
         flush(&mut sim)?;
+    }
+}
+
+/// Batched sending of CAN frames on a raw CAN socket with sendmmsg(2).
+mod batch {
+    use drives::{CanFrame, CanId};
+    use std::os::fd::RawFd;
+
+    /// `struct can_frame` of linux/can.h.
+    #[repr(C)]
+    struct RawFrame {
+        can_id: u32,
+        len: u8,
+        pad: u8,
+        res0: u8,
+        len8_dlc: u8,
+        data: [u8; 8],
+    }
+
+    const CAN_EFF_FLAG: u32 = 0x8000_0000;
+    const CAN_RTR_FLAG: u32 = 0x4000_0000;
+
+    fn raw(f: &CanFrame) -> RawFrame {
+        let mut data = [0u8; 8];
+        data[..f.data().len()].copy_from_slice(f.data());
+        let mut can_id = match f.id() {
+            CanId::Standard(id) => u32::from(id),
+            CanId::Extended(id) => id | CAN_EFF_FLAG,
+        };
+        if f.is_remote() {
+            can_id |= CAN_RTR_FLAG;
+        }
+        RawFrame {
+            can_id,
+            len: f.dlc(),
+            pad: 0,
+            res0: 0,
+            len8_dlc: 0,
+            data,
+        }
+    }
+
+    /// Sends every frame, in order; retries while the socket's queue is full. On another
+    /// error, how many frames went out.
+    pub fn send(fd: RawFd, frames: &[CanFrame]) -> Result<(), usize> {
+        let mut raws: Vec<RawFrame> = frames.iter().map(raw).collect();
+        let mut iov: Vec<libc::iovec> = raws
+            .iter_mut()
+            .map(|r| libc::iovec {
+                iov_base: (r as *mut RawFrame).cast(),
+                iov_len: std::mem::size_of::<RawFrame>(),
+            })
+            .collect();
+        let mut msgs: Vec<libc::mmsghdr> = iov
+            .iter_mut()
+            .map(|v| {
+                // SAFETY: mmsghdr is plain data; all-zero is a valid empty header.
+                let mut h: libc::mmsghdr = unsafe { std::mem::zeroed() };
+                h.msg_hdr.msg_iov = v;
+                h.msg_hdr.msg_iovlen = 1;
+                h
+            })
+            .collect();
+        let mut sent = 0;
+        let mut retries = 0;
+        while sent < msgs.len() {
+            let rest = &mut msgs[sent..];
+            // SAFETY: `rest` points to valid headers whose iovecs point into `raws`, all
+            // alive for the duration of the call; the length matches.
+            let r = unsafe { libc::sendmmsg(fd, rest.as_mut_ptr(), rest.len() as u32, 0) };
+            if r < 0 {
+                let e = std::io::Error::last_os_error();
+                let full = e.raw_os_error() == Some(libc::ENOBUFS)
+                    || e.kind() == std::io::ErrorKind::WouldBlock;
+                if full && retries < 1000 {
+                    retries += 1;
+                    std::thread::sleep(std::time::Duration::from_micros(50));
+                    continue;
+                }
+                return Err(sent);
+            }
+            sent += r as usize;
+        }
+        Ok(())
     }
 }

@@ -108,14 +108,28 @@ impl Mechanism {
                         factor,
                     });
                 }
-                let cst = n.drive_state() != Some(DriveState::OperationEnabled)
-                    || n.od().int(0x6061, 0)
-                        == Some(i128::from(ModeOfOperation::CyclicSynchronousTorque.to_i8()));
-                // CST: the torque is held over the whole period, exactly as offline.
-                let steps = if cst {
-                    1
-                } else {
+                // The drive's own loops (CSP, CSV, quick stop and fault reaction ramps) run
+                // at DRIVE_LOOP_US inside the period; a CST torque (or no torque) is held over
+                // the whole period, exactly as offline.
+                let mode = n
+                    .od()
+                    .int(0x6061, 0)
+                    .and_then(|m| ModeOfOperation::from_i8(m as i8));
+                let drive_loop = match n.drive_state() {
+                    Some(DriveState::QuickStopActive | DriveState::FaultReactionActive) => true,
+                    Some(DriveState::OperationEnabled) => matches!(
+                        mode,
+                        Some(
+                            ModeOfOperation::CyclicSynchronousPosition
+                                | ModeOfOperation::CyclicSynchronousVelocity
+                        )
+                    ),
+                    _ => false,
+                };
+                let steps = if drive_loop {
                     ((dt * 1e6 / DRIVE_LOOP_US).ceil() as usize).max(1)
+                } else {
+                    1
                 };
                 let h = dt / steps as f64;
                 for _ in 0..steps {

@@ -452,3 +452,39 @@ fn encoder_noise_has_its_standard_deviation() {
     let (quiet, _, _) = run_torque(&[], 0, 200);
     assert!(quiet.iter().all(|p| *p == quiet[0]), "no noise by default");
 }
+
+/// At a long cycle (10 ms) the fault reaction ramp still brings a spinning axis to rest, so
+/// Fault is reached (the drive loop runs inside the period, not once per SYNC).
+#[test]
+fn fault_reaction_stops_a_spinning_axis_at_a_10_ms_cycle() {
+    let mut cfg = SimConfig::axes(1);
+    cfg.cycle_us = 10_000;
+    let mut p = Pair::new(&cfg);
+    p.write(1, 0x6040, 0, &6u16.to_le_bytes());
+    p.write(1, 0x6040, 0, &0x0Fu16.to_le_bytes());
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    p.start_sync(10_000);
+    let spin = |p: &mut Pair, torque: i16, d: u64| {
+        p.advance_with(ms(d), |p| {
+            for e in std::mem::take(&mut p.events) {
+                if let MasterEvent::Frame(f) = e {
+                    if f.std_id() == Some(0x181) {
+                        let mut d = 0x0Fu16.to_le_bytes().to_vec();
+                        d.extend(torque.to_le_bytes());
+                        p.master.send(CanFrame::new(0x201, &d).unwrap());
+                    }
+                }
+            }
+        })
+    };
+    spin(&mut p, 500, 300);
+    let v = i32::from_le_bytes(p.read(1, 0x606C, 0).try_into().unwrap());
+    assert!(v > 100_000, "spinning: {v} counts/s");
+    p.write(1, 0x2003, 0, &0x2310u16.to_le_bytes());
+    spin(&mut p, 0, 500);
+    let sw = u16::from_le_bytes(p.read(1, 0x6041, 0).try_into().unwrap());
+    assert_eq!(Statusword(sw).state(), Some(DriveState::Fault), "{sw:#06x}");
+    let v = i32::from_le_bytes(p.read(1, 0x606C, 0).try_into().unwrap());
+    assert!(v.abs() < 2_000, "at rest: {v} counts/s");
+}

@@ -77,11 +77,16 @@ try:
     node.setup_402_state_machine(read_pdos=True)
     check(node.tpdo[1].enabled and len(node.tpdo[1].map) == 2, "mapping read back")
 
+    # A 10 ms cycle: python-canopen handles every PDO in Python, which a 1 kHz cycle would
+    # starve on the one CPU of the test guest. 1006h tells the drive, so its plant advances
+    # 10 ms per SYNC.
+    node.sdo[0x1006].raw = 10000
+    node.TIMEOUT_CHECK_TPDO = 1.0
     node.nmt.state = "OPERATIONAL"
-    net.sync.start(0.001)
+    net.sync.start(0.010)
     torque = next(v for v in r1 if v.index == 0x6071)
     torque.raw = 0
-    r1.start(0.001)
+    r1.start(0.010)
     check(node.tpdo[1].wait_for_reception(2) is not None, "TPDO1 on SYNC")
     node.nmt.wait_for_heartbeat(1)
     check(node.nmt.state == "OPERATIONAL", "heartbeat says operational")
