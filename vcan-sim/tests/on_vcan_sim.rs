@@ -59,35 +59,40 @@ fn shipped_config_boots_answers_every_sync_and_moves() {
     seq.request(t0, Goal::OperationEnabled);
     let mut tpdo1 = [0u32; 2];
     let mut last_pos = 0i32;
-    wire.run(&mut m, Duration::from_millis(2500), |m, now, e| {
-        if let MasterEvent::Frame(f) = e {
-            match f.std_id() {
-                Some(0x181) => {
-                    tpdo1[0] += 1;
-                    let (pos, vel) = (i32_at(f.data(), 0), i32_at(f.data(), 4));
-                    last_pos = pos;
-                    let u_nm = if seq.state() == Some(drives::cia402::DriveState::OperationEnabled)
-                    {
-                        40.0 * (1.0 - f64::from(pos) / COUNTS_PER_RAD)
-                            - 1.2 * f64::from(vel) / COUNTS_PER_RAD
-                    } else {
-                        0.0
-                    };
-                    let u = (u_nm / 0.002).round().clamp(-3000.0, 3000.0) as i16;
-                    let mut d = seq.controlword().0.to_le_bytes().to_vec();
-                    d.extend(u.to_le_bytes());
-                    m.send(CanFrame::new(0x201, &d).unwrap());
+    // Lockstep: the plants advance per SYNC, so run for a number of SYNCs (the master's pacing
+    // inside UML is coarse), at most 20 s.
+    let wall = std::time::Instant::now();
+    while wire.syncs() < 600 && wall.elapsed() < Duration::from_secs(20) {
+        wire.run(&mut m, Duration::from_millis(100), |m, now, e| {
+            if let MasterEvent::Frame(f) = e {
+                match f.std_id() {
+                    Some(0x181) => {
+                        tpdo1[0] += 1;
+                        let (pos, vel) = (i32_at(f.data(), 0), i32_at(f.data(), 4));
+                        last_pos = pos;
+                        let u_nm =
+                            if seq.state() == Some(drives::cia402::DriveState::OperationEnabled) {
+                                40.0 * (1.0 - f64::from(pos) / COUNTS_PER_RAD)
+                                    - 1.2 * f64::from(vel) / COUNTS_PER_RAD
+                            } else {
+                                0.0
+                            };
+                        let u = (u_nm / 0.002).round().clamp(-3000.0, 3000.0) as i16;
+                        let mut d = seq.controlword().0.to_le_bytes().to_vec();
+                        d.extend(u.to_le_bytes());
+                        m.send(CanFrame::new(0x201, &d).unwrap());
+                    }
+                    Some(0x182) => tpdo1[1] += 1,
+                    Some(0x281) => {
+                        let sw = Statusword(u16::from_le_bytes([f.data()[0], f.data()[1]]));
+                        seq.handle_statusword(now, sw);
+                    }
+                    _ => {}
                 }
-                Some(0x182) => tpdo1[1] += 1,
-                Some(0x281) => {
-                    let sw = Statusword(u16::from_le_bytes([f.data()[0], f.data()[1]]));
-                    seq.handle_statusword(now, sw);
-                }
-                _ => {}
             }
-        }
-        false
-    });
+            false
+        });
+    }
     m.stop_sync();
     // The answers to the last SYNCs still in flight.
     wire.run(&mut m, Duration::from_millis(50), |_, _, e| {
