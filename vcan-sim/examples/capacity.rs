@@ -51,9 +51,9 @@ fn on_bus(iface: &str, n: u8, seconds: f64, rpdos: bool) -> (u64, u64, u64) {
         .map(|p| p.join("vcan-sim"))
         .expect("target dir");
     let mut child = Command::new(&sim_exe)
-        .args(["--axes", &n.to_string(), "--iface", iface])
+        .args(["--axes", &n.to_string(), "--iface", iface, "--stats"])
         .stdin(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap_or_else(|e| {
             panic!(
@@ -128,7 +128,12 @@ fn on_bus(iface: &str, n: u8, seconds: f64, rpdos: bool) -> (u64, u64, u64) {
     stop.store(true, Ordering::Relaxed);
     let _ = rx.join();
     let _ = child.kill();
-    let _ = child.wait();
+    if let Ok(out) = child.wait_with_output() {
+        let text = String::from_utf8_lossy(&out.stderr);
+        if let Some(last) = text.lines().filter(|l| l.contains("stats")).nth(1) {
+            println!("      {n:3} nodes, {last}");
+        }
+    }
     (periods, missed, late_syncs)
 }
 

@@ -32,6 +32,10 @@ struct Cli {
     /// CAN interface (default: the config's `iface`, else vcan0).
     #[arg(long)]
     iface: Option<String>,
+    /// Print, each second, how long each SYNC took to serve (SYNC read to last TPDO written):
+    /// count, p50, p99, max in us.
+    #[arg(long)]
+    stats: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -81,12 +85,12 @@ fn main() -> anyhow::Result<()> {
     } else {
         bail!("give --config FILE, --eds FILE --node-id N, --axes N, or the eds subcommand (see --help)");
     };
-    run(sim, &iface)
+    run(sim, &iface, cli.stats)
 }
 
 /// SocketCAN in, library, SocketCAN out. Error frames and unreadable frames are skipped; a
 /// socket error ends the run with the error.
-fn run(mut sim: Simulator, iface: &str) -> anyhow::Result<()> {
+fn run(mut sim: Simulator, iface: &str, stats: bool) -> anyhow::Result<()> {
     let sock = CanSocket::open(iface).with_context(|| format!("opening CAN interface {iface}"))?;
     let start = std::time::Instant::now();
     let now = || Instant::from_micros(start.elapsed().as_micros() as u64);
@@ -112,6 +116,8 @@ fn run(mut sim: Simulator, iface: &str) -> anyhow::Result<()> {
     flush(&mut sim)?;
     let max_wait = Duration::from_millis(100);
     let mut timeout_set = Duration::ZERO;
+    let mut served: Vec<u32> = Vec::new();
+    let mut last_report = std::time::Instant::now();
     loop {
         let t = now();
         let wait = sim
@@ -132,7 +138,12 @@ fn run(mut sim: Simulator, iface: &str) -> anyhow::Result<()> {
         match sock.read_frame() {
             Ok(f) => {
                 if let Some(f) = from_socketcan(&f) {
+                    let t_in = std::time::Instant::now();
                     sim.handle_frame(now(), &f);
+                    if stats && f.std_id() == Some(0x80) {
+                        flush(&mut sim)?;
+                        served.push(t_in.elapsed().as_micros() as u32);
+                    }
                 }
             }
             Err(e)
@@ -148,6 +159,24 @@ fn run(mut sim: Simulator, iface: &str) -> anyhow::Result<()> {
             sim.handle_timeout(t);
         }
         flush(&mut sim)?;
+        if stats && last_report.elapsed() >= Duration::from_secs(1) {
+            last_report = std::time::Instant::now();
+            served.sort_unstable();
+            let q = |p: f64| {
+                served
+                    .get(((served.len() as f64 - 1.0) * p) as usize)
+                    .copied()
+                    .unwrap_or(0)
+            };
+            eprintln!(
+                "vcan-sim stats: {} SYNC served, p50 {} us, p99 {} us, max {} us",
+                served.len(),
+                q(0.5),
+                q(0.99),
+                q(1.0)
+            );
+            served.clear();
+        }
     }
 }
 
