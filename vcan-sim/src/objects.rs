@@ -486,3 +486,38 @@ pub fn drive_eds(node: Option<drives::NodeId>) -> String {
     };
     drives::eds::write_eds(&eds)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use drives::pdo::PdoMapping;
+
+    #[test]
+    fn default_mappings_are_valid_and_have_the_planned_lengths() {
+        let mut od = drive_od(&DriveUnits::default(), &Identity::servo(), 1000);
+        od.set_node_id(drives::NodeId::new(1).unwrap());
+        for (map, receive, bytes) in [(0x1600, true, 4), (0x1A00, false, 8), (0x1A01, false, 4)] {
+            let m = PdoMapping::from_od(&od, map);
+            assert_eq!(m.validate(&od, receive), Ok(()), "{map:04X}");
+            assert_eq!(m.len_bytes(), bytes, "{map:04X}");
+        }
+        assert_eq!(od.u32(0x1400, 1), Some(0x201));
+        assert_eq!(od.u32(0x1801, 1), Some(0x281));
+        let h = heater_od(&Identity::heater(), 100_000);
+        assert_eq!(PdoMapping::from_od(&h, 0x1600).validate(&h, true), Ok(()));
+        assert_eq!(PdoMapping::from_od(&h, 0x1A00).validate(&h, false), Ok(()));
+    }
+
+    #[test]
+    fn units_convert_both_ways() {
+        let u = DriveUnits {
+            counts_per_rev: 4096,
+            gear_ratio: 10.0,
+            rated_torque_mnm: 500,
+        };
+        // One load revolution is ten motor revolutions of 4096 increments.
+        assert!((u.counts_per_rad() * std::f64::consts::TAU - 40_960.0).abs() < 1e-9);
+        // 1000 per mille of 0.5 N m on the motor is 5 N m on the load.
+        assert!((u.load_torque_nm(1000.0) - 5.0).abs() < 1e-12);
+    }
+}
