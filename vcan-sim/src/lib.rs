@@ -25,6 +25,61 @@
 //! assert_eq!(boot_ups.len(), 2); // 701h and 702h, data [0]
 //! ```
 //!
+//! In-process, as the gateway's `sim` bus kind runs it: the simulator on its own thread, fed
+//! by a channel standing in for the in-memory bus, with a clock for its timers (heartbeat,
+//! event timers, SDO timeouts; the physics needs none, see "Timing").
+//!
+//! ```
+//! use drives::{CanFrame, CanNode, Instant};
+//! use std::sync::mpsc::{channel, RecvTimeoutError};
+//! use std::time::Duration;
+//! use vcan_sim::{NodeConfig, SimConfig, Simulator};
+//!
+//! // Two axes with the gateway's scaling of each (here: the defaults).
+//! let mut cfg = SimConfig::axes(0);
+//! cfg.nodes = vec![NodeConfig { rated_torque_nm: 2.0, ..NodeConfig::axis(1) }, NodeConfig::axis(2)];
+//! let mut sim = Simulator::from_config(&cfg).unwrap();
+//! let (to_sim, from_master) = channel::<CanFrame>();
+//! let (to_master, from_sim) = channel::<CanFrame>();
+//! let sim_thread = std::thread::spawn(move || {
+//!     let t0 = std::time::Instant::now();
+//!     let now = || Instant::from_micros(t0.elapsed().as_micros() as u64);
+//!     sim.boot(now());
+//!     loop {
+//!         while let Some(f) = sim.poll_transmit() {
+//!             let _ = to_master.send(f);
+//!         }
+//!         let wait = sim.poll_timeout().map_or(Duration::from_millis(100), |t| {
+//!             t.saturating_since(now()).min(Duration::from_millis(100))
+//!         });
+//!         match from_master.recv_timeout(wait) {
+//!             Ok(f) => sim.handle_frame(now(), &f),
+//!             Err(RecvTimeoutError::Timeout) => {}
+//!             Err(RecvTimeoutError::Disconnected) => return,
+//!         }
+//!         if sim.poll_timeout().is_some_and(|t| t <= now()) {
+//!             sim.handle_timeout(now());
+//!         }
+//!     }
+//! });
+//! // The master's side: boot-ups, NMT start all, one SYNC, and each drive's TPDO1
+//! // (position and velocity actual) comes back.
+//! let recv = || from_sim.recv_timeout(Duration::from_secs(5)).unwrap();
+//! assert_eq!((recv().std_id(), recv().std_id()), (Some(0x701), Some(0x702)));
+//! to_sim.send(CanFrame::new(0x000, &[0x01, 0]).unwrap()).unwrap();
+//! to_sim.send(CanFrame::new(0x080, &[]).unwrap()).unwrap();
+//! let mut tpdo1 = Vec::new();
+//! while tpdo1.len() < 2 {
+//!     let f = recv();
+//!     if matches!(f.std_id(), Some(0x181 | 0x182)) {
+//!         tpdo1.push(f);
+//!     }
+//! }
+//! assert!(tpdo1.iter().all(|f| f.data().len() == 8));
+//! drop(to_sim);
+//! sim_thread.join().unwrap();
+//! ```
+//!
 //! ## Timing: lockstep with SYNC
 //!
 //! On each SYNC (COB-ID 1005h) a node, in this order: (1) advances its plant by exactly one
