@@ -270,6 +270,14 @@ impl SimNode {
         };
         let gear = self.units().gear_ratio;
         let cpr = self.counts_per_rad();
+        // 6080h max motor speed (rpm) as a load speed limit (rad/s).
+        let v_max = self
+            .device
+            .od()
+            .u32(index::MAX_MOTOR_SPEED, 0)
+            .unwrap_or(u32::MAX) as f64
+            * (2.0 * PI / 60.0)
+            / gear;
         let od = self.device.od();
         let g = self.gains;
         let mut increment = 0.0;
@@ -285,17 +293,18 @@ impl SimNode {
                     .units()
                     .load_torque_nm(od.int(0x6071, 0).unwrap_or(0) as f64),
                 ModeOfOperation::CyclicSynchronousVelocity => {
-                    let v_ref = od.int(0x60FF, 0).unwrap_or(0) as f64 / cpr;
-                    velocity_pi(&mut self.integral, v_ref)
+                    let v = od.int(0x60FF, 0).unwrap_or(0) as f64 / cpr;
+                    velocity_pi(&mut self.integral, v.clamp(-v_max, v_max))
                 }
                 ModeOfOperation::CyclicSynchronousPosition => {
-                    let target = od.int(0x607A, 0).unwrap_or(0) as i32;
+                    let target = self.csp_target();
                     let cycle = self.cycle_s();
                     let ff = self
                         .prev_target
                         .map_or(0.0, |p| f64::from(target.wrapping_sub(p)) / cpr / cycle);
                     let e = f64::from(target.wrapping_sub(self.position_counts(fb))) / cpr;
-                    velocity_pi(&mut self.integral, g.kp_position_per_s * e + ff)
+                    let v_ref = (g.kp_position_per_s * e + ff).clamp(-v_max, v_max);
+                    velocity_pi(&mut self.integral, v_ref)
                 }
                 _ => {
                     self.integral = 0.0;
@@ -322,6 +331,24 @@ impl SimNode {
             d.set_status_bits(bits);
         }
         limited
+    }
+
+    /// The CSP target 607Ah within the software position limits 607Dh (CiA 402-2 §12: the
+    /// drive does not follow a target outside them).
+    fn csp_target(&self) -> i32 {
+        let od = self.device.od();
+        let t = od.int(0x607A, 0).unwrap_or(0);
+        let lo = od
+            .int(index::SOFTWARE_POSITION_LIMIT, 1)
+            .unwrap_or(i128::from(i32::MIN));
+        let hi = od
+            .int(index::SOFTWARE_POSITION_LIMIT, 2)
+            .unwrap_or(i128::from(i32::MAX));
+        if lo <= hi {
+            t.clamp(lo, hi) as i32
+        } else {
+            t as i32
+        }
     }
 
     fn position_counts(&self, fb: &Feedback) -> i32 {
@@ -363,9 +390,9 @@ impl SimNode {
             DriveState::OperationEnabled
                 if drive.mode() == ModeOfOperation::CyclicSynchronousPosition =>
             {
-                let od = self.device.od();
-                let target = od.int(0x607A, 0).unwrap_or(0) as i32;
+                let target = self.csp_target();
                 self.prev_target = Some(target);
+                let od = self.device.od();
                 let window = od.u32(index::FOLLOWING_ERROR_WINDOW, 0).unwrap_or(u32::MAX);
                 let timeout = od
                     .int(index::FOLLOWING_ERROR_TIMEOUT, 0)

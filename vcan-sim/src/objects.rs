@@ -47,6 +47,10 @@ pub mod index {
     pub const FOLLOWING_ERROR_WINDOW: u16 = 0x6065;
     /// Following error time out (ms).
     pub const FOLLOWING_ERROR_TIMEOUT: u16 = 0x6066;
+    /// Software position limit: min (sub 1), max (sub 2), increments (CiA 402-2 §12).
+    pub const SOFTWARE_POSITION_LIMIT: u16 = 0x607D;
+    /// Max motor speed (rpm), CiA 402-2 §12.
+    pub const MAX_MOTOR_SPEED: u16 = 0x6080;
     /// Position encoder resolution: encoder increments (sub 1) per motor revolutions (sub 2).
     pub const ENCODER_RESOLUTION: u16 = 0x608F;
     /// Gear ratio: motor revolutions (sub 1) per shaft revolutions (sub 2).
@@ -291,7 +295,7 @@ impl Default for DriveUnits {
 }
 
 /// CiA 402 objects beyond [`cia402::drive_objects`] that the simulated drive serves: 6072h,
-/// 6076h, 6065h/6066h, 608Fh, 6091h; 6502h narrowed to CSP, CSV and CST (the modes simulated).
+/// 6076h, 6065h/6066h, 607Dh, 6080h, 608Fh, 6091h; 6502h narrowed to CSP, CSV and CST (the modes simulated).
 fn drive_extra_objects(od: &mut ObjectDictionary, units: &DriveUnits) {
     use AccessType::*;
     use DataType::*;
@@ -321,6 +325,30 @@ fn drive_extra_objects(od: &mut ObjectDictionary, units: &DriveUnits) {
         Unsigned16,
         Rw,
         Value::Unsigned16(10),
+    ));
+    od.insert(Object::compound(
+        index::SOFTWARE_POSITION_LIMIT,
+        "Software position limit",
+        ObjectType::Array,
+        [
+            (
+                1,
+                SubObject::new("Min position limit", Integer32, Rw)
+                    .with_default(Value::Integer32(i32::MIN)),
+            ),
+            (
+                2,
+                SubObject::new("Max position limit", Integer32, Rw)
+                    .with_default(Value::Integer32(i32::MAX)),
+            ),
+        ],
+    ));
+    od.insert(var(
+        index::MAX_MOTOR_SPEED,
+        "Max motor speed",
+        Unsigned32,
+        Rw,
+        Value::Unsigned32(6000),
     ));
     od.insert(Object::compound(
         index::ENCODER_RESOLUTION,

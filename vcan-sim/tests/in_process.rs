@@ -168,8 +168,9 @@ fn default_pdos_and_the_cia402_sequence_over_pdo() {
     }
 }
 
-#[test]
-fn csp_after_a_remap_follows_the_target() {
+/// CSP after remapping RPDO1 to controlword + target position: a 1 rad/s ramp for 1 s, then
+/// hold; returns the last target sent and the last position seen.
+fn csp_run(setup: &[(u16, u8, Vec<u8>)]) -> (i32, i32, Pair) {
     let mut p = Pair::new(&SimConfig::axes(1));
     // RPDO1 := controlword + target position (CiA 301 §7.5.2.36 sequence).
     p.write(1, 0x1400, 1, &(0x8000_0201u32).to_le_bytes());
@@ -179,6 +180,9 @@ fn csp_after_a_remap_follows_the_target() {
     p.write(1, 0x1400, 1, &0x201u32.to_le_bytes());
     p.write(1, 0x6060, 0, &[8]);
     assert_eq!(p.read(1, 0x6061, 0), [8]);
+    for (i, s, d) in setup {
+        p.write(1, *i, *s, d);
+    }
     p.write(1, 0x6040, 0, &6u16.to_le_bytes());
     p.master.nmt(NmtCommand::Start, Some(node(1)));
     p.settle();
@@ -191,7 +195,6 @@ fn csp_after_a_remap_follows_the_target() {
             if let MasterEvent::Frame(f) = e {
                 if f.std_id() == Some(0x181) {
                     k += 1;
-                    // A 1 rad/s ramp for 1 s, then hold.
                     let t = f64::from(k) * 1e-3;
                     let target = (t.min(1.0) * cpr).round() as i32;
                     last = (target, i32_at(f.data(), 0));
@@ -202,13 +205,29 @@ fn csp_after_a_remap_follows_the_target() {
             }
         }
     });
-    let err_rad = f64::from(last.0 - last.1) / cpr;
-    assert!(last.1 > (0.9 * cpr) as i32, "moved to {} counts", last.1);
+    (last.0, last.1, p)
+}
+
+#[test]
+fn csp_after_a_remap_follows_the_target() {
+    let cpr = DriveUnits::default().counts_per_rad();
+    let (target, pos, p) = csp_run(&[]);
+    let err_rad = f64::from(target - pos) / cpr;
+    assert!(pos > (0.9 * cpr) as i32, "moved to {pos} counts");
     assert!(err_rad.abs() < 0.01, "settled within 10 mrad: {err_rad}");
     assert_eq!(
         p.sim.node(node(1)).unwrap().drive_state(),
         Some(DriveState::OperationEnabled)
     );
+}
+
+#[test]
+fn csp_stops_at_the_software_position_limit() {
+    let cpr = DriveUnits::default().counts_per_rad();
+    let half = (0.5 * cpr) as i32;
+    let (_, pos, _) = csp_run(&[(0x607D, 2, half.to_le_bytes().to_vec())]);
+    let err_rad = f64::from(half - pos) / cpr;
+    assert!(err_rad.abs() < 0.01, "held at the 0.5 rad limit: {err_rad}");
 }
 
 #[test]
