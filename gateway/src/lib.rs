@@ -5,6 +5,7 @@
 //! sockets, timers, the async runtime, configuration loading and logging.
 #![deny(unsafe_code)]
 
+pub mod boot;
 pub mod bus_load;
 pub mod check;
 pub mod cli;
@@ -16,3 +17,6 @@ pub mod plan;
 pub mod settings;
 pub mod simulate;
 pub mod transport;
+
+#[cfg(test)]
+mod boot_tests;

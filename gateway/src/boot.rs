@@ -1,0 +1,489 @@
+//! Bringing one drive from power-on to Operational, in the spirit of CiA 302-2 ("boot slave"):
+//!
+//! 1. **Reset communication** (NMT 82h to the node) and wait for its boot-up message, so the
+//!    drive starts from its defaults whatever state a previous run left it in; retried
+//!    `retries` times after `boot_timeout` each;
+//! 2. **identity**: 1018h sub 1 to 3 are read and compared with the configuration when given;
+//! 3. **configuration** by SDO in pre-operational: mode of operation (6060h = 10, CST), the PDO
+//!    plan of [`crate::plan`] (each PDO disabled, its mapping cleared, written, counted, its
+//!    transmission type set, then enabled: CiA 301 §7.5.2.35 order), the unused PDOs disabled,
+//!    the heartbeat producer time (1017h), the communication cycle period (1006h); the rated
+//!    torque (6076h) is read back and compared with the configured one, because every torque
+//!    setpoint is scaled by it;
+//! 4. **start** (NMT 01h).
+//!
+//! A failed step is retried on an SDO timeout; an SDO abort fails the drive at once with the
+//! abort code in words. Steps marked optional tolerate "object does not exist" aborts (a drive
+//! without 1006h, or with fewer PDOs). The sequencer is sans-IO: it queues requests on the
+//! [`Master`] and is fed the master's events and the time.
+use std::time::Duration;
+
+use drives::master::{Master, MasterEvent};
+use drives::nmt::{HeartbeatEvent, NmtCommand};
+use drives::sdo::{ReceivedAbort, SdoAbortCode, SdoClientEvent};
+use drives::{Instant, NodeId};
+
+use crate::plan::{STATUS_EVENT_TIMER_MS, STATUS_INHIBIT_MS};
+use crate::settings::validated::Identity;
+
+/// One step of a boot.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// NMT reset communication, then wait for the boot-up message.
+    ResetCommunication,
+    /// Read an entry and compare it with `expected` (with a relative tolerance for
+    /// `tolerance > 0`).
+    Check {
+        index: u16,
+        sub: u8,
+        expected: u32,
+        tolerance: f64,
+        what: &'static str,
+    },
+    /// Write an entry.
+    Write {
+        index: u16,
+        sub: u8,
+        data: Vec<u8>,
+        optional: bool,
+    },
+    /// NMT start remote node.
+    Start,
+}
+
+impl Step {
+    fn write_u8(index: u16, sub: u8, v: u8) -> Self {
+        Step::Write {
+            index,
+            sub,
+            data: vec![v],
+            optional: false,
+        }
+    }
+    fn write_u16(index: u16, sub: u8, v: u16) -> Self {
+        Step::Write {
+            index,
+            sub,
+            data: v.to_le_bytes().to_vec(),
+            optional: false,
+        }
+    }
+    fn write_u32(index: u16, sub: u8, v: u32) -> Self {
+        Step::Write {
+            index,
+            sub,
+            data: v.to_le_bytes().to_vec(),
+            optional: false,
+        }
+    }
+    fn optional(self) -> Self {
+        match self {
+            Step::Write {
+                index, sub, data, ..
+            } => Step::Write {
+                index,
+                sub,
+                data,
+                optional: true,
+            },
+            other => other,
+        }
+    }
+
+    /// A short description for logs and errors, for example `write 6060h.00`.
+    pub fn describe(&self) -> String {
+        match self {
+            Step::ResetCommunication => {
+                "reset communication and wait for the boot-up message".into()
+            }
+            Step::Check {
+                index, sub, what, ..
+            } => format!("check {what} ({index:04X}h.{sub:02X})"),
+            Step::Write { index, sub, .. } => format!("write {index:04X}h.{sub:02X}"),
+            Step::Start => "NMT start".into(),
+        }
+    }
+}
+
+/// What the boot of one drive needs from the configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BootConfig {
+    pub node: NodeId,
+    pub identity: Option<Identity>,
+    pub heartbeat_ms: u16,
+    pub cycle: Duration,
+    /// Configured motor rated torque [N m]; 6076h holds mN m.
+    pub rated_torque_nm: f64,
+    pub boot_timeout: Duration,
+    pub retries: u32,
+}
+
+/// COB-ID "PDO does not exist / not valid" bit (CiA 301 §7.5.2.35, bit 31).
+const COB_INVALID: u32 = 0x8000_0000;
+
+/// The steps that boot a drive for linegate's cycle.
+pub fn plan(cfg: &BootConfig) -> Vec<Step> {
+    let n = u32::from(cfg.node.raw());
+    let mut steps = vec![Step::ResetCommunication];
+    if let Some(id) = cfg.identity {
+        steps.push(Step::Check {
+            index: 0x1018,
+            sub: 1,
+            expected: id.vendor_id,
+            tolerance: 0.0,
+            what: "vendor id",
+        });
+        if let Some(p) = id.product_code {
+            steps.push(Step::Check {
+                index: 0x1018,
+                sub: 2,
+                expected: p,
+                tolerance: 0.0,
+                what: "product code",
+            });
+        }
+        if let Some(r) = id.revision {
+            steps.push(Step::Check {
+                index: 0x1018,
+                sub: 3,
+                expected: r,
+                tolerance: 0.0,
+                what: "revision number",
+            });
+        }
+    }
+    steps.push(Step::Check {
+        index: 0x6076,
+        sub: 0,
+        expected: (cfg.rated_torque_nm * 1000.0).round() as u32,
+        tolerance: 0.01,
+        what: "motor rated torque [mN m]",
+    });
+    steps.push(Step::write_u8(0x6060, 0, 10)); // cyclic synchronous torque
+                                               // A PDO: disable, clear the mapping, map, count, transmission type (and timers), enable.
+    let mut pdo = |comm: u16,
+                   map: u16,
+                   cob: u32,
+                   entries: &[u32],
+                   tx_type: u8,
+                   inhibit_100us: Option<u16>,
+                   event_ms: Option<u16>| {
+        steps.push(Step::write_u32(comm, 1, COB_INVALID | cob));
+        steps.push(Step::write_u8(map, 0, 0));
+        for (i, e) in entries.iter().enumerate() {
+            steps.push(Step::write_u32(map, i as u8 + 1, *e));
+        }
+        steps.push(Step::write_u8(map, 0, entries.len() as u8));
+        steps.push(Step::write_u8(comm, 2, tx_type));
+        if let Some(v) = inhibit_100us {
+            steps.push(Step::write_u16(comm, 3, v));
+        }
+        if let Some(v) = event_ms {
+            steps.push(Step::write_u16(comm, 5, v));
+        }
+        steps.push(Step::write_u32(comm, 1, cob));
+    };
+    // RPDO1: controlword 6040h (16 bit) + target torque 6071h (16 bit), applied at the next SYNC.
+    pdo(
+        0x1400,
+        0x1600,
+        0x200 + n,
+        &[0x6040_0010, 0x6071_0010],
+        1,
+        None,
+        None,
+    );
+    // TPDO1: position actual 6064h (32) + velocity actual 606Ch (32), after every SYNC.
+    pdo(
+        0x1800,
+        0x1A00,
+        0x180 + n,
+        &[0x6064_0020, 0x606C_0020],
+        1,
+        None,
+        None,
+    );
+    // TPDO2: statusword 6041h (16) + error code 603Fh (16), on change.
+    pdo(
+        0x1801,
+        0x1A01,
+        0x280 + n,
+        &[0x6041_0010, 0x603F_0010],
+        255,
+        Some((STATUS_INHIBIT_MS * 10) as u16),
+        Some(STATUS_EVENT_TIMER_MS as u16),
+    );
+    // The other default PDOs off, where the drive has them.
+    for (comm, cob) in [
+        (0x1401, 0x300),
+        (0x1402, 0x400),
+        (0x1403, 0x500),
+        (0x1802, 0x380),
+        (0x1803, 0x480),
+    ] {
+        steps.push(Step::write_u32(comm, 1, COB_INVALID | (cob + n)).optional());
+    }
+    steps.push(Step::write_u16(0x1017, 0, cfg.heartbeat_ms));
+    steps.push(Step::write_u32(0x1006, 0, cfg.cycle.as_micros() as u32).optional());
+    steps.push(Step::Start);
+    steps
+}
+
+/// Why a drive could not be booted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BootError {
+    #[error("node {node}: no boot-up message after {tries} reset communication request(s) ({timeout_ms} ms each): is it powered, wired, at this bit rate and node id?")]
+    NoBootUp {
+        node: u8,
+        tries: u32,
+        timeout_ms: u64,
+    },
+    #[error("node {node}: {step}: SDO abort {code:#010x} ({text})")]
+    Abort {
+        node: u8,
+        step: String,
+        code: u32,
+        text: String,
+    },
+    #[error("node {node}: {step}: no SDO answer after {tries} tries")]
+    Timeout { node: u8, step: String, tries: u32 },
+    #[error("node {node}: {what} is {found} ({found:#x}), the configuration expects {expected} ({expected:#x})")]
+    Mismatch {
+        node: u8,
+        what: &'static str,
+        expected: u32,
+        found: u32,
+    },
+    #[error("node {node}: {step}: the answer has {len} bytes, expected up to 4")]
+    BadAnswer { node: u8, step: String, len: usize },
+}
+
+/// The outcome of a boot.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BootOutcome {
+    /// The drive is configured and started.
+    Operational,
+    Failed(BootError),
+}
+
+/// Boots one drive: feed it the master's events for this node and the time.
+#[derive(Debug)]
+pub struct Boot {
+    cfg: BootConfig,
+    steps: Vec<Step>,
+    current: usize,
+    tries: u32,
+    deadline: Option<Instant>,
+    waiting_sdo: bool,
+    done: Option<BootOutcome>,
+}
+
+impl Boot {
+    pub fn new(cfg: BootConfig) -> Self {
+        let steps = plan(&cfg);
+        Self {
+            cfg,
+            steps,
+            current: 0,
+            tries: 0,
+            deadline: None,
+            waiting_sdo: false,
+            done: None,
+        }
+    }
+
+    /// The node being booted.
+    pub fn node(&self) -> NodeId {
+        self.cfg.node
+    }
+
+    /// The outcome, once there is one.
+    pub fn outcome(&self) -> Option<&BootOutcome> {
+        self.done.as_ref()
+    }
+
+    /// The step under way (for logs).
+    pub fn current_step(&self) -> Option<&Step> {
+        self.steps.get(self.current)
+    }
+
+    /// When [`Boot::handle_timeout`] must be called.
+    pub fn poll_timeout(&self) -> Option<Instant> {
+        if self.done.is_some() {
+            None
+        } else {
+            self.deadline
+        }
+    }
+
+    /// Starts (or restarts, after a reboot seen while running) the sequence.
+    pub fn start(&mut self, now: Instant, master: &mut Master) {
+        self.current = 0;
+        self.tries = 0;
+        self.done = None;
+        self.issue(now, master);
+    }
+
+    fn fail(&mut self, e: BootError) {
+        self.deadline = None;
+        self.done = Some(BootOutcome::Failed(e));
+    }
+
+    fn issue(&mut self, now: Instant, master: &mut Master) {
+        let node = self.cfg.node;
+        self.tries += 1;
+        self.waiting_sdo = false;
+        match self.steps.get(self.current).cloned() {
+            None => {
+                self.deadline = None;
+                self.done = Some(BootOutcome::Operational);
+            }
+            Some(Step::ResetCommunication) => {
+                master.nmt(NmtCommand::ResetCommunication, Some(node));
+                self.deadline = Some(now + self.cfg.boot_timeout);
+            }
+            Some(Step::Start) => {
+                master.nmt(NmtCommand::Start, Some(node));
+                self.advance(now, master);
+            }
+            Some(Step::Check { index, sub, .. }) => {
+                self.waiting_sdo = master.upload(now, node, index, sub).is_ok();
+                // The SDO client has its own timeout and reports it as an abort 05040000h.
+                self.deadline = None;
+            }
+            Some(Step::Write {
+                index, sub, data, ..
+            }) => {
+                self.waiting_sdo = master.download(now, node, index, sub, data).is_ok();
+                self.deadline = None;
+            }
+        }
+    }
+
+    fn advance(&mut self, now: Instant, master: &mut Master) {
+        self.current += 1;
+        self.tries = 0;
+        self.issue(now, master);
+    }
+
+    fn retry_or_fail(&mut self, now: Instant, master: &mut Master, e: BootError) {
+        if self.tries <= self.cfg.retries {
+            self.issue(now, master);
+        } else {
+            self.fail(e);
+        }
+    }
+
+    /// Handles the deadline (a missing boot-up message).
+    pub fn handle_timeout(&mut self, now: Instant, master: &mut Master) {
+        if self.done.is_some() || self.deadline.is_none_or(|d| now < d) {
+            return;
+        }
+        if matches!(self.steps.get(self.current), Some(Step::ResetCommunication)) {
+            let e = BootError::NoBootUp {
+                node: self.cfg.node.raw(),
+                tries: self.tries,
+                timeout_ms: self.cfg.boot_timeout.as_millis() as u64,
+            };
+            self.retry_or_fail(now, master, e);
+        }
+    }
+
+    /// Handles a master event; events of other nodes are ignored.
+    pub fn handle_event(&mut self, now: Instant, master: &mut Master, event: &MasterEvent) {
+        if self.done.is_some() {
+            return;
+        }
+        let node = self.cfg.node;
+        let step = match self.steps.get(self.current) {
+            Some(s) => s.clone(),
+            None => return,
+        };
+        match event {
+            MasterEvent::Heartbeat(HeartbeatEvent::BootUp(n))
+                if *n == node && step == Step::ResetCommunication =>
+            {
+                self.advance(now, master);
+            }
+            MasterEvent::Sdo { node: n, event } if *n == node && self.waiting_sdo => {
+                match (event, &step) {
+                    (SdoClientEvent::Downloaded { .. }, Step::Write { .. }) => {
+                        self.advance(now, master)
+                    }
+                    (
+                        SdoClientEvent::Uploaded { data, .. },
+                        Step::Check {
+                            expected,
+                            tolerance,
+                            what,
+                            ..
+                        },
+                    ) => {
+                        if data.len() > 4 || data.is_empty() {
+                            return self.fail(BootError::BadAnswer {
+                                node: node.raw(),
+                                step: step.describe(),
+                                len: data.len(),
+                            });
+                        }
+                        let mut b = [0u8; 4];
+                        b[..data.len()].copy_from_slice(data);
+                        let found = u32::from_le_bytes(b);
+                        let ok = if *tolerance > 0.0 {
+                            (f64::from(found) - f64::from(*expected)).abs()
+                                <= tolerance * f64::from(*expected)
+                        } else {
+                            found == *expected
+                        };
+                        if ok {
+                            self.advance(now, master);
+                        } else {
+                            self.fail(BootError::Mismatch {
+                                node: node.raw(),
+                                what,
+                                expected: *expected,
+                                found,
+                            });
+                        }
+                    }
+                    (SdoClientEvent::Aborted { code, .. }, _) => {
+                        let raw = code.code();
+                        let optional = matches!(step, Step::Write { optional: true, .. });
+                        let missing = matches!(
+                            code,
+                            ReceivedAbort::Known(
+                                SdoAbortCode::ObjectDoesNotExist
+                                    | SdoAbortCode::SubIndexDoesNotExist
+                            )
+                        );
+                        if optional && missing {
+                            return self.advance(now, master);
+                        }
+                        if matches!(code, ReceivedAbort::Known(SdoAbortCode::ProtocolTimedOut)) {
+                            let e = BootError::Timeout {
+                                node: node.raw(),
+                                step: step.describe(),
+                                tries: self.tries,
+                            };
+                            return self.retry_or_fail(now, master, e);
+                        }
+                        let text = match code {
+                            ReceivedAbort::Known(c) => c.description().to_string(),
+                            ReceivedAbort::Unknown(_) => {
+                                "a code outside CiA 301 table 22".to_string()
+                            }
+                        };
+                        self.fail(BootError::Abort {
+                            node: node.raw(),
+                            step: step.describe(),
+                            code: raw,
+                            text,
+                        });
+                    }
+                    _ => {}
+                }
+            }
+            _ => {}
+        }
+    }
+}
