@@ -5,6 +5,7 @@
 //! sockets, timers, the async runtime, configuration loading and logging.
 #![deny(unsafe_code)]
 
+pub mod axis;
 pub mod boot;
 pub mod bus_load;
 pub mod check;
@@ -20,3 +21,6 @@ pub mod transport;
 
 #[cfg(test)]
 mod boot_tests;
+
+#[cfg(test)]
+mod axis_tests;

@@ -405,13 +405,13 @@ impl RegisterMap {
                 f(AxisField::JogVelocity),
             );
             add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                "bit 0 enabled, 1 in position, 2 moving, 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active".into(),
+                "bit 0 enabled, 1 in position (within 10 encoder counts, not moving), 2 moving, 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active".into(),
                 f(AxisField::Status));
             add(format!("{p}.drive_state"), Input, base + 1, U16, None, "", ReadOnly,
                 "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
                 f(AxisField::DriveState));
             add(format!("{p}.fault_code"), Input, base + 2, U16, None, "", ReadOnly,
-                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog".into(),
+                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed or drive rebooted, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout".into(),
                 f(AxisField::FaultCode));
             add(
                 format!("{p}.node_id"),

@@ -301,15 +301,18 @@ pub struct TuningFile {
     /// Closed-loop bandwidth wn [rad/s] (lambda = c = wn for `ii`; kp = J wn^2, kd = 2 J wn for PID).
     #[serde(default = "default_bandwidth")]
     pub bandwidth_rad_s: f64,
-    /// Adaptation gain gamma of `ii`.
+    /// Adaptation gain gamma of `ii` (gamma / J = 50/s at the default inertia: the tuned rate).
     #[serde(default = "default_gamma")]
     pub adaptation_gamma: f64,
     /// Weight k1 of the bristle-stiffness estimate in `ii` (Gamma = diag(k1, 1, 1)).
     #[serde(default = "default_k1")]
     pub adaptation_k1: f64,
-    /// Integral rate of `pid` and `pid_ff` [1/s] (ki = kp * rate).
+    /// Integral rate of `pid` and `pid_ff` [1/s].
     #[serde(default = "default_integral_rate")]
     pub integral_rate_per_s: f64,
+    /// Integral rate of `ii` [1/s]: removes the offset a sticking axis leaves in a dwell.
+    #[serde(default = "default_ii_integral_rate")]
+    pub ii_integral_rate_per_s: f64,
 }
 
 impl Default for TuningFile {
@@ -319,6 +322,7 @@ impl Default for TuningFile {
             adaptation_gamma: default_gamma(),
             adaptation_k1: default_k1(),
             integral_rate_per_s: default_integral_rate(),
+            ii_integral_rate_per_s: default_ii_integral_rate(),
         }
     }
 }
@@ -432,11 +436,14 @@ pub fn default_bandwidth() -> f64 {
     30.0
 }
 pub fn default_gamma() -> f64 {
-    3.0
+    0.5
 }
 pub fn default_k1() -> f64 {
     3.0e5
 }
 pub fn default_integral_rate() -> f64 {
-    80.0
+    50.0
+}
+pub fn default_ii_integral_rate() -> f64 {
+    10.0
 }

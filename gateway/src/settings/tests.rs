@@ -80,9 +80,10 @@ fn a_minimal_file_yields_every_documented_default() {
         (0.30, 0.45, 0.02, 300.0, 1.5, 0.02)
     );
     assert_eq!(a.bandwidth_rad_s, 30.0);
-    assert_eq!(a.adaptation_gamma, 3.0);
+    assert_eq!(a.adaptation_gamma, 0.5);
     assert_eq!(a.adaptation_k1, 3.0e5);
-    assert_eq!(a.integral_rate_per_s, 80.0);
+    assert_eq!(a.integral_rate_per_s, 50.0);
+    assert_eq!(a.ii_integral_rate_per_s, 10.0);
 }
 
 #[test]

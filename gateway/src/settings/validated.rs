@@ -156,6 +156,7 @@ pub struct AxisSettings {
     pub adaptation_gamma: f64,
     pub adaptation_k1: f64,
     pub integral_rate_per_s: f64,
+    pub ii_integral_rate_per_s: f64,
 }
 
 impl AxisSettings {
@@ -655,6 +656,13 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
         integral_rate_per_s: check_range(
             &format!("{key}.tuning.integral_rate_per_s"),
             t.integral_rate_per_s,
+            0.0,
+            1000.0,
+            "1/s",
+        )?,
+        ii_integral_rate_per_s: check_range(
+            &format!("{key}.tuning.ii_integral_rate_per_s"),
+            t.ii_integral_rate_per_s,
             0.0,
             1000.0,
             "1/s",

@@ -1,0 +1,563 @@
+//! One axis as the gateway runs it each cycle: the PLC's commands in, the CiA 402 sequence, the
+//! motion (moves, jog, halt, quick stop, the demo pattern), the position controller, the safety
+//! checks, and the controlword and target torque out. Pure logic: the bus engine feeds it the
+//! drive's TPDO values and the time, and sends what it returns.
+//!
+//! Units: the runtime works load side in rad, rad/s and N m; [`AxisSettings`] converts encoder
+//! counts (0x6064, 0x606C in counts/s) and thousandths of rated torque (0x6071).
+use std::time::Duration;
+
+use control::axis::controller::{AxisModel, Pid};
+use control::axis::{AxisController, AxisMeasurement, AxisReference, ControlOutput};
+use control::ii::{IiConfig, IiController};
+use control::lugre::LuGreParams;
+use control::trajectory::{MotionLimits, PointToPoint};
+use drives::cia402::{Goal, Sequencer, SequencerEvent, Statusword};
+use drives::Instant;
+
+use crate::image::{command_bits as cb, status_bits as sb, AxisCommand, AxisStatus};
+use crate::settings::{AxisSettings, ControllerKind};
+
+/// Faults the gateway raises itself (the `fault_code` register; drive faults carry the drive's
+/// EMCY error code instead).
+pub mod fault {
+    pub const HEARTBEAT_LOST: u16 = 0xFF01;
+    pub const BOOT_FAILED: u16 = 0xFF02;
+    pub const FOLLOWING_ERROR: u16 = 0xFF03;
+    pub const PLC_WATCHDOG: u16 = 0xFF04;
+    pub const TPDO_MISSING: u16 = 0xFF05;
+    pub const SEQUENCE_TIMEOUT: u16 = 0xFF06;
+}
+
+/// The `drive_state` register value of a CiA 402 state.
+pub fn drive_state_code(s: Option<drives::cia402::DriveState>, online: bool) -> u16 {
+    use drives::cia402::DriveState::*;
+    if !online {
+        return 8;
+    }
+    match s {
+        None | Some(NotReadyToSwitchOn) => 0,
+        Some(SwitchOnDisabled) => 1,
+        Some(ReadyToSwitchOn) => 2,
+        Some(SwitchedOn) => 3,
+        Some(OperationEnabled) => 4,
+        Some(QuickStopActive) => 5,
+        Some(FaultReactionActive) => 6,
+        Some(Fault) => 7,
+    }
+}
+
+/// What the reference generator is doing.
+#[derive(Debug, Clone)]
+enum Motion {
+    /// Holding a position.
+    Hold(f64),
+    /// A point-to-point move.
+    Move(Box<PointToPoint>),
+    /// A velocity ramp (jog, halt, quick stop): position, velocity, target velocity, ramp rate.
+    Ramp {
+        p: f64,
+        v: f64,
+        v_target: f64,
+        accel: f64,
+    },
+    /// The demo pattern around `centre`, started at `t0`.
+    Demo { centre: f64, t0: f64 },
+}
+
+/// Amplitude of the demo pattern [rad]: the reversal reference 0.1 (1 - cos(pi t)).
+pub const DEMO_AMPLITUDE_RAD: f64 = 0.1;
+
+/// One cycle's input from the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisInput {
+    /// Position actual 0x6064 [counts].
+    pub position_counts: i32,
+    /// Velocity actual 0x606C [counts/s].
+    pub velocity_counts_s: i32,
+    /// Whether this cycle's TPDO1 arrived.
+    pub fresh: bool,
+}
+
+/// One cycle's output to the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AxisOutput {
+    pub controlword: u16,
+    /// Target torque 0x6071 [thousandths of rated torque].
+    pub target_torque: i16,
+}
+
+/// The runtime of one axis.
+pub struct AxisRuntime {
+    cfg: AxisSettings,
+    kind: ControllerKind,
+    controller: Box<dyn AxisController + Send>,
+    sequencer: Sequencer,
+    motion: Motion,
+    t_s: f64,
+    period_s: f64,
+    last_command: u16,
+    fault: Option<u16>,
+    drive_fault_code: u16,
+    online: bool,
+    plc_control: bool,
+    demo: bool,
+    missing_in_row: u32,
+    max_missing: u32,
+    last_out: ControlOutput,
+    reference: AxisReference,
+    position_rad: f64,
+    velocity_radps: f64,
+    /// Set when the axis needs a fault reset after a drive reboot.
+    needs_reset: bool,
+}
+
+impl std::fmt::Debug for AxisRuntime {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AxisRuntime")
+            .field("name", &self.cfg.name)
+            .field("fault", &self.fault)
+            .finish()
+    }
+}
+
+fn model(cfg: &AxisSettings) -> AxisModel {
+    let j = cfg.inertia_kg_m2;
+    AxisModel {
+        k0: 1.0 / j,
+        m0: cfg.damping_nm_s_rad / j,
+        n0: 1.0 / j,
+        command_limit: cfg.torque_limit_nm,
+    }
+}
+
+fn nominal(cfg: &AxisSettings) -> LuGreParams {
+    let f = cfg.friction;
+    LuGreParams {
+        fc_nm: f.coulomb_nm,
+        fs_nm: f.static_nm,
+        vs_radps: f.stribeck_rad_s,
+        sigma0: f.sigma0_nm_rad,
+        sigma1: f.sigma1_nm_s_rad,
+        sigma2: f.sigma2_nm_s_rad,
+        sigma1_decay_radps: None,
+    }
+}
+
+/// The controller of `kind` for an axis.
+pub fn make_controller(cfg: &AxisSettings, kind: ControllerKind) -> Box<dyn AxisController + Send> {
+    let m = model(cfg);
+    match kind {
+        ControllerKind::Ii => {
+            let mut c = IiConfig::new(m, nominal(cfg), cfg.bandwidth_rad_s);
+            c.gamma = cfg.adaptation_gamma;
+            c.k1 = cfg.adaptation_k1;
+            c.integral_rate_per_s = cfg.ii_integral_rate_per_s;
+            Box::new(IiController::new(c))
+        }
+        ControllerKind::PidFf => Box::new(
+            Pid::new(m, cfg.bandwidth_rad_s, cfg.integral_rate_per_s)
+                .with_friction_ff(nominal(cfg)),
+        ),
+        ControllerKind::Pid => Box::new(Pid::new(m, cfg.bandwidth_rad_s, cfg.integral_rate_per_s)),
+    }
+}
+
+impl AxisRuntime {
+    /// A runtime for `cfg` cycling every `period`; `demo` runs the built-in pattern until the
+    /// PLC takes over; `max_missing` TPDOs missed in a row fault the axis.
+    pub fn new(cfg: AxisSettings, period: Duration, demo: bool, max_missing: u32) -> Self {
+        let kind = cfg.controller;
+        Self {
+            controller: make_controller(&cfg, kind),
+            kind,
+            sequencer: Sequencer::new(Duration::from_millis(500)),
+            motion: Motion::Hold(0.0),
+            t_s: 0.0,
+            period_s: period.as_secs_f64(),
+            last_command: 0,
+            fault: None,
+            drive_fault_code: 0,
+            online: false,
+            plc_control: false,
+            demo,
+            missing_in_row: 0,
+            max_missing,
+            last_out: ControlOutput::default(),
+            reference: AxisReference::default(),
+            position_rad: 0.0,
+            velocity_radps: 0.0,
+            needs_reset: false,
+            cfg,
+        }
+    }
+
+    pub fn settings(&self) -> &AxisSettings {
+        &self.cfg
+    }
+
+    /// Whether the PLC has taken control.
+    pub fn plc_control(&self) -> bool {
+        self.plc_control
+    }
+
+    /// The drive came online (booted) or went offline.
+    pub fn set_online(&mut self, online: bool, now: Instant) {
+        if online && !self.online {
+            self.sequencer = Sequencer::new(Duration::from_millis(500));
+            self.sequencer.request(now, Goal::Disabled);
+        }
+        self.online = online;
+    }
+
+    /// The drive rebooted while running: it must be reset by the PLC before it runs again.
+    pub fn rebooted(&mut self) {
+        self.needs_reset = true;
+        self.raise(fault::BOOT_FAILED);
+    }
+
+    /// Raises a gateway fault (the first one is kept until reset).
+    pub fn raise(&mut self, code: u16) {
+        if self.fault.is_none() {
+            self.fault = Some(code);
+        }
+    }
+
+    /// The active fault code, if any.
+    pub fn fault(&self) -> Option<u16> {
+        self.fault
+    }
+
+    /// An EMCY from the drive.
+    pub fn emcy(&mut self, code: u16) {
+        if code != 0 {
+            self.drive_fault_code = code;
+        }
+    }
+
+    /// A statusword from the drive's status TPDO.
+    pub fn statusword(&mut self, now: Instant, sw: u16) {
+        self.sequencer.handle_statusword(now, Statusword(sw));
+    }
+
+    fn user_per_rad(&self) -> f64 {
+        self.cfg.user_units_per_rev / std::f64::consts::TAU
+    }
+
+    fn limits(&self, c: &AxisCommand) -> MotionLimits {
+        let k = self.user_per_rad();
+        let pick = |plc: f64, cfg: f64| if plc > 0.0 { (plc / k).min(cfg) } else { cfg };
+        MotionLimits {
+            velocity_radps: pick(c.velocity_limit, self.cfg.velocity_limit_rad_s),
+            accel_radps2: pick(c.acceleration_limit, self.cfg.acceleration_limit_rad_s2),
+            jerk_radps3: pick(c.jerk_limit, self.cfg.jerk_limit_rad_s3),
+        }
+    }
+
+    fn enabled(&self) -> bool {
+        self.online
+            && self.sequencer.state() == Some(drives::cia402::DriveState::OperationEnabled)
+            && self.fault.is_none()
+    }
+
+    fn start_ramp(&mut self, v_target: f64, accel: f64) {
+        let (p, v) = (self.reference.position_rad, self.reference.velocity_radps);
+        self.motion = Motion::Ramp {
+            p,
+            v,
+            v_target,
+            accel,
+        };
+    }
+
+    /// Sample of the reference at the current time, advancing ramps by one period.
+    fn reference_now(&mut self) -> AxisReference {
+        let t = self.t_s;
+        let dt = self.period_s;
+        match &mut self.motion {
+            Motion::Hold(p) => AxisReference {
+                position_rad: *p,
+                ..Default::default()
+            },
+            Motion::Move(m) => m.sample(t),
+            Motion::Demo { centre, t0 } => {
+                let r = control::trajectory::reversal(t - *t0);
+                AxisReference {
+                    position_rad: *centre + r.position_rad * DEMO_AMPLITUDE_RAD / 0.1,
+                    ..r
+                }
+            }
+            Motion::Ramp {
+                p,
+                v,
+                v_target,
+                accel,
+            } => {
+                let dv = (*v_target - *v).clamp(-*accel * dt, *accel * dt);
+                let a = dv / dt;
+                *p += *v * dt + 0.5 * dv * dt;
+                *v += dv;
+                let r = AxisReference {
+                    position_rad: *p,
+                    velocity_radps: *v,
+                    accel_radps2: a,
+                };
+                if *v == 0.0 && *v_target == 0.0 {
+                    self.motion = Motion::Hold(r.position_rad);
+                }
+                r
+            }
+        }
+    }
+
+    /// Runs one cycle: `cmd` is the PLC's command image (None: no PLC write seen yet).
+    pub fn step(
+        &mut self,
+        now: Instant,
+        input: AxisInput,
+        cmd: Option<&AxisCommand>,
+    ) -> AxisOutput {
+        self.t_s += self.period_s;
+        // Measurement.
+        if input.fresh {
+            self.missing_in_row = 0;
+            self.position_rad = f64::from(input.position_counts) * self.cfg.rad_per_count();
+            self.velocity_radps = f64::from(input.velocity_counts_s) * self.cfg.rad_per_count();
+        } else if self.online && self.enabled() {
+            self.missing_in_row += 1;
+            if self.missing_in_row >= self.max_missing {
+                self.raise(fault::TPDO_MISSING);
+            }
+        }
+        self.sequencer.handle_timeout(now);
+        while let Some(ev) = self.sequencer.poll_event() {
+            match ev {
+                SequencerEvent::Faulted(_) => {}
+                SequencerEvent::Timeout {
+                    goal: Goal::OperationEnabled,
+                    ..
+                } => self.raise(fault::SEQUENCE_TIMEOUT),
+                _ => {}
+            }
+        }
+        let cmd_bits = match cmd {
+            Some(c) => {
+                self.plc_control = true;
+                c.command
+            }
+            None if self.demo => cb::ENABLE,
+            None => 0,
+        };
+        let rising = cmd_bits & !self.last_command;
+        self.last_command = cmd_bits;
+        let default_cmd = AxisCommand::default();
+        let c = cmd.unwrap_or(&default_cmd);
+
+        // Fault reset (rising edge).
+        if rising & cb::FAULT_RESET != 0 {
+            self.fault = None;
+            self.needs_reset = false;
+            self.drive_fault_code = 0;
+            self.missing_in_row = 0;
+            self.sequencer.request(now, Goal::FaultReset);
+        }
+        let drive_faulted = matches!(
+            self.sequencer.state(),
+            Some(
+                drives::cia402::DriveState::Fault | drives::cia402::DriveState::FaultReactionActive
+            )
+        );
+        // Enable / disable.
+        let want_enabled =
+            cmd_bits & cb::ENABLE != 0 && self.fault.is_none() && !drive_faulted && self.online;
+        let goal = self.sequencer.goal();
+        let state = self.sequencer.state();
+        if want_enabled {
+            if state != Some(drives::cia402::DriveState::OperationEnabled)
+                && goal != Some(Goal::OperationEnabled)
+                && goal != Some(Goal::FaultReset)
+            {
+                self.sequencer.request(now, Goal::OperationEnabled);
+            }
+        } else if self.online
+            && !drive_faulted
+            && goal != Some(Goal::FaultReset)
+            && !matches!(
+                state,
+                Some(drives::cia402::DriveState::SwitchOnDisabled) | None
+            )
+            && goal != Some(Goal::Disabled)
+        {
+            self.sequencer.request(now, Goal::Disabled);
+        }
+
+        if !self.enabled() {
+            // Not in control: follow the actual position so enabling is bumpless.
+            self.motion = Motion::Hold(self.position_rad);
+            self.reference = AxisReference {
+                position_rad: self.position_rad,
+                ..Default::default()
+            };
+            self.controller = make_controller(&self.cfg, self.kind);
+            if c.controller != self.kind as u16 {
+                self.kind = match c.controller {
+                    1 => ControllerKind::PidFf,
+                    2 => ControllerKind::Pid,
+                    _ => ControllerKind::Ii,
+                };
+                self.controller = make_controller(&self.cfg, self.kind);
+            }
+            self.last_out = ControlOutput::default();
+            return AxisOutput {
+                controlword: self.sequencer.controlword().0,
+                target_torque: 0,
+            };
+        }
+
+        // Motion commands.
+        let lim = self.limits(c);
+        let quick_stop = cmd_bits & cb::QUICK_STOP != 0;
+        let halt = cmd_bits & cb::HALT != 0;
+        if quick_stop || (halt && !matches!(self.motion, Motion::Hold(_))) {
+            let accel = self.cfg.acceleration_limit_rad_s2;
+            if !matches!(
+                self.motion,
+                Motion::Hold(_) | Motion::Ramp { v_target: 0.0, .. }
+            ) {
+                self.start_ramp(0.0, accel);
+            }
+        } else if cmd.is_none() && self.demo {
+            if !matches!(self.motion, Motion::Demo { .. }) {
+                self.motion = Motion::Demo {
+                    centre: self.reference.position_rad,
+                    t0: self.t_s,
+                };
+            }
+        } else if rising & cb::START_MOVE != 0 {
+            let target = c.target_position / self.user_per_rad();
+            let start = self.reference.position_rad;
+            self.motion = Motion::Move(Box::new(PointToPoint::new(start, target, self.t_s, lim)));
+        } else if cmd_bits & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) != 0
+            && !matches!(self.motion, Motion::Move(_))
+        {
+            let dir = if cmd_bits & cb::JOG_POSITIVE != 0 {
+                1.0
+            } else {
+                -1.0
+            };
+            let v = (c.jog_velocity / self.user_per_rad()).min(lim.velocity_radps) * dir;
+            match &mut self.motion {
+                Motion::Ramp {
+                    v_target, accel, ..
+                } => {
+                    *v_target = v;
+                    *accel = lim.accel_radps2;
+                }
+                _ => self.start_ramp(v, lim.accel_radps2),
+            }
+        } else if let Motion::Ramp { v_target, .. } = &mut self.motion {
+            if *v_target != 0.0 && cmd_bits & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) == 0 {
+                *v_target = 0.0; // jog released: ramp down
+            }
+        } else if let Motion::Demo { .. } = self.motion {
+            self.motion = Motion::Hold(self.reference.position_rad); // the PLC took over
+        }
+        let mut r = self.reference_now();
+        // Software limits: the reference never leaves them.
+        if r.position_rad < self.cfg.soft_min_rad || r.position_rad > self.cfg.soft_max_rad {
+            let p = r
+                .position_rad
+                .clamp(self.cfg.soft_min_rad, self.cfg.soft_max_rad);
+            self.motion = Motion::Hold(p);
+            r = AxisReference {
+                position_rad: p,
+                ..Default::default()
+            };
+        }
+        self.reference = r;
+
+        let meas = AxisMeasurement {
+            position_rad: self.position_rad,
+            velocity_radps: self.velocity_radps,
+            command_applied: self.last_out.command,
+            true_friction_nm: None,
+        };
+        let out = self.controller.step(&meas, &r, self.period_s);
+        self.last_out = out;
+        if (self.position_rad - r.position_rad).abs() > self.cfg.following_error_rad {
+            self.raise(fault::FOLLOWING_ERROR);
+            self.last_out = ControlOutput::default();
+            return AxisOutput {
+                controlword: self.sequencer.controlword().0,
+                target_torque: 0,
+            };
+        }
+        AxisOutput {
+            controlword: self.sequencer.controlword().0,
+            target_torque: self.cfg.torque_to_permille(out.command),
+        }
+    }
+
+    /// The axis' status for the process image.
+    pub fn status(&self) -> AxisStatus {
+        let k = self.user_per_rad();
+        let mut bits = 0;
+        if self.enabled() {
+            bits |= sb::ENABLED;
+        }
+        let moving = match &self.motion {
+            Motion::Hold(_) => false,
+            Motion::Move(m) => self.t_s < m.end_s(),
+            _ => true,
+        };
+        if moving {
+            bits |= sb::MOVING;
+        }
+        let err = self.reference.position_rad - self.position_rad;
+        if self.enabled() && !moving && err.abs() < 10.0 * self.cfg.rad_per_count().max(1e-4) {
+            bits |= sb::IN_POSITION;
+        }
+        let drive_faulted = matches!(
+            self.sequencer.state(),
+            Some(
+                drives::cia402::DriveState::Fault | drives::cia402::DriveState::FaultReactionActive
+            )
+        );
+        if self.fault.is_some() || drive_faulted {
+            bits |= sb::FAULT;
+        }
+        if err.abs() > 0.5 * self.cfg.following_error_rad {
+            bits |= sb::WARNING;
+        }
+        if self.online {
+            bits |= sb::BUS_OK;
+        }
+        if self.plc_control {
+            bits |= sb::PLC_CONTROL;
+        }
+        if self.last_command & cb::QUICK_STOP != 0 {
+            bits |= sb::QUICK_STOP_ACTIVE;
+        }
+        let est = self.last_out.estimate.unwrap_or_default();
+        AxisStatus {
+            status: bits,
+            drive_state: drive_state_code(self.sequencer.state(), self.online),
+            fault_code: self.fault.unwrap_or(self.drive_fault_code),
+            actual_position: self.position_rad * k,
+            actual_velocity: self.velocity_radps * k,
+            following_error: err * k,
+            torque_command: self.last_out.command,
+            torque_feedback: self.last_out.feedback,
+            torque_feedforward: self.last_out.feedforward,
+            torque_friction: self.last_out.friction_comp,
+            sigma0_estimate: est.sigma0,
+            sigma1_estimate: est.sigma1,
+            sigma2_estimate: est.sigma2,
+        }
+    }
+
+    /// The reference and the controller output of the last cycle (for traces).
+    pub fn last(&self) -> (AxisReference, ControlOutput, f64) {
+        (self.reference, self.last_out, self.position_rad)
+    }
+}

@@ -1,0 +1,277 @@
+//! The axis runtime in closed loop with the control crate's plant and drives' CiA 402 device
+//! state machine, with the one-SYNC delay of a bus: deterministic, no bus, no clock.
+use std::collections::HashMap;
+use std::time::Duration;
+
+use control::axis::{AxisParams, AxisPlant, SyncDelay};
+use drives::cia402::{Cia402Drive, Controlword, DriveState};
+use drives::Instant;
+
+use super::axis::*;
+use crate::image::{command_bits as cb, status_bits as sb, AxisCommand};
+use crate::settings::Settings;
+
+const CONFIG: &str = r#"
+[[bus]]
+name = "line"
+kind = "sim"
+[[bus.axis]]
+name = "knife"
+node_id = 1
+"#;
+
+struct Rig {
+    axis: AxisRuntime,
+    plant: AxisPlant,
+    drive: Cia402Drive,
+    delay: SyncDelay,
+    now: Instant,
+    /// When false the motor produces no torque (a broken coupling).
+    motor_ok: bool,
+    drop_tpdo: bool,
+}
+
+impl Rig {
+    fn new(demo: bool, extra: &str) -> Self {
+        let s =
+            Settings::from_toml_str(&format!("{CONFIG}{extra}"), "t.toml", Some(HashMap::new()))
+                .unwrap();
+        let cfg = s.buses[0].axes[0].clone();
+        let mut axis = AxisRuntime::new(cfg, Duration::from_millis(1), demo, 3);
+        let mut drive = Cia402Drive::new();
+        drive.initialised();
+        axis.set_online(true, Instant::ZERO);
+        axis.statusword(Instant::ZERO, drive.statusword().0);
+        Self {
+            axis,
+            plant: AxisPlant::new(AxisParams::packaging_axis()),
+            drive,
+            delay: SyncDelay::new(true),
+            now: Instant::ZERO,
+            motor_ok: true,
+            drop_tpdo: false,
+        }
+    }
+
+    fn cycle(&mut self, cmd: Option<&AxisCommand>) {
+        self.now = self.now + Duration::from_millis(1);
+        let counts = self.plant.encoder_counts() as i32;
+        let vel = (self.plant.velocity_estimate_radps() / self.axis.settings().rad_per_count())
+            .round() as i32;
+        let input = AxisInput {
+            position_counts: counts,
+            velocity_counts_s: vel,
+            fresh: !self.drop_tpdo,
+        };
+        let out = self.axis.step(self.now, input, cmd);
+        self.drive.handle_controlword(Controlword(out.controlword));
+        self.axis.statusword(self.now, self.drive.statusword().0);
+        let torque_nm =
+            f64::from(out.target_torque) / 1000.0 * self.axis.settings().rated_torque_nm;
+        let enabled = self.drive.state() == DriveState::OperationEnabled;
+        let applied = self.delay.push(if enabled { torque_nm } else { 0.0 });
+        self.plant
+            .step(if self.motor_ok { applied } else { 0.0 }, 1e-3);
+    }
+
+    fn run(&mut self, ms: usize, cmd: Option<&AxisCommand>) {
+        for _ in 0..ms {
+            self.cycle(cmd);
+        }
+    }
+}
+
+fn cmd(bits: u16) -> AxisCommand {
+    AxisCommand {
+        command: bits,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn enable_reaches_operation_enabled_and_holds() {
+    let mut r = Rig::new(false, "");
+    r.run(20, Some(&cmd(cb::ENABLE)));
+    let s = r.axis.status();
+    assert_eq!(s.drive_state, 4, "operation enabled");
+    assert_ne!(s.status & sb::ENABLED, 0);
+    assert_ne!(s.status & sb::PLC_CONTROL, 0);
+    r.run(500, Some(&cmd(cb::ENABLE)));
+    assert!(
+        r.plant.position_rad().abs() < 1e-3,
+        "holds still: {}",
+        r.plant.position_rad()
+    );
+    r.run(20, Some(&cmd(0)));
+    assert_eq!(r.axis.status().drive_state, 1, "disabled again");
+    assert_eq!(r.axis.status().status & sb::ENABLED, 0);
+}
+
+#[test]
+fn a_move_arrives_at_its_target_and_reports_in_position() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 90.0; // degrees
+    c.velocity_limit = 180.0;
+    r.run(20, Some(&c));
+    c.command |= cb::START_MOVE;
+    r.run(10, Some(&c));
+    assert_ne!(r.axis.status().status & sb::MOVING, 0);
+    c.command = cb::ENABLE;
+    let mut worst = 0.0f64;
+    for _ in 0..3000 {
+        r.cycle(Some(&c));
+        worst = worst.max(r.axis.status().following_error.abs());
+    }
+    let s = r.axis.status();
+    assert_eq!(s.status & sb::MOVING, 0);
+    // Within the in-position window (10 encoder counts, 0.027 deg here).
+    assert!(
+        (s.actual_position - 90.0).abs() < 0.02,
+        "arrived at {} deg",
+        s.actual_position
+    );
+    assert_ne!(s.status & sb::IN_POSITION, 0, "{s:?}");
+    assert!(worst < 0.5, "following error stayed below 0.5 deg: {worst}");
+    assert!(
+        s.sigma0_estimate > 0.0,
+        "the ii controller reports its estimates"
+    );
+}
+
+#[test]
+fn the_demo_pattern_runs_until_the_plc_takes_over() {
+    let mut r = Rig::new(true, "");
+    r.run(1000, None);
+    let s = r.axis.status();
+    assert_eq!(s.drive_state, 4);
+    assert_eq!(s.status & sb::PLC_CONTROL, 0);
+    // 0.1 (1 - cos(pi t)) at t ~ 1 s: near its peak of 0.2 rad.
+    assert!(
+        (r.plant.position_rad() - 0.2).abs() < 0.01,
+        "{}",
+        r.plant.position_rad()
+    );
+    // The PLC writes: the pattern stops where it is and the PLC commands rule.
+    r.run(10, Some(&cmd(cb::ENABLE)));
+    let held = r.plant.position_rad();
+    r.run(1000, Some(&cmd(cb::ENABLE)));
+    assert!((r.plant.position_rad() - held).abs() < 0.01);
+    assert_ne!(r.axis.status().status & sb::PLC_CONTROL, 0);
+}
+
+#[test]
+fn a_following_error_faults_the_axis_and_a_reset_recovers() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 180.0;
+    r.run(20, Some(&c));
+    r.motor_ok = false; // the coupling slips: the axis does not follow
+    c.command |= cb::START_MOVE;
+    r.run(2000, Some(&c));
+    let s = r.axis.status();
+    assert_eq!(s.fault_code, fault::FOLLOWING_ERROR);
+    assert_ne!(s.status & sb::FAULT, 0);
+    assert_eq!(s.torque_command, 0.0, "no torque while faulted");
+    assert_eq!(s.drive_state, 1, "the drive was disabled");
+    // Reset and re-enable.
+    r.motor_ok = true;
+    r.run(5, Some(&cmd(cb::FAULT_RESET)));
+    r.run(30, Some(&cmd(cb::ENABLE)));
+    let s = r.axis.status();
+    assert_eq!(s.fault_code, 0);
+    assert_eq!(s.drive_state, 4);
+}
+
+#[test]
+fn quick_stop_ramps_down_and_holds() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 3000.0;
+    r.run(20, Some(&c));
+    c.command |= cb::START_MOVE;
+    r.run(300, Some(&c));
+    let v_before = r.plant.velocity_radps();
+    assert!(v_before > 1.0, "moving: {v_before}");
+    c.command = cb::ENABLE | cb::QUICK_STOP;
+    r.run(500, Some(&c));
+    assert!(
+        r.plant.velocity_radps().abs() < 0.05,
+        "stopped: {}",
+        r.plant.velocity_radps()
+    );
+    let s = r.axis.status();
+    assert_ne!(s.status & sb::QUICK_STOP_ACTIVE, 0);
+    assert!(s.actual_position < 2000.0, "did not continue to the target");
+    assert_eq!(s.fault_code, 0);
+}
+
+#[test]
+fn jog_moves_while_held_and_stops_when_released() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    c.jog_velocity = 36.0; // deg/s
+    r.run(20, Some(&c));
+    c.command |= cb::JOG_NEGATIVE;
+    r.run(1000, Some(&c));
+    let s = r.axis.status();
+    assert!(
+        (s.actual_velocity + 36.0).abs() < 3.0,
+        "{}",
+        s.actual_velocity
+    );
+    c.command = cb::ENABLE;
+    r.run(500, Some(&c));
+    assert!(r.axis.status().actual_velocity.abs() < 1.0);
+    assert!(r.axis.status().actual_position < -20.0);
+}
+
+#[test]
+fn missing_tpdos_fault_the_axis_after_three_in_a_row() {
+    let mut r = Rig::new(false, "");
+    r.run(20, Some(&cmd(cb::ENABLE)));
+    r.drop_tpdo = true;
+    r.run(2, Some(&cmd(cb::ENABLE)));
+    assert_eq!(r.axis.fault(), None);
+    r.run(1, Some(&cmd(cb::ENABLE)));
+    assert_eq!(r.axis.fault(), Some(fault::TPDO_MISSING));
+}
+
+#[test]
+fn the_reference_never_leaves_the_soft_limits() {
+    let mut r = Rig::new(
+        false,
+        "\n[bus.axis.limits]\nsoft_min_rad = -1.0\nsoft_max_rad = 1.0\n",
+    );
+    let mut c = cmd(cb::ENABLE);
+    c.jog_velocity = 90.0;
+    r.run(20, Some(&c));
+    c.command |= cb::JOG_POSITIVE;
+    r.run(3000, Some(&c));
+    assert!(
+        r.plant.position_rad() <= 1.0 + 0.01,
+        "{}",
+        r.plant.position_rad()
+    );
+    assert!(r.plant.position_rad() > 0.9);
+}
+
+#[test]
+fn the_controller_follows_the_plc_choice_while_disabled() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(0);
+    c.controller = 2; // pid
+    r.run(5, Some(&c));
+    c.command = cb::ENABLE;
+    c.target_position = 10.0;
+    r.run(20, Some(&c));
+    c.command |= cb::START_MOVE;
+    r.run(2000, Some(&c));
+    let s = r.axis.status();
+    assert_eq!(s.sigma0_estimate, 0.0, "pid has no friction estimate");
+    assert!(
+        (s.actual_position - 10.0).abs() < 0.05,
+        "{}",
+        s.actual_position
+    );
+}
