@@ -11,6 +11,7 @@ pub mod bus_load;
 pub mod check;
 pub mod cli;
 pub mod eds_cmd;
+pub mod engine;
 pub mod image;
 pub mod modbus;
 pub mod pacer;
