@@ -14,6 +14,18 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Run the service: CANopen master of the configured buses, Modbus/TCP server for the PLC.
+    Run {
+        /// The configuration file (TOML).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// Stop (controlled) after this many seconds instead of waiting for SIGINT/SIGTERM.
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Log format.
+        #[arg(long, value_enum, default_value_t = LogFormat::Human)]
+        log_format: LogFormat,
+    },
     /// Validate a configuration and print each bus' frames per cycle and bus load.
     Check {
         /// The configuration file (TOML).
@@ -37,6 +49,15 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = RegmapFormat::Md)]
         format: RegmapFormat,
     },
+}
+
+/// Log output formats.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogFormat {
+    /// One readable line per event
+    Human,
+    /// One JSON object per line
+    Json,
 }
 
 /// Formats of `linegate regmap`.

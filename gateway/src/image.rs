@@ -160,6 +160,21 @@ impl ProcessImage {
         self.status.store(Arc::new(snapshot));
     }
 
+    /// Changes part of the status with `edit` (several bus runners each own a slice of the
+    /// axes); lock-free, retried if another runner published meanwhile.
+    pub fn update_status(&self, edit: impl Fn(&mut StatusSnapshot)) {
+        self.status.rcu(|old| {
+            let mut s = (**old).clone();
+            edit(&mut s);
+            s
+        });
+    }
+
+    /// Whether the PLC has written anything yet.
+    pub fn plc_has_written(&self) -> bool {
+        self.command_seq.load(Ordering::Acquire) > 0
+    }
+
     /// For the cycle: the commands if they changed since `seen_seq`, without waiting. Returns
     /// `None` when nothing changed or a write is being committed at this instant.
     pub fn try_commands(&self, seen_seq: &mut u64) -> Option<CommandImage> {

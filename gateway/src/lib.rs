@@ -16,7 +16,10 @@ pub mod image;
 pub mod modbus;
 pub mod pacer;
 pub mod plan;
+pub mod run;
+pub mod runner;
 pub mod settings;
+pub mod sim_bus;
 pub mod simulate;
 pub mod transport;
 

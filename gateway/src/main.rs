@@ -1,7 +1,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use linegate::cli::{Cli, Command, RegmapFormat};
+use linegate::cli::{Cli, Command, LogFormat, RegmapFormat};
 use linegate::modbus::RegisterMap;
 use linegate::settings::Settings;
 
@@ -12,6 +12,31 @@ const EXIT_BAD_INPUT: u8 = 1;
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Run {
+            config,
+            duration_s,
+            log_format,
+        } => {
+            let filter = tracing_subscriber::EnvFilter::try_from_env("LINEGATE_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+            let builder = tracing_subscriber::fmt()
+                .with_env_filter(filter)
+                .with_writer(std::io::stderr);
+            match log_format {
+                LogFormat::Human => builder.init(),
+                LogFormat::Json => builder.json().init(),
+            }
+            let opts = linegate::run::RunOptions {
+                duration: duration_s.map(std::time::Duration::from_secs_f64),
+            };
+            match linegate::run::run(&config, opts) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(EXIT_BAD_INPUT)
+                }
+            }
+        }
         Command::Check { config } => match linegate::check::run(&config) {
             Ok(code) => ExitCode::from(code as u8),
             Err(e) => {

@@ -1,0 +1,246 @@
+//! `linegate run --config PATH`: the service.
+//!
+//! Threads: one per bus runs the cycle ([`crate::runner`]); the tokio runtime serves Modbus/TCP,
+//! writes the status log lines and waits for SIGINT/SIGTERM. On a signal every bus makes a
+//! controlled stop (quick stop, then disable) and the process exits 0.
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+
+use crate::engine::{BusEngine, EngineEvent};
+use crate::image::{status_bits as sb, ProcessImage};
+use crate::modbus::server::{serve, Handler, ListenerConfig};
+use crate::modbus::RegisterMap;
+use crate::runner::{run_bus, RunnerConfig, RunnerExit};
+use crate::settings::{BusKind, Settings};
+use crate::transport::socketcan::SocketCanTransport;
+use crate::transport::CanTransport;
+
+/// Options of `linegate run` besides the configuration.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop after this long (for tests and demos); run until a signal otherwise.
+    pub duration: Option<Duration>,
+}
+
+fn log_event(bus: &str, ev: EngineEvent) {
+    match ev {
+        EngineEvent::Booted { axis, node } => {
+            tracing::info!(bus, axis, node, "drive booted, configured and started")
+        }
+        EngineEvent::BootFailed { axis, error } => {
+            tracing::error!(bus, axis, "boot failed: {error}")
+        }
+        EngineEvent::HeartbeatLost { axis, node } => tracing::error!(
+            bus,
+            axis,
+            node,
+            "heartbeat lost: axis stopped (fault 0xFF01)"
+        ),
+        EngineEvent::Rebooted { axis, node } => {
+            tracing::warn!(
+                bus,
+                axis,
+                node,
+                "drive rebooted: reconfiguring; the axis waits for a fault reset"
+            )
+        }
+        EngineEvent::Emcy {
+            axis,
+            node,
+            code,
+            name,
+        } => {
+            tracing::warn!(
+                bus,
+                axis,
+                node,
+                "EMCY {code:#06x} ({})",
+                name.unwrap_or("manufacturer-specific")
+            )
+        }
+    }
+}
+
+/// The transport of a bus.
+fn open_transport(
+    kind: &BusKind,
+    sims: &mut Vec<std::thread::JoinHandle<()>>,
+    bus: &crate::settings::BusSettings,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<Box<dyn CanTransport>> {
+    match kind {
+        BusKind::SocketCan { interface } => Ok(Box::new(SocketCanTransport::open(interface)?)),
+        BusKind::Sim => crate::sim_bus::start(bus, sims, stop.clone()),
+    }
+}
+
+/// Runs the service until a signal (or `opts.duration`).
+pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
+    let settings = Settings::load(path)?;
+    let total_axes: usize = settings.buses.iter().map(|b| b.axes.len()).sum();
+    let image = ProcessImage::new(total_axes, settings.buses.len());
+    image.update_status(|s| {
+        for (i, b) in settings.buses.iter().enumerate() {
+            s.gateway.bus_load[i] = b.plan().load().load;
+        }
+    });
+    let map = Arc::new(RegisterMap::new(&settings));
+    let stop = Arc::new(AtomicBool::new(false));
+    let demo = settings.buses.iter().any(|b| b.kind == BusKind::Sim);
+
+    let mut runners = Vec::new();
+    let mut sims = Vec::new();
+    let mut offset = 0;
+    for (i, bus) in settings.buses.iter().enumerate() {
+        let engine = BusEngine::new(bus, demo);
+        let cfg = RunnerConfig {
+            bus_index: i,
+            axis_offset: offset,
+            watchdog_timeout: settings.modbus.as_ref().and_then(|m| m.watchdog_timeout),
+            spin: Duration::from_micros(50),
+            realtime_priority: Some(80),
+        };
+        offset += bus.axes.len();
+        let transport = match open_transport(&bus.kind, &mut sims, bus, &stop) {
+            Ok(t) => t,
+            Err(e) => {
+                // This bus' axes stay offline (bus ok bit clear); the others run.
+                tracing::error!(
+                    bus = bus.name,
+                    "cannot open the bus: {e:#}; its axes stay offline"
+                );
+                continue;
+            }
+        };
+        let (image, stop, name) = (image.clone(), stop.clone(), bus.name.clone());
+        tracing::info!(
+            bus = bus.name,
+            axes = bus.axes.len(),
+            cycle_us = bus.cycle.as_micros() as u64,
+            load_pct = format!("{:.1}", bus.plan().load().load * 100.0),
+            "bus started"
+        );
+        runners.push((
+            bus.name.clone(),
+            std::thread::Builder::new()
+                .name(format!("bus-{}", bus.name))
+                .spawn(move || {
+                    let log_name = name.clone();
+                    run_bus(engine, transport, image, cfg, stop, move |ev| {
+                        log_event(&log_name, ev)
+                    })
+                })?,
+        ));
+    }
+    if demo {
+        tracing::info!("demo: the simulated axes run a built-in motion pattern until a PLC writes to the Modbus registers");
+    }
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.block_on(async {
+        if let Some(m) = &settings.modbus {
+            let listener = tokio::net::TcpListener::bind(m.listen)
+                .await
+                .with_context(|| format!("modbus.listen {}", m.listen))?;
+            tracing::info!("modbus: listening on {}", listener.local_addr()?);
+            let cfg = ListenerConfig {
+                max_connections: m.max_connections,
+                allow: m.allow.clone(),
+                read_only: false,
+            };
+            tokio::spawn(serve(
+                listener,
+                Handler::new(image.clone(), map.clone(), false),
+                cfg.clone(),
+            ));
+            if let Some(ro) = m.read_only_listen {
+                let l = tokio::net::TcpListener::bind(ro)
+                    .await
+                    .with_context(|| format!("modbus.read_only_listen {ro}"))?;
+                tracing::info!("modbus: read-only listener on {}", l.local_addr()?);
+                tokio::spawn(serve(
+                    l,
+                    Handler::new(image.clone(), map.clone(), true),
+                    ListenerConfig {
+                        read_only: true,
+                        ..cfg
+                    },
+                ));
+            }
+        }
+        if let Some(every) = settings.status_interval {
+            let (image, settings) = (image.clone(), settings.clone());
+            tokio::spawn(async move {
+                let mut iv = tokio::time::interval(every);
+                iv.tick().await;
+                loop {
+                    iv.tick().await;
+                    log_status(&settings, &image);
+                }
+            });
+        }
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        let sleep = async {
+            match opts.duration {
+                Some(d) => tokio::time::sleep(d).await,
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT: controlled stop"),
+            _ = term.recv() => tracing::info!("SIGTERM: controlled stop"),
+            _ = sleep => tracing::info!("run time over: controlled stop"),
+        }
+        anyhow::Ok(())
+    })?;
+    stop.store(true, Ordering::Relaxed);
+    for (name, h) in runners {
+        match h.join() {
+            Ok(RunnerExit::Stopped) => tracing::info!(bus = name, "bus stopped, drives disabled"),
+            Ok(RunnerExit::TransportFailed(e)) => tracing::error!(bus = name, "bus failed: {e}"),
+            Err(_) => tracing::error!(bus = name, "bus thread panicked"),
+        }
+    }
+    for h in sims {
+        let _ = h.join();
+    }
+    Ok(())
+}
+
+fn log_status(settings: &Settings, image: &ProcessImage) {
+    let s = image.status();
+    let mut i = 0;
+    for (b, bus) in settings.buses.iter().enumerate() {
+        tracing::info!(
+            bus = bus.name,
+            jitter_p99_us = s.gateway.cycle_jitter_us,
+            compute_us = s.gateway.compute_time_us,
+            load_pct = format!(
+                "{:.1}",
+                s.gateway.bus_load.get(b).copied().unwrap_or(0.0) * 100.0
+            ),
+            "bus status"
+        );
+        for a in &bus.axes {
+            let st = s.axes[i];
+            i += 1;
+            tracing::info!(
+                axis = a.name,
+                position = format!("{:.3} {}", st.actual_position, a.user_unit),
+                error = format!("{:.4} {}", st.following_error, a.user_unit),
+                friction_nm = format!("{:.3}", st.torque_friction),
+                sigma0 = format!("{:.1}", st.sigma0_estimate),
+                enabled = st.status & sb::ENABLED != 0,
+                fault = format!("{:#06x}", st.fault_code),
+                "axis status"
+            );
+        }
+    }
+}

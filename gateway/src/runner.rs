@@ -1,0 +1,243 @@
+//! The thread that runs one bus: paced by absolute deadlines, it sends SYNC, collects the
+//! drives' TPDOs, steps the axes, sends the RPDOs and publishes the status. It never waits on
+//! the PLC side, on logging or on configuration: commands are taken with a `try_lock`, status is
+//! published with an atomic swap, and log lines are written by another thread from the image.
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use drives::Instant;
+
+use crate::engine::{BusEngine, EngineEvent};
+use crate::image::{command_bits as cb, AxisCommand, CommandImage, ProcessImage};
+use crate::pacer::{MonoTime, Pacer};
+use crate::transport::{CanTransport, TransportError};
+
+/// Fraction of the period after SYNC to wait for the TPDOs before computing anyway.
+pub const TPDO_CUTOFF: f64 = 0.5;
+
+/// At shutdown: time given to the quick stop ramp, then to disabling the drives.
+pub const STOP_RAMP: Duration = Duration::from_millis(1000);
+pub const STOP_DISABLE: Duration = Duration::from_millis(100);
+
+/// A histogram of durations in microseconds, with fixed buckets up to 100 ms.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Histogram {
+    /// Bucket `i` counts values in `[i * width, (i + 1) * width)` us; the last bucket is open.
+    pub counts: Vec<u64>,
+    pub width_us: u64,
+    pub max_us: u64,
+    pub total: u64,
+}
+
+impl Histogram {
+    pub fn new(width_us: u64, buckets: usize) -> Self {
+        Self {
+            counts: vec![0; buckets],
+            width_us,
+            max_us: 0,
+            total: 0,
+        }
+    }
+
+    pub fn record(&mut self, d: Duration) {
+        let us = d.as_micros() as u64;
+        let i = ((us / self.width_us) as usize).min(self.counts.len() - 1);
+        self.counts[i] += 1;
+        self.max_us = self.max_us.max(us);
+        self.total += 1;
+    }
+
+    /// The value below which a fraction `q` of the samples lie (bucket upper edge).
+    pub fn quantile_us(&self, q: f64) -> u64 {
+        let want = (q * self.total as f64).ceil() as u64;
+        let mut seen = 0;
+        for (i, c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen >= want.max(1) {
+                return ((i as u64 + 1) * self.width_us).min(self.max_us.max(self.width_us));
+            }
+        }
+        self.max_us
+    }
+
+    pub fn clear(&mut self) {
+        self.counts.iter_mut().for_each(|c| *c = 0);
+        self.max_us = 0;
+        self.total = 0;
+    }
+}
+
+/// How a run of a bus ended.
+#[derive(Debug)]
+pub enum RunnerExit {
+    /// Stopped on request, after the controlled stop.
+    Stopped,
+    /// The transport failed; the axes were stopped where possible.
+    TransportFailed(TransportError),
+}
+
+/// Settings of a runner.
+#[derive(Debug, Clone)]
+pub struct RunnerConfig {
+    pub bus_index: usize,
+    /// Index of this bus' first axis in the process image.
+    pub axis_offset: usize,
+    pub watchdog_timeout: Option<Duration>,
+    pub spin: Duration,
+    pub realtime_priority: Option<i32>,
+}
+
+fn instant(t: MonoTime) -> Instant {
+    Instant::from_micros(t.as_micros())
+}
+
+/// Runs `engine` on `transport` until `stop` is set, then makes a controlled stop.
+pub fn run_bus(
+    mut engine: BusEngine,
+    mut transport: Box<dyn CanTransport>,
+    image: Arc<ProcessImage>,
+    cfg: RunnerConfig,
+    stop: Arc<AtomicBool>,
+    log: impl Fn(EngineEvent) + Send,
+) -> RunnerExit {
+    if let Some(p) = cfg.realtime_priority {
+        if let Err(e) = crate::pacer::request_realtime(p) {
+            tracing::warn!("bus {}: no real-time scheduling: {e}", cfg.bus_index);
+        }
+    }
+    let period = engine.cycle();
+    let mut pacer = Pacer::new(period, cfg.spin);
+    let mut jitter = Histogram::new(10, 10_000);
+    let mut compute = Histogram::new(1, 10_000);
+    let mut seen_seq = 0u64;
+    let mut commands: Option<CommandImage> = None;
+    let mut watchdog = (0u16, MonoTime::now());
+    let mut watchdog_expired = false;
+    let mut stopping: Option<u64> = None;
+    let n_axes = engine.statuses().len();
+    engine.start(instant(MonoTime::now()));
+    loop {
+        let tick = pacer.wait();
+        let t0 = MonoTime::now();
+        jitter.record(tick.lateness);
+        let now = instant(t0);
+        engine.begin_cycle(now);
+        if let Err(e) = flush(&mut engine, transport.as_mut()) {
+            return RunnerExit::TransportFailed(e);
+        }
+        // Collect this cycle's TPDOs, until complete or the cut-off.
+        let cutoff = tick.deadline.plus(period.mul_f64(TPDO_CUTOFF));
+        while !engine.inputs_complete() {
+            match transport.recv_until(cutoff) {
+                Ok(Some(f)) => engine.handle_frame(instant(MonoTime::now()), &f),
+                Ok(None) => break,
+                Err(e) => return RunnerExit::TransportFailed(e),
+            }
+        }
+        // The PLC's commands, without waiting.
+        if let Some(c) = image.try_commands(&mut seen_seq) {
+            commands = Some(c);
+        }
+        // PLC watchdog: the counter must keep changing.
+        if let (Some(timeout), Some(c)) = (cfg.watchdog_timeout, &commands) {
+            if c.watchdog != watchdog.0 {
+                watchdog = (c.watchdog, t0);
+                watchdog_expired = false;
+            } else if t0.since(watchdog.1) > timeout {
+                watchdog_expired = true;
+            }
+        }
+        let mut cmds: Vec<Option<AxisCommand>> = (0..n_axes)
+            .map(|i| {
+                commands
+                    .as_ref()
+                    .and_then(|c| c.axes.get(cfg.axis_offset + i).copied())
+            })
+            .collect();
+        if watchdog_expired {
+            for c in cmds.iter_mut().flatten() {
+                c.command = (c.command & cb::ENABLE) | cb::QUICK_STOP;
+            }
+        }
+        // Controlled stop on request: quick stop for a second, then disable.
+        if stop.load(Ordering::Relaxed) && stopping.is_none() {
+            stopping = Some(tick.cycle);
+        }
+        if let Some(since) = stopping {
+            let elapsed = period.mul_f64((tick.cycle - since) as f64);
+            let bits = if elapsed < STOP_RAMP {
+                cb::ENABLE | cb::QUICK_STOP
+            } else {
+                0
+            };
+            cmds = (0..n_axes)
+                .map(|i| {
+                    let mut c = cmds[i].unwrap_or_default();
+                    c.command = bits;
+                    Some(c)
+                })
+                .collect();
+            if elapsed >= STOP_RAMP + STOP_DISABLE {
+                engine.stop_all();
+                let _ = flush(&mut engine, transport.as_mut());
+                return RunnerExit::Stopped;
+            }
+        }
+        engine.compute(now, &cmds);
+        if let Err(e) = flush(&mut engine, transport.as_mut()) {
+            return RunnerExit::TransportFailed(e);
+        }
+        compute.record(MonoTime::now().since(t0));
+        // Everything else that arrived (heartbeats, SDO answers), and protocol timeouts.
+        loop {
+            match transport.try_recv() {
+                Ok(Some(f)) => engine.handle_frame(instant(MonoTime::now()), &f),
+                Ok(None) => break,
+                Err(e) => return RunnerExit::TransportFailed(e),
+            }
+        }
+        if engine
+            .poll_timeout()
+            .is_some_and(|t| t <= instant(MonoTime::now()))
+        {
+            engine.handle_timeout(instant(MonoTime::now()));
+        }
+        if let Err(e) = flush(&mut engine, transport.as_mut()) {
+            return RunnerExit::TransportFailed(e);
+        }
+        while let Some(ev) = engine.poll_event() {
+            log(ev);
+        }
+        // Publish.
+        let statuses = engine.statuses();
+        let (cycles, _) = engine.counters();
+        let (p99, cmax) = (jitter.quantile_us(0.99), compute.quantile_us(0.5));
+        image.update_status(|s| {
+            for (i, st) in statuses.iter().enumerate() {
+                if let Some(slot) = s.axes.get_mut(cfg.axis_offset + i) {
+                    *slot = *st;
+                }
+            }
+            if cfg.bus_index == 0 {
+                s.gateway.cycle_counter = cycles as u32;
+                s.gateway.watchdog_expired = watchdog_expired;
+                s.gateway.watchdog_echo = watchdog.0;
+            }
+            s.gateway.cycle_jitter_us = s.gateway.cycle_jitter_us.max(p99 as f64);
+            s.gateway.compute_time_us = cmax as f64;
+        });
+        if tick.cycle % 1000 == 999 {
+            jitter.clear();
+            compute.clear();
+            image.update_status(|s| s.gateway.cycle_jitter_us = 0.0);
+        }
+    }
+}
+
+fn flush(engine: &mut BusEngine, transport: &mut dyn CanTransport) -> Result<(), TransportError> {
+    while let Some(f) = engine.poll_transmit() {
+        transport.send(&f)?;
+    }
+    Ok(())
+}
