@@ -3,6 +3,7 @@
 use super::*;
 use crate::cia402;
 use crate::nmt::NmtRequest;
+use crate::od::{AccessType, DataType, Object, ObjectType, SubObject};
 
 fn node() -> NodeId {
     NodeId::new(3).unwrap()
@@ -194,4 +195,115 @@ fn emcy_is_recorded_in_the_error_history() {
     assert_eq!(d.od().u32(0x1003, 2), Some(0x7121));
     assert_eq!(d.od().u32(0x1001, 0), Some(1));
     assert_eq!(frames(&mut d).len(), 2);
+}
+
+#[test]
+fn rpdo_deadline_monitoring() {
+    let mut d = device();
+    d.od_mut().set(0x1400, 5, Value::Unsigned16(10)).unwrap();
+    d.od_mut().set(0x1400, 2, Value::Unsigned8(0xFF)).unwrap();
+    d.reload(Instant::ZERO);
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    frames(&mut d);
+    assert_eq!(
+        d.poll_timeout().filter(|t| *t < Instant::from_millis(20)),
+        None,
+        "monitoring starts with the first RPDO"
+    );
+    d.handle_frame(
+        Instant::from_millis(1),
+        &CanFrame::new(0x203, &7i32.to_le_bytes()).unwrap(),
+    );
+    assert_eq!(d.poll_timeout(), Some(Instant::from_millis(11)));
+    d.handle_timeout(Instant::from_millis(11));
+    let emcy = frames(&mut d)
+        .into_iter()
+        .find(|f| f.std_id() == Some(0x83))
+        .unwrap();
+    assert_eq!(&emcy.data()[..2], &[0x50, 0x82]);
+    assert!(core::iter::from_fn(|| d.poll_event()).any(|e| e == DeviceEvent::RpdoTimeout(0)));
+}
+
+#[test]
+fn heartbeat_loss_of_the_master_leaves_operational() {
+    let mut d = device();
+    d.od_mut()
+        .set(0x1016, 1, Value::Unsigned32(0x007F_0032))
+        .unwrap(); // node 127, 50 ms
+    d.reload(Instant::ZERO);
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    d.handle_frame(
+        Instant::from_millis(5),
+        &CanFrame::new(0x77F, &[0x05]).unwrap(),
+    );
+    frames(&mut d);
+    d.handle_timeout(Instant::from_millis(54));
+    assert_eq!(d.nmt_state(), NmtState::Operational);
+    d.handle_timeout(Instant::from_millis(55));
+    assert_eq!(
+        d.nmt_state(),
+        NmtState::PreOperational,
+        "error behaviour 0 (1029h absent)"
+    );
+    let emcy = frames(&mut d)
+        .into_iter()
+        .find(|f| f.std_id() == Some(0x83))
+        .unwrap();
+    assert_eq!(&emcy.data()[..3], &[0x30, 0x81, 0x11]);
+}
+
+#[test]
+fn cob_id_of_a_valid_pdo_cannot_change() {
+    let mut d = device();
+    frames(&mut d);
+    let sdo = |d: &mut Device, data: [u8; 8]| {
+        d.handle_frame(Instant::ZERO, &CanFrame::new(0x603, &data).unwrap());
+        frames(d).pop().unwrap().data().to_vec()
+    };
+    // Write 1800h.1 = 0x191 while valid: 0609 0030h.
+    let r = sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x91, 0x01, 0, 0]);
+    assert_eq!(r, [0x80, 0x00, 0x18, 0x01, 0x30, 0x00, 0x09, 0x06]);
+    // Invalidate, change, validate.
+    assert_eq!(
+        sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x83, 0x01, 0, 0x80])[0],
+        0x60
+    );
+    assert_eq!(
+        sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x91, 0x01, 0, 0x80])[0],
+        0x60
+    );
+    assert_eq!(
+        sdo(&mut d, [0x23, 0x00, 0x18, 0x01, 0x91, 0x01, 0, 0])[0],
+        0x60
+    );
+    assert_eq!(d.od().u32(0x1800, 1), Some(0x191));
+}
+
+#[test]
+fn sync_start_value_and_cyclic_transmission() {
+    let mut d = device();
+    // TPDO1 every 2nd SYNC, first at counter 3.
+    d.od_mut().set(0x1800, 2, Value::Unsigned8(2)).unwrap();
+    d.od_mut().set(0x1800, 6, Value::Unsigned8(3)).unwrap();
+    d.reload(Instant::ZERO);
+    nmt(&mut d, Instant::ZERO, crate::nmt::NmtCommand::Start);
+    frames(&mut d);
+    let mut sent = vec![];
+    for c in 1..=8u8 {
+        d.handle_frame(Instant::ZERO, &CanFrame::new(0x80, &[c]).unwrap());
+        if frames(&mut d).iter().any(|f| f.std_id() == Some(0x183)) {
+            sent.push(c);
+        }
+    }
+    assert_eq!(sent, [3, 5, 7]);
+    d.handle_frame(Instant::ZERO, &CanFrame::new(0x80, &[1, 2]).unwrap());
+    let emcy = frames(&mut d)
+        .into_iter()
+        .find(|f| f.std_id() == Some(0x83))
+        .unwrap();
+    assert_eq!(
+        &emcy.data()[..2],
+        &[0x40, 0x82],
+        "8240h unexpected SYNC length"
+    );
 }
