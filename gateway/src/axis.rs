@@ -216,10 +216,14 @@ impl AxisRuntime {
         self.raise(fault::BOOT_FAILED);
     }
 
-    /// Raises a gateway fault (the first one is kept until reset).
+    /// Raises a gateway fault. The first one is kept until reset, except that a lost heartbeat
+    /// replaces "TPDOs missing": the TPDOs stop first (within a few cycles), the heartbeat
+    /// timeout then tells the cause.
     pub fn raise(&mut self, code: u16) {
-        if self.fault.is_none() {
-            self.fault = Some(code);
+        match self.fault {
+            None => self.fault = Some(code),
+            Some(fault::TPDO_MISSING) if code == fault::HEARTBEAT_LOST => self.fault = Some(code),
+            Some(_) => {}
         }
     }
 

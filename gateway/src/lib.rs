@@ -28,3 +28,6 @@ mod boot_tests;
 
 #[cfg(test)]
 mod axis_tests;
+
+#[cfg(test)]
+mod engine_tests;

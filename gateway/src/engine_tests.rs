@@ -1,0 +1,247 @@
+//! The bus engine against drives' `Cia402Node` devices with the control crate's plants, on a
+//! virtual clock and an in-test bus: boot, enable, a move, heartbeat loss, a reboot.
+use std::collections::HashMap;
+use std::time::Duration;
+
+use control::axis::{AxisParams, AxisPlant};
+use drives::cia402::Cia402Node;
+use drives::od::{AccessType, DataType, Object, SubObject, Value};
+use drives::{CanFrame, CanNode, Instant, NodeId};
+
+use super::engine::*;
+use crate::image::{command_bits as cb, status_bits as sb, AxisCommand};
+use crate::settings::Settings;
+
+const CONFIG: &str = r#"
+[[bus]]
+name = "line"
+kind = "sim"
+boot_timeout_ms = 200
+[[bus.axis]]
+name = "knife"
+node_id = 1
+[[bus.axis]]
+name = "infeed"
+node_id = 2
+"#;
+
+struct SimDrive {
+    node: Cia402Node,
+    plant: AxisPlant,
+    /// Torque latched from the last RPDO, applied over the next period [N m].
+    latched_nm: f64,
+    alive: bool,
+}
+
+impl SimDrive {
+    fn new(id: u8) -> Self {
+        let mut node = Cia402Node::standard(NodeId::new(id).unwrap(), Instant::ZERO);
+        node.device_mut().od_mut().insert(Object::var(
+            0x6076,
+            SubObject::new("Motor rated torque", DataType::Unsigned32, AccessType::Rw)
+                .with_default(Value::Unsigned32(2000)),
+        ));
+        node.device_mut()
+            .od_mut()
+            .set(0x6076, 0, Value::Unsigned32(2000))
+            .unwrap();
+        Self {
+            node,
+            plant: AxisPlant::new(AxisParams::packaging_axis()),
+            latched_nm: 0.0,
+            alive: true,
+        }
+    }
+
+    /// Lockstep on SYNC: advance one period with the latched torque, publish the new state,
+    /// then let the device send its TPDOs; latch the torque received in between.
+    fn frame(&mut self, now: Instant, f: &CanFrame) {
+        if !self.alive {
+            return;
+        }
+        if f.std_id() == Some(0x080) {
+            let enabled = self.node.drive().state() == drives::cia402::DriveState::OperationEnabled;
+            self.plant
+                .step(if enabled { self.latched_nm } else { 0.0 }, 1e-3);
+            let cpr = f64::from(1u32 << 17) / std::f64::consts::TAU;
+            let od = self.node.device_mut().od_mut();
+            let _ = od.set_int(0x6064, 0, self.plant.encoder_counts() as i128);
+            let _ = od.set_int(
+                0x606C,
+                0,
+                (self.plant.velocity_estimate_radps() * cpr).round() as i128,
+            );
+            let t = od.int(0x6071, 0).unwrap_or(0) as f64;
+            self.latched_nm = t / 1000.0 * 2.0;
+        }
+        self.node.handle_frame(now, f);
+    }
+}
+
+struct Bench {
+    engine: BusEngine,
+    drives: Vec<SimDrive>,
+    now: Instant,
+}
+
+impl Bench {
+    fn new() -> Self {
+        let s = Settings::from_toml_str(CONFIG, "t.toml", Some(HashMap::new())).unwrap();
+        let mut engine = BusEngine::new(&s.buses[0], false);
+        engine.start(Instant::ZERO);
+        Self {
+            engine,
+            drives: vec![SimDrive::new(1), SimDrive::new(2)],
+            now: Instant::ZERO,
+        }
+    }
+
+    fn deliver(&mut self) {
+        for _ in 0..100 {
+            let mut frames: Vec<CanFrame> =
+                std::iter::from_fn(|| self.engine.poll_transmit()).collect();
+            for d in &mut self.drives {
+                if d.alive {
+                    frames.extend(std::iter::from_fn(|| d.node.poll_transmit()));
+                }
+            }
+            if frames.is_empty() {
+                return;
+            }
+            for f in &frames {
+                // Every frame reaches everyone but its sender; the engine ignores its own.
+                self.engine.handle_frame(self.now, f);
+                for d in &mut self.drives {
+                    d.frame(self.now, f);
+                }
+            }
+        }
+    }
+
+    fn cycle(&mut self, cmds: &[Option<AxisCommand>]) {
+        self.now = self.now + Duration::from_millis(1);
+        for d in &mut self.drives {
+            if d.alive {
+                d.node.handle_timeout(self.now);
+            }
+        }
+        self.engine.handle_timeout(self.now);
+        self.engine.begin_cycle(self.now);
+        self.deliver();
+        self.engine.compute(self.now, cmds);
+        self.deliver();
+        while self.engine.poll_event().is_some() {}
+    }
+
+    fn run(&mut self, ms: usize, cmds: &[Option<AxisCommand>]) {
+        for _ in 0..ms {
+            self.cycle(cmds);
+        }
+    }
+}
+
+fn enable() -> Option<AxisCommand> {
+    Some(AxisCommand {
+        command: cb::ENABLE,
+        ..Default::default()
+    })
+}
+
+#[test]
+fn drives_boot_enable_and_move() {
+    let mut b = Bench::new();
+    b.run(300, &[None, None]);
+    assert!(
+        b.engine
+            .links()
+            .iter()
+            .all(|(_, l)| *l == DriveLink::Online),
+        "{:?}",
+        b.engine.links()
+    );
+    assert!(b.engine.inputs_complete());
+    b.run(50, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert!(
+        st.iter()
+            .all(|s| s.drive_state == 4 && s.status & sb::ENABLED != 0),
+        "{st:?}"
+    );
+    let mv = AxisCommand {
+        command: cb::ENABLE | cb::START_MOVE,
+        target_position: 45.0,
+        ..Default::default()
+    };
+    b.run(5, &[Some(mv), enable()]);
+    b.run(2000, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert!((st[0].actual_position - 45.0).abs() < 0.03, "{:?}", st[0]);
+    assert!(
+        st[1].actual_position.abs() < 0.03,
+        "the other axis held still"
+    );
+    let (cycles, late) = b.engine.counters();
+    assert_eq!(cycles, 2355);
+    assert!(late < 5, "TPDOs late: {late}");
+}
+
+#[test]
+fn a_lost_heartbeat_faults_only_that_axis() {
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    b.drives[1].alive = false; // the infeed drive dies
+    b.run(400, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(
+        st[1].fault_code,
+        crate::axis::fault::HEARTBEAT_LOST,
+        "{:?}",
+        st[1]
+    );
+    assert_eq!(st[1].status & sb::BUS_OK, 0);
+    assert_eq!(st[0].fault_code, 0);
+    assert_ne!(
+        st[0].status & sb::ENABLED,
+        0,
+        "the healthy axis keeps running"
+    );
+}
+
+#[test]
+fn a_drive_that_never_boots_is_reported_and_the_others_run() {
+    let mut b = Bench::new();
+    b.drives[1].alive = false;
+    b.run(1000, &[enable(), enable()]);
+    let links = b.engine.links();
+    assert_eq!(links[0].1, DriveLink::Online);
+    match &links[1].1 {
+        DriveLink::Failed(e) => assert!(
+            e.to_string().contains("node 2: no boot-up message after 3"),
+            "{e}"
+        ),
+        other => panic!("{other:?}"),
+    }
+    assert_ne!(b.engine.statuses()[0].status & sb::ENABLED, 0);
+}
+
+#[test]
+fn a_reboot_mid_run_is_reconfigured_and_waits_for_a_fault_reset() {
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    // The knife drive reboots (power glitch): a fresh node with default settings.
+    b.drives[0] = SimDrive::new(1);
+    b.run(300, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(b.engine.links()[0].1, DriveLink::Online, "reconfigured");
+    assert_eq!(st[0].fault_code, crate::axis::fault::BOOT_FAILED);
+    assert_eq!(st[0].status & sb::ENABLED, 0, "not enabled before a reset");
+    let reset = Some(AxisCommand {
+        command: cb::FAULT_RESET,
+        ..Default::default()
+    });
+    b.run(5, &[reset, enable()]);
+    b.run(50, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(st[0].fault_code, 0);
+    assert_ne!(st[0].status & sb::ENABLED, 0, "{:?}", st[0]);
+}
