@@ -95,9 +95,6 @@ impl std::fmt::Debug for BusEngine {
     }
 }
 
-/// TPDOs missed in a row before an axis faults.
-pub const MAX_MISSING_TPDOS: u32 = 3;
-
 impl BusEngine {
     /// The engine for `bus`; `demo` runs the built-in motion pattern until the PLC writes.
     pub fn new(bus: &BusSettings, demo: bool) -> Self {
@@ -108,7 +105,7 @@ impl BusEngine {
                 let node = NodeId::new(a.node_id).expect("validated node id");
                 Slot {
                     node,
-                    runtime: AxisRuntime::new(a.clone(), bus.cycle, demo, MAX_MISSING_TPDOS),
+                    runtime: AxisRuntime::new(a.clone(), bus.cycle, demo, bus.max_missing_tpdos),
                     boot: Boot::new(BootConfig {
                         node,
                         identity: a.identity,

@@ -118,6 +118,10 @@ pub struct BusFile {
     /// A drive whose heartbeat is missing this long is reported lost [ms].
     #[serde(default = "default_heartbeat_timeout_ms")]
     pub heartbeat_timeout_ms: u16,
+    /// TPDOs missed in a row (a cycle whose position TPDO did not arrive in time) that fault
+    /// an axis.
+    #[serde(default = "default_max_missing_tpdos")]
+    pub max_missing_tpdos: u32,
     /// The axes on this bus, `[[bus.axis]]`.
     #[serde(default)]
     pub axis: Vec<AxisFile>,
@@ -368,6 +372,9 @@ pub fn default_heartbeat_ms() -> u16 {
 }
 pub fn default_heartbeat_timeout_ms() -> u16 {
     300
+}
+pub fn default_max_missing_tpdos() -> u32 {
+    3
 }
 pub fn default_controller() -> String {
     "ii".into()

@@ -51,6 +51,7 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(b.retries, 2);
     assert_eq!(b.heartbeat_period, Duration::from_millis(100));
     assert_eq!(b.heartbeat_timeout, Duration::from_millis(300));
+    assert_eq!(b.max_missing_tpdos, 3);
     let a = &b.axes[0];
     assert_eq!(a.controller, ControllerKind::Ii);
     assert_eq!(a.identity, None);
@@ -193,6 +194,11 @@ fn out_of_range_values_name_key_and_reason() {
             "interface = \"vcan0\"",
             "interface = \"vcan0\"\nkind = \"ethercat\"",
             "bus[0].kind",
+        ),
+        (
+            "interface = \"vcan0\"",
+            "interface = \"vcan0\"\nmax_missing_tpdos = 0",
+            "bus[0].max_missing_tpdos",
         ),
         ("interface = \"vcan0\"", "", "bus[0].interface"),
     ];

@@ -90,6 +90,7 @@ pub struct BusSettings {
     pub retries: u32,
     pub heartbeat_period: Duration,
     pub heartbeat_timeout: Duration,
+    pub max_missing_tpdos: u32,
     pub axes: Vec<AxisSettings>,
 }
 
@@ -419,6 +420,12 @@ fn validate_bus(
             ),
         );
     }
+    if !(1..=100).contains(&b.max_missing_tpdos) {
+        return refuse(
+            format!("{key}.max_missing_tpdos"),
+            format!("is {}, must be 1 to 100", b.max_missing_tpdos),
+        );
+    }
     let cycle = Duration::from_micros(u64::from(b.cycle_us));
     let mut axes = Vec::new();
     let mut node_ids = HashSet::new();
@@ -453,6 +460,7 @@ fn validate_bus(
         retries: b.retries,
         heartbeat_period: Duration::from_millis(u64::from(b.heartbeat_ms)),
         heartbeat_timeout: Duration::from_millis(u64::from(b.heartbeat_timeout_ms)),
+        max_missing_tpdos: b.max_missing_tpdos,
         axes,
     };
     let load = bus.plan().load();
