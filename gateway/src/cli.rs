@@ -25,6 +25,12 @@ pub enum Command {
         /// Log format.
         #[arg(long, value_enum, default_value_t = LogFormat::Human)]
         log_format: LogFormat,
+        /// Write a per-cycle CSV trace of this axis (needs --trace-file).
+        #[arg(long, requires = "trace_file")]
+        trace_axis: Option<String>,
+        /// The CSV file of --trace-axis.
+        #[arg(long, requires = "trace_axis")]
+        trace_file: Option<PathBuf>,
     },
     /// Validate a configuration and print each bus' frames per cycle and bus load.
     Check {

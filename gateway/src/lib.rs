@@ -21,6 +21,7 @@ pub mod runner;
 pub mod settings;
 pub mod sim_bus;
 pub mod simulate;
+pub mod trace;
 pub mod transport;
 
 #[cfg(test)]

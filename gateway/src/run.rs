@@ -24,6 +24,8 @@ use crate::transport::CanTransport;
 pub struct RunOptions {
     /// Stop after this long (for tests and demos); run until a signal otherwise.
     pub duration: Option<Duration>,
+    /// Write a per-cycle CSV trace of the axis of this name to this file.
+    pub trace: Option<(String, std::path::PathBuf)>,
 }
 
 fn log_event(bus: &str, ev: EngineEvent) {
@@ -94,6 +96,28 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
 
     let mut runners = Vec::new();
     let mut sims = Vec::new();
+    let mut trace_writer = None;
+    let mut trace_target = None;
+    if let Some((axis, file)) = &opts.trace {
+        let found = settings.buses.iter().enumerate().find_map(|(b, bus)| {
+            bus.axes
+                .iter()
+                .position(|a| &a.name == axis)
+                .map(|i| (b, i))
+        });
+        let Some((b, i)) = found else {
+            anyhow::bail!(
+                "--trace-axis {axis:?}: no axis of that name in {}",
+                path.display()
+            );
+        };
+        let out = std::fs::File::create(file)
+            .with_context(|| format!("--trace-file {}", file.display()))?;
+        let (tx, handle) = crate::trace::start(out, 100_000);
+        trace_writer = Some(handle);
+        trace_target = Some((b, i, tx));
+        tracing::info!(axis, file = %file.display(), "writing a per-cycle trace");
+    }
     let mut offset = 0;
     for (i, bus) in settings.buses.iter().enumerate() {
         let engine = BusEngine::new(bus, demo);
@@ -117,6 +141,13 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             }
         };
         let (image, stop, name) = (image.clone(), stop.clone(), bus.name.clone());
+        let trace = match trace_target.take() {
+            Some((b, axis, tx)) if b == i => Some((axis, tx)),
+            other => {
+                trace_target = other;
+                None
+            }
+        };
         tracing::info!(
             bus = bus.name,
             axes = bus.axes.len(),
@@ -130,7 +161,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
                 .name(format!("bus-{}", bus.name))
                 .spawn(move || {
                     let log_name = name.clone();
-                    run_bus(engine, transport, image, cfg, stop, move |ev| {
+                    run_bus(engine, transport, image, cfg, stop, trace, move |ev| {
                         log_event(&log_name, ev)
                     })
                 })?,
@@ -210,6 +241,14 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     }
     for h in sims {
         let _ = h.join();
+    }
+    drop(trace_target);
+    if let Some(h) = trace_writer {
+        match h.join() {
+            Ok(Ok(rows)) => tracing::info!(rows, "trace written"),
+            Ok(Err(e)) => tracing::error!("trace file: {e}"),
+            Err(_) => tracing::error!("trace writer panicked"),
+        }
     }
     Ok(())
 }

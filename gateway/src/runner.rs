@@ -11,6 +11,7 @@ use drives::Instant;
 use crate::engine::{BusEngine, EngineEvent};
 use crate::image::{command_bits as cb, AxisCommand, CommandImage, ProcessImage};
 use crate::pacer::{MonoTime, Pacer};
+use crate::trace::{TraceRow, TraceSender};
 use crate::transport::{CanTransport, TransportError};
 
 /// Fraction of the period after SYNC to wait for the TPDOs before computing anyway.
@@ -99,6 +100,7 @@ pub fn run_bus(
     image: Arc<ProcessImage>,
     cfg: RunnerConfig,
     stop: Arc<AtomicBool>,
+    mut trace: Option<(usize, TraceSender)>,
     log: impl Fn(EngineEvent) + Send,
 ) -> RunnerExit {
     if let Some(p) = cfg.realtime_priority {
@@ -189,6 +191,23 @@ pub fn run_bus(
             return RunnerExit::TransportFailed(e);
         }
         compute.record(MonoTime::now().since(t0));
+        if let Some((axis, tx)) = trace.as_mut() {
+            if let Some(rt) = engine.runtime(*axis) {
+                let (r, out, actual) = rt.last();
+                let est = out.estimate.unwrap_or_default();
+                tx.send(TraceRow {
+                    t_s: period.as_secs_f64() * tick.cycle as f64,
+                    reference_rad: r.position_rad,
+                    actual_rad: actual,
+                    velocity_ref_rad_s: r.velocity_radps,
+                    torque_nm: out.command,
+                    feedback_nm: out.feedback,
+                    feedforward_nm: out.feedforward,
+                    friction_nm: out.friction_comp,
+                    sigma: [est.sigma0, est.sigma1, est.sigma2],
+                });
+            }
+        }
         // Everything else that arrived (heartbeats, SDO answers), and protocol timeouts.
         loop {
             match transport.try_recv() {
