@@ -70,13 +70,11 @@ fn log_event(bus: &str, ev: EngineEvent) {
 /// The transport of a bus.
 fn open_transport(
     kind: &BusKind,
-    sims: &mut Vec<std::thread::JoinHandle<()>>,
     bus: &crate::settings::BusSettings,
-    stop: &Arc<AtomicBool>,
 ) -> anyhow::Result<Box<dyn CanTransport>> {
     match kind {
         BusKind::SocketCan { interface } => Ok(Box::new(SocketCanTransport::open(interface)?)),
-        BusKind::Sim => crate::sim_bus::start(bus, sims, stop.clone()),
+        BusKind::Sim => Ok(Box::new(crate::sim_bus::SimTransport::new(bus)?)),
     }
 }
 
@@ -95,7 +93,6 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     let demo = settings.buses.iter().any(|b| b.kind == BusKind::Sim);
 
     let mut runners = Vec::new();
-    let mut sims = Vec::new();
     let mut trace_writer = None;
     let mut trace_target = None;
     if let Some((axis, file)) = &opts.trace {
@@ -129,7 +126,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             realtime_priority: Some(80),
         };
         offset += bus.axes.len();
-        let transport = match open_transport(&bus.kind, &mut sims, bus, &stop) {
+        let transport = match open_transport(&bus.kind, bus) {
             Ok(t) => t,
             Err(e) => {
                 // This bus' axes stay offline (bus ok bit clear); the others run.
@@ -238,9 +235,6 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             Ok(RunnerExit::TransportFailed(e)) => tracing::error!(bus = name, "bus failed: {e}"),
             Err(_) => tracing::error!(bus = name, "bus thread panicked"),
         }
-    }
-    for h in sims {
-        let _ = h.join();
     }
     drop(trace_target);
     if let Some(h) = trace_writer {

@@ -128,8 +128,9 @@ pub fn run_bus(
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
             return RunnerExit::TransportFailed(e);
         }
-        // Collect this cycle's TPDOs, until complete or the cut-off.
-        let cutoff = tick.deadline.plus(period.mul_f64(TPDO_CUTOFF));
+        // Collect this cycle's TPDOs, until complete or the cut-off (counted from when SYNC
+        // actually went out: after a late wake-up the drives still get their half period).
+        let cutoff = t0.plus(period.mul_f64(TPDO_CUTOFF));
         while !engine.inputs_complete() {
             match transport.recv_until(cutoff) {
                 Ok(Some(f)) => engine.handle_frame(instant(MonoTime::now()), &f),

@@ -1,18 +1,124 @@
-//! The `sim` bus kind: vcan-sim's drives in-process on an in-memory bus, behind the same
-//! transport trait as SocketCAN, so everything above the transport is the same code path.
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
+//! The `sim` bus kind: vcan-sim's drives in-process, behind the same transport trait as
+//! SocketCAN, so everything above the transport is the same code path.
+//!
+//! One simulated servo per configured axis, with the axis' node id, encoder resolution, gear
+//! and rated torque (so the boot's checks pass as they would on matching hardware), the
+//! packaging-axis plant, and the bus' cycle as its SYNC period.
+//!
+//! The simulator runs inline in the transport, not on a thread of its own: a frame the gateway
+//! sends is handed to the simulated drives at once, and their answers are queued for the
+//! gateway's next receive. So the drives answer every SYNC within the cycle whatever the host's
+//! scheduling (on a shared 2-core machine a separate thread can miss several periods), and
+//! their protocol timers (heartbeats, event TPDOs) run against the same monotonic clock.
+use std::collections::VecDeque;
 
+use drives::{CanFrame, CanNode};
+use vcan_sim::{NodeConfig, SimConfig, Simulator};
+
+use crate::pacer::{sleep_until, MonoTime};
 use crate::settings::BusSettings;
-use crate::transport::CanTransport;
+use crate::transport::{CanTransport, TransportError};
 
-/// Starts the simulated drives of `bus` on a thread and returns the gateway's endpoint.
-pub fn start(
-    _bus: &BusSettings,
-    _threads: &mut Vec<std::thread::JoinHandle<()>>,
-    _stop: Arc<AtomicBool>,
-) -> anyhow::Result<Box<dyn CanTransport>> {
-    anyhow::bail!(
-        "the sim bus kind needs vcan-sim's in-process drives, which arrive with the vcan-sim issue"
-    )
+/// The simulator configuration for a bus.
+pub fn sim_config(bus: &BusSettings) -> SimConfig {
+    let mut cfg = SimConfig::axes(0);
+    cfg.cycle_us = bus.cycle.as_micros() as u32;
+    cfg.nodes = bus
+        .axes
+        .iter()
+        .map(|a| {
+            let mut n = NodeConfig::axis(a.node_id);
+            n.name = Some(a.name.clone());
+            n.encoder_counts_per_rev = a.encoder_counts_per_rev;
+            n.gear_ratio = a.gear_ratio;
+            n.rated_torque_nm = a.rated_torque_nm;
+            n
+        })
+        .collect();
+    cfg
+}
+
+fn instant(t: MonoTime) -> drives::Instant {
+    drives::Instant::from_micros(t.as_micros())
+}
+
+fn mono(t: drives::Instant) -> MonoTime {
+    MonoTime(t.as_micros() * 1000)
+}
+
+/// Simulated drives as a transport.
+#[derive(Debug)]
+pub struct SimTransport {
+    sim: Simulator,
+    rx: VecDeque<CanFrame>,
+    name: String,
+}
+
+impl SimTransport {
+    /// The simulated drives of `bus`, booted now (their boot-up messages are the first frames
+    /// received).
+    pub fn new(bus: &BusSettings) -> anyhow::Result<Self> {
+        let mut sim = Simulator::from_config(&sim_config(bus))
+            .map_err(|e| anyhow::anyhow!("simulated bus {:?}: {e}", bus.name))?;
+        sim.boot(instant(MonoTime::now()));
+        let mut t = Self {
+            sim,
+            rx: VecDeque::new(),
+            name: format!("sim:{}", bus.name),
+        };
+        t.collect();
+        Ok(t)
+    }
+
+    /// The simulator (for tests: plants, fault objects).
+    pub fn simulator_mut(&mut self) -> &mut Simulator {
+        &mut self.sim
+    }
+
+    fn collect(&mut self) {
+        while let Some(f) = self.sim.poll_transmit() {
+            self.rx.push_back(f);
+        }
+    }
+
+    fn run_timers(&mut self) {
+        let now = MonoTime::now();
+        if self.sim.poll_timeout().is_some_and(|t| mono(t) <= now) {
+            self.sim.handle_timeout(instant(now));
+            self.collect();
+        }
+    }
+}
+
+impl CanTransport for SimTransport {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        self.run_timers();
+        self.sim.handle_frame(instant(MonoTime::now()), frame);
+        self.collect();
+        Ok(())
+    }
+
+    fn recv_until(&mut self, deadline: MonoTime) -> Result<Option<CanFrame>, TransportError> {
+        loop {
+            self.run_timers();
+            if let Some(f) = self.rx.pop_front() {
+                return Ok(Some(f));
+            }
+            let now = MonoTime::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            let next = self
+                .sim
+                .poll_timeout()
+                .map(mono)
+                .unwrap_or(deadline)
+                .min(deadline);
+            sleep_until(next.max(now));
+        }
+    }
+
+    fn name(&self) -> &str {
+        &self.name
+    }
 }
