@@ -15,7 +15,6 @@ use std::time::Duration;
 
 use drives::master::{Master, MasterEvent};
 use drives::nmt::{HeartbeatEvent, NmtCommand, NmtState};
-use drives::sync::SyncProducer;
 use drives::{CanFrame, CanNode, Instant, NodeId};
 
 use crate::axis::{fault, AxisInput, AxisRuntime};
@@ -78,7 +77,9 @@ pub struct BusEngine {
     master: Master,
     slots: Vec<Slot>,
     cycle: Duration,
-    sync: SyncProducer,
+    /// SYNC counter overflow value (1019h), and the last counter sent.
+    sync_overflow: Option<u8>,
+    sync_counter: u8,
     heartbeat_timeout: Duration,
     events: VecDeque<EngineEvent>,
     tx: VecDeque<CanFrame>,
@@ -121,13 +122,12 @@ impl BusEngine {
                 }
             })
             .collect();
-        let sync = SyncProducer::new(0x080, bus.cycle, bus.sync_counter.unwrap_or(0))
-            .expect("validated SYNC settings");
         Self {
             master: Master::new(bus.sdo_timeout),
             slots,
             cycle: bus.cycle,
-            sync,
+            sync_overflow: bus.sync_counter,
+            sync_counter: 0,
             heartbeat_timeout: bus.heartbeat_timeout,
             events: VecDeque::new(),
             tx: VecDeque::new(),
@@ -141,25 +141,28 @@ impl BusEngine {
         for s in &mut self.slots {
             s.boot.start(now, &mut self.master);
         }
-        self.sync.start(now);
         self.drain_master(now);
     }
 
-    /// Sends this cycle's SYNC. Call at each cycle deadline.
-    pub fn begin_cycle(&mut self, now: Instant) {
+    /// Sends this cycle's SYNC (CiA 301 §7.2.5: COB-ID 080h, no data, or the counter 1..=
+    /// overflow when 1019h is set). Call at each cycle deadline: the cycle is the SYNC
+    /// time base, so no second timer can drift against it.
+    pub fn begin_cycle(&mut self, _now: Instant) {
         for s in &mut self.slots {
             s.fresh = false;
         }
-        self.sync.handle_timeout(now);
-        if let Some(f) = self.sync.poll_transmit() {
-            self.tx.push_back(f);
-        } else {
-            // The producer's own deadline drifted from ours: a SYNC every cycle regardless.
-            self.sync.start(now);
-            if let Some(f) = self.sync.poll_transmit() {
-                self.tx.push_back(f);
+        let frame = match self.sync_overflow {
+            Some(max) => {
+                self.sync_counter = if self.sync_counter >= max {
+                    1
+                } else {
+                    self.sync_counter + 1
+                };
+                CanFrame::new(0x080, &[self.sync_counter])
             }
-        }
+            None => CanFrame::new(0x080, &[]),
+        };
+        self.tx.push_back(frame.expect("valid SYNC frame"));
         self.cycles += 1;
     }
 
