@@ -5,14 +5,30 @@
 //! sockets, timers, the async runtime, configuration loading and logging.
 #![deny(unsafe_code)]
 
+pub mod axis;
+pub mod boot;
 pub mod bus_load;
 pub mod check;
 pub mod cli;
 pub mod eds_cmd;
+pub mod engine;
 pub mod image;
 pub mod modbus;
 pub mod pacer;
 pub mod plan;
+pub mod run;
+pub mod runner;
 pub mod settings;
+pub mod sim_bus;
 pub mod simulate;
+pub mod trace;
 pub mod transport;
+
+#[cfg(test)]
+mod boot_tests;
+
+#[cfg(test)]
+mod axis_tests;
+
+#[cfg(test)]
+mod engine_tests;

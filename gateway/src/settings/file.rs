@@ -118,6 +118,10 @@ pub struct BusFile {
     /// A drive whose heartbeat is missing this long is reported lost [ms].
     #[serde(default = "default_heartbeat_timeout_ms")]
     pub heartbeat_timeout_ms: u16,
+    /// TPDOs missed in a row (a cycle whose position TPDO did not arrive in time) that fault
+    /// an axis.
+    #[serde(default = "default_max_missing_tpdos")]
+    pub max_missing_tpdos: u32,
     /// The axes on this bus, `[[bus.axis]]`.
     #[serde(default)]
     pub axis: Vec<AxisFile>,
@@ -301,15 +305,18 @@ pub struct TuningFile {
     /// Closed-loop bandwidth wn [rad/s] (lambda = c = wn for `ii`; kp = J wn^2, kd = 2 J wn for PID).
     #[serde(default = "default_bandwidth")]
     pub bandwidth_rad_s: f64,
-    /// Adaptation gain gamma of `ii`.
+    /// Adaptation gain gamma of `ii` (gamma / J = 50/s at the default inertia: the tuned rate).
     #[serde(default = "default_gamma")]
     pub adaptation_gamma: f64,
     /// Weight k1 of the bristle-stiffness estimate in `ii` (Gamma = diag(k1, 1, 1)).
     #[serde(default = "default_k1")]
     pub adaptation_k1: f64,
-    /// Integral rate of `pid` and `pid_ff` [1/s] (ki = kp * rate).
+    /// Integral rate of `pid` and `pid_ff` [1/s].
     #[serde(default = "default_integral_rate")]
     pub integral_rate_per_s: f64,
+    /// Integral rate of `ii` [1/s]: removes the offset a sticking axis leaves in a dwell.
+    #[serde(default = "default_ii_integral_rate")]
+    pub ii_integral_rate_per_s: f64,
 }
 
 impl Default for TuningFile {
@@ -319,6 +326,7 @@ impl Default for TuningFile {
             adaptation_gamma: default_gamma(),
             adaptation_k1: default_k1(),
             integral_rate_per_s: default_integral_rate(),
+            ii_integral_rate_per_s: default_ii_integral_rate(),
         }
     }
 }
@@ -364,6 +372,9 @@ pub fn default_heartbeat_ms() -> u16 {
 }
 pub fn default_heartbeat_timeout_ms() -> u16 {
     300
+}
+pub fn default_max_missing_tpdos() -> u32 {
+    3
 }
 pub fn default_controller() -> String {
     "ii".into()
@@ -432,11 +443,14 @@ pub fn default_bandwidth() -> f64 {
     30.0
 }
 pub fn default_gamma() -> f64 {
-    3.0
+    0.5
 }
 pub fn default_k1() -> f64 {
     3.0e5
 }
 pub fn default_integral_rate() -> f64 {
-    80.0
+    50.0
+}
+pub fn default_ii_integral_rate() -> f64 {
+    10.0
 }

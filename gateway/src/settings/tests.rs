@@ -51,6 +51,7 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(b.retries, 2);
     assert_eq!(b.heartbeat_period, Duration::from_millis(100));
     assert_eq!(b.heartbeat_timeout, Duration::from_millis(300));
+    assert_eq!(b.max_missing_tpdos, 3);
     let a = &b.axes[0];
     assert_eq!(a.controller, ControllerKind::Ii);
     assert_eq!(a.identity, None);
@@ -80,9 +81,10 @@ fn a_minimal_file_yields_every_documented_default() {
         (0.30, 0.45, 0.02, 300.0, 1.5, 0.02)
     );
     assert_eq!(a.bandwidth_rad_s, 30.0);
-    assert_eq!(a.adaptation_gamma, 3.0);
+    assert_eq!(a.adaptation_gamma, 0.5);
     assert_eq!(a.adaptation_k1, 3.0e5);
-    assert_eq!(a.integral_rate_per_s, 80.0);
+    assert_eq!(a.integral_rate_per_s, 50.0);
+    assert_eq!(a.ii_integral_rate_per_s, 10.0);
 }
 
 #[test]
@@ -192,6 +194,11 @@ fn out_of_range_values_name_key_and_reason() {
             "interface = \"vcan0\"",
             "interface = \"vcan0\"\nkind = \"ethercat\"",
             "bus[0].kind",
+        ),
+        (
+            "interface = \"vcan0\"",
+            "interface = \"vcan0\"\nmax_missing_tpdos = 0",
+            "bus[0].max_missing_tpdos",
         ),
         ("interface = \"vcan0\"", "", "bus[0].interface"),
     ];

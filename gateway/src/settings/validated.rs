@@ -90,6 +90,7 @@ pub struct BusSettings {
     pub retries: u32,
     pub heartbeat_period: Duration,
     pub heartbeat_timeout: Duration,
+    pub max_missing_tpdos: u32,
     pub axes: Vec<AxisSettings>,
 }
 
@@ -156,6 +157,7 @@ pub struct AxisSettings {
     pub adaptation_gamma: f64,
     pub adaptation_k1: f64,
     pub integral_rate_per_s: f64,
+    pub ii_integral_rate_per_s: f64,
 }
 
 impl AxisSettings {
@@ -418,6 +420,12 @@ fn validate_bus(
             ),
         );
     }
+    if !(1..=100).contains(&b.max_missing_tpdos) {
+        return refuse(
+            format!("{key}.max_missing_tpdos"),
+            format!("is {}, must be 1 to 100", b.max_missing_tpdos),
+        );
+    }
     let cycle = Duration::from_micros(u64::from(b.cycle_us));
     let mut axes = Vec::new();
     let mut node_ids = HashSet::new();
@@ -452,6 +460,7 @@ fn validate_bus(
         retries: b.retries,
         heartbeat_period: Duration::from_millis(u64::from(b.heartbeat_ms)),
         heartbeat_timeout: Duration::from_millis(u64::from(b.heartbeat_timeout_ms)),
+        max_missing_tpdos: b.max_missing_tpdos,
         axes,
     };
     let load = bus.plan().load();
@@ -655,6 +664,13 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
         integral_rate_per_s: check_range(
             &format!("{key}.tuning.integral_rate_per_s"),
             t.integral_rate_per_s,
+            0.0,
+            1000.0,
+            "1/s",
+        )?,
+        ii_integral_rate_per_s: check_range(
+            &format!("{key}.tuning.ii_integral_rate_per_s"),
+            t.ii_integral_rate_per_s,
             0.0,
             1000.0,
             "1/s",
