@@ -5,9 +5,9 @@
 //! than N TPDO1 arrived before the next SYNC went out (a missed period). Also reports the
 //! library's own compute time per SYNC for N nodes (in-process, no bus).
 //!
-//!   cargo build -p vcan-sim --examples
-//!   target/debug/examples/capacity --iface vcan0                       # host vcan0
-//!   LINEGATE_CAN_HARNESS=uml scripts/can-runner target/debug/examples/capacity   # in UML
+//!   cargo build --release -p vcan-sim --bins --examples
+//!   target/release/examples/capacity --iface vcan0                     # host vcan0
+//!   LINEGATE_CAN_HARNESS=uml scripts/can-runner target/release/examples/capacity # in UML
 //!
 //! Arguments: `--iface IFACE` (vcan0), `--seconds S` (3), `--nodes 1,2,4,...`, `--rpdo off`
 //! (by default the master also sends one RPDO1 per node after each SYNC, as the gateway does).
