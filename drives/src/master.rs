@@ -68,6 +68,12 @@ impl Master {
         self.heartbeat.monitor(node, heartbeat);
     }
 
+    /// Monitors `node` with consumer time `heartbeat`, counting from `now` (see
+    /// [`HeartbeatConsumer::monitor_from`]).
+    pub fn monitor_from(&mut self, node: NodeId, heartbeat: Duration, now: Instant) {
+        self.heartbeat.monitor_from(node, heartbeat, now);
+    }
+
     /// Whether `node`'s heartbeat is lost.
     pub fn heartbeat_lost(&self, node: NodeId) -> bool {
         self.heartbeat.is_timed_out(node)

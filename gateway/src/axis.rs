@@ -27,6 +27,7 @@ pub mod fault {
     pub const PLC_WATCHDOG: u16 = 0xFF04;
     pub const TPDO_MISSING: u16 = 0xFF05;
     pub const SEQUENCE_TIMEOUT: u16 = 0xFF06;
+    pub const REBOOTED: u16 = 0xFF07;
 }
 
 /// The `drive_state` register value of a CiA 402 state.
@@ -97,6 +98,7 @@ pub struct AxisRuntime {
     t_s: f64,
     period_s: f64,
     last_command: u16,
+    last_edges: (u32, u32),
     fault: Option<u16>,
     drive_fault_code: u16,
     online: bool,
@@ -176,6 +178,7 @@ impl AxisRuntime {
             t_s: 0.0,
             period_s: period.as_secs_f64(),
             last_command: 0,
+            last_edges: (0, 0),
             fault: None,
             drive_fault_code: 0,
             online: false,
@@ -211,9 +214,10 @@ impl AxisRuntime {
     }
 
     /// The drive rebooted while running: it must be reset by the PLC before it runs again.
+    /// This replaces an earlier fault (a lost heartbeat, missing TPDOs): the drive is back.
     pub fn rebooted(&mut self) {
         self.needs_reset = true;
-        self.raise(fault::BOOT_FAILED);
+        self.fault = Some(fault::REBOOTED);
     }
 
     /// Raises a gateway fault. The first one is kept until reset, except that a lost heartbeat
@@ -321,8 +325,9 @@ impl AxisRuntime {
         input: AxisInput,
         cmd: Option<&AxisCommand>,
     ) -> AxisOutput {
-        self.t_s += self.period_s;
-        // Measurement.
+        // Measurement. Without this cycle's TPDO the loop does not run on a stale sample: the
+        // reference waits and the last torque is held (the drive has it latched anyway), until
+        // too many are missing in a row.
         if input.fresh {
             self.missing_in_row = 0;
             self.position_rad = f64::from(input.position_counts) * self.cfg.rad_per_count();
@@ -331,8 +336,15 @@ impl AxisRuntime {
             self.missing_in_row += 1;
             if self.missing_in_row >= self.max_missing {
                 self.raise(fault::TPDO_MISSING);
+            } else {
+                self.sequencer.handle_timeout(now);
+                return AxisOutput {
+                    controlword: self.sequencer.controlword().0,
+                    target_torque: self.cfg.torque_to_permille(self.last_out.command),
+                };
             }
         }
+        self.t_s += self.period_s;
         self.sequencer.handle_timeout(now);
         while let Some(ev) = self.sequencer.poll_event() {
             match ev {
@@ -352,8 +364,18 @@ impl AxisRuntime {
             None if self.demo => cb::ENABLE,
             None => 0,
         };
-        let rising = cmd_bits & !self.last_command;
+        let mut rising = cmd_bits & !self.last_command;
         self.last_command = cmd_bits;
+        if let Some(c) = cmd {
+            // Edges the PLC made between two cycles (set and cleared before the cycle saw it).
+            if c.start_edges != self.last_edges.0 {
+                rising |= cb::START_MOVE;
+            }
+            if c.reset_edges != self.last_edges.1 {
+                rising |= cb::FAULT_RESET;
+            }
+            self.last_edges = (c.start_edges, c.reset_edges);
+        }
         let default_cmd = AxisCommand::default();
         let c = cmd.unwrap_or(&default_cmd);
 

@@ -275,3 +275,38 @@ fn the_controller_follows_the_plc_choice_while_disabled() {
         s.actual_position
     );
 }
+
+#[test]
+fn a_start_edge_the_cycle_never_saw_as_a_bit_still_starts_the_move() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 30.0;
+    r.run(20, Some(&c));
+    // The PLC set and cleared START_MOVE between two cycles: only the edge count changed.
+    c.start_edges = 1;
+    r.run(1500, Some(&c));
+    assert!(
+        (r.axis.status().actual_position - 30.0).abs() < 0.05,
+        "{}",
+        r.axis.status().actual_position
+    );
+}
+
+#[test]
+fn a_missing_sample_holds_the_torque_and_the_reference_waits() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 45.0;
+    r.run(20, Some(&c));
+    c.start_edges = 1;
+    r.run(100, Some(&c));
+    let before = r.axis.last();
+    r.drop_tpdo = true;
+    r.cycle(Some(&c));
+    let held = r.axis.last();
+    assert_eq!(held.0, before.0, "the reference did not advance");
+    assert_eq!(held.1.command, before.1.command, "the torque is held");
+    r.drop_tpdo = false;
+    r.run(1500, Some(&c));
+    assert!((r.axis.status().actual_position - 45.0).abs() < 0.05);
+}

@@ -246,7 +246,10 @@ impl BusEngine {
                     Some(BootOutcome::Operational) => {
                         s.link = DriveLink::Online;
                         s.runtime.set_online(true, now);
-                        self.master.monitor(s.node, self.heartbeat_timeout);
+                        // The drive was just configured to send heartbeats: expect one within the
+                        // consumer time from now, not only after the first one arrives.
+                        self.master
+                            .monitor_from(s.node, self.heartbeat_timeout, now);
                         self.events.push_back(EngineEvent::Booted {
                             axis: s.runtime.settings().name.clone(),
                             node: s.node.raw(),

@@ -125,7 +125,10 @@ impl Bench {
                 d.node.handle_timeout(self.now);
             }
         }
-        self.engine.handle_timeout(self.now);
+        // As the runner does: only when a protocol deadline has passed.
+        if self.engine.poll_timeout().is_some_and(|t| t <= self.now) {
+            self.engine.handle_timeout(self.now);
+        }
         self.engine.begin_cycle(self.now);
         self.deliver();
         self.engine.compute(self.now, cmds);
@@ -233,7 +236,7 @@ fn a_reboot_mid_run_is_reconfigured_and_waits_for_a_fault_reset() {
     b.run(300, &[enable(), enable()]);
     let st = b.engine.statuses();
     assert_eq!(b.engine.links()[0].1, DriveLink::Online, "reconfigured");
-    assert_eq!(st[0].fault_code, crate::axis::fault::BOOT_FAILED);
+    assert_eq!(st[0].fault_code, crate::axis::fault::REBOOTED);
     assert_eq!(st[0].status & sb::ENABLED, 0, "not enabled before a reset");
     let reset = Some(AxisCommand {
         command: cb::FAULT_RESET,
@@ -244,4 +247,25 @@ fn a_reboot_mid_run_is_reconfigured_and_waits_for_a_fault_reset() {
     let st = b.engine.statuses();
     assert_eq!(st[0].fault_code, 0);
     assert_ne!(st[0].status & sb::ENABLED, 0, "{:?}", st[0]);
+}
+
+#[test]
+fn a_drive_lost_then_back_is_reconfigured_and_waits_for_a_reset() {
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    b.drives[0].alive = false;
+    b.run(500, &[enable(), enable()]);
+    assert_eq!(b.engine.links()[0].1, DriveLink::Lost);
+    b.drives[0] = SimDrive::new(1); // power comes back: boot-up message
+    b.run(500, &[enable(), enable()]);
+    assert_eq!(
+        b.engine.links()[0].1,
+        DriveLink::Online,
+        "{:?}",
+        b.engine.links()
+    );
+    assert_eq!(
+        b.engine.statuses()[0].fault_code,
+        crate::axis::fault::REBOOTED
+    );
 }

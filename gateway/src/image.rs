@@ -66,6 +66,11 @@ pub struct AxisCommand {
     pub jerk_limit: f64,
     /// Jog speed [user units/s].
     pub jog_velocity: f64,
+    /// Rising edges of START_MOVE and FAULT_RESET written by the PLC, counted: a PLC that sets
+    /// and clears the bit between two cycles still starts its move (the cycle sees the count
+    /// change even when it never sees the bit set). Not in the register map.
+    pub start_edges: u32,
+    pub reset_edges: u32,
 }
 
 /// Everything the PLC commands.

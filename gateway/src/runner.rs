@@ -187,11 +187,12 @@ pub fn run_bus(
                 return RunnerExit::Stopped;
             }
         }
+        let c0 = MonoTime::now();
         engine.compute(now, &cmds);
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
             return RunnerExit::TransportFailed(e);
         }
-        compute.record(MonoTime::now().since(t0));
+        compute.record(MonoTime::now().since(c0));
         if let Some((axis, tx)) = trace.as_mut() {
             if let Some(rt) = engine.runtime(*axis) {
                 let (r, out, actual) = rt.last();

@@ -127,6 +127,16 @@ impl HeartbeatConsumer {
         }
     }
 
+    /// Monitors `node` as if a heartbeat had been heard at `now`: the consumer time runs from
+    /// now, so a node that falls silent before its first heartbeat is still reported (a
+    /// master that has just configured and started a node expects one within the time).
+    pub fn monitor_from(&mut self, node: NodeId, period: Duration, now: Instant) {
+        self.monitor(node, period);
+        if let Some(m) = self.nodes.get_mut(&node) {
+            m.last = Some(now);
+        }
+    }
+
     /// Configures from 1016h sub-entries: bits 23..16 node-ID, bits 15..0 time in ms.
     pub fn configure_from_entries(&mut self, entries: impl IntoIterator<Item = u32>) {
         self.nodes.clear();
@@ -254,5 +264,22 @@ mod tests {
         assert_eq!(c.poll_event(), None, "one event per loss");
         c.handle_frame(Instant::from_millis(600), &hb);
         assert_eq!(c.poll_event(), Some(HeartbeatEvent::Resumed(n)));
+    }
+}
+
+#[cfg(test)]
+mod monitor_from_tests {
+    use super::*;
+
+    #[test]
+    fn a_node_silent_from_the_start_is_reported_after_the_consumer_time() {
+        let mut c = HeartbeatConsumer::new();
+        let n = NodeId::new(4).unwrap();
+        c.monitor_from(n, Duration::from_millis(300), Instant::from_millis(1000));
+        assert_eq!(c.poll_timeout(), Some(Instant::from_millis(1300)));
+        c.handle_timeout(Instant::from_millis(1299));
+        assert_eq!(c.poll_event(), None);
+        c.handle_timeout(Instant::from_millis(1300));
+        assert_eq!(c.poll_event(), Some(HeartbeatEvent::Timeout(n)));
     }
 }

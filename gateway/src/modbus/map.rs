@@ -411,7 +411,7 @@ impl RegisterMap {
                 "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
                 f(AxisField::DriveState));
             add(format!("{p}.fault_code"), Input, base + 2, U16, None, "", ReadOnly,
-                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed or drive rebooted, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout".into(),
+                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run)".into(),
                 f(AxisField::FaultCode));
             add(
                 format!("{p}.node_id"),
@@ -740,6 +740,13 @@ impl RegisterMap {
                         }
                         if bits != 0 && !online {
                             return Err(ExceptionCode::GatewayTargetDevice);
+                        }
+                        let rising = bits & !c.command;
+                        if rising & command_bits::START_MOVE != 0 {
+                            c.start_edges = c.start_edges.wrapping_add(1);
+                        }
+                        if rising & command_bits::FAULT_RESET != 0 {
+                            c.reset_edges = c.reset_edges.wrapping_add(1);
                         }
                         c.command = bits;
                     }

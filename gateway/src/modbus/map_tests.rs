@@ -256,3 +256,14 @@ fn csv_has_the_documented_columns() {
     );
     assert_eq!(csv.lines().count(), map.registers().len() + 1);
 }
+
+#[test]
+fn rising_edges_are_counted_so_a_fast_plc_cannot_lose_them() {
+    let (map, status, mut cmds) = setup("");
+    map.write(100, &[1 | 8], &status, &mut cmds).unwrap(); // enable + start
+    map.write(100, &[1], &status, &mut cmds).unwrap(); // start cleared
+    map.write(100, &[1 | 8], &status, &mut cmds).unwrap();
+    map.write(100, &[1 | 8], &status, &mut cmds).unwrap(); // held: no new edge
+    map.write(100, &[2], &status, &mut cmds).unwrap(); // fault reset
+    assert_eq!((cmds.axes[0].start_edges, cmds.axes[0].reset_edges), (2, 1));
+}
