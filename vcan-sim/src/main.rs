@@ -2,7 +2,7 @@
 //! library ([`vcan_sim::Simulator`]), SocketCAN out, timeouts from the library.
 use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
-use drives::socketcan::{from_socketcan, to_socketcan};
+use drives::socketcan::to_socketcan;
 use drives::{CanNode, Instant, NodeId};
 use socketcan::{CanSocket, Socket};
 use std::os::fd::AsRawFd;
@@ -117,6 +117,7 @@ fn run(mut sim: Simulator, iface: &str, stats: bool) -> anyhow::Result<()> {
     let max_wait = Duration::from_millis(100);
     let mut timeout_set = Duration::ZERO;
     let mut served: Vec<u32> = Vec::new();
+    let mut inbox: Vec<drives::CanFrame> = Vec::with_capacity(batch::RECV_BATCH);
     let mut last_report = std::time::Instant::now();
     loop {
         let t = now();
@@ -135,9 +136,10 @@ fn run(mut sim: Simulator, iface: &str, stats: bool) -> anyhow::Result<()> {
             sock.set_read_timeout(wait)?;
             timeout_set = wait;
         }
-        match sock.read_frame() {
-            Ok(f) => {
-                if let Some(f) = from_socketcan(&f) {
+        // Every frame waiting, in one recvmmsg(2) (the first one waited for).
+        match batch::recv(sock.as_raw_fd(), &mut inbox) {
+            Ok(()) => {
+                for f in inbox.drain(..) {
                     let t_in = std::time::Instant::now();
                     sim.handle_frame(now(), &f);
                     if stats && f.std_id() == Some(0x80) {
@@ -198,6 +200,79 @@ mod batch {
 
     const CAN_EFF_FLAG: u32 = 0x8000_0000;
     const CAN_RTR_FLAG: u32 = 0x4000_0000;
+    const CAN_ERR_FLAG: u32 = 0x2000_0000;
+
+    /// Most frames taken per recvmmsg.
+    pub const RECV_BATCH: usize = 64;
+
+    fn parse(r: &RawFrame) -> Option<CanFrame> {
+        if r.can_id & CAN_ERR_FLAG != 0 {
+            return None;
+        }
+        let id = if r.can_id & CAN_EFF_FLAG != 0 {
+            CanId::extended(r.can_id & 0x1FFF_FFFF)?
+        } else {
+            CanId::standard((r.can_id & 0x7FF) as u16)?
+        };
+        let len = r.len.min(8);
+        if r.can_id & CAN_RTR_FLAG != 0 {
+            CanFrame::remote(id, len).ok()
+        } else {
+            CanFrame::with_id(id, &r.data[..usize::from(len)]).ok()
+        }
+    }
+
+    /// Waits (up to the socket's receive timeout) for a frame, then takes every frame already
+    /// queued too, into `out`. A timeout is an `Err` of kind WouldBlock/TimedOut.
+    pub fn recv(fd: RawFd, out: &mut Vec<CanFrame>) -> std::io::Result<()> {
+        let mut raws: Vec<RawFrame> = (0..RECV_BATCH)
+            .map(|_| RawFrame {
+                can_id: 0,
+                len: 0,
+                pad: 0,
+                res0: 0,
+                len8_dlc: 0,
+                data: [0; 8],
+            })
+            .collect();
+        let mut iov: Vec<libc::iovec> = raws
+            .iter_mut()
+            .map(|r| libc::iovec {
+                iov_base: (r as *mut RawFrame).cast(),
+                iov_len: std::mem::size_of::<RawFrame>(),
+            })
+            .collect();
+        let mut msgs: Vec<libc::mmsghdr> = iov
+            .iter_mut()
+            .map(|v| {
+                // SAFETY: mmsghdr is plain data; all-zero is a valid empty header.
+                let mut h: libc::mmsghdr = unsafe { std::mem::zeroed() };
+                h.msg_hdr.msg_iov = v;
+                h.msg_hdr.msg_iovlen = 1;
+                h
+            })
+            .collect();
+        // SAFETY: the headers point into `iov` and `raws`, alive and of the stated sizes
+        // for the duration of the call; no timeout pointer.
+        let n = unsafe {
+            libc::recvmmsg(
+                fd,
+                msgs.as_mut_ptr(),
+                msgs.len() as u32,
+                libc::MSG_WAITFORONE,
+                std::ptr::null_mut(),
+            )
+        };
+        if n < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        for (h, r) in msgs.iter().zip(&raws).take(n as usize) {
+            if h.msg_len as usize == std::mem::size_of::<RawFrame>() {
+                out.extend(parse(r));
+            }
+        }
+        Ok(())
+    }
 
     fn raw(f: &CanFrame) -> RawFrame {
         let mut data = [0u8; 8];
@@ -261,5 +336,25 @@ mod batch {
             sent += r as usize;
         }
         Ok(())
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn raw_frames_round_trip() {
+            for f in [
+                CanFrame::new(0x181, &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap(),
+                CanFrame::new(0x080, &[]).unwrap(),
+                CanFrame::with_id(CanId::extended(0x1ABC_DEF0).unwrap(), &[9]).unwrap(),
+                CanFrame::remote(CanId::Standard(0x281), 4).unwrap(),
+            ] {
+                assert_eq!(parse(&raw(&f)), Some(f));
+            }
+            let mut err = raw(&CanFrame::new(0x1, &[]).unwrap());
+            err.can_id |= CAN_ERR_FLAG;
+            assert_eq!(parse(&err), None, "error frames are skipped");
+        }
     }
 }
