@@ -507,3 +507,36 @@ fn fault_reaction_stops_a_spinning_axis_at_a_10_ms_cycle() {
     let v = i32::from_le_bytes(p.read(1, 0x606C, 0).try_into().unwrap());
     assert!(v.abs() < 2_000, "at rest: {v} counts/s");
 }
+
+/// Faults from the configuration are the fault objects' defaults: in force from boot, shown
+/// by SDO, and still there after a reboot.
+#[test]
+fn configured_faults_hold_from_boot_and_survive_a_reboot() {
+    let cfg = SimConfig::from_toml(
+        "[[node]]\nnode_id = 1\n[node.faults]\ntpdo_drop_per_mille = 1000\ntorque_limit_per_mille = 250\n",
+    )
+    .unwrap();
+    let mut p = Pair::new(&cfg);
+    assert_eq!(p.read(1, 0x2000, 1), 1000u16.to_le_bytes());
+    assert_eq!(p.read(1, 0x2006, 0), 250u16.to_le_bytes());
+    for reboot in [false, true] {
+        if reboot {
+            p.master
+                .download(p.now, node(1), 0x2002, 0, vec![1])
+                .unwrap();
+            p.settle();
+            assert_eq!(p.read(1, 0x2000, 1), 1000u16.to_le_bytes(), "after reboot");
+        }
+        p.master.nmt(NmtCommand::Start, Some(node(1)));
+        p.settle();
+        let t0 = p.now;
+        p.start_sync(1000);
+        p.advance(ms(50));
+        p.master.stop_sync();
+        assert!(
+            p.sent(0x181, t0).is_empty(),
+            "every TPDO1 dropped (reboot {reboot})"
+        );
+        assert!(p.sim.node(node(1)).unwrap().tpdo_counts().1 >= 50);
+    }
+}
