@@ -149,7 +149,13 @@ impl Mechanism {
                 // RK4 in steps of at most 250 us, with the joint speeds and torques bounded
                 // (a real arm has a top speed): whatever a master commands, the integration
                 // stays finite.
-                let tau = tau.map(|t| t.clamp(-ARM_MAX_TORQUE_NM, ARM_MAX_TORQUE_NM));
+                let tau = tau.map(|t| {
+                    if t.is_finite() {
+                        t.clamp(-ARM_MAX_TORQUE_NM, ARM_MAX_TORQUE_NM)
+                    } else {
+                        0.0
+                    }
+                });
                 let chunks = ((dt / ARM_STEP_S).ceil() as usize).max(1);
                 plant.substeps = 1;
                 for _ in 0..chunks {
