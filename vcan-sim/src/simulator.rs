@@ -150,6 +150,18 @@ impl Simulator {
                 ));
             }
             seen.push(c.node_id);
+            for (key, v) in [
+                ("start_position_rad", c.start_position_rad),
+                ("start_temperature_c", c.start_temperature_c),
+                ("heater_load_pct", c.heater_load_pct),
+            ] {
+                if !v.is_finite() || v.abs() > 1e6 {
+                    return Err(invalid(
+                        format!("node[{i}].{key}"),
+                        "must be a finite number",
+                    ));
+                }
+            }
             match c.kind {
                 NodeKindConfig::Axis => {
                     let n = sim.add_node(Self::servo_node(c, cycle)?);

@@ -389,6 +389,9 @@ fn config_errors_name_their_key() {
     assert!(e.to_string().contains("node[1].node_id"), "{e}");
     let c = SimConfig::from_toml("[[node]]\nnode_id = 0\n").unwrap();
     assert!(Simulator::from_config(&c).is_err());
+    let c = SimConfig::from_toml("[[node]]\nnode_id = 1\nstart_position_rad = nan\n").unwrap();
+    let e = Simulator::from_config(&c).unwrap_err();
+    assert!(e.to_string().contains("start_position_rad"), "{e}");
 }
 
 #[test]
