@@ -35,6 +35,9 @@ pub enum DriveLink {
     Lost,
 }
 
+/// A drive whose boot failed is booted again after this long.
+pub const BOOT_RETRY: Duration = Duration::from_secs(5);
+
 /// Something the bus reports to the log.
 #[derive(Debug, Clone, PartialEq)]
 pub enum EngineEvent {
@@ -70,6 +73,8 @@ struct Slot {
     input: AxisInput,
     /// TPDO1 seen since the last SYNC.
     fresh: bool,
+    /// When a failed boot is tried again.
+    retry_at: Option<Instant>,
 }
 
 /// The engine of one bus.
@@ -119,6 +124,7 @@ impl BusEngine {
                     link: DriveLink::Booting,
                     input: AxisInput::default(),
                     fresh: false,
+                    retry_at: None,
                 }
             })
             .collect();
@@ -227,8 +233,17 @@ impl BusEngine {
         self.drain_master(now);
     }
 
-    /// Handles timeouts (SDO, boot, heartbeat).
+    /// Handles timeouts (SDO, boot, heartbeat, boot retries).
     pub fn handle_timeout(&mut self, now: Instant) {
+        for s in &mut self.slots {
+            if matches!(s.link, DriveLink::Failed(_)) && s.retry_at.is_some_and(|t| now >= t) {
+                // A drive powered up later than the gateway, or a transient failure: boot
+                // it again (the axis stays faulted until the PLC resets it).
+                s.retry_at = None;
+                s.link = DriveLink::Booting;
+                s.boot.start(now, &mut self.master);
+            }
+        }
         self.master.handle_timeout(now);
         for s in &mut self.slots {
             s.boot.handle_timeout(now, &mut self.master);
@@ -257,6 +272,7 @@ impl BusEngine {
                     }
                     Some(BootOutcome::Failed(e)) => {
                         s.link = DriveLink::Failed(e.clone());
+                        s.retry_at = Some(now + BOOT_RETRY);
                         s.runtime.raise(fault::BOOT_FAILED);
                         self.events.push_back(EngineEvent::BootFailed {
                             axis: s.runtime.settings().name.clone(),
@@ -344,6 +360,10 @@ impl BusEngine {
     pub fn poll_timeout(&self) -> Option<Instant> {
         let mut t = self.master.poll_timeout();
         for s in &self.slots {
+            t = match (t, s.retry_at) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            };
             t = match (t, s.boot.poll_timeout()) {
                 (Some(a), Some(b)) => Some(a.min(b)),
                 (a, b) => a.or(b),

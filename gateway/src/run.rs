@@ -123,7 +123,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             axis_offset: offset,
             watchdog_timeout: settings.modbus.as_ref().and_then(|m| m.watchdog_timeout),
             spin: Duration::from_micros(50),
-            realtime_priority: Some(80),
+            realtime_priority: settings.realtime_priority,
         };
         offset += bus.axes.len();
         let transport = match open_transport(&bus.kind, bus) {

@@ -28,6 +28,11 @@ pub struct GatewayFile {
     /// Seconds between status log lines (0 turns them off).
     #[serde(default = "default_status_interval_s")]
     pub status_interval_s: f64,
+    /// SCHED_FIFO priority of the bus threads (1 to 99), with locked memory; 0 leaves them at
+    /// normal priority. Use it on a line PC with a PREEMPT_RT kernel; on a shared machine a
+    /// real-time thread can starve everything else.
+    #[serde(default)]
+    pub realtime_priority: u8,
 }
 
 impl Default for GatewayFile {
@@ -35,6 +40,7 @@ impl Default for GatewayFile {
         Self {
             name: default_gateway_name(),
             status_interval_s: default_status_interval_s(),
+            realtime_priority: 0,
         }
     }
 }

@@ -17,6 +17,8 @@ pub const STANDARD_BITRATES: [u32; 8] = [
 pub struct Settings {
     pub gateway_name: String,
     pub status_interval: Option<Duration>,
+    /// SCHED_FIFO priority of the bus threads, if any.
+    pub realtime_priority: Option<i32>,
     pub modbus: Option<ModbusSettings>,
     pub buses: Vec<BusSettings>,
 }
@@ -263,9 +265,20 @@ impl Settings {
             }
             buses.push(bus);
         }
+        if f.gateway.realtime_priority > 99 {
+            return refuse(
+                "gateway.realtime_priority",
+                format!(
+                    "is {}, must be 0 (off) or 1 to 99",
+                    f.gateway.realtime_priority
+                ),
+            );
+        }
         Ok(Settings {
             gateway_name: f.gateway.name,
             status_interval,
+            realtime_priority: (f.gateway.realtime_priority > 0)
+                .then_some(i32::from(f.gateway.realtime_priority)),
             modbus,
             buses,
         })
