@@ -90,6 +90,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     });
     let map = Arc::new(RegisterMap::new(&settings));
     let stop = Arc::new(AtomicBool::new(false));
+    // The demo pattern runs on simulated buses only: a real axis never moves without a PLC.
     let demo = settings.buses.iter().any(|b| b.kind == BusKind::Sim);
 
     let mut runners = Vec::new();
@@ -117,7 +118,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     }
     let mut offset = 0;
     for (i, bus) in settings.buses.iter().enumerate() {
-        let engine = BusEngine::new(bus, demo);
+        let engine = BusEngine::new(bus, bus.kind == BusKind::Sim);
         let cfg = RunnerConfig {
             bus_index: i,
             axis_offset: offset,
