@@ -112,6 +112,9 @@ pub fn run_bus(
     let mut pacer = Pacer::new(period, cfg.spin);
     let mut jitter = Histogram::new(10, 10_000);
     let mut compute = Histogram::new(1, 10_000);
+    // Over the whole run, for the summary logged at the end.
+    let mut jitter_run = Histogram::new(10, 10_000);
+    let mut compute_run = Histogram::new(1, 10_000);
     let mut seen_seq = 0u64;
     let mut commands: Option<CommandImage> = None;
     let mut watchdog = (0u16, MonoTime::now());
@@ -123,6 +126,7 @@ pub fn run_bus(
         let tick = pacer.wait();
         let t0 = MonoTime::now();
         jitter.record(tick.lateness);
+        jitter_run.record(tick.lateness);
         let now = instant(t0);
         engine.begin_cycle(now);
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
@@ -182,6 +186,18 @@ pub fn run_bus(
                 })
                 .collect();
             if elapsed >= STOP_RAMP + STOP_DISABLE {
+                let (cycles, late) = engine.counters();
+                tracing::info!(
+                    bus = cfg.bus_index,
+                    cycles,
+                    late_tpdos = late,
+                    lateness_p50_us = jitter_run.quantile_us(0.5),
+                    lateness_p99_us = jitter_run.quantile_us(0.99),
+                    lateness_max_us = jitter_run.max_us,
+                    compute_p50_us = compute_run.quantile_us(0.5),
+                    compute_max_us = compute_run.max_us,
+                    "cycle summary over the run (wake-up lateness against the absolute deadline; compute = all axes' controllers and RPDOs)"
+                );
                 engine.stop_all();
                 let _ = flush(&mut engine, transport.as_mut());
                 return RunnerExit::Stopped;
@@ -193,6 +209,7 @@ pub fn run_bus(
             return RunnerExit::TransportFailed(e);
         }
         compute.record(MonoTime::now().since(c0));
+        compute_run.record(MonoTime::now().since(c0));
         if let Some((axis, tx)) = trace.as_mut() {
             if let Some(rt) = engine.runtime(*axis) {
                 let (r, out, actual) = rt.last();
