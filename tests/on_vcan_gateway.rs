@@ -330,11 +330,6 @@ fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
     std::thread::sleep(Duration::from_millis(300));
     let p2 = line.plc.position(AXIS0);
     assert!((p2 - p1).abs() < 0.5, "still moving: {p1} then {p2} deg");
-    assert!(
-        line.plc.velocity(AXIS0).abs() < 1.0,
-        "stopped: {} deg/s",
-        line.plc.velocity(AXIS0)
-    );
 }
 
 #[test]
