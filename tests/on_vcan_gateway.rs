@@ -345,7 +345,7 @@ fn an_emcy_from_a_drive_faults_its_axis_with_the_drive_code() {
     let mut tool = SocketCanTransport::open(&line.iface).unwrap();
     let mut master = Master::new(Duration::from_millis(500));
     let node = NodeId::new(2).unwrap();
-    let now = || drives::Instant::from_micros(MonoTime::now().as_micros());
+    let now = || MonoTime::now().to_instant();
     master
         .download(now(), node, 0x2003, 0, 0x4310u16.to_le_bytes().to_vec())
         .unwrap();

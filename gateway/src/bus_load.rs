@@ -28,29 +28,15 @@ pub fn frame_bits_worst_case(kind: IdKind, data_len: usize) -> u32 {
     8 * n + overhead + (stuffed + 8 * n - 1) / 4
 }
 
-/// The load a cycle plan puts on a bus.
+/// The load a cycle plan puts on a bus (computed by [`crate::plan::CyclePlan::load`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BusLoad {
-    /// Frames per cycle.
+    /// Frames sent every cycle.
     pub frames: usize,
-    /// Worst-case bits per cycle.
+    /// Worst-case bits per cycle, event and heartbeat frames at their highest rate included.
     pub bits: u32,
     /// Fraction of the bus time used, worst case (1.0 = 100 %).
     pub load: f64,
-}
-
-/// Load of a cycle of `period_s` seconds that carries frames of the given data lengths
-/// (11-bit identifiers) on a bus of `bitrate` bit/s.
-pub fn cycle_load(data_lengths: &[usize], period_s: f64, bitrate: u32) -> BusLoad {
-    let bits: u32 = data_lengths
-        .iter()
-        .map(|&n| frame_bits_worst_case(IdKind::Standard, n))
-        .sum();
-    BusLoad {
-        frames: data_lengths.len(),
-        bits,
-        load: f64::from(bits) / (period_s * f64::from(bitrate)),
-    }
 }
 
 #[cfg(test)]
@@ -78,14 +64,5 @@ mod tests {
             frame_bits_worst_case(IdKind::Standard, 12),
             frame_bits_worst_case(IdKind::Standard, 8)
         );
-    }
-
-    #[test]
-    fn a_typical_one_axis_cycle_at_1_mbit() {
-        // SYNC (0 bytes), one RPDO (6 bytes) and one TPDO (8 bytes) per 1 ms at 1 Mbit/s.
-        let l = cycle_load(&[0, 6, 8], 1e-3, 1_000_000);
-        assert_eq!(l.frames, 3);
-        assert_eq!(l.bits, 55 + 115 + 135);
-        assert!((l.load - 0.305).abs() < 1e-12);
     }
 }

@@ -15,6 +15,7 @@ use std::time::Duration;
 
 use drives::master::{Master, MasterEvent};
 use drives::nmt::{HeartbeatEvent, NmtCommand, NmtState};
+use drives::time::earliest;
 use drives::{CanFrame, CanNode, Instant, NodeId};
 
 use crate::axis::{fault, AxisInput, AxisRuntime};
@@ -358,18 +359,10 @@ impl BusEngine {
 
     /// The next deadline of the protocol (SDO, boot, heartbeat), besides the cycle.
     pub fn poll_timeout(&self) -> Option<Instant> {
-        let mut t = self.master.poll_timeout();
-        for s in &self.slots {
-            t = match (t, s.retry_at) {
-                (Some(a), Some(b)) => Some(a.min(b)),
-                (a, b) => a.or(b),
-            };
-            t = match (t, s.boot.poll_timeout()) {
-                (Some(a), Some(b)) => Some(a.min(b)),
-                (a, b) => a.or(b),
-            };
-        }
-        t
+        self.slots
+            .iter()
+            .flat_map(|s| [s.retry_at, s.boot.poll_timeout()])
+            .fold(self.master.poll_timeout(), earliest)
     }
 
     /// The next event for the log.

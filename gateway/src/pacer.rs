@@ -47,6 +47,16 @@ impl MonoTime {
     pub fn as_micros(self) -> u64 {
         self.0 / 1000
     }
+
+    /// The same time as the protocol state machines' `Instant` (microseconds).
+    pub fn to_instant(self) -> drives::Instant {
+        drives::Instant::from_micros(self.as_micros())
+    }
+
+    /// A protocol `Instant` as a monotonic time.
+    pub fn from_instant(t: drives::Instant) -> Self {
+        Self(t.as_micros() * 1000)
+    }
 }
 
 /// Sleeps until the absolute monotonic time `t` (returns at once if `t` has passed).

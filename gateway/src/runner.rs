@@ -6,8 +6,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use drives::Instant;
-
 use crate::engine::{BusEngine, EngineEvent};
 use crate::image::{command_bits as cb, AxisCommand, CommandImage, ProcessImage};
 use crate::pacer::{MonoTime, Pacer};
@@ -16,6 +14,11 @@ use crate::transport::{CanTransport, TransportError};
 
 /// Fraction of the period after SYNC to wait for the TPDOs before computing anyway.
 pub const TPDO_CUTOFF: f64 = 0.5;
+
+/// Cycles between two publications of the timing figures, and the window they cover (the
+/// histograms are cleared at its end, so the figures speak of the last window).
+pub const STATS_EVERY: u64 = 100;
+pub const STATS_WINDOW: u64 = 1000;
 
 /// At shutdown: time given to the quick stop ramp, then to disabling the drives.
 pub const STOP_RAMP: Duration = Duration::from_millis(1000);
@@ -89,10 +92,6 @@ pub struct RunnerConfig {
     pub realtime_priority: Option<i32>,
 }
 
-fn instant(t: MonoTime) -> Instant {
-    Instant::from_micros(t.as_micros())
-}
-
 /// Runs `engine` on `transport` until `stop` is set, then makes a controlled stop.
 pub fn run_bus(
     mut engine: BusEngine,
@@ -121,13 +120,13 @@ pub fn run_bus(
     let mut watchdog_expired = false;
     let mut stopping: Option<u64> = None;
     let n_axes = engine.statuses().len();
-    engine.start(instant(MonoTime::now()));
+    engine.start(MonoTime::now().to_instant());
     loop {
         let tick = pacer.wait();
         let t0 = MonoTime::now();
         jitter.record(tick.lateness);
         jitter_run.record(tick.lateness);
-        let now = instant(t0);
+        let now = t0.to_instant();
         engine.begin_cycle(now);
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
             return RunnerExit::TransportFailed(e);
@@ -137,7 +136,7 @@ pub fn run_bus(
         let cutoff = t0.plus(period.mul_f64(TPDO_CUTOFF));
         while !engine.inputs_complete() {
             match transport.recv_until(cutoff) {
-                Ok(Some(f)) => engine.handle_frame(instant(MonoTime::now()), &f),
+                Ok(Some(f)) => engine.handle_frame(MonoTime::now().to_instant(), &f),
                 Ok(None) => break,
                 Err(e) => return RunnerExit::TransportFailed(e),
             }
@@ -230,16 +229,16 @@ pub fn run_bus(
         // Everything else that arrived (heartbeats, SDO answers), and protocol timeouts.
         loop {
             match transport.try_recv() {
-                Ok(Some(f)) => engine.handle_frame(instant(MonoTime::now()), &f),
+                Ok(Some(f)) => engine.handle_frame(MonoTime::now().to_instant(), &f),
                 Ok(None) => break,
                 Err(e) => return RunnerExit::TransportFailed(e),
             }
         }
         if engine
             .poll_timeout()
-            .is_some_and(|t| t <= instant(MonoTime::now()))
+            .is_some_and(|t| t <= MonoTime::now().to_instant())
         {
-            engine.handle_timeout(instant(MonoTime::now()));
+            engine.handle_timeout(MonoTime::now().to_instant());
         }
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
             return RunnerExit::TransportFailed(e);
@@ -247,10 +246,13 @@ pub fn run_bus(
         while let Some(ev) = engine.poll_event() {
             log(ev);
         }
-        // Publish.
+        // Publish: axis status every cycle; the timing figures (a scan of the histograms)
+        // every STATS_EVERY cycles, not on every cycle's hot path.
         let statuses = engine.statuses();
         let (cycles, _) = engine.counters();
-        let (p99, cmax) = (jitter.quantile_us(0.99), compute.quantile_us(0.5));
+        let timing = (tick.cycle % STATS_EVERY == STATS_EVERY - 1)
+            .then(|| (jitter.quantile_us(0.99), compute.quantile_us(0.5)));
+        let window_end = tick.cycle % STATS_WINDOW == STATS_WINDOW - 1;
         image.update_status(|s| {
             for (i, st) in statuses.iter().enumerate() {
                 if let Some(slot) = s.axes.get_mut(cfg.axis_offset + i) {
@@ -262,13 +264,14 @@ pub fn run_bus(
                 s.gateway.watchdog_expired = watchdog_expired;
                 s.gateway.watchdog_echo = watchdog.0;
             }
-            s.gateway.cycle_jitter_us = s.gateway.cycle_jitter_us.max(p99 as f64);
-            s.gateway.compute_time_us = cmax as f64;
+            if let Some((p99, c50)) = timing {
+                s.gateway.cycle_jitter_us = p99 as f64;
+                s.gateway.compute_time_us = c50 as f64;
+            }
         });
-        if tick.cycle % 1000 == 999 {
+        if window_end {
             jitter.clear();
             compute.clear();
-            image.update_status(|s| s.gateway.cycle_jitter_us = 0.0);
         }
     }
 }

@@ -38,14 +38,6 @@ pub fn sim_config(bus: &BusSettings) -> SimConfig {
     cfg
 }
 
-fn instant(t: MonoTime) -> drives::Instant {
-    drives::Instant::from_micros(t.as_micros())
-}
-
-fn mono(t: drives::Instant) -> MonoTime {
-    MonoTime(t.as_micros() * 1000)
-}
-
 /// Simulated drives as a transport.
 #[derive(Debug)]
 pub struct SimTransport {
@@ -60,7 +52,7 @@ impl SimTransport {
     pub fn new(bus: &BusSettings) -> anyhow::Result<Self> {
         let mut sim = Simulator::from_config(&sim_config(bus))
             .map_err(|e| anyhow::anyhow!("simulated bus {:?}: {e}", bus.name))?;
-        sim.boot(instant(MonoTime::now()));
+        sim.boot(MonoTime::now().to_instant());
         let mut t = Self {
             sim,
             rx: VecDeque::new(),
@@ -83,8 +75,12 @@ impl SimTransport {
 
     fn run_timers(&mut self) {
         let now = MonoTime::now();
-        if self.sim.poll_timeout().is_some_and(|t| mono(t) <= now) {
-            self.sim.handle_timeout(instant(now));
+        if self
+            .sim
+            .poll_timeout()
+            .is_some_and(|t| MonoTime::from_instant(t) <= now)
+        {
+            self.sim.handle_timeout(now.to_instant());
             self.collect();
         }
     }
@@ -93,7 +89,7 @@ impl SimTransport {
 impl CanTransport for SimTransport {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         self.run_timers();
-        self.sim.handle_frame(instant(MonoTime::now()), frame);
+        self.sim.handle_frame(MonoTime::now().to_instant(), frame);
         self.collect();
         Ok(())
     }
@@ -111,7 +107,7 @@ impl CanTransport for SimTransport {
             let next = self
                 .sim
                 .poll_timeout()
-                .map(mono)
+                .map(MonoTime::from_instant)
                 .unwrap_or(deadline)
                 .min(deadline);
             sleep_until(next.max(now));

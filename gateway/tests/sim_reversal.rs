@@ -21,7 +21,7 @@ node_id = 1
 "#;
 
 fn now() -> Instant {
-    Instant::from_micros(MonoTime::now().as_micros())
+    MonoTime::now().to_instant()
 }
 
 fn flush(engine: &mut BusEngine, t: &mut SimTransport) {

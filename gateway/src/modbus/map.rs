@@ -309,7 +309,8 @@ impl RegisterMap {
             None,
             "us",
             ReadOnly,
-            "worst wake-up lateness of the cycle over the last status interval".into(),
+            "p99 of the cycle's wake-up lateness over the last 1000 cycles (updated every 100)"
+                .into(),
             Field::CycleJitter,
         );
         add(
@@ -770,23 +771,29 @@ impl RegisterMap {
         }
     }
 
+    /// The columns of every register, in the order of the CSV header, unescaped.
+    fn rows(&self) -> impl Iterator<Item = [String; 9]> + '_ {
+        self.registers.iter().map(|r| {
+            [
+                r.name.clone(),
+                table_name(r.table).to_string(),
+                r.address.to_string(),
+                r.ty.count().to_string(),
+                r.ty.name().to_string(),
+                r.scale.map(|s| s.to_string()).unwrap_or_default(),
+                r.unit.clone(),
+                access_name(r.access).to_string(),
+                r.description.clone(),
+            ]
+        })
+    }
+
     /// The map as CSV: `name,table,address,count,type,scale,unit,access,description`.
     pub fn to_csv(&self) -> String {
         let mut out = String::from("name,table,address,count,type,scale,unit,access,description\n");
-        for r in &self.registers {
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{},{},{},{}",
-                r.name,
-                table_name(r.table),
-                r.address,
-                r.ty.count(),
-                r.ty.name(),
-                r.scale.map(|s| s.to_string()).unwrap_or_default(),
-                csv_field(&r.unit),
-                access_name(r.access),
-                csv_field(&r.description)
-            );
+        for row in self.rows() {
+            let fields: Vec<String> = row.iter().map(|f| csv_field(f)).collect();
+            let _ = writeln!(out, "{}", fields.join(","));
         }
         out
     }
@@ -794,20 +801,9 @@ impl RegisterMap {
     /// The map as a Markdown table.
     pub fn to_markdown(&self) -> String {
         let mut out = String::from("| name | table | address | count | type | scale | unit | access | description |\n|---|---|---|---|---|---|---|---|---|\n");
-        for r in &self.registers {
-            let _ = writeln!(
-                out,
-                "| `{}` | {} | {} | {} | {} | {} | {} | {} | {} |",
-                r.name,
-                table_name(r.table),
-                r.address,
-                r.ty.count(),
-                r.ty.name(),
-                r.scale.map(|s| s.to_string()).unwrap_or_default(),
-                r.unit,
-                access_name(r.access),
-                r.description.replace('|', "\\|")
-            );
+        for [name, rest @ ..] in self.rows() {
+            let rest: Vec<String> = rest.iter().map(|f| f.replace('|', "\\|")).collect();
+            let _ = writeln!(out, "| `{name}` | {} |", rest.join(" | "));
         }
         out
     }

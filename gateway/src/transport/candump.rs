@@ -25,7 +25,7 @@ impl<T: CanTransport, W: Write + Send> Recorder<T, W> {
     }
 
     fn record(&mut self, frame: &CanFrame) {
-        let at = drives::Instant::from_micros(MonoTime::now().as_micros());
+        let at = MonoTime::now().to_instant();
         let line = drives::candump::format_line(at, self.inner.name(), frame);
         // Logging is a debugging aid: a full disk must not stop the bus.
         let _ = writeln!(self.log, "{line}");
