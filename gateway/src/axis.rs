@@ -88,6 +88,18 @@ pub struct AxisOutput {
     pub target_torque: i16,
 }
 
+/// What an arm group gives one of its joints each cycle, in place of the joint's own motion
+/// and position controller (load side, SI units).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct JointDrive {
+    pub reference: AxisReference,
+    /// Torque to command (limited to the joint's torque limit).
+    pub torque_nm: f64,
+    /// Its model-based (computed-torque) part and its learned (RBF network) part.
+    pub model_nm: f64,
+    pub learned_nm: f64,
+}
+
 /// The runtime of one axis.
 pub struct AxisRuntime {
     cfg: AxisSettings,
@@ -112,6 +124,9 @@ pub struct AxisRuntime {
     velocity_radps: f64,
     /// Set when the axis needs a fault reset after a drive reboot.
     needs_reset: bool,
+    /// A joint of an arm group: its reference and torque come from the group.
+    joint: bool,
+    joint_drive: Option<JointDrive>,
 }
 
 impl std::fmt::Debug for AxisRuntime {
@@ -191,8 +206,33 @@ impl AxisRuntime {
             position_rad: 0.0,
             velocity_radps: 0.0,
             needs_reset: false,
+            joint: false,
+            joint_drive: None,
             cfg,
         }
+    }
+
+    /// Makes this axis a joint of an arm group: from now on it takes its reference and torque
+    /// from [`AxisRuntime::drive_joint`] instead of its own motion and controller.
+    pub fn make_joint(&mut self) {
+        self.joint = true;
+        self.demo = false;
+    }
+
+    /// Whether this axis is a joint of a group.
+    pub fn is_joint(&self) -> bool {
+        self.joint
+    }
+
+    /// The group's reference and torque for the next [`AxisRuntime::step`] (a joint without
+    /// one holds its position with zero torque).
+    pub fn drive_joint(&mut self, drive: JointDrive) {
+        self.joint_drive = Some(drive);
+    }
+
+    /// Whether the drive is in Operation enabled with no fault: the loop is closed.
+    pub fn is_enabled(&self) -> bool {
+        self.enabled()
     }
 
     pub fn settings(&self) -> &AxisSettings {
@@ -425,7 +465,8 @@ impl AxisRuntime {
                 ..Default::default()
             };
             self.controller = make_controller(&self.cfg, self.kind);
-            if c.controller != self.kind as u16 {
+            self.joint_drive = None;
+            if !self.joint && c.controller != self.kind as u16 {
                 self.kind = match c.controller {
                     1 => ControllerKind::PidFf,
                     2 => ControllerKind::Pid,
@@ -438,6 +479,27 @@ impl AxisRuntime {
                 controlword: self.sequencer.controlword().0,
                 target_torque: 0,
             };
+        }
+
+        if self.joint {
+            let d = self.joint_drive.take().unwrap_or(JointDrive {
+                reference: AxisReference {
+                    position_rad: self.position_rad,
+                    ..Default::default()
+                },
+                ..Default::default()
+            });
+            self.reference = d.reference;
+            let lim = self.cfg.torque_limit_nm;
+            self.last_out = ControlOutput {
+                command: d.torque_nm.clamp(-lim, lim),
+                unsaturated: d.torque_nm,
+                feedback: 0.0,
+                feedforward: d.model_nm,
+                friction_comp: d.learned_nm,
+                estimate: None,
+            };
+            return self.checked_output();
         }
 
         // Motion commands.
@@ -508,9 +570,14 @@ impl AxisRuntime {
             command_applied: self.last_out.command,
             true_friction_nm: None,
         };
-        let out = self.controller.step(&meas, &r, self.period_s);
-        self.last_out = out;
-        if (self.position_rad - r.position_rad).abs() > self.cfg.following_error_rad {
+        self.last_out = self.controller.step(&meas, &r, self.period_s);
+        self.checked_output()
+    }
+
+    /// The output for `last_out`, unless the following error is exceeded: then the axis faults
+    /// and commands no torque.
+    fn checked_output(&mut self) -> AxisOutput {
+        if (self.position_rad - self.reference.position_rad).abs() > self.cfg.following_error_rad {
             self.raise(fault::FOLLOWING_ERROR);
             self.last_out = ControlOutput::default();
             return AxisOutput {
@@ -520,7 +587,7 @@ impl AxisRuntime {
         }
         AxisOutput {
             controlword: self.sequencer.controlword().0,
-            target_torque: self.cfg.torque_to_permille(out.command),
+            target_torque: self.cfg.torque_to_permille(self.last_out.command),
         }
     }
 
@@ -579,6 +646,7 @@ impl AxisRuntime {
             sigma0_estimate: est.sigma0,
             sigma1_estimate: est.sigma1,
             sigma2_estimate: est.sigma2,
+            compute_time_us: 0.0,
         }
     }
 

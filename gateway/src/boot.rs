@@ -116,6 +116,8 @@ pub struct BootConfig {
     pub rated_torque_nm: f64,
     pub boot_timeout: Duration,
     pub retries: u32,
+    /// A heater I/O node instead of a drive: its temperature TPDO every this many SYNCs.
+    pub heater_tpdo_every: Option<u8>,
 }
 
 /// COB-ID "PDO does not exist / not valid" bit (CiA 301 §7.5.2.35, bit 31).
@@ -151,6 +153,9 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
                 what: "revision number",
             });
         }
+    }
+    if let Some(every) = cfg.heater_tpdo_every {
+        return heater_plan(cfg, steps, every);
     }
     steps.push(Step::Check {
         index: 0x6076,
@@ -218,6 +223,38 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
         (0x1401, 0x300),
         (0x1402, 0x400),
         (0x1403, 0x500),
+        (0x1802, 0x380),
+        (0x1803, 0x480),
+    ] {
+        steps.push(Step::write_u32(comm, 1, COB_INVALID | (cob + n)).optional());
+    }
+    steps.push(Step::write_u16(0x1017, 0, cfg.heartbeat_ms));
+    steps.push(Step::write_u32(0x1006, 0, cfg.cycle.as_micros() as u32).optional());
+    steps.push(Step::Start);
+    steps
+}
+
+/// The rest of a heater node's boot (after the reset and the identity checks): RPDO1 power
+/// 6411h sub 1 (16 bit, synchronous: applied at the next SYNC), TPDO1 temperature 6401h sub 1
+/// (16 bit, every `every` SYNCs), the other default PDOs off, heartbeat, cycle period, start.
+fn heater_plan(cfg: &BootConfig, mut steps: Vec<Step>, every: u8) -> Vec<Step> {
+    let n = u32::from(cfg.node.raw());
+    for (comm, map, cob, entry, tx_type) in [
+        (0x1400, 0x1600, 0x200 + n, 0x6411_0110, 1),
+        (0x1800, 0x1A00, 0x180 + n, 0x6401_0110, every),
+    ] {
+        steps.push(Step::write_u32(comm, 1, COB_INVALID | cob));
+        steps.push(Step::write_u8(map, 0, 0));
+        steps.push(Step::write_u32(map, 1, entry));
+        steps.push(Step::write_u8(map, 0, 1));
+        steps.push(Step::write_u8(comm, 2, tx_type));
+        steps.push(Step::write_u32(comm, 1, cob));
+    }
+    for (comm, cob) in [
+        (0x1401, 0x300),
+        (0x1402, 0x400),
+        (0x1403, 0x500),
+        (0x1801, 0x280),
         (0x1802, 0x380),
         (0x1803, 0x480),
     ] {

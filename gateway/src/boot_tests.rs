@@ -35,6 +35,7 @@ fn cfg() -> BootConfig {
         heartbeat_ms: 100,
         cycle: Duration::from_millis(1),
         rated_torque_nm: 2.0,
+        heater_tpdo_every: None,
         boot_timeout: Duration::from_millis(500),
         retries: 2,
     }

@@ -20,8 +20,21 @@ use drives::{CanFrame, CanNode, Instant, NodeId};
 
 use crate::axis::{fault, AxisInput, AxisRuntime};
 use crate::boot::{Boot, BootConfig, BootError, BootOutcome};
-use crate::image::{AxisCommand, AxisStatus};
+use crate::group::{GroupInputs, GroupRuntime};
+use crate::heater::HeaterRuntime;
+use crate::image::{
+    heater_alarm_bits as ha, AxisCommand, AxisStatus, GroupCommand, GroupStatus, HeaterCommand,
+    HeaterStatus,
+};
 use crate::settings::BusSettings;
+
+/// One cycle's commands of the PLC for a bus (`None`: no PLC write seen yet).
+#[derive(Debug, Clone, Default)]
+pub struct BusCommands {
+    pub axes: Vec<Option<AxisCommand>>,
+    pub groups: Vec<Option<GroupCommand>>,
+    pub heaters: Vec<Option<HeaterCommand>>,
+}
 
 /// Where an axis' drive is in its life.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,9 +79,57 @@ pub enum EngineEvent {
     },
 }
 
+/// What a node on the bus is to the gateway.
+enum Unit {
+    Axis(AxisRuntime),
+    Heater(HeaterRuntime),
+}
+
+impl Unit {
+    fn name(&self) -> &str {
+        match self {
+            Unit::Axis(a) => &a.settings().name,
+            Unit::Heater(h) => &h.settings().name,
+        }
+    }
+
+    fn set_online(&mut self, online: bool, now: Instant) {
+        match self {
+            Unit::Axis(a) => a.set_online(online, now),
+            Unit::Heater(h) => h.set_online(online),
+        }
+    }
+
+    /// A gateway fault code of [`fault`]; a heater raises the matching alarm.
+    fn raise(&mut self, code: u16) {
+        match self {
+            Unit::Axis(a) => a.raise(code),
+            Unit::Heater(h) => h.raise(match code {
+                fault::BOOT_FAILED => ha::BOOT_FAILED,
+                fault::REBOOTED => ha::REBOOTED,
+                _ => ha::COMMUNICATION,
+            }),
+        }
+    }
+
+    fn rebooted(&mut self) {
+        match self {
+            Unit::Axis(a) => a.rebooted(),
+            Unit::Heater(h) => h.raise(ha::REBOOTED),
+        }
+    }
+
+    fn emcy(&mut self, code: u16) {
+        match self {
+            Unit::Axis(a) => a.emcy(code),
+            Unit::Heater(h) => h.emcy(code),
+        }
+    }
+}
+
 struct Slot {
     node: NodeId,
-    runtime: AxisRuntime,
+    unit: Unit,
     boot: Boot,
     link: DriveLink,
     input: AxisInput,
@@ -76,12 +137,27 @@ struct Slot {
     fresh: bool,
     /// When a failed boot is tried again.
     retry_at: Option<Instant>,
+    /// Time the last cycle's computation of this unit took [us].
+    compute_us: f64,
+}
+
+impl Slot {
+    fn axis(&self) -> Option<&AxisRuntime> {
+        match &self.unit {
+            Unit::Axis(a) => Some(a),
+            Unit::Heater(_) => None,
+        }
+    }
 }
 
 /// The engine of one bus.
 pub struct BusEngine {
     master: Master,
+    /// The axes first (in configuration order, so axis `i` is slot `i`), then the heaters.
     slots: Vec<Slot>,
+    n_axes: usize,
+    groups: Vec<GroupRuntime>,
+    group_compute_us: Vec<f64>,
     cycle: Duration,
     /// SYNC counter overflow value (1019h), and the last counter sent.
     sync_overflow: Option<u8>,
@@ -105,32 +181,66 @@ impl std::fmt::Debug for BusEngine {
 impl BusEngine {
     /// The engine for `bus`; `demo` runs the built-in motion pattern until the PLC writes.
     pub fn new(bus: &BusSettings, demo: bool) -> Self {
-        let slots = bus
+        let boot = |node, identity, rated_torque_nm, heater_tpdo_every| {
+            Boot::new(BootConfig {
+                node,
+                identity,
+                heartbeat_ms: bus.heartbeat_period.as_millis() as u16,
+                cycle: bus.cycle,
+                rated_torque_nm,
+                boot_timeout: bus.boot_timeout,
+                retries: bus.retries,
+                heater_tpdo_every,
+            })
+        };
+        let slot = |node, unit, boot| Slot {
+            node,
+            unit,
+            boot,
+            link: DriveLink::Booting,
+            input: AxisInput::default(),
+            fresh: false,
+            retry_at: None,
+            compute_us: 0.0,
+        };
+        let mut slots: Vec<Slot> = bus
             .axes
             .iter()
-            .map(|a| {
+            .enumerate()
+            .map(|(i, a)| {
                 let node = NodeId::new(a.node_id).expect("validated node id");
-                Slot {
-                    node,
-                    runtime: AxisRuntime::new(a.clone(), bus.cycle, demo, bus.max_missing_tpdos),
-                    boot: Boot::new(BootConfig {
-                        node,
-                        identity: a.identity,
-                        heartbeat_ms: bus.heartbeat_period.as_millis() as u16,
-                        cycle: bus.cycle,
-                        rated_torque_nm: a.rated_torque_nm,
-                        boot_timeout: bus.boot_timeout,
-                        retries: bus.retries,
-                    }),
-                    link: DriveLink::Booting,
-                    input: AxisInput::default(),
-                    fresh: false,
-                    retry_at: None,
+                let mut rt = AxisRuntime::new(a.clone(), bus.cycle, demo, bus.max_missing_tpdos);
+                if bus.groups.iter().any(|g| g.joints.contains(&i)) {
+                    rt.make_joint();
                 }
+                slot(
+                    node,
+                    Unit::Axis(rt),
+                    boot(node, a.identity, a.rated_torque_nm, None),
+                )
+            })
+            .collect();
+        for h in &bus.heaters {
+            let node = NodeId::new(h.node_id).expect("validated node id");
+            slots.push(slot(
+                node,
+                Unit::Heater(HeaterRuntime::new(h.clone(), demo)),
+                boot(node, h.identity, 0.0, Some(h.period_cycles)),
+            ));
+        }
+        let groups: Vec<GroupRuntime> = bus
+            .groups
+            .iter()
+            .map(|g| {
+                let joints = g.joints.map(|j| bus.axes[j].clone());
+                GroupRuntime::new(g.clone(), joints, bus.cycle, demo)
             })
             .collect();
         Self {
             master: Master::new(bus.sdo_timeout),
+            n_axes: bus.axes.len(),
+            group_compute_us: vec![0.0; groups.len()],
+            groups,
             slots,
             cycle: bus.cycle,
             sync_overflow: bus.sync_counter,
@@ -173,36 +283,106 @@ impl BusEngine {
         self.cycles += 1;
     }
 
-    /// Whether every online axis has its TPDO1 of this cycle.
+    /// Whether every online axis has its TPDO1 of this cycle (heaters send theirs every
+    /// few cycles, in a phase of their own, and are not waited for).
     pub fn inputs_complete(&self) -> bool {
-        self.slots
+        self.slots[..self.n_axes]
             .iter()
             .all(|s| s.link != DriveLink::Online || s.fresh)
     }
 
     /// Steps every axis with `commands` (one per axis; `None` when the PLC has not written) and
-    /// queues the RPDOs.
+    /// queues the RPDOs; groups and heaters get no PLC command.
     pub fn compute(&mut self, now: Instant, commands: &[Option<AxisCommand>]) {
-        for (i, s) in self.slots.iter_mut().enumerate() {
-            let online = s.link == DriveLink::Online;
-            if online && !s.fresh {
-                self.late_tpdos += 1;
-            }
-            let input = AxisInput {
-                fresh: s.fresh,
-                ..s.input
+        let all = BusCommands {
+            axes: commands.to_vec(),
+            groups: vec![None; self.groups.len()],
+            heaters: vec![None; self.slots.len() - self.n_axes],
+        };
+        self.compute_all(now, &all);
+    }
+
+    /// Steps every group, axis and heater with the PLC's commands and queues the RPDOs.
+    pub fn compute_all(&mut self, now: Instant, commands: &BusCommands) {
+        // Groups first: they give their joints this cycle's commands, references and torques.
+        let mut joint_cmds: Vec<Option<AxisCommand>> = vec![None; self.n_axes];
+        for (g, group) in self.groups.iter_mut().enumerate() {
+            let t0 = std::time::Instant::now();
+            let [j1, j2] = group.joints();
+            let (a, b) = (&self.slots[j1], &self.slots[j2]);
+            let (ra, rb) = (
+                a.axis().expect("joints are axes"),
+                b.axis().expect("joints are axes"),
+            );
+            let q = |s: &Slot, rt: &AxisRuntime| {
+                let k = rt.settings().rad_per_count();
+                (
+                    f64::from(s.input.position_counts) * k,
+                    f64::from(s.input.velocity_counts_s) * k,
+                )
             };
-            let out = s
-                .runtime
-                .step(now, input, commands.get(i).and_then(|c| c.as_ref()));
-            if online {
-                let mut data = [0u8; 4];
-                data[..2].copy_from_slice(&out.controlword.to_le_bytes());
-                data[2..].copy_from_slice(&out.target_torque.to_le_bytes());
-                let id = 0x200 + u16::from(s.node.raw());
-                self.tx
-                    .push_back(CanFrame::new(id, &data).expect("valid RPDO"));
+            let (qa, qb) = (q(a, ra), q(b, rb));
+            let inputs = GroupInputs {
+                q: [qa.0, qb.0],
+                qdot: [qa.1, qb.1],
+                fresh: a.fresh && b.fresh,
+                joints: [ra.status(), rb.status()],
+                enabled: [ra.is_enabled(), rb.is_enabled()],
+            };
+            let out = group.step(&inputs, commands.groups.get(g).and_then(|c| c.as_ref()));
+            joint_cmds[j1] = Some(out.commands[0]);
+            joint_cmds[j2] = Some(out.commands[1]);
+            if let Some(d) = out.drives {
+                for (k, j) in [j1, j2].into_iter().enumerate() {
+                    if let Unit::Axis(rt) = &mut self.slots[j].unit {
+                        rt.drive_joint(d[k]);
+                    }
+                }
             }
+            self.group_compute_us[g] = t0.elapsed().as_secs_f64() * 1e6;
+        }
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            let t0 = std::time::Instant::now();
+            let online = s.link == DriveLink::Online;
+            let id = 0x200 + u16::from(s.node.raw());
+            match &mut s.unit {
+                Unit::Axis(rt) => {
+                    if online && !s.fresh {
+                        self.late_tpdos += 1;
+                    }
+                    let input = AxisInput {
+                        fresh: s.fresh,
+                        ..s.input
+                    };
+                    let cmd = if rt.is_joint() {
+                        joint_cmds[i].as_ref()
+                    } else {
+                        commands.axes.get(i).and_then(|c| c.as_ref())
+                    };
+                    let out = rt.step(now, input, cmd);
+                    if online {
+                        let mut data = [0u8; 4];
+                        data[..2].copy_from_slice(&out.controlword.to_le_bytes());
+                        data[2..].copy_from_slice(&out.target_torque.to_le_bytes());
+                        self.tx
+                            .push_back(CanFrame::new(id, &data).expect("valid RPDO"));
+                    }
+                }
+                Unit::Heater(h) => {
+                    let cmd = commands
+                        .heaters
+                        .get(i - self.n_axes)
+                        .and_then(|c| c.as_ref());
+                    if let Some(power) = h.step(cmd) {
+                        if online {
+                            self.tx.push_back(
+                                CanFrame::new(id, &power.to_le_bytes()).expect("valid RPDO"),
+                            );
+                        }
+                    }
+                }
+            }
+            s.compute_us = t0.elapsed().as_secs_f64() * 1e6;
         }
     }
 
@@ -212,18 +392,23 @@ impl BusEngine {
             // TPDOs of our drives, straight to the axes (the hot path).
             let node = (id & 0x7F) as u8;
             if let Some(s) = self.slots.iter_mut().find(|s| s.node.raw() == node) {
-                match id & !0x7F {
-                    0x180 if frame.data().len() >= 8 && !frame.is_remote() => {
-                        let d = frame.data();
+                let d = frame.data();
+                match (&mut s.unit, id & !0x7F) {
+                    (Unit::Axis(_), 0x180) if d.len() >= 8 && !frame.is_remote() => {
                         s.input.position_counts = i32::from_le_bytes([d[0], d[1], d[2], d[3]]);
                         s.input.velocity_counts_s = i32::from_le_bytes([d[4], d[5], d[6], d[7]]);
                         s.fresh = true;
                         return;
                     }
-                    0x280 if frame.data().len() >= 4 && !frame.is_remote() => {
-                        let d = frame.data();
-                        s.runtime.statusword(now, u16::from_le_bytes([d[0], d[1]]));
-                        s.runtime.emcy(u16::from_le_bytes([d[2], d[3]]));
+                    (Unit::Axis(rt), 0x280) if d.len() >= 4 && !frame.is_remote() => {
+                        rt.statusword(now, u16::from_le_bytes([d[0], d[1]]));
+                        rt.emcy(u16::from_le_bytes([d[2], d[3]]));
+                        return;
+                    }
+                    (Unit::Heater(h), 0x180) if d.len() >= 2 && !frame.is_remote() => {
+                        if s.link == DriveLink::Online {
+                            h.sample(i16::from_le_bytes([d[0], d[1]]));
+                        }
                         return;
                     }
                     _ => {}
@@ -261,22 +446,22 @@ impl BusEngine {
                 match s.boot.outcome() {
                     Some(BootOutcome::Operational) => {
                         s.link = DriveLink::Online;
-                        s.runtime.set_online(true, now);
+                        s.unit.set_online(true, now);
                         // The drive was just configured to send heartbeats: expect one within the
                         // consumer time from now, not only after the first one arrives.
                         self.master
                             .monitor_from(s.node, self.heartbeat_timeout, now);
                         self.events.push_back(EngineEvent::Booted {
-                            axis: s.runtime.settings().name.clone(),
+                            axis: s.unit.name().to_string(),
                             node: s.node.raw(),
                         });
                     }
                     Some(BootOutcome::Failed(e)) => {
                         s.link = DriveLink::Failed(e.clone());
                         s.retry_at = Some(now + BOOT_RETRY);
-                        s.runtime.raise(fault::BOOT_FAILED);
+                        s.unit.raise(fault::BOOT_FAILED);
                         self.events.push_back(EngineEvent::BootFailed {
-                            axis: s.runtime.settings().name.clone(),
+                            axis: s.unit.name().to_string(),
                             error: e.clone(),
                         });
                     }
@@ -303,15 +488,15 @@ impl BusEngine {
         let Some(slot) = node.and_then(|n| self.slots.iter_mut().find(|s| s.node == n)) else {
             return;
         };
-        let name = slot.runtime.settings().name.clone();
+        let name = slot.unit.name().to_string();
         match ev {
             MasterEvent::Heartbeat(HeartbeatEvent::BootUp(_))
                 if slot.link == DriveLink::Online || slot.link == DriveLink::Lost =>
             {
                 // The drive rebooted while running: reconfigure it, and keep the axis faulted
                 // until the PLC resets it.
-                slot.runtime.set_online(false, now);
-                slot.runtime.rebooted();
+                slot.unit.set_online(false, now);
+                slot.unit.rebooted();
                 slot.link = DriveLink::Booting;
                 slot.boot.start(now, &mut self.master);
                 // The boot-up just seen answers the reset the boot sends first.
@@ -325,8 +510,8 @@ impl BusEngine {
                 if slot.link == DriveLink::Online =>
             {
                 slot.link = DriveLink::Lost;
-                slot.runtime.raise(fault::HEARTBEAT_LOST);
-                slot.runtime.set_online(false, now);
+                slot.unit.raise(fault::HEARTBEAT_LOST);
+                slot.unit.set_online(false, now);
                 self.events.push_back(EngineEvent::HeartbeatLost {
                     axis: name,
                     node: slot.node.raw(),
@@ -340,7 +525,7 @@ impl BusEngine {
                 self.master.nmt(NmtCommand::Start, Some(slot.node));
             }
             MasterEvent::Emcy { emcy, .. } => {
-                slot.runtime.emcy(emcy.code.0);
+                slot.unit.emcy(emcy.code.0);
                 self.events.push_back(EngineEvent::Emcy {
                     axis: name,
                     node: slot.node.raw(),
@@ -370,22 +555,66 @@ impl BusEngine {
         self.events.pop_front()
     }
 
-    /// Every axis' status, in configuration order.
+    /// Every axis' status, in configuration order, with its compute time.
     pub fn statuses(&self) -> Vec<AxisStatus> {
-        self.slots.iter().map(|s| s.runtime.status()).collect()
+        self.slots[..self.n_axes]
+            .iter()
+            .filter_map(|s| {
+                s.axis().map(|a| AxisStatus {
+                    compute_time_us: s.compute_us,
+                    ..a.status()
+                })
+            })
+            .collect()
     }
 
-    /// Every axis' drive link.
+    /// Every group's status, in configuration order.
+    pub fn group_statuses(&self) -> Vec<GroupStatus> {
+        self.groups
+            .iter()
+            .zip(&self.group_compute_us)
+            .map(|(g, us)| {
+                let [a, b] = g.joints().map(|j| {
+                    self.slots[j]
+                        .axis()
+                        .map(|rt| rt.status())
+                        .unwrap_or_default()
+                });
+                GroupStatus {
+                    compute_time_us: *us,
+                    ..g.status([&a, &b])
+                }
+            })
+            .collect()
+    }
+
+    /// Every heater's status, in configuration order.
+    pub fn heater_statuses(&self) -> Vec<HeaterStatus> {
+        self.slots[self.n_axes..]
+            .iter()
+            .filter_map(|s| match &s.unit {
+                Unit::Heater(h) => Some(h.status()),
+                Unit::Axis(_) => None,
+            })
+            .collect()
+    }
+
+    /// Every node's link (axes, then heaters).
     pub fn links(&self) -> Vec<(String, DriveLink)> {
         self.slots
             .iter()
-            .map(|s| (s.runtime.settings().name.clone(), s.link.clone()))
+            .map(|s| (s.unit.name().to_string(), s.link.clone()))
             .collect()
     }
 
     /// The runtimes (for traces and tests).
     pub fn runtime(&self, axis: usize) -> Option<&AxisRuntime> {
-        self.slots.get(axis).map(|s| &s.runtime)
+        self.slots[..self.n_axes].get(axis).and_then(Slot::axis)
+    }
+
+    /// The groups (for tests).
+    pub fn group(&self, group: usize) -> Option<&GroupRuntime> {
+        self.groups.get(group)
     }
 
     /// Cycles run and TPDOs that missed their cycle.

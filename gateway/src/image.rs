@@ -52,6 +52,150 @@ pub mod status_bits {
     pub const QUICK_STOP_ACTIVE: u16 = 1 << 7;
 }
 
+/// Bits of `groupN.command` (holding register), set by the PLC.
+pub mod group_command_bits {
+    /// Keep both joints enabled while set.
+    pub const ENABLE: u16 = 1 << 0;
+    /// Rising edge: reset the faults of both joints.
+    pub const FAULT_RESET: u16 = 1 << 1;
+    /// While set: stop both joints (ramp the joint-space reference to rest) and hold.
+    pub const QUICK_STOP: u16 = 1 << 2;
+    /// Rising edge: start the joint-space move to both targets, arriving together.
+    pub const START_MOVE: u16 = 1 << 3;
+    /// While set: stop the move (both joints) and hold.
+    pub const HALT: u16 = 1 << 4;
+    /// While set: track the reference pattern (the paper's test trajectory,
+    /// `q1 = 1 + 0.2 sin(pi t / 2)`, `q2 = 1 - 0.2 cos(pi t / 2)` rad, from the moment it is set).
+    pub const PATTERN: u16 = 1 << 5;
+    /// Every defined bit.
+    pub const ALL: u16 = 0x3F;
+}
+
+/// Bits of `groupN.status` (input register).
+pub mod group_status_bits {
+    /// Both joints are in Operation enabled and the group controller commands them.
+    pub const ENABLED: u16 = 1 << 0;
+    /// Both joints are within their in-position window and no move runs.
+    pub const IN_POSITION: u16 = 1 << 1;
+    /// A move, a stop ramp or the pattern is running.
+    pub const MOVING: u16 = 1 << 2;
+    /// A joint is faulted: both were stopped (see `fault_code` and `fault_joint`).
+    pub const FAULT: u16 = 1 << 3;
+    /// A tracking error above half a joint's following-error limit.
+    pub const WARNING: u16 = 1 << 4;
+    /// Both joints' drives are online.
+    pub const BUS_OK: u16 = 1 << 5;
+    /// The PLC has written a group command.
+    pub const PLC_CONTROL: u16 = 1 << 6;
+    /// The reference pattern is running.
+    pub const PATTERN: u16 = 1 << 7;
+}
+
+/// Bits of `heaterN.command`.
+pub mod heater_command_bits {
+    /// Regulate to the setpoint while set; power 0 otherwise.
+    pub const ENABLE: u16 = 1 << 0;
+    /// Rising edge: acknowledge the alarms whose cause is gone.
+    pub const ALARM_RESET: u16 = 1 << 1;
+    pub const ALL: u16 = 0x03;
+}
+
+/// Bits of `heaterN.status`.
+pub mod heater_status_bits {
+    /// Enabled and regulating (no alarm).
+    pub const REGULATING: u16 = 1 << 0;
+    /// Within 2 % of the span from ambient to the setpoint.
+    pub const AT_SETPOINT: u16 = 1 << 1;
+    /// An alarm is active (see `alarms`): the output is 0 %.
+    pub const ALARM: u16 = 1 << 2;
+    /// The node is online.
+    pub const BUS_OK: u16 = 1 << 3;
+    /// The PLC has written a heater command.
+    pub const PLC_CONTROL: u16 = 1 << 4;
+}
+
+/// Bits of `heaterN.alarms`: each latches until an alarm reset once its cause is gone.
+pub mod heater_alarm_bits {
+    /// The temperature exceeded `over_temperature_c`.
+    pub const OVER_TEMPERATURE: u16 = 1 << 0;
+    /// The reading is outside the sensor range, or the node reported a sensor EMCY (73xxh).
+    pub const SENSOR_FAULT: u16 = 1 << 1;
+    /// The node reported an output current fault (EMCY 23xxh): heater open circuit.
+    pub const OPEN_CIRCUIT: u16 = 1 << 2;
+    /// The node's heartbeat or temperature TPDOs stopped.
+    pub const COMMUNICATION: u16 = 1 << 3;
+    /// The node could not be booted (see the log).
+    pub const BOOT_FAILED: u16 = 1 << 4;
+    /// The node rebooted while running.
+    pub const REBOOTED: u16 = 1 << 5;
+}
+
+/// What the PLC commands for one arm group (each joint in its axis' user units).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GroupCommand {
+    pub command: u16,
+    /// 0 = ct_rbf, 1 = ct.
+    pub controller: u16,
+    pub target_position: [f64; 2],
+    /// Limits per joint; 0 means the joint's configured limit.
+    pub velocity_limit: [f64; 2],
+    pub acceleration_limit: [f64; 2],
+    pub jerk_limit: [f64; 2],
+    /// Counted rising edges (see [`AxisCommand`]).
+    pub start_edges: u32,
+    pub reset_edges: u32,
+}
+
+/// What the PLC reads of one arm group.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GroupStatus {
+    pub status: u16,
+    /// The first joint fault (the joint's fault code), 0 if none.
+    pub fault_code: u16,
+    /// Which joint faulted first: 0 none, 1 or 2.
+    pub fault_joint: u16,
+    /// Reference minus actual per joint [user units].
+    pub tracking_error: [f64; 2],
+    /// RMS of the tracking error since the current motion started [user units].
+    pub tracking_rms: [f64; 2],
+    /// Frobenius norm of the RBF weights.
+    pub weight_norm: f64,
+    /// Joint torques commanded and the network's part of them [N m].
+    pub torque: [f64; 2],
+    pub torque_rbf: [f64; 2],
+    /// Time since the current motion (move, pattern, hold after enabling) started [s].
+    pub motion_time_s: f64,
+    /// Time the group controller took in the last cycle [us].
+    pub compute_time_us: f64,
+}
+
+/// What the PLC commands for one heater.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeaterCommand {
+    pub command: u16,
+    /// 0 = fuzzy_nn_pid, 1 = pid; taken while disabled.
+    pub controller: u16,
+    pub setpoint_c: f64,
+    pub reset_edges: u32,
+}
+
+/// What the PLC reads of one heater.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeaterStatus {
+    pub status: u16,
+    pub alarms: u16,
+    pub temperature_c: f64,
+    pub power_pct: f64,
+    /// Gains in use [% per K], [% per K s], [% s per K].
+    pub kp: f64,
+    pub ki: f64,
+    pub kd: f64,
+    /// Setpoint in use [degC] (0 while disabled).
+    pub setpoint_c: f64,
+    /// Last EMCY error code of the node (0 after its error reset).
+    pub emcy_code: u16,
+}
+
 /// What the PLC commands for one axis (load side, user units as configured).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisCommand {
@@ -79,6 +223,8 @@ pub struct CommandImage {
     /// Any change of this counter feeds the gateway's PLC watchdog.
     pub watchdog: u16,
     pub axes: Vec<AxisCommand>,
+    pub groups: Vec<GroupCommand>,
+    pub heaters: Vec<HeaterCommand>,
 }
 
 /// What the PLC reads of one axis.
@@ -102,6 +248,8 @@ pub struct AxisStatus {
     pub sigma0_estimate: f64,
     pub sigma1_estimate: f64,
     pub sigma2_estimate: f64,
+    /// Time the axis' step (motion, controller, checks) took in the last cycle [us].
+    pub compute_time_us: f64,
 }
 
 /// What the PLC reads of the gateway.
@@ -124,6 +272,8 @@ pub struct GatewayStatus {
 pub struct StatusSnapshot {
     pub gateway: GatewayStatus,
     pub axes: Vec<AxisStatus>,
+    pub groups: Vec<GroupStatus>,
+    pub heaters: Vec<HeaterStatus>,
 }
 
 /// The shared process image.
@@ -138,18 +288,27 @@ pub struct ProcessImage {
 impl ProcessImage {
     /// An image for `axes` axes and `buses` buses, all zero.
     pub fn new(axes: usize, buses: usize) -> Arc<Self> {
+        Self::with_units(axes, 0, 0, buses)
+    }
+
+    /// An image for `axes` axes, `groups` arm groups, `heaters` heaters and `buses` buses.
+    pub fn with_units(axes: usize, groups: usize, heaters: usize, buses: usize) -> Arc<Self> {
         let status = StatusSnapshot {
             gateway: GatewayStatus {
                 bus_load: vec![0.0; buses],
                 ..Default::default()
             },
             axes: vec![AxisStatus::default(); axes],
+            groups: vec![GroupStatus::default(); groups],
+            heaters: vec![HeaterStatus::default(); heaters],
         };
         Arc::new(Self {
             status: ArcSwap::from_pointee(status),
             commands: Mutex::new(CommandImage {
                 watchdog: 0,
                 axes: vec![AxisCommand::default(); axes],
+                groups: vec![GroupCommand::default(); groups],
+                heaters: vec![HeaterCommand::default(); heaters],
             }),
             command_seq: AtomicU64::new(0),
         })

@@ -12,6 +12,8 @@ pub mod check;
 pub mod cli;
 pub mod eds_cmd;
 pub mod engine;
+pub mod group;
+pub mod heater;
 pub mod image;
 pub mod modbus;
 pub mod pacer;

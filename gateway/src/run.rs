@@ -81,8 +81,15 @@ fn open_transport(
 /// Runs the service until a signal (or `opts.duration`).
 pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     let settings = Settings::load(path)?;
-    let total_axes: usize = settings.buses.iter().map(|b| b.axes.len()).sum();
-    let image = ProcessImage::new(total_axes, settings.buses.len());
+    let total = |f: fn(&crate::settings::BusSettings) -> usize| -> usize {
+        settings.buses.iter().map(f).sum()
+    };
+    let image = ProcessImage::with_units(
+        total(|b| b.axes.len()),
+        total(|b| b.groups.len()),
+        total(|b| b.heaters.len()),
+        settings.buses.len(),
+    );
     image.update_status(|s| {
         for (i, b) in settings.buses.iter().enumerate() {
             s.gateway.bus_load[i] = b.plan().load().load;
@@ -116,17 +123,21 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         trace_target = Some((b, i, tx));
         tracing::info!(axis, file = %file.display(), "writing a per-cycle trace");
     }
-    let mut offset = 0;
+    let (mut offset, mut group_offset, mut heater_offset) = (0, 0, 0);
     for (i, bus) in settings.buses.iter().enumerate() {
         let engine = BusEngine::new(bus, bus.kind == BusKind::Sim);
         let cfg = RunnerConfig {
             bus_index: i,
             axis_offset: offset,
+            group_offset,
+            heater_offset,
             watchdog_timeout: settings.modbus.as_ref().and_then(|m| m.watchdog_timeout),
             spin: Duration::from_micros(50),
             realtime_priority: settings.realtime_priority,
         };
         offset += bus.axes.len();
+        group_offset += bus.groups.len();
+        heater_offset += bus.heaters.len();
         let transport = match open_transport(&bus.kind, bus) {
             Ok(t) => t,
             Err(e) => {
@@ -250,7 +261,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
 
 fn log_status(settings: &Settings, image: &ProcessImage) {
     let s = image.status();
-    let mut i = 0;
+    let (mut i, mut g, mut h) = (0, 0, 0);
     for (b, bus) in settings.buses.iter().enumerate() {
         tracing::info!(
             bus = bus.name,
@@ -274,6 +285,38 @@ fn log_status(settings: &Settings, image: &ProcessImage) {
                 enabled = st.status & sb::ENABLED != 0,
                 fault = format!("{:#06x}", st.fault_code),
                 "axis status"
+            );
+        }
+        for group in &bus.groups {
+            let st = s.groups.get(g).copied().unwrap_or_default();
+            g += 1;
+            let unit = &bus.axes[group.joints[0]].user_unit;
+            tracing::info!(
+                group = group.name,
+                error = format!(
+                    "{:.3}/{:.3} {unit}",
+                    st.tracking_error[0], st.tracking_error[1]
+                ),
+                rms = format!("{:.3}/{:.3} {unit}", st.tracking_rms[0], st.tracking_rms[1]),
+                weight_norm = format!("{:.3}", st.weight_norm),
+                enabled = st.status & crate::image::group_status_bits::ENABLED != 0,
+                fault = format!("{:#06x}", st.fault_code),
+                "group status"
+            );
+        }
+        for heater in &bus.heaters {
+            let st = s.heaters.get(h).copied().unwrap_or_default();
+            h += 1;
+            tracing::info!(
+                heater = heater.name,
+                temperature = format!("{:.1} C", st.temperature_c),
+                setpoint = format!("{:.1} C", st.setpoint_c),
+                power = format!("{:.1} %", st.power_pct),
+                kp = format!("{:.3}", st.kp),
+                ki = format!("{:.4}", st.ki),
+                kd = format!("{:.3}", st.kd),
+                alarms = format!("{:#06x}", st.alarms),
+                "heater status"
             );
         }
     }

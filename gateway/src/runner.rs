@@ -6,8 +6,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use crate::engine::{BusEngine, EngineEvent};
-use crate::image::{command_bits as cb, AxisCommand, CommandImage, ProcessImage};
+use crate::engine::{BusCommands, BusEngine, EngineEvent};
+use crate::image::{
+    command_bits as cb, group_command_bits as gb, heater_command_bits as hb, CommandImage,
+    ProcessImage,
+};
 use crate::pacer::{MonoTime, Pacer};
 use crate::trace::{TraceRow, TraceSender};
 use crate::transport::{CanTransport, TransportError};
@@ -85,8 +88,10 @@ pub enum RunnerExit {
 #[derive(Debug, Clone)]
 pub struct RunnerConfig {
     pub bus_index: usize,
-    /// Index of this bus' first axis in the process image.
+    /// Index of this bus' first axis, group and heater in the process image.
     pub axis_offset: usize,
+    pub group_offset: usize,
+    pub heater_offset: usize,
     pub watchdog_timeout: Option<Duration>,
     pub spin: Duration,
     pub realtime_priority: Option<i32>,
@@ -120,6 +125,8 @@ pub fn run_bus(
     let mut watchdog_expired = false;
     let mut stopping: Option<u64> = None;
     let n_axes = engine.statuses().len();
+    let n_groups = engine.group_statuses().len();
+    let n_heaters = engine.heater_statuses().len();
     engine.start(MonoTime::now().to_instant());
     loop {
         let tick = pacer.wait();
@@ -154,16 +161,26 @@ pub fn run_bus(
                 watchdog_expired = true;
             }
         }
-        let mut cmds: Vec<Option<AxisCommand>> = (0..n_axes)
-            .map(|i| {
-                commands
-                    .as_ref()
-                    .and_then(|c| c.axes.get(cfg.axis_offset + i).copied())
-            })
-            .collect();
+        let mut cmds = BusCommands {
+            axes: pick(commands.as_ref().map(|c| &c.axes), cfg.axis_offset, n_axes),
+            groups: pick(
+                commands.as_ref().map(|c| &c.groups),
+                cfg.group_offset,
+                n_groups,
+            ),
+            heaters: pick(
+                commands.as_ref().map(|c| &c.heaters),
+                cfg.heater_offset,
+                n_heaters,
+            ),
+        };
         if watchdog_expired {
-            for c in cmds.iter_mut().flatten() {
+            // Motion stops; heaters keep their temperature (see the heater module).
+            for c in cmds.axes.iter_mut().flatten() {
                 c.command = (c.command & cb::ENABLE) | cb::QUICK_STOP;
+            }
+            for c in cmds.groups.iter_mut().flatten() {
+                c.command = (c.command & gb::ENABLE) | gb::QUICK_STOP;
             }
         }
         // Controlled stop on request: quick stop for a second, then disable.
@@ -172,18 +189,30 @@ pub fn run_bus(
         }
         if let Some(since) = stopping {
             let elapsed = period.mul_f64((tick.cycle - since) as f64);
-            let bits = if elapsed < STOP_RAMP {
-                cb::ENABLE | cb::QUICK_STOP
-            } else {
-                0
-            };
-            cmds = (0..n_axes)
-                .map(|i| {
-                    let mut c = cmds[i].unwrap_or_default();
-                    c.command = bits;
-                    Some(c)
-                })
-                .collect();
+            let ramping = elapsed < STOP_RAMP;
+            for c in &mut cmds.axes {
+                let mut a = c.unwrap_or_default();
+                a.command = if ramping {
+                    cb::ENABLE | cb::QUICK_STOP
+                } else {
+                    0
+                };
+                *c = Some(a);
+            }
+            for c in &mut cmds.groups {
+                let mut g = c.unwrap_or_default();
+                g.command = if ramping {
+                    gb::ENABLE | gb::QUICK_STOP
+                } else {
+                    0
+                };
+                *c = Some(g);
+            }
+            for c in &mut cmds.heaters {
+                let mut h = c.unwrap_or_default();
+                h.command &= !hb::ENABLE;
+                *c = Some(h);
+            }
             if elapsed >= STOP_RAMP + STOP_DISABLE {
                 let (cycles, late) = engine.counters();
                 tracing::info!(
@@ -203,7 +232,7 @@ pub fn run_bus(
             }
         }
         let c0 = MonoTime::now();
-        engine.compute(now, &cmds);
+        engine.compute_all(now, &cmds);
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
             return RunnerExit::TransportFailed(e);
         }
@@ -249,6 +278,8 @@ pub fn run_bus(
         // Publish: axis status every cycle; the timing figures (a scan of the histograms)
         // every STATS_EVERY cycles, not on every cycle's hot path.
         let statuses = engine.statuses();
+        let groups = engine.group_statuses();
+        let heaters = engine.heater_statuses();
         let (cycles, _) = engine.counters();
         let timing = (tick.cycle % STATS_EVERY == STATS_EVERY - 1)
             .then(|| (jitter.quantile_us(0.99), compute.quantile_us(0.5)));
@@ -256,6 +287,16 @@ pub fn run_bus(
         image.update_status(|s| {
             for (i, st) in statuses.iter().enumerate() {
                 if let Some(slot) = s.axes.get_mut(cfg.axis_offset + i) {
+                    *slot = *st;
+                }
+            }
+            for (i, st) in groups.iter().enumerate() {
+                if let Some(slot) = s.groups.get_mut(cfg.group_offset + i) {
+                    *slot = *st;
+                }
+            }
+            for (i, st) in heaters.iter().enumerate() {
+                if let Some(slot) = s.heaters.get_mut(cfg.heater_offset + i) {
                     *slot = *st;
                 }
             }
@@ -274,6 +315,13 @@ pub fn run_bus(
             compute.clear();
         }
     }
+}
+
+/// `n` entries of `v` from `offset` (`None` for all while the PLC has not written).
+fn pick<T: Copy>(v: Option<&Vec<T>>, offset: usize, n: usize) -> Vec<Option<T>> {
+    (0..n)
+        .map(|i| v.and_then(|v| v.get(offset + i).copied()))
+        .collect()
 }
 
 fn flush(engine: &mut BusEngine, transport: &mut dyn CanTransport) -> Result<(), TransportError> {

@@ -79,6 +79,8 @@ fn a_cut_bus_ends_in_heartbeat_lost_and_the_runner_stops_cleanly() {
     let cfg = RunnerConfig {
         bus_index: 0,
         axis_offset: 0,
+        group_offset: 0,
+        heater_offset: 0,
         watchdog_timeout: None,
         spin: Duration::ZERO,
         realtime_priority: None,

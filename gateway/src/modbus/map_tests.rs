@@ -35,6 +35,7 @@ fn setup(extra: &str) -> (RegisterMap, StatusSnapshot, CommandImage) {
     let cmds = CommandImage {
         watchdog: 0,
         axes: vec![Default::default()],
+        ..Default::default()
     };
     (map, status, cmds)
 }

@@ -131,6 +131,164 @@ pub struct BusFile {
     /// The axes on this bus, `[[bus.axis]]`.
     #[serde(default)]
     pub axis: Vec<AxisFile>,
+    /// Two-joint arms made of two axes of this bus, `[[bus.group]]`.
+    #[serde(default)]
+    pub group: Vec<GroupFile>,
+    /// Heater nodes (sealing jaws) with their temperature loop, `[[bus.heater]]`.
+    #[serde(default)]
+    pub heater: Vec<HeaterFile>,
+}
+
+/// `[[bus.group]]`: two axes of the bus that are the joints of one arm, controlled together.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroupFile {
+    /// Name used in logs and the register map.
+    pub name: String,
+    /// Names of the two `[[bus.axis]]` of this bus that are joint 1 (shoulder) and joint 2
+    /// (elbow). Their positions are joint angles (gear and encoder as for any axis).
+    pub joints: Vec<String>,
+    /// `ct_rbf` (computed torque plus the RBF network) or `ct` (computed torque alone).
+    #[serde(default = "default_group_controller")]
+    pub controller: String,
+    #[serde(default)]
+    pub model: ArmModelFile,
+    #[serde(default)]
+    pub tuning: ArmTuningFile,
+}
+
+/// `[bus.group.model]`: the controller's model of the arm (M0, C0, G0), as identified.
+/// `M = [v + q01 + 2 q02 cos q2, q01 + q02 cos q2; q01 + q02 cos q2, q01]`,
+/// `G = [g1 g cos q1 + g2 g cos(q1 + q2); g2 g cos(q1 + q2)]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmModelFile {
+    #[serde(default = "default_arm_v")]
+    pub v_kg_m2: f64,
+    #[serde(default = "default_arm_q01")]
+    pub q01_kg_m2: f64,
+    #[serde(default = "default_arm_q02")]
+    pub q02_kg_m2: f64,
+    #[serde(default = "default_arm_g1")]
+    pub g1_kg_m: f64,
+    #[serde(default = "default_arm_g2")]
+    pub g2_kg_m: f64,
+    #[serde(default = "default_arm_gravity")]
+    pub gravity_m_s2: f64,
+}
+
+impl Default for ArmModelFile {
+    fn default() -> Self {
+        Self {
+            v_kg_m2: default_arm_v(),
+            q01_kg_m2: default_arm_q01(),
+            q02_kg_m2: default_arm_q02(),
+            g1_kg_m: default_arm_g1(),
+            g2_kg_m: default_arm_g2(),
+            gravity_m_s2: default_arm_gravity(),
+        }
+    }
+}
+
+/// `[bus.group.tuning]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmTuningFile {
+    /// Position gain kp of the error dynamics `e'' + kv e' + kp e = 0` [1/s^2].
+    #[serde(default = "default_arm_kp")]
+    pub kp_per_s2: f64,
+    /// Velocity gain kv [1/s].
+    #[serde(default = "default_arm_kv")]
+    pub kv_per_s: f64,
+    /// Q of the Lyapunov equation `A^T P + P A = -Q I` that shapes the weight law.
+    #[serde(default = "default_arm_q_lyap")]
+    pub lyapunov_q: f64,
+    /// Learning rate gamma_w of the RBF weights.
+    #[serde(default = "default_arm_gamma_w")]
+    pub learning_rate: f64,
+    /// Leak sigma of the weights (sigma-modification) [1/s].
+    #[serde(default = "default_arm_sigma")]
+    pub weight_leak_per_s: f64,
+}
+
+impl Default for ArmTuningFile {
+    fn default() -> Self {
+        Self {
+            kp_per_s2: default_arm_kp(),
+            kv_per_s: default_arm_kv(),
+            lyapunov_q: default_arm_q_lyap(),
+            learning_rate: default_arm_gamma_w(),
+            weight_leak_per_s: default_arm_sigma(),
+        }
+    }
+}
+
+/// `[[bus.heater]]`: an analog I/O node on a heater (CiA 401 style: temperature in 6401h sub 1,
+/// 0.1 degC; power in 6411h sub 1, 0.01 %), with its temperature loop run by the gateway.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeaterFile {
+    /// Name used in logs and the register map.
+    pub name: String,
+    /// CANopen node id, 1 to 127, unique on its bus.
+    pub node_id: u8,
+    /// `fuzzy_nn_pid` (the self-tuning fuzzy-neural PID) or `pid` (the fixed SIMC PI).
+    #[serde(default = "default_heater_controller")]
+    pub controller: String,
+    /// Loop period [ms]: a whole number of bus cycles, at most 240 (the node's TPDO is sent
+    /// every that many SYNCs, CiA 301 transmission type 1 to 240).
+    #[serde(default = "default_heater_period_ms")]
+    pub period_ms: u32,
+    /// Plant seconds per real second: 1 on a real line; a simulator may run the jaw faster
+    /// (vcan-sim's heater `time_scale` must then be the same).
+    #[serde(default = "default_time_scale")]
+    pub time_scale: f64,
+    /// Expected identity (object 0x1018); checked at boot when given.
+    #[serde(default)]
+    pub identity: Option<IdentityFile>,
+    /// Highest setpoint the PLC may write [degC].
+    #[serde(default = "default_setpoint_max_c")]
+    pub setpoint_max_c: f64,
+    /// Above this the heater is switched off and the over-temperature alarm is raised [degC].
+    #[serde(default = "default_over_temperature_c")]
+    pub over_temperature_c: f64,
+    /// Readings outside this range are a sensor fault [degC].
+    #[serde(default = "default_sensor_min_c")]
+    pub sensor_min_c: f64,
+    #[serde(default = "default_sensor_max_c")]
+    pub sensor_max_c: f64,
+    #[serde(default)]
+    pub model: HeaterModelFile,
+}
+
+/// `[bus.heater.model]`: the jaw's first-order-plus-dead-time model, which both controllers
+/// are tuned from (SIMC) and the self-tuning PID uses as its sensitivity model.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeaterModelFile {
+    /// Static gain [K per % power].
+    #[serde(default = "default_heater_gain")]
+    pub gain_k_per_pct: f64,
+    /// Time constant [s].
+    #[serde(default = "default_heater_tau")]
+    pub time_constant_s: f64,
+    /// Dead time [s].
+    #[serde(default = "default_heater_dead_time")]
+    pub dead_time_s: f64,
+    /// Ambient temperature [degC].
+    #[serde(default = "default_ambient_c")]
+    pub ambient_c: f64,
+}
+
+impl Default for HeaterModelFile {
+    fn default() -> Self {
+        Self {
+            gain_k_per_pct: default_heater_gain(),
+            time_constant_s: default_heater_tau(),
+            dead_time_s: default_heater_dead_time(),
+            ambient_c: default_ambient_c(),
+        }
+    }
 }
 
 /// `[[bus.axis]]`
@@ -459,4 +617,73 @@ pub fn default_integral_rate() -> f64 {
 }
 pub fn default_ii_integral_rate() -> f64 {
     10.0
+}
+pub fn default_group_controller() -> String {
+    "ct_rbf".into()
+}
+pub fn default_arm_v() -> f64 {
+    13.33
+}
+pub fn default_arm_q01() -> f64 {
+    8.98
+}
+pub fn default_arm_q02() -> f64 {
+    8.75
+}
+pub fn default_arm_g1() -> f64 {
+    15.0
+}
+pub fn default_arm_g2() -> f64 {
+    8.75
+}
+pub fn default_arm_gravity() -> f64 {
+    9.8
+}
+pub fn default_arm_kp() -> f64 {
+    9.0
+}
+pub fn default_arm_kv() -> f64 {
+    6.0
+}
+pub fn default_arm_q_lyap() -> f64 {
+    50.0
+}
+pub fn default_arm_gamma_w() -> f64 {
+    20.0
+}
+pub fn default_arm_sigma() -> f64 {
+    0.002
+}
+pub fn default_heater_controller() -> String {
+    "fuzzy_nn_pid".into()
+}
+pub fn default_heater_period_ms() -> u32 {
+    100
+}
+pub fn default_time_scale() -> f64 {
+    1.0
+}
+pub fn default_setpoint_max_c() -> f64 {
+    220.0
+}
+pub fn default_over_temperature_c() -> f64 {
+    240.0
+}
+pub fn default_sensor_min_c() -> f64 {
+    -40.0
+}
+pub fn default_sensor_max_c() -> f64 {
+    500.0
+}
+pub fn default_heater_gain() -> f64 {
+    3.0
+}
+pub fn default_heater_tau() -> f64 {
+    40.0
+}
+pub fn default_heater_dead_time() -> f64 {
+    2.0
+}
+pub fn default_ambient_c() -> f64 {
+    25.0
 }

@@ -15,7 +15,10 @@ pub mod validated;
 use std::collections::HashMap;
 use std::path::Path;
 
-pub use validated::{AxisSettings, BusKind, BusSettings, ControllerKind, Settings, WordOrder};
+pub use validated::{
+    AxisSettings, BusKind, BusSettings, ControllerKind, GroupController, GroupSettings,
+    HeaterControllerKind, HeaterSettings, Settings, WordOrder,
+};
 
 /// A configuration that cannot be used, with the key at fault.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -4,7 +4,12 @@ use std::collections::HashSet;
 use std::net::SocketAddr;
 use std::time::Duration;
 
-use super::file::{AxisFile, BusFile, FileConfig, FrictionFile, ModbusFile};
+use control::arm::plant::ArmParams;
+use control::process::heater::HeaterParams;
+
+use super::file::{
+    AxisFile, BusFile, FileConfig, FrictionFile, GroupFile, HeaterFile, IdentityFile, ModbusFile,
+};
 use crate::plan::CyclePlan;
 
 /// CiA 301 bit rates (CiA 301 clause 7.2.1, bit timing table) [bit/s].
@@ -94,6 +99,61 @@ pub struct BusSettings {
     pub heartbeat_timeout: Duration,
     pub max_missing_tpdos: u32,
     pub axes: Vec<AxisSettings>,
+    pub groups: Vec<GroupSettings>,
+    pub heaters: Vec<HeaterSettings>,
+}
+
+/// The controller of an arm group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroupController {
+    /// Computed torque compounded with the RBF network.
+    CtRbf,
+    /// Computed torque with the model alone.
+    Ct,
+}
+
+/// A two-joint arm, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupSettings {
+    pub name: String,
+    /// Indices into the bus' `axes` of joint 1 and joint 2.
+    pub joints: [usize; 2],
+    pub controller: GroupController,
+    /// The controller's model.
+    pub model: ArmParams,
+    pub kp: f64,
+    pub kv: f64,
+    pub lyapunov_q: f64,
+    pub learning_rate: f64,
+    pub weight_leak: f64,
+}
+
+/// The controller of a heater.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeaterControllerKind {
+    /// The fuzzy-neural self-tuning PID.
+    FuzzyNnPid,
+    /// The fixed SIMC PI with anti-windup.
+    Pid,
+}
+
+/// A heater, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeaterSettings {
+    pub name: String,
+    pub node_id: u8,
+    pub controller: HeaterControllerKind,
+    /// Loop period in bus cycles (the node's TPDO transmission type).
+    pub period_cycles: u8,
+    /// Loop period in plant time (real period times `time_scale`).
+    pub plant_period_s: f64,
+    pub time_scale: f64,
+    pub identity: Option<Identity>,
+    pub setpoint_max_c: f64,
+    pub over_temperature_c: f64,
+    pub sensor_min_c: f64,
+    pub sensor_max_c: f64,
+    pub model: HeaterParams,
 }
 
 impl BusSettings {
@@ -462,6 +522,40 @@ fn validate_bus(
         }
         axes.push(axis);
     }
+    let mut joint_of = HashSet::new();
+    let mut groups = Vec::new();
+    for (i, g) in b.group.iter().enumerate() {
+        let gkey = format!("{key}.group[{i}]");
+        let group = validate_group(&gkey, g, &axes, &mut joint_of)?;
+        if !axis_names.insert(group.name.clone()) {
+            return refuse(
+                format!("{gkey}.name"),
+                format!("{:?} is used by another axis, group or heater", group.name),
+            );
+        }
+        groups.push(group);
+    }
+    let mut heaters = Vec::new();
+    for (i, h) in b.heater.iter().enumerate() {
+        let hkey = format!("{key}.heater[{i}]");
+        let heater = validate_heater(&hkey, h, cycle)?;
+        if !node_ids.insert(heater.node_id) {
+            return refuse(
+                format!("{hkey}.node_id"),
+                format!(
+                    "{} is used by another node on bus {:?}",
+                    heater.node_id, b.name
+                ),
+            );
+        }
+        if !axis_names.insert(heater.name.clone()) {
+            return refuse(
+                format!("{hkey}.name"),
+                format!("{:?} is used by another axis, group or heater", heater.name),
+            );
+        }
+        heaters.push(heater);
+    }
     let bus = BusSettings {
         name: b.name.clone(),
         kind,
@@ -475,6 +569,8 @@ fn validate_bus(
         heartbeat_timeout: Duration::from_millis(u64::from(b.heartbeat_timeout_ms)),
         max_missing_tpdos: b.max_missing_tpdos,
         axes,
+        groups,
+        heaters,
     };
     let load = bus.plan().load();
     if load.load > 1.0 {
@@ -487,6 +583,193 @@ fn validate_bus(
         );
     }
     Ok(bus)
+}
+
+fn validate_identity(i: &Option<IdentityFile>) -> Option<Identity> {
+    i.as_ref().map(|i| Identity {
+        vendor_id: i.vendor_id,
+        product_code: i.product_code,
+        revision: i.revision,
+    })
+}
+
+fn validate_group(
+    key: &str,
+    g: &GroupFile,
+    axes: &[AxisSettings],
+    joint_of: &mut HashSet<usize>,
+) -> Result<GroupSettings, Refusal> {
+    if g.name.trim().is_empty() {
+        return refuse(format!("{key}.name"), "must not be empty");
+    }
+    if g.joints.len() != 2 {
+        return refuse(
+            format!("{key}.joints"),
+            format!(
+                "names {} axes, an arm group has exactly two: [joint 1, joint 2]",
+                g.joints.len()
+            ),
+        );
+    }
+    let mut joints = [0usize; 2];
+    for (k, name) in g.joints.iter().enumerate() {
+        let Some(i) = axes.iter().position(|a| &a.name == name) else {
+            return refuse(
+                format!("{key}.joints"),
+                format!("{name:?} is not an axis of this bus"),
+            );
+        };
+        if !joint_of.insert(i) {
+            return refuse(
+                format!("{key}.joints"),
+                format!("axis {name:?} is already a joint of a group"),
+            );
+        }
+        joints[k] = i;
+    }
+    let controller = match g.controller.as_str() {
+        "ct_rbf" => GroupController::CtRbf,
+        "ct" => GroupController::Ct,
+        other => {
+            return refuse(
+                format!("{key}.controller"),
+                format!("is {other:?}, must be \"ct_rbf\" or \"ct\""),
+            )
+        }
+    };
+    let m = &g.model;
+    let mk = |f: &str| format!("{key}.model.{f}");
+    let model = ArmParams {
+        v_kgm2: check_positive(&mk("v_kg_m2"), m.v_kg_m2, "kg m^2")?,
+        q01_kgm2: check_positive(&mk("q01_kg_m2"), m.q01_kg_m2, "kg m^2")?,
+        q02_kgm2: check_nonnegative(&mk("q02_kg_m2"), m.q02_kg_m2, "kg m^2")?,
+        g1_kgm: check_nonnegative(&mk("g1_kg_m"), m.g1_kg_m, "kg m")?,
+        g2_kgm: check_nonnegative(&mk("g2_kg_m"), m.g2_kg_m, "kg m")?,
+        g_m_s2: check_range(&mk("gravity_m_s2"), m.gravity_m_s2, 0.0, 20.0, "m/s^2")?,
+    };
+    // M0 must be positive definite everywhere: v + q01 + 2 q02 cos q2 - (q01 + q02 cos q2)^2 / q01
+    // > 0 for all q2, i.e. v > q02^2 / q01.
+    if model.v_kgm2 * model.q01_kgm2 <= model.q02_kgm2 * model.q02_kgm2 {
+        return refuse(
+            mk("v_kg_m2"),
+            "with q01 and q02 gives an inertia matrix that is not positive definite (v q01 must exceed q02^2)",
+        );
+    }
+    let t = &g.tuning;
+    let tk = |f: &str| format!("{key}.tuning.{f}");
+    Ok(GroupSettings {
+        name: g.name.clone(),
+        joints,
+        controller,
+        model,
+        kp: check_range(&tk("kp_per_s2"), t.kp_per_s2, 0.01, 1e6, "1/s^2")?,
+        kv: check_range(&tk("kv_per_s"), t.kv_per_s, 0.01, 1e4, "1/s")?,
+        lyapunov_q: check_range(&tk("lyapunov_q"), t.lyapunov_q, 1e-3, 1e6, "")?,
+        learning_rate: check_range(&tk("learning_rate"), t.learning_rate, 0.0, 1e4, "")?,
+        weight_leak: check_range(
+            &tk("weight_leak_per_s"),
+            t.weight_leak_per_s,
+            0.0,
+            100.0,
+            "1/s",
+        )?,
+    })
+}
+
+fn validate_heater(key: &str, h: &HeaterFile, cycle: Duration) -> Result<HeaterSettings, Refusal> {
+    if h.name.trim().is_empty() {
+        return refuse(format!("{key}.name"), "must not be empty");
+    }
+    if !(1..=127).contains(&h.node_id) {
+        return refuse(
+            format!("{key}.node_id"),
+            format!("is {}, must be 1 to 127", h.node_id),
+        );
+    }
+    let controller = match h.controller.as_str() {
+        "fuzzy_nn_pid" => HeaterControllerKind::FuzzyNnPid,
+        "pid" => HeaterControllerKind::Pid,
+        other => {
+            return refuse(
+                format!("{key}.controller"),
+                format!("is {other:?}, must be \"fuzzy_nn_pid\" or \"pid\""),
+            )
+        }
+    };
+    let cycle_us = cycle.as_micros() as u64;
+    let period_us = u64::from(h.period_ms) * 1000;
+    if period_us == 0 || period_us % cycle_us != 0 || period_us / cycle_us > 240 {
+        return refuse(
+            format!("{key}.period_ms"),
+            format!(
+                "is {}, must be a whole number of bus cycles ({} us), 1 to 240 of them",
+                h.period_ms, cycle_us
+            ),
+        );
+    }
+    let time_scale = check_range(&format!("{key}.time_scale"), h.time_scale, 1.0, 1000.0, "")?;
+    let m = &h.model;
+    let mk = |f: &str| format!("{key}.model.{f}");
+    let model = HeaterParams {
+        gain_k_per_pct: check_positive(&mk("gain_k_per_pct"), m.gain_k_per_pct, "K per %")?,
+        tau_s: check_positive(&mk("time_constant_s"), m.time_constant_s, "s")?,
+        dead_time_s: check_nonnegative(&mk("dead_time_s"), m.dead_time_s, "s")?,
+        ambient_c: check_range(&mk("ambient_c"), m.ambient_c, -40.0, 80.0, "degC")?,
+        power_min_pct: 0.0,
+        power_max_pct: 100.0,
+    };
+    let sensor_min_c = check_range(
+        &format!("{key}.sensor_min_c"),
+        h.sensor_min_c,
+        -273.0,
+        3000.0,
+        "degC",
+    )?;
+    if !h.sensor_max_c.is_finite() || h.sensor_max_c <= sensor_min_c || h.sensor_max_c > 3276.0 {
+        return refuse(
+            format!("{key}.sensor_max_c"),
+            format!("is {}, must be above sensor_min_c and at most 3276 degC (the 0.1 degC INTEGER16 range)", h.sensor_max_c),
+        );
+    }
+    if !h.over_temperature_c.is_finite()
+        || h.over_temperature_c <= model.ambient_c
+        || h.over_temperature_c >= h.sensor_max_c
+    {
+        return refuse(
+            format!("{key}.over_temperature_c"),
+            format!(
+                "is {}, must be above the ambient ({}) and below sensor_max_c ({})",
+                h.over_temperature_c, model.ambient_c, h.sensor_max_c
+            ),
+        );
+    }
+    if !h.setpoint_max_c.is_finite()
+        || h.setpoint_max_c <= model.ambient_c
+        || h.setpoint_max_c >= h.over_temperature_c
+    {
+        return refuse(
+            format!("{key}.setpoint_max_c"),
+            format!(
+                "is {}, must be above the ambient ({}) and below over_temperature_c ({})",
+                h.setpoint_max_c, model.ambient_c, h.over_temperature_c
+            ),
+        );
+    }
+    let period_cycles = (period_us / cycle_us) as u8;
+    Ok(HeaterSettings {
+        name: h.name.clone(),
+        node_id: h.node_id,
+        controller,
+        period_cycles,
+        plant_period_s: period_us as f64 * 1e-6 * time_scale,
+        time_scale,
+        identity: validate_identity(&h.identity),
+        setpoint_max_c: h.setpoint_max_c,
+        over_temperature_c: h.over_temperature_c,
+        sensor_min_c,
+        sensor_max_c: h.sensor_max_c,
+        model,
+    })
 }
 
 fn validate_friction(key: &str, f: &FrictionFile) -> Result<Friction, Refusal> {
@@ -608,11 +891,7 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
         name: a.name.clone(),
         node_id: a.node_id,
         controller,
-        identity: a.identity.as_ref().map(|i| Identity {
-            vendor_id: i.vendor_id,
-            product_code: i.product_code,
-            revision: i.revision,
-        }),
+        identity: validate_identity(&a.identity),
         encoder_counts_per_rev: s.encoder_counts_per_rev,
         gear_ratio,
         rated_torque_nm,

@@ -1,0 +1,464 @@
+//! An arm group: two axes of one bus that are the joints of a two-joint arm, controlled
+//! together by computed torque compounded with the RBF network (`ct_rbf`) or by computed torque
+//! alone (`ct`), each cycle from both joints' TPDOs.
+//!
+//! The joints keep their own axis runtimes for everything a drive needs (CiA 402 sequence,
+//! missing TPDOs, following error, torque limit, faults); the group gives them their enable,
+//! their fault resets, and each cycle their reference and torque ([`JointDrive`]). If either
+//! joint faults or goes offline, both are disabled (a real arm's brakes then hold it) until the
+//! PLC resets the group.
+//!
+//! Motion, in joint space:
+//! - a move: both joints' S-curves planned with their own limits, the shorter one slowed down
+//!   in time (velocity limits scaled by `s`, acceleration by `s^2`, jerk by `s^3`) so both
+//!   arrive together;
+//! - halt and quick stop: both joint velocities ramp to zero at their acceleration limits;
+//! - the reference pattern: the paper's test trajectory, from the moment it is started.
+use std::time::Duration;
+
+use control::arm::computed_torque::{ComputedTorque, CtOutput, CtRbf, JointReference, WeightBound};
+use control::arm::plant::ArmState;
+use control::arm::rbf::RbfNetwork;
+use control::axis::AxisReference;
+use control::trajectory::{MotionLimits, PointToPoint};
+use nalgebra::Vector2;
+
+use crate::axis::JointDrive;
+use crate::image::{
+    group_command_bits as gb, group_status_bits as gs, status_bits as sb, AxisCommand, AxisStatus,
+    GroupCommand, GroupStatus,
+};
+use crate::settings::{AxisSettings, GroupController, GroupSettings};
+
+/// The reference pattern: the paper's test trajectory (control-design note section 5).
+pub fn pattern(t_s: f64) -> JointReference {
+    control::arm::scenarios::reference(t_s)
+}
+
+#[derive(Debug, Clone)]
+enum Motion {
+    Hold(Vector2<f64>),
+    /// Both joints' moves, each sampled at `t0 + (t - t0) * warp[k]`.
+    Move {
+        moves: [PointToPoint; 2],
+        warp: [f64; 2],
+        t0: f64,
+        end: f64,
+    },
+    Ramp {
+        q: Vector2<f64>,
+        v: Vector2<f64>,
+        accel: Vector2<f64>,
+    },
+    Pattern {
+        t0: f64,
+    },
+}
+
+/// What the group needs of its joints each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GroupInputs {
+    /// Joint angles and speeds from this cycle's TPDOs [rad], [rad/s].
+    pub q: [f64; 2],
+    pub qdot: [f64; 2],
+    /// Both TPDOs of this cycle arrived.
+    pub fresh: bool,
+    /// The joints' status after the last cycle.
+    pub joints: [AxisStatus; 2],
+    /// The joints are in Operation enabled with their loop closed.
+    pub enabled: [bool; 2],
+}
+
+/// What the group gives its joints for this cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GroupOutputs {
+    pub commands: [AxisCommand; 2],
+    pub drives: Option<[JointDrive; 2]>,
+}
+
+/// The runtime of one arm group.
+pub struct GroupRuntime {
+    cfg: GroupSettings,
+    joints: [AxisSettings; 2],
+    kind: GroupController,
+    ctrl: CtRbf,
+    motion: Motion,
+    t_s: f64,
+    period_s: f64,
+    demo: bool,
+    plc_control: bool,
+    last_command: u16,
+    last_edges: (u32, u32),
+    /// Fault-reset edges forwarded to the joints.
+    reset_out: u32,
+    /// The first fault: (code, joint 1 or 2).
+    first_fault: Option<(u16, u16)>,
+    faulted: bool,
+    enabled: bool,
+    online: bool,
+    reference: JointReference,
+    q: Vector2<f64>,
+    last: Option<CtOutput>,
+    err_sq: Vector2<f64>,
+    err_n: u64,
+    motion_t0: f64,
+}
+
+impl std::fmt::Debug for GroupRuntime {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GroupRuntime")
+            .field("name", &self.cfg.name)
+            .field("enabled", &self.enabled)
+            .finish()
+    }
+}
+
+fn controller(cfg: &GroupSettings) -> CtRbf {
+    let ct = ComputedTorque {
+        model: cfg.model,
+        kp: cfg.kp,
+        kv: cfg.kv,
+    };
+    CtRbf::new(
+        ct,
+        RbfNetwork::paper(),
+        cfg.lyapunov_q,
+        cfg.learning_rate,
+        WeightBound::Sigma(cfg.weight_leak),
+    )
+    .expect("kp, kv > 0 make the error system Hurwitz")
+}
+
+fn zero_reference(q: Vector2<f64>) -> JointReference {
+    JointReference {
+        q_rad: q,
+        qdot_rad_s: Vector2::zeros(),
+        qddot_rad_s2: Vector2::zeros(),
+    }
+}
+
+impl GroupRuntime {
+    /// The group `cfg` over the joint axes `joints`, cycling every `period`; `demo` runs the
+    /// pattern until the PLC writes.
+    pub fn new(
+        cfg: GroupSettings,
+        joints: [AxisSettings; 2],
+        period: Duration,
+        demo: bool,
+    ) -> Self {
+        Self {
+            kind: cfg.controller,
+            ctrl: controller(&cfg),
+            cfg,
+            joints,
+            motion: Motion::Hold(Vector2::zeros()),
+            t_s: 0.0,
+            period_s: period.as_secs_f64(),
+            demo,
+            plc_control: false,
+            last_command: 0,
+            last_edges: (0, 0),
+            reset_out: 0,
+            first_fault: None,
+            faulted: false,
+            enabled: false,
+            online: false,
+            reference: zero_reference(Vector2::zeros()),
+            q: Vector2::zeros(),
+            last: None,
+            err_sq: Vector2::zeros(),
+            err_n: 0,
+            motion_t0: 0.0,
+        }
+    }
+
+    pub fn settings(&self) -> &GroupSettings {
+        &self.cfg
+    }
+
+    /// Indices (into the bus' axes) of joint 1 and joint 2.
+    pub fn joints(&self) -> [usize; 2] {
+        self.cfg.joints
+    }
+
+    fn user_per_rad(&self, k: usize) -> f64 {
+        self.joints[k].user_units_per_rev / std::f64::consts::TAU
+    }
+
+    fn limits(&self, k: usize, c: &GroupCommand) -> MotionLimits {
+        let a = &self.joints[k];
+        let u = self.user_per_rad(k);
+        let pick = |plc: f64, cfg: f64| if plc > 0.0 { (plc / u).min(cfg) } else { cfg };
+        MotionLimits {
+            velocity_radps: pick(c.velocity_limit[k], a.velocity_limit_rad_s),
+            accel_radps2: pick(c.acceleration_limit[k], a.acceleration_limit_rad_s2),
+            jerk_radps3: pick(c.jerk_limit[k], a.jerk_limit_rad_s3),
+        }
+    }
+
+    fn start_motion(&mut self, m: Motion) {
+        self.motion = m;
+        self.motion_t0 = self.t_s;
+        self.err_sq = Vector2::zeros();
+        self.err_n = 0;
+    }
+
+    fn start_ramp(&mut self) {
+        let accel = Vector2::new(
+            self.joints[0].acceleration_limit_rad_s2,
+            self.joints[1].acceleration_limit_rad_s2,
+        );
+        self.motion = Motion::Ramp {
+            q: self.reference.q_rad,
+            v: self.reference.qdot_rad_s,
+            accel,
+        };
+    }
+
+    fn sample(&mut self) -> JointReference {
+        let t = self.t_s;
+        let dt = self.period_s;
+        match &mut self.motion {
+            Motion::Hold(q) => zero_reference(*q),
+            Motion::Pattern { t0 } => pattern(t - *t0),
+            Motion::Move {
+                moves,
+                warp,
+                t0,
+                end,
+            } => {
+                let mut r = zero_reference(Vector2::zeros());
+                for k in 0..2 {
+                    let s = warp[k];
+                    let a = moves[k].sample(*t0 + (t - *t0) * s);
+                    r.q_rad[k] = a.position_rad;
+                    r.qdot_rad_s[k] = a.velocity_radps * s;
+                    r.qddot_rad_s2[k] = a.accel_radps2 * s * s;
+                }
+                if t >= *end {
+                    self.motion = Motion::Hold(r.q_rad);
+                    return zero_reference(r.q_rad);
+                }
+                r
+            }
+            Motion::Ramp { q, v, accel } => {
+                let mut r = zero_reference(Vector2::zeros());
+                for k in 0..2 {
+                    let dv = (-v[k]).clamp(-accel[k] * dt, accel[k] * dt);
+                    q[k] += v[k] * dt + 0.5 * dv * dt;
+                    v[k] += dv;
+                    r.q_rad[k] = q[k];
+                    r.qdot_rad_s[k] = v[k];
+                    r.qddot_rad_s2[k] = dv / dt;
+                }
+                if v[0] == 0.0 && v[1] == 0.0 {
+                    self.motion = Motion::Hold(r.q_rad);
+                }
+                r
+            }
+        }
+    }
+
+    /// Runs one cycle: `cmd` is the PLC's group command (None: no PLC write seen yet).
+    pub fn step(&mut self, inp: &GroupInputs, cmd: Option<&GroupCommand>) -> GroupOutputs {
+        let bits = match cmd {
+            Some(c) => {
+                self.plc_control = true;
+                c.command
+            }
+            None if self.demo => gb::ENABLE | gb::PATTERN,
+            None => 0,
+        };
+        let mut rising = bits & !self.last_command;
+        self.last_command = bits;
+        if let Some(c) = cmd {
+            if c.start_edges != self.last_edges.0 {
+                rising |= gb::START_MOVE;
+            }
+            if c.reset_edges != self.last_edges.1 {
+                rising |= gb::FAULT_RESET;
+            }
+            self.last_edges = (c.start_edges, c.reset_edges);
+        }
+        let default_cmd = GroupCommand::default();
+        let c = cmd.unwrap_or(&default_cmd);
+
+        // Faults: live from the joints (each latches its own until reset); the first one is
+        // kept for the PLC until a reset finds both joints healthy.
+        self.online = inp.joints.iter().all(|j| j.status & sb::BUS_OK != 0);
+        self.faulted = false;
+        for (k, j) in inp.joints.iter().enumerate() {
+            if j.status & sb::FAULT != 0 || j.status & sb::BUS_OK == 0 {
+                self.faulted = true;
+                if self.first_fault.is_none() {
+                    self.first_fault = Some((j.fault_code, k as u16 + 1));
+                }
+            }
+        }
+        if rising & gb::FAULT_RESET != 0 {
+            self.reset_out = self.reset_out.wrapping_add(1);
+            self.first_fault = None;
+        }
+        let want_enabled = bits & gb::ENABLE != 0 && !self.faulted;
+        let joint_cmd = AxisCommand {
+            command: if want_enabled {
+                crate::image::command_bits::ENABLE
+            } else {
+                0
+            },
+            reset_edges: self.reset_out,
+            ..Default::default()
+        };
+        let commands = [joint_cmd; 2];
+
+        if inp.fresh {
+            self.q = Vector2::new(inp.q[0], inp.q[1]);
+        }
+        let was_enabled = self.enabled;
+        self.enabled = want_enabled && inp.enabled[0] && inp.enabled[1];
+        self.t_s += self.period_s;
+        if !self.enabled {
+            // Not in control: follow the arm, start afresh when enabled.
+            self.motion = Motion::Hold(self.q);
+            self.reference = zero_reference(self.q);
+            self.ctrl = controller(&self.cfg);
+            self.last = None;
+            if cmd.is_some() {
+                self.kind = if c.controller == 1 {
+                    GroupController::Ct
+                } else {
+                    GroupController::CtRbf
+                };
+            }
+            return GroupOutputs {
+                commands,
+                drives: None,
+            };
+        }
+        if !was_enabled {
+            self.start_motion(Motion::Hold(self.q));
+        }
+
+        // Motion commands.
+        let stop = bits & gb::QUICK_STOP != 0
+            || (bits & gb::HALT != 0 && !matches!(self.motion, Motion::Hold(_)));
+        let stopping = matches!(self.motion, Motion::Ramp { .. } | Motion::Hold(_));
+        if stop {
+            if !stopping {
+                self.start_ramp();
+            }
+        } else if bits & gb::PATTERN != 0 {
+            if !matches!(self.motion, Motion::Pattern { .. }) {
+                self.start_motion(Motion::Pattern { t0: self.t_s });
+            }
+        } else if matches!(self.motion, Motion::Pattern { .. }) {
+            self.start_ramp(); // pattern released: stop
+        } else if rising & gb::START_MOVE != 0 {
+            let t0 = self.t_s;
+            let moves = [0, 1].map(|k| {
+                let target = c.target_position[k] / self.user_per_rad(k);
+                PointToPoint::new(self.reference.q_rad[k], target, t0, self.limits(k, c))
+            });
+            let durations = [0, 1].map(|k| moves[k].end_s() - t0);
+            let longest = durations[0].max(durations[1]);
+            let warp = durations.map(|d| if longest > 0.0 { d / longest } else { 1.0 });
+            self.start_motion(Motion::Move {
+                moves,
+                warp,
+                t0,
+                end: t0 + longest,
+            });
+        }
+        let r = self.sample();
+        self.reference = r;
+
+        if inp.fresh || self.last.is_none() {
+            let state = ArmState {
+                q_rad: self.q,
+                qdot_rad_s: Vector2::new(inp.qdot[0], inp.qdot[1]),
+            };
+            let out = match self.kind {
+                GroupController::CtRbf => self.ctrl.step(&state, &r, self.period_s),
+                GroupController::Ct => self.ctrl.ct.command(&state, &r),
+            };
+            self.err_sq += out.e_rad.component_mul(&out.e_rad);
+            self.err_n += 1;
+            self.last = Some(out);
+        }
+        let out = self.last.expect("set above");
+        let drives = [0, 1].map(|k| JointDrive {
+            reference: AxisReference {
+                position_rad: r.q_rad[k],
+                velocity_radps: r.qdot_rad_s[k],
+                accel_radps2: r.qddot_rad_s2[k],
+            },
+            torque_nm: out.tau_nm[k],
+            model_nm: out.tau_nm[k] - out.tau_rbf_nm[k],
+            learned_nm: out.tau_rbf_nm[k],
+        });
+        GroupOutputs {
+            commands,
+            drives: Some(drives),
+        }
+    }
+
+    fn moving(&self) -> bool {
+        !matches!(self.motion, Motion::Hold(_))
+    }
+
+    /// The group's status for the process image.
+    pub fn status(&self, joints: [&AxisStatus; 2]) -> GroupStatus {
+        let mut bits = 0;
+        if self.enabled {
+            bits |= gs::ENABLED;
+        }
+        if self.moving() {
+            bits |= gs::MOVING;
+        }
+        if matches!(self.motion, Motion::Pattern { .. }) {
+            bits |= gs::PATTERN;
+        }
+        if self.enabled && !self.moving() && joints.iter().all(|j| j.status & sb::IN_POSITION != 0)
+        {
+            bits |= gs::IN_POSITION;
+        }
+        if self.faulted || self.first_fault.is_some() {
+            bits |= gs::FAULT;
+        }
+        if joints.iter().any(|j| j.status & sb::WARNING != 0) {
+            bits |= gs::WARNING;
+        }
+        if self.online {
+            bits |= gs::BUS_OK;
+        }
+        if self.plc_control {
+            bits |= gs::PLC_CONTROL;
+        }
+        let out = self.last.unwrap_or(CtOutput {
+            tau_nm: Vector2::zeros(),
+            e_rad: Vector2::zeros(),
+            edot_rad_s: Vector2::zeros(),
+            accel_cmd_rad_s2: Vector2::zeros(),
+            fhat_rad_s2: Vector2::zeros(),
+            tau_rbf_nm: Vector2::zeros(),
+        });
+        let n = self.err_n.max(1) as f64;
+        let (code, joint) = self.first_fault.unwrap_or((0, 0));
+        GroupStatus {
+            status: bits,
+            fault_code: code,
+            fault_joint: joint,
+            // Reference minus actual, like an axis' following error.
+            tracking_error: [0, 1].map(|k| -out.e_rad[k] * self.user_per_rad(k)),
+            tracking_rms: [0, 1].map(|k| (self.err_sq[k] / n).sqrt() * self.user_per_rad(k)),
+            weight_norm: match self.kind {
+                GroupController::CtRbf => self.ctrl.net.weights.norm(),
+                GroupController::Ct => 0.0,
+            },
+            torque: [out.tau_nm[0], out.tau_nm[1]],
+            torque_rbf: [out.tau_rbf_nm[0], out.tau_rbf_nm[1]],
+            motion_time_s: self.t_s - self.motion_t0,
+            compute_time_us: 0.0,
+        }
+    }
+}
