@@ -81,8 +81,8 @@ pub enum EngineEvent {
 
 /// What a node on the bus is to the gateway.
 enum Unit {
-    Axis(AxisRuntime),
-    Heater(HeaterRuntime),
+    Axis(Box<AxisRuntime>),
+    Heater(Box<HeaterRuntime>),
 }
 
 impl Unit {
@@ -215,7 +215,7 @@ impl BusEngine {
                 }
                 slot(
                     node,
-                    Unit::Axis(rt),
+                    Unit::Axis(Box::new(rt)),
                     boot(node, a.identity, a.rated_torque_nm, None),
                 )
             })
@@ -224,7 +224,7 @@ impl BusEngine {
             let node = NodeId::new(h.node_id).expect("validated node id");
             slots.push(slot(
                 node,
-                Unit::Heater(HeaterRuntime::new(h.clone(), demo)),
+                Unit::Heater(Box::new(HeaterRuntime::new(h.clone(), demo))),
                 boot(node, h.identity, 0.0, Some(h.period_cycles)),
             ));
         }

@@ -40,7 +40,7 @@ enum Motion {
     Hold(Vector2<f64>),
     /// Both joints' moves, each sampled at `t0 + (t - t0) * warp[k]`.
     Move {
-        moves: [PointToPoint; 2],
+        moves: Box<[PointToPoint; 2]>,
         warp: [f64; 2],
         t0: f64,
         end: f64,
@@ -363,7 +363,7 @@ impl GroupRuntime {
             let longest = durations[0].max(durations[1]);
             let warp = durations.map(|d| if longest > 0.0 { d / longest } else { 1.0 });
             self.start_motion(Motion::Move {
-                moves,
+                moves: Box::new(moves),
                 warp,
                 t0,
                 end: t0 + longest,
@@ -459,6 +459,191 @@ impl GroupRuntime {
             torque_rbf: [out.tau_rbf_nm[0], out.tau_rbf_nm[1]],
             motion_time_s: self.t_s - self.motion_t0,
             compute_time_us: 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::status_bits;
+    use crate::settings::Settings;
+
+    const CONFIG: &str = r#"
+[[bus]]
+name = "cell"
+kind = "sim"
+[[bus.axis]]
+name = "shoulder"
+node_id = 3
+limits = { velocity_rad_s = 2.0, acceleration_rad_s2 = 10.0, jerk_rad_s3 = 200.0 }
+[[bus.axis]]
+name = "elbow"
+node_id = 4
+limits = { velocity_rad_s = 2.0, acceleration_rad_s2 = 10.0, jerk_rad_s3 = 200.0 }
+[[bus.group]]
+name = "arm"
+joints = ["shoulder", "elbow"]
+"#;
+
+    fn group() -> GroupRuntime {
+        let s = Settings::from_toml_str(CONFIG, "t.toml", Some(Default::default())).unwrap();
+        let bus = &s.buses[0];
+        let g = bus.groups[0].clone();
+        let joints = g.joints.map(|j| bus.axes[j].clone());
+        GroupRuntime::new(g, joints, Duration::from_millis(1), false)
+    }
+
+    fn healthy() -> AxisStatus {
+        AxisStatus {
+            status: status_bits::BUS_OK | status_bits::ENABLED,
+            ..Default::default()
+        }
+    }
+
+    /// Inputs of an arm that follows its reference exactly.
+    fn following(g: &GroupRuntime) -> GroupInputs {
+        let r = g.reference;
+        GroupInputs {
+            q: [r.q_rad[0], r.q_rad[1]],
+            qdot: [r.qdot_rad_s[0], r.qdot_rad_s[1]],
+            fresh: true,
+            joints: [healthy(); 2],
+            enabled: [true; 2],
+        }
+    }
+
+    fn cmd(bits: u16) -> GroupCommand {
+        GroupCommand {
+            command: bits,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_joint_space_move_makes_both_joints_arrive_together() {
+        let mut g = group();
+        let mut c = cmd(gb::ENABLE);
+        for _ in 0..5 {
+            g.step(&following(&g), Some(&c));
+        }
+        assert!(g.status([&healthy(), &healthy()]).status & gs::ENABLED != 0);
+        // Joint 1 moves 20 deg, joint 2 moves 90 deg: joint 1 alone would be there first.
+        c.target_position = [20.0, 90.0];
+        c.start_edges += 1;
+        let targets = [20f64.to_radians(), 90f64.to_radians()];
+        let mut arrived: [Option<usize>; 2] = [None; 2];
+        let mut peak_v1: f64 = 0.0;
+        for k in 0..10_000 {
+            let out = g.step(&following(&g), Some(&c));
+            let d = out.drives.expect("enabled");
+            peak_v1 = peak_v1.max(d[0].reference.velocity_radps.abs());
+            for j in 0..2 {
+                if arrived[j].is_none() && (d[j].reference.position_rad - targets[j]).abs() < 1e-9 {
+                    arrived[j] = Some(k);
+                }
+            }
+            if arrived.iter().all(Option::is_some) {
+                break;
+            }
+        }
+        let [a, b] = arrived.map(|a| a.expect("both joints reach their targets"));
+        assert!(
+            a.abs_diff(b) <= 1,
+            "joint 1 at cycle {a}, joint 2 at cycle {b}"
+        );
+        assert!(a > 1000, "the 90 deg joint sets the time ({a} ms)");
+        // Joint 1 was slowed down, not run at its own limit.
+        assert!(peak_v1 < 1.0, "joint 1 peak speed {peak_v1} rad/s");
+        assert_eq!(g.status([&healthy(), &healthy()]).status & gs::MOVING, 0);
+    }
+
+    #[test]
+    fn a_fault_of_one_joint_stops_both_until_a_reset() {
+        let mut g = group();
+        let mut c = cmd(gb::ENABLE);
+        let out = g.step(&following(&g), Some(&c));
+        assert_eq!(out.commands[0].command, crate::image::command_bits::ENABLE);
+        let mut inp = following(&g);
+        inp.joints[1] = AxisStatus {
+            status: status_bits::BUS_OK | status_bits::FAULT,
+            fault_code: crate::axis::fault::FOLLOWING_ERROR,
+            ..Default::default()
+        };
+        inp.enabled[1] = false;
+        let out = g.step(&inp, Some(&c));
+        assert_eq!(
+            out.commands.map(|c| c.command),
+            [0, 0],
+            "both joints disabled"
+        );
+        assert!(out.drives.is_none());
+        let st = g.status([&inp.joints[0], &inp.joints[1]]);
+        assert!(st.status & gs::FAULT != 0);
+        assert_eq!((st.fault_code, st.fault_joint), (0xFF03, 2));
+        // The joint recovers (its own reset); the group keeps the fault shown until reset.
+        let out = g.step(&following(&g), Some(&c));
+        assert_eq!(
+            out.commands.map(|c| c.command),
+            [1, 1],
+            "enable passes again"
+        );
+        assert!(g.status([&healthy(), &healthy()]).status & gs::FAULT != 0);
+        c.reset_edges += 1;
+        let out = g.step(&following(&g), Some(&c));
+        assert_eq!(
+            out.commands[0].reset_edges, 1,
+            "the reset reaches the joints"
+        );
+        assert_eq!(g.status([&healthy(), &healthy()]).status & gs::FAULT, 0);
+    }
+
+    #[test]
+    fn the_pattern_is_the_papers_reference_from_its_start() {
+        let mut g = group();
+        let c = cmd(gb::ENABLE);
+        g.step(&following(&g), Some(&c));
+        let c = cmd(gb::ENABLE | gb::PATTERN);
+        let mut last = None;
+        for _ in 0..500 {
+            last = g.step(&following(&g), Some(&c)).drives;
+        }
+        let d = last.unwrap();
+        let want = pattern(0.499);
+        for (k, dk) in d.iter().enumerate() {
+            assert!((dk.reference.position_rad - want.q_rad[k]).abs() < 1e-9);
+        }
+        let st = g.status([&healthy(), &healthy()]);
+        assert!(st.status & gs::PATTERN != 0);
+        assert!(
+            (st.motion_time_s - 0.499).abs() < 1e-9,
+            "{}",
+            st.motion_time_s
+        );
+        // Released: the joints ramp to rest and hold.
+        let c = cmd(gb::ENABLE);
+        for _ in 0..2000 {
+            g.step(&following(&g), Some(&c));
+        }
+        assert_eq!(g.status([&healthy(), &healthy()]).status & gs::MOVING, 0);
+    }
+
+    #[test]
+    fn ct_rbf_learns_and_ct_does_not() {
+        for (controller, learns) in [(0, true), (1, false)] {
+            let mut g = group();
+            let mut c = cmd(0);
+            c.controller = controller;
+            g.step(&following(&g), Some(&c));
+            c.command = gb::ENABLE | gb::PATTERN;
+            let mut inp = following(&g);
+            for _ in 0..200 {
+                // A held arm: the error the network sees persists.
+                g.step(&inp, Some(&c));
+                inp.enabled = [true; 2];
+            }
+            let w = g.status([&healthy(), &healthy()]).weight_norm;
+            assert_eq!(w > 0.0, learns, "controller {controller}: weight norm {w}");
         }
     }
 }

@@ -151,17 +151,14 @@ impl HeaterRuntime {
     /// Which alarms' causes are gone now.
     fn cleared_causes(&self) -> u16 {
         let mut gone = 0;
-        match self.temperature_c {
-            Some(t) => {
-                gone |= ha::COMMUNICATION;
-                if self.emcy_code >> 8 != 0x73 {
-                    gone |= ha::SENSOR_FAULT;
-                }
-                if t < self.cfg.over_temperature_c - OVER_TEMPERATURE_HYSTERESIS_K {
-                    gone |= ha::OVER_TEMPERATURE;
-                }
+        if let Some(t) = self.temperature_c {
+            gone |= ha::COMMUNICATION;
+            if self.emcy_code >> 8 != 0x73 {
+                gone |= ha::SENSOR_FAULT;
             }
-            None => {}
+            if t < self.cfg.over_temperature_c - OVER_TEMPERATURE_HYSTERESIS_K {
+                gone |= ha::OVER_TEMPERATURE;
+            }
         }
         if self.emcy_code >> 8 != 0x23 {
             gone |= ha::OPEN_CIRCUIT;
@@ -292,5 +289,139 @@ impl HeaterRuntime {
             setpoint_c: self.setpoint_c,
             emcy_code: self.emcy_code,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::settings::Settings;
+
+    fn heater(extra: &str) -> HeaterRuntime {
+        let text = format!(
+            r#"
+[[bus]]
+name = "seal"
+kind = "sim"
+[[bus.heater]]
+name = "jaw"
+node_id = 10
+period_ms = 10
+{extra}
+"#
+        );
+        let s = Settings::from_toml_str(&text, "t.toml", Some(Default::default())).unwrap();
+        let mut h = HeaterRuntime::new(s.buses[0].heaters[0].clone(), false);
+        h.set_online(true);
+        h
+    }
+
+    fn enable(setpoint_c: f64) -> HeaterCommand {
+        HeaterCommand {
+            command: hc::ENABLE,
+            setpoint_c,
+            ..Default::default()
+        }
+    }
+
+    /// One sample period (10 cycles), the sample at its start; the power sent, if any.
+    fn period(h: &mut HeaterRuntime, raw: i16, cmd: &HeaterCommand) -> Vec<i16> {
+        h.sample(raw);
+        (0..10).filter_map(|_| h.step(Some(cmd))).collect()
+    }
+
+    #[test]
+    fn regulates_and_sends_power_once_per_sample() {
+        let mut h = heater("");
+        let sent = period(&mut h, 250, &enable(160.0));
+        assert_eq!(sent.len(), 1, "one RPDO per sample: {sent:?}");
+        assert_eq!(sent[0], 10_000, "135 K below the setpoint: full power");
+        let st = h.status();
+        assert!(st.status & hs::REGULATING != 0);
+        assert!(st.kp > 0.0 && st.ki > 0.0, "gains shown: {st:?}");
+        assert_eq!(st.setpoint_c, 160.0);
+    }
+
+    #[test]
+    fn over_temperature_is_a_latched_safe_state() {
+        let mut h = heater("over_temperature_c = 200.0\nsetpoint_max_c = 190.0");
+        let cmd = enable(180.0);
+        period(&mut h, 1700, &cmd);
+        assert!(h.status().power_pct > 0.0);
+        let sent = period(&mut h, 2010, &cmd); // 201.0 C: a welded relay
+        assert_eq!(sent, vec![0], "power 0 at once");
+        assert_eq!(h.alarms(), ha::OVER_TEMPERATURE);
+        assert!(h.status().status & hs::ALARM != 0);
+        // Still too hot (within the hysteresis): a reset does not clear it.
+        let mut reset = cmd;
+        reset.reset_edges += 1;
+        period(&mut h, 1980, &reset);
+        assert_eq!(h.alarms(), ha::OVER_TEMPERATURE);
+        // Cooled down: the next reset clears it and regulation resumes.
+        reset.reset_edges += 1;
+        let sent = period(&mut h, 1800, &reset);
+        assert_eq!(h.alarms(), 0);
+        assert!(sent.iter().all(|p| *p >= 0) && h.status().status & hs::REGULATING != 0);
+    }
+
+    #[test]
+    fn a_broken_sensor_reads_over_range_and_stops_the_heater() {
+        let mut h = heater("");
+        let cmd = enable(160.0);
+        period(&mut h, 1000, &cmd);
+        let sent = period(&mut h, i16::MAX, &cmd);
+        assert_eq!(sent, vec![0]);
+        assert_eq!(h.alarms(), ha::SENSOR_FAULT);
+        // A reading outside the configured range is a sensor fault too.
+        let mut h = heater("sensor_min_c = 0.0");
+        period(&mut h, -50, &cmd);
+        assert_eq!(h.alarms(), ha::SENSOR_FAULT);
+        // A sensor EMCY from the node: the alarm stays until the node's error reset.
+        let mut h = heater("");
+        period(&mut h, 1000, &cmd);
+        h.emcy(0x7300);
+        assert_eq!(h.step(Some(&cmd)), Some(0));
+        let mut reset = cmd;
+        reset.reset_edges += 1;
+        period(&mut h, 1000, &reset);
+        assert_eq!(h.alarms(), ha::SENSOR_FAULT, "the node still reports it");
+        h.emcy(0);
+        reset.reset_edges += 1;
+        period(&mut h, 1000, &reset);
+        assert_eq!(h.alarms(), 0);
+    }
+
+    #[test]
+    fn open_circuit_and_lost_samples_raise_their_alarms() {
+        let mut h = heater("");
+        let cmd = enable(160.0);
+        period(&mut h, 1000, &cmd);
+        h.emcy(0x2300);
+        assert_eq!(h.step(Some(&cmd)), Some(0));
+        assert_eq!(h.alarms(), ha::OPEN_CIRCUIT);
+        let mut h = heater("");
+        period(&mut h, 1000, &cmd);
+        // No sample for more than three periods.
+        for _ in 0..40 {
+            h.step(Some(&cmd));
+        }
+        assert_eq!(h.alarms(), ha::COMMUNICATION);
+        assert_eq!(h.status().power_pct, 0.0);
+    }
+
+    #[test]
+    fn disabled_means_zero_power_and_the_controller_choice_is_taken() {
+        let mut h = heater("");
+        let mut cmd = enable(160.0);
+        cmd.command = 0;
+        cmd.controller = 1;
+        let sent = period(&mut h, 250, &cmd);
+        assert_eq!(sent, vec![0]);
+        cmd.command = hc::ENABLE;
+        period(&mut h, 250, &cmd);
+        let st = h.status();
+        // The fixed PI: Kc 3.33 %/K, Ki = Kc / 16 s, no derivative.
+        assert!((st.kp - 10.0 / 3.0).abs() < 1e-9, "{st:?}");
+        assert_eq!(st.kd, 0.0);
     }
 }

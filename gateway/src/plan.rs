@@ -10,6 +10,9 @@
 //!   one per inhibit time (counted at that worst-case rate), and every [`STATUS_EVENT_TIMER_MS`]
 //!   at least (so a lost frame is repaired).
 //!
+//! Per heater: TPDO1 temperature 0x6401 sub 1 and RPDO1 power 0x6411 sub 1 (16 bit each), once
+//! per loop period (every `period_cycles` SYNCs).
+//!
 //! plus one SYNC per cycle (0 data bytes, 1 with a counter) and each drive's heartbeat
 //! (1 byte every heartbeat period). The statusword is not sent every cycle because it changes
 //! rarely; a synchronous statusword would cost a third more bus time per axis.
@@ -63,6 +66,17 @@ impl CyclePlan {
             add("TPDO1", 8, 1.0);
             add("TPDO2", 4, status_rate);
             add("heartbeat", 1, hb_rate);
+        }
+        for h in &bus.heaters {
+            // Temperature TPDO and power RPDO once per loop period (2 bytes each).
+            let rate = 1.0 / f64::from(h.period_cycles);
+            for (pdo, per_cycle) in [("TPDO1", rate), ("RPDO1", rate), ("heartbeat", hb_rate)] {
+                frames.push(PlannedFrame {
+                    name: format!("{} {pdo}", h.name),
+                    len: if pdo == "heartbeat" { 1 } else { 2 },
+                    per_cycle,
+                });
+            }
         }
         Self {
             frames,

@@ -15,7 +15,10 @@ use std::fmt::Write as _;
 
 use tokio_modbus::ExceptionCode;
 
-use crate::image::{command_bits, status_bits, AxisCommand, CommandImage, StatusSnapshot};
+use crate::image::{
+    command_bits, group_command_bits, heater_command_bits, heater_status_bits, status_bits,
+    AxisCommand, CommandImage, GroupCommand, HeaterCommand, StatusSnapshot,
+};
 use crate::settings::{AxisSettings, Settings, WordOrder};
 
 /// First address of axis 0's block.
@@ -24,6 +27,12 @@ pub const AXIS_BASE: u16 = 100;
 pub const AXIS_STRIDE: u16 = 100;
 /// Scale of position registers: one count is this many user units.
 pub const POSITION_SCALE: f64 = 0.001;
+/// First address of arm group 0's block, and the distance between groups' blocks.
+pub const GROUP_BASE: u16 = 5000;
+pub const GROUP_STRIDE: u16 = 100;
+/// First address of heater 0's block, and the distance between heaters' blocks.
+pub const HEATER_BASE: u16 = 6000;
+pub const HEATER_STRIDE: u16 = 100;
 /// Most buses whose load is reported.
 pub const MAX_REPORTED_BUSES: usize = 8;
 
@@ -90,6 +99,48 @@ pub enum Field {
     ComputeTime,
     BusLoad(usize),
     Axis(usize, AxisField),
+    Group(usize, GroupField),
+    Heater(usize, HeaterField),
+}
+
+/// The per-group values; `[k]` is joint `k` (0: joint 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroupField {
+    Command,
+    Controller,
+    TargetPosition(usize),
+    VelocityLimit(usize),
+    AccelerationLimit(usize),
+    JerkLimit(usize),
+    Status,
+    FaultCode,
+    FaultJoint,
+    JointsEnabled,
+    TrackingError(usize),
+    TrackingRms(usize),
+    WeightNorm,
+    Torque(usize),
+    TorqueRbf(usize),
+    MotionTime,
+    ComputeTime,
+}
+
+/// The per-heater values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeaterField {
+    Command,
+    Controller,
+    Setpoint,
+    Status,
+    Alarms,
+    NodeId,
+    EmcyCode,
+    Temperature,
+    Power,
+    Kp,
+    Ki,
+    Kd,
+    SetpointInUse,
 }
 
 /// The per-axis values.
@@ -116,6 +167,7 @@ pub enum AxisField {
     Sigma0,
     Sigma1,
     Sigma2,
+    ComputeTime,
 }
 
 /// One entry of the map.
@@ -161,6 +213,10 @@ impl AxisLimits {
 pub struct RegisterMap {
     registers: Vec<Register>,
     axis_limits: Vec<AxisLimits>,
+    /// Per group, the global indices of its joints.
+    group_joints: Vec<[usize; 2]>,
+    /// Per heater: node id and highest setpoint.
+    heaters: Vec<(u8, f64)>,
     word_order: WordOrder,
     bus_count: usize,
     node_ids: Vec<u8>,
@@ -175,6 +231,21 @@ impl RegisterMap {
     /// The map for a configuration.
     pub fn new(settings: &Settings) -> Self {
         let axes: Vec<&AxisSettings> = settings.buses.iter().flat_map(|b| b.axes.iter()).collect();
+        // Groups with their joints' global axis indices, and heaters, in configuration order.
+        let mut groups = Vec::new();
+        let mut first_axis = 0;
+        for b in &settings.buses {
+            for g in &b.groups {
+                groups.push((g, g.joints.map(|j| first_axis + j)));
+            }
+            first_axis += b.axes.len();
+        }
+        let heaters: Vec<_> = settings
+            .buses
+            .iter()
+            .flat_map(|b| b.heaters.iter())
+            .collect();
+        let is_joint = |i: usize| groups.iter().any(|(_, j)| j.contains(&i));
         let mut regs = Vec::new();
         let mut add = |name: String,
                        table,
@@ -343,24 +414,26 @@ impl RegisterMap {
             let p = format!("axis{i}");
             let u = a.user_unit.as_str();
             let f = |af| Field::Axis(i, af);
-            add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
+            let joint = is_joint(i);
+            if !joint {
+                add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
                 format!("{}: bit 0 enable, 1 fault reset (rising edge), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name),
                 f(AxisField::Command));
-            add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
+                add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
                 "position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled".into(),
                 f(AxisField::Controller));
-            add(
-                format!("{p}.target_position"),
-                Holding,
-                base + 2,
-                I32,
-                Some(POSITION_SCALE),
-                u,
-                ReadWrite,
-                "target of the next move; must be within the soft limits".into(),
-                f(AxisField::TargetPosition),
-            );
-            add(
+                add(
+                    format!("{p}.target_position"),
+                    Holding,
+                    base + 2,
+                    I32,
+                    Some(POSITION_SCALE),
+                    u,
+                    ReadWrite,
+                    "target of the next move; must be within the soft limits".into(),
+                    f(AxisField::TargetPosition),
+                );
+                add(
                 format!("{p}.velocity_limit"),
                 Holding,
                 base + 4,
@@ -372,39 +445,40 @@ impl RegisterMap {
                     .into(),
                 f(AxisField::VelocityLimit),
             );
-            add(
-                format!("{p}.acceleration_limit"),
-                Holding,
-                base + 6,
-                F32,
-                None,
-                &format!("{u}/s^2"),
-                ReadWrite,
-                "acceleration limit of the next move; 0 = configured limit".into(),
-                f(AxisField::AccelerationLimit),
-            );
-            add(
-                format!("{p}.jerk_limit"),
-                Holding,
-                base + 8,
-                F32,
-                None,
-                &format!("{u}/s^3"),
-                ReadWrite,
-                "jerk limit of the next move; 0 = configured limit".into(),
-                f(AxisField::JerkLimit),
-            );
-            add(
-                format!("{p}.jog_velocity"),
-                Holding,
-                base + 10,
-                F32,
-                None,
-                &format!("{u}/s"),
-                ReadWrite,
-                "jog speed; 0 to the configured velocity limit".into(),
-                f(AxisField::JogVelocity),
-            );
+                add(
+                    format!("{p}.acceleration_limit"),
+                    Holding,
+                    base + 6,
+                    F32,
+                    None,
+                    &format!("{u}/s^2"),
+                    ReadWrite,
+                    "acceleration limit of the next move; 0 = configured limit".into(),
+                    f(AxisField::AccelerationLimit),
+                );
+                add(
+                    format!("{p}.jerk_limit"),
+                    Holding,
+                    base + 8,
+                    F32,
+                    None,
+                    &format!("{u}/s^3"),
+                    ReadWrite,
+                    "jerk limit of the next move; 0 = configured limit".into(),
+                    f(AxisField::JerkLimit),
+                );
+                add(
+                    format!("{p}.jog_velocity"),
+                    Holding,
+                    base + 10,
+                    F32,
+                    None,
+                    &format!("{u}/s"),
+                    ReadWrite,
+                    "jog speed; 0 to the configured velocity limit".into(),
+                    f(AxisField::JogVelocity),
+                );
+            }
             add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
                 "bit 0 enabled, 1 in position (within 10 encoder counts, not moving), 2 moving, 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active".into(),
                 f(AxisField::Status));
@@ -500,6 +574,13 @@ impl RegisterMap {
                     "estimated viscous friction",
                     AxisField::Sigma2,
                 ),
+                (
+                    24,
+                    "compute_time",
+                    "us".into(),
+                    "time the axis' step (motion, controller, checks) took in the last cycle",
+                    AxisField::ComputeTime,
+                ),
             ];
             for (off, name, unit, desc, field) in floats {
                 add(
@@ -515,10 +596,269 @@ impl RegisterMap {
                 );
             }
         }
+        for (g, (group, joints)) in groups.iter().enumerate() {
+            let base = GROUP_BASE + g as u16 * GROUP_STRIDE;
+            let p = format!("group{g}");
+            let f = |gf| Field::Group(g, gf);
+            let names = joints.map(|j| axes[j].name.as_str());
+            let units = joints.map(|j| axes[j].user_unit.as_str());
+            add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
+                format!("{} (joints axis {} {:?} and axis {} {:?}; their own command blocks are not mapped): bit 0 enable, 1 fault reset (rising edge), 2 quick stop, 3 start move (rising edge), 4 halt, 5 reference pattern (while set)", group.name, joints[0], names[0], joints[1], names[1]),
+                f(GroupField::Command));
+            add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
+                "group controller: 0 ct_rbf (computed torque + RBF network), 1 ct; taken when the group is disabled".into(),
+                f(GroupField::Controller));
+            for (k, u) in units.into_iter().enumerate() {
+                let j = k + 1;
+                let off = 2 * k as u16;
+                add(
+                    format!("{p}.target_position_j{j}"),
+                    Holding,
+                    base + 2 + off,
+                    I32,
+                    Some(POSITION_SCALE),
+                    u,
+                    ReadWrite,
+                    format!("joint {j} target of the next move; within the joint's soft limits"),
+                    f(GroupField::TargetPosition(k)),
+                );
+                add(
+                    format!("{p}.velocity_limit_j{j}"),
+                    Holding,
+                    base + 6 + off,
+                    F32,
+                    None,
+                    &format!("{u}/s"),
+                    ReadWrite,
+                    format!("joint {j} velocity limit of the next move; 0 = configured limit"),
+                    f(GroupField::VelocityLimit(k)),
+                );
+                add(
+                    format!("{p}.acceleration_limit_j{j}"),
+                    Holding,
+                    base + 10 + off,
+                    F32,
+                    None,
+                    &format!("{u}/s^2"),
+                    ReadWrite,
+                    format!("joint {j} acceleration limit of the next move; 0 = configured limit"),
+                    f(GroupField::AccelerationLimit(k)),
+                );
+                add(format!("{p}.jerk_limit_j{j}"), Holding, base + 14 + off, F32, None, &format!("{u}/s^3"), ReadWrite,
+                    format!("joint {j} jerk limit of the next move; 0 = configured limit (the slower joint's move sets the time, both arrive together)"), f(GroupField::JerkLimit(k)));
+                add(
+                    format!("{p}.tracking_error_j{j}"),
+                    Input,
+                    base + 4 + off,
+                    F32,
+                    None,
+                    u,
+                    ReadOnly,
+                    format!("joint {j} reference minus actual"),
+                    f(GroupField::TrackingError(k)),
+                );
+                add(
+                    format!("{p}.tracking_rms_j{j}"),
+                    Input,
+                    base + 8 + off,
+                    F32,
+                    None,
+                    u,
+                    ReadOnly,
+                    format!("joint {j} RMS tracking error since the current motion started"),
+                    f(GroupField::TrackingRms(k)),
+                );
+                add(
+                    format!("{p}.torque_j{j}"),
+                    Input,
+                    base + 14 + off,
+                    F32,
+                    None,
+                    "N m",
+                    ReadOnly,
+                    format!("joint {j} torque commanded"),
+                    f(GroupField::Torque(k)),
+                );
+                add(
+                    format!("{p}.torque_rbf_j{j}"),
+                    Input,
+                    base + 18 + off,
+                    F32,
+                    None,
+                    "N m",
+                    ReadOnly,
+                    format!("joint {j} part of the torque from the RBF network"),
+                    f(GroupField::TorqueRbf(k)),
+                );
+            }
+            add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
+                "bit 0 enabled, 1 in position (both joints), 2 moving, 3 fault (both joints stopped), 4 warning, 5 bus ok (both joints), 6 PLC in control, 7 reference pattern running".into(),
+                f(GroupField::Status));
+            add(
+                format!("{p}.fault_code"),
+                Input,
+                base + 1,
+                U16,
+                None,
+                "",
+                ReadOnly,
+                "first joint fault since the last reset (the joint's fault_code)".into(),
+                f(GroupField::FaultCode),
+            );
+            add(
+                format!("{p}.fault_joint"),
+                Input,
+                base + 2,
+                U16,
+                None,
+                "",
+                ReadOnly,
+                "joint that faulted first: 0 none, 1, 2".into(),
+                f(GroupField::FaultJoint),
+            );
+            add(
+                format!("{p}.joints_enabled"),
+                Input,
+                base + 3,
+                Bits16,
+                None,
+                "",
+                ReadOnly,
+                "bit 0 joint 1, bit 1 joint 2 in Operation enabled".into(),
+                f(GroupField::JointsEnabled),
+            );
+            add(
+                format!("{p}.weight_norm"),
+                Input,
+                base + 12,
+                F32,
+                None,
+                "",
+                ReadOnly,
+                "Frobenius norm of the RBF network's weights (0 for ct)".into(),
+                f(GroupField::WeightNorm),
+            );
+            add(
+                format!("{p}.motion_time"),
+                Input,
+                base + 22,
+                F32,
+                None,
+                "s",
+                ReadOnly,
+                "time since the current motion (move, pattern, hold) started".into(),
+                f(GroupField::MotionTime),
+            );
+            add(
+                format!("{p}.compute_time"),
+                Input,
+                base + 24,
+                F32,
+                None,
+                "us",
+                ReadOnly,
+                "time the group controller took in the last cycle".into(),
+                f(GroupField::ComputeTime),
+            );
+        }
+        for (h, heater) in heaters.iter().enumerate() {
+            let base = HEATER_BASE + h as u16 * HEATER_STRIDE;
+            let p = format!("heater{h}");
+            let f = |hf| Field::Heater(h, hf);
+            add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
+                format!("{}: bit 0 enable (regulate; power 0 when clear), 1 alarm reset (rising edge; clears the alarms whose cause is gone)", heater.name),
+                f(HeaterField::Command));
+            add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
+                "temperature controller: 0 fuzzy_nn_pid (self-tuning), 1 pid (fixed SIMC PI); taken when disabled".into(),
+                f(HeaterField::Controller));
+            add(
+                format!("{p}.setpoint"),
+                Holding,
+                base + 2,
+                F32,
+                None,
+                "degC",
+                ReadWrite,
+                format!("temperature setpoint; 0 to {} degC", heater.setpoint_max_c),
+                f(HeaterField::Setpoint),
+            );
+            add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
+                "bit 0 regulating, 1 at setpoint (within 2 % of the span from ambient), 2 alarm (power 0), 3 bus ok, 4 PLC in control".into(),
+                f(HeaterField::Status));
+            add(format!("{p}.alarms"), Input, base + 1, Bits16, None, "", ReadOnly,
+                format!("latched until reset: bit 0 over-temperature (above {} degC), 1 sensor fault (reading outside {} to {} degC, or EMCY 73xxh), 2 heater open circuit (EMCY 23xxh), 3 communication lost, 4 boot failed, 5 node rebooted", heater.over_temperature_c, heater.sensor_min_c, heater.sensor_max_c),
+                f(HeaterField::Alarms));
+            add(
+                format!("{p}.node_id"),
+                Input,
+                base + 2,
+                U16,
+                None,
+                "",
+                ReadOnly,
+                "CANopen node id of the heater's I/O node".into(),
+                f(HeaterField::NodeId),
+            );
+            add(
+                format!("{p}.emcy_code"),
+                Input,
+                base + 3,
+                U16,
+                None,
+                "",
+                ReadOnly,
+                "last EMCY error code of the node (0 after its error reset)".into(),
+                f(HeaterField::EmcyCode),
+            );
+            let floats = [
+                (
+                    4,
+                    "temperature",
+                    "degC",
+                    "jaw temperature",
+                    HeaterField::Temperature,
+                ),
+                (
+                    6,
+                    "power",
+                    "%",
+                    "heater power commanded",
+                    HeaterField::Power,
+                ),
+                (8, "kp", "%/K", "proportional gain in use", HeaterField::Kp),
+                (10, "ki", "%/(K s)", "integral gain in use", HeaterField::Ki),
+                (12, "kd", "% s/K", "derivative gain in use", HeaterField::Kd),
+                (
+                    14,
+                    "setpoint_in_use",
+                    "degC",
+                    "setpoint regulated to (0 when not regulating)",
+                    HeaterField::SetpointInUse,
+                ),
+            ];
+            for (off, name, unit, desc, field) in floats {
+                add(
+                    format!("{p}.{name}"),
+                    Input,
+                    base + off,
+                    F32,
+                    None,
+                    unit,
+                    ReadOnly,
+                    desc.into(),
+                    f(field),
+                );
+            }
+        }
         regs.sort_by_key(|r| (r.table as u8, r.address));
         Self {
             registers: regs,
             axis_limits: axes.iter().map(|a| AxisLimits::from_settings(a)).collect(),
+            group_joints: groups.iter().map(|(_, j)| *j).collect(),
+            heaters: heaters
+                .iter()
+                .map(|h| (h.node_id, h.setpoint_max_c))
+                .collect(),
             word_order: settings
                 .modbus
                 .as_ref()
@@ -623,6 +963,63 @@ impl RegisterMap {
                     AxisField::Sigma0 => s.sigma0_estimate,
                     AxisField::Sigma1 => s.sigma1_estimate,
                     AxisField::Sigma2 => s.sigma2_estimate,
+                    AxisField::ComputeTime => s.compute_time_us,
+                }
+            }
+            Field::Group(g, gf) => {
+                let (c, s) = (
+                    commands.groups.get(g).copied().unwrap_or_default(),
+                    status.groups.get(g).copied().unwrap_or_default(),
+                );
+                match gf {
+                    GroupField::Command => f64::from(c.command),
+                    GroupField::Controller => f64::from(c.controller),
+                    GroupField::TargetPosition(k) => c.target_position[k],
+                    GroupField::VelocityLimit(k) => c.velocity_limit[k],
+                    GroupField::AccelerationLimit(k) => c.acceleration_limit[k],
+                    GroupField::JerkLimit(k) => c.jerk_limit[k],
+                    GroupField::Status => f64::from(s.status),
+                    GroupField::FaultCode => f64::from(s.fault_code),
+                    GroupField::FaultJoint => f64::from(s.fault_joint),
+                    GroupField::JointsEnabled => self.group_joints[g]
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, j)| {
+                            status
+                                .axes
+                                .get(**j)
+                                .is_some_and(|a| a.status & status_bits::ENABLED != 0)
+                        })
+                        .map(|(k, _)| f64::from(1u8 << k))
+                        .sum(),
+                    GroupField::TrackingError(k) => s.tracking_error[k],
+                    GroupField::TrackingRms(k) => s.tracking_rms[k],
+                    GroupField::WeightNorm => s.weight_norm,
+                    GroupField::Torque(k) => s.torque[k],
+                    GroupField::TorqueRbf(k) => s.torque_rbf[k],
+                    GroupField::MotionTime => s.motion_time_s,
+                    GroupField::ComputeTime => s.compute_time_us,
+                }
+            }
+            Field::Heater(h, hf) => {
+                let (c, s) = (
+                    commands.heaters.get(h).copied().unwrap_or_default(),
+                    status.heaters.get(h).copied().unwrap_or_default(),
+                );
+                match hf {
+                    HeaterField::Command => f64::from(c.command),
+                    HeaterField::Controller => f64::from(c.controller),
+                    HeaterField::Setpoint => c.setpoint_c,
+                    HeaterField::Status => f64::from(s.status),
+                    HeaterField::Alarms => f64::from(s.alarms),
+                    HeaterField::NodeId => f64::from(self.heaters[h].0),
+                    HeaterField::EmcyCode => f64::from(s.emcy_code),
+                    HeaterField::Temperature => s.temperature_c,
+                    HeaterField::Power => s.power_pct,
+                    HeaterField::Kp => s.kp,
+                    HeaterField::Ki => s.ki,
+                    HeaterField::Kd => s.kd,
+                    HeaterField::SetpointInUse => s.setpoint_c,
                 }
             }
         }
@@ -763,6 +1160,82 @@ impl RegisterMap {
                     }
                     AxisField::JerkLimit if within(v, 0.0, lim.jerk) => c.jerk_limit = v,
                     AxisField::JogVelocity if within(v, 0.0, lim.velocity) => c.jog_velocity = v,
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            Field::Group(g, gf) => {
+                let joints = self.group_joints[g];
+                let online = joints.iter().all(|j| {
+                    status
+                        .axes
+                        .get(*j)
+                        .is_some_and(|s| s.status & status_bits::BUS_OK != 0)
+                });
+                let c: &mut GroupCommand = &mut commands.groups[g];
+                let within = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
+                let lim = |k: usize| &self.axis_limits[joints[k]];
+                match gf {
+                    GroupField::Command => {
+                        let bits = v as u16;
+                        if bits & !group_command_bits::ALL != 0 {
+                            return Err(bad);
+                        }
+                        if bits != 0 && !online {
+                            return Err(ExceptionCode::GatewayTargetDevice);
+                        }
+                        let rising = bits & !c.command;
+                        if rising & group_command_bits::START_MOVE != 0 {
+                            c.start_edges = c.start_edges.wrapping_add(1);
+                        }
+                        if rising & group_command_bits::FAULT_RESET != 0 {
+                            c.reset_edges = c.reset_edges.wrapping_add(1);
+                        }
+                        c.command = bits;
+                    }
+                    GroupField::Controller if v <= 1.0 => c.controller = v as u16,
+                    GroupField::TargetPosition(k)
+                        if within(v, lim(k).soft_min, lim(k).soft_max) =>
+                    {
+                        c.target_position[k] = v
+                    }
+                    GroupField::VelocityLimit(k) if within(v, 0.0, lim(k).velocity) => {
+                        c.velocity_limit[k] = v
+                    }
+                    GroupField::AccelerationLimit(k) if within(v, 0.0, lim(k).acceleration) => {
+                        c.acceleration_limit[k] = v
+                    }
+                    GroupField::JerkLimit(k) if within(v, 0.0, lim(k).jerk) => c.jerk_limit[k] = v,
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            Field::Heater(h, hf) => {
+                let online = status
+                    .heaters
+                    .get(h)
+                    .is_some_and(|s| s.status & heater_status_bits::BUS_OK != 0);
+                let c: &mut HeaterCommand = &mut commands.heaters[h];
+                match hf {
+                    HeaterField::Command => {
+                        let bits = v as u16;
+                        if bits & !heater_command_bits::ALL != 0 {
+                            return Err(bad);
+                        }
+                        if bits != 0 && !online {
+                            return Err(ExceptionCode::GatewayTargetDevice);
+                        }
+                        if bits & !c.command & heater_command_bits::ALARM_RESET != 0 {
+                            c.reset_edges = c.reset_edges.wrapping_add(1);
+                        }
+                        c.command = bits;
+                    }
+                    HeaterField::Controller if v <= 1.0 => c.controller = v as u16,
+                    HeaterField::Setpoint
+                        if v.is_finite() && (0.0..=self.heaters[h].1).contains(&v) =>
+                    {
+                        c.setpoint_c = v
+                    }
                     _ => return Err(bad),
                 }
                 Ok(())

@@ -73,10 +73,10 @@ fn every_block_is_dense_and_values_do_not_overlap() {
         usize::from(gw_len)
     );
     assert_eq!(
-        map.read(Table::Input, 100, 24, &status, &cmds)
+        map.read(Table::Input, 100, 26, &status, &cmds)
             .unwrap()
             .len(),
-        24
+        26
     );
     assert_eq!(
         map.read(Table::Holding, 100, 12, &status, &cmds)
@@ -267,4 +267,149 @@ fn rising_edges_are_counted_so_a_fast_plc_cannot_lose_them() {
     map.write(100, &[1 | 8], &status, &mut cmds).unwrap(); // held: no new edge
     map.write(100, &[2], &status, &mut cmds).unwrap(); // fault reset
     assert_eq!((cmds.axes[0].start_edges, cmds.axes[0].reset_edges), (2, 1));
+}
+
+const CELL: &str = r#"
+[[bus]]
+name = "cell"
+interface = "vcan0"
+[[bus.axis]]
+name = "shoulder"
+node_id = 3
+limits = { soft_min_rad = -1.0, soft_max_rad = 2.0 }
+[[bus.axis]]
+name = "elbow"
+node_id = 4
+[[bus.group]]
+name = "arm"
+joints = ["shoulder", "elbow"]
+[[bus.heater]]
+name = "jaw"
+node_id = 10
+setpoint_max_c = 200.0
+over_temperature_c = 230.0
+"#;
+
+fn cell() -> (RegisterMap, StatusSnapshot, CommandImage) {
+    let s = Settings::from_toml_str(CELL, "t.toml", Some(HashMap::new())).unwrap();
+    let map = RegisterMap::new(&s);
+    let mut status = StatusSnapshot {
+        axes: vec![Default::default(); 2],
+        groups: vec![Default::default()],
+        heaters: vec![Default::default()],
+        ..Default::default()
+    };
+    status.gateway.bus_load = vec![0.5];
+    for a in &mut status.axes {
+        a.status = status_bits::BUS_OK;
+    }
+    status.heaters[0].status = crate::image::heater_status_bits::BUS_OK;
+    let cmds = CommandImage {
+        axes: vec![Default::default(); 2],
+        groups: vec![Default::default()],
+        heaters: vec![Default::default()],
+        ..Default::default()
+    };
+    (map, status, cmds)
+}
+
+#[test]
+fn group_and_heater_blocks_read_whole_and_joints_have_no_axis_commands() {
+    let (map, status, cmds) = cell();
+    for (table, start, len) in [
+        (Table::Holding, GROUP_BASE, 18),
+        (Table::Input, GROUP_BASE, 26),
+        (Table::Holding, HEATER_BASE, 4),
+        (Table::Input, HEATER_BASE, 16),
+        (Table::Input, AXIS_BASE, 26),
+    ] {
+        let words = map.read(table, start, len, &status, &cmds);
+        assert_eq!(
+            words.map(|w| w.len()),
+            Ok(usize::from(len)),
+            "{table:?} {start}"
+        );
+    }
+    // A joint is commanded through its group only.
+    assert_eq!(
+        map.read(Table::Holding, AXIS_BASE, 1, &status, &cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    let mut c = cmds.clone();
+    assert_eq!(
+        map.write(AXIS_BASE, &[1], &status, &mut c),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    for name in [
+        "group0.command",
+        "group0.target_position_j1",
+        "group0.target_position_j2",
+        "group0.tracking_rms_j2",
+        "group0.weight_norm",
+        "heater0.setpoint",
+        "heater0.temperature",
+        "heater0.kd",
+        "heater0.alarms",
+    ] {
+        assert!(map.by_name(name).is_some(), "{name} missing");
+    }
+}
+
+#[test]
+fn group_writes_are_checked_against_the_joints() {
+    let (map, mut status, cmds) = cell();
+    let mut c = cmds.clone();
+    let target = map.by_name("group0.target_position_j1").unwrap().address;
+    // 90 deg = 1.57 rad is inside joint 1's soft limits (-1 to 2 rad), 180 deg is not.
+    let w = |milli: i32| [(milli >> 16) as u16, milli as u16];
+    assert_eq!(map.write(target, &w(90_000), &status, &mut c), Ok(()));
+    assert!((c.groups[0].target_position[0] - 90.0).abs() < 1e-9);
+    let before = c.clone();
+    assert_eq!(
+        map.write(target, &w(180_000), &status, &mut c),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(c, before, "a refused write changes nothing");
+    let vel = map.by_name("group0.velocity_limit_j2").unwrap().address;
+    assert_eq!(
+        map.write(vel, &f32_words(-1.0), &status, &mut c),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(
+        map.write(GROUP_BASE, &[0x40], &status, &mut c),
+        Err(ExceptionCode::IllegalDataValue),
+        "undefined command bit"
+    );
+    status.axes[1].status = 0; // joint 2 offline
+    assert_eq!(
+        map.write(GROUP_BASE, &[1], &status, &mut c),
+        Err(ExceptionCode::GatewayTargetDevice)
+    );
+    assert_eq!(map.write(GROUP_BASE, &[0], &status, &mut c), Ok(()));
+}
+
+#[test]
+fn heater_writes_are_checked() {
+    let (map, mut status, cmds) = cell();
+    let mut c = cmds.clone();
+    let sp = map.by_name("heater0.setpoint").unwrap().address;
+    assert_eq!(map.write(sp, &f32_words(180.0), &status, &mut c), Ok(()));
+    assert_eq!(c.heaters[0].setpoint_c, 180.0);
+    assert_eq!(
+        map.write(sp, &f32_words(250.0), &status, &mut c),
+        Err(ExceptionCode::IllegalDataValue),
+        "above setpoint_max_c"
+    );
+    assert_eq!(
+        map.write(sp, &f32_words(f32::NAN), &status, &mut c),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(c.heaters[0].setpoint_c, 180.0);
+    assert_eq!(map.write(HEATER_BASE, &[3], &status, &mut c), Ok(()));
+    assert_eq!(c.heaters[0].reset_edges, 1);
+    status.heaters[0].status = 0;
+    assert_eq!(
+        map.write(HEATER_BASE, &[1], &status, &mut c),
+        Err(ExceptionCode::GatewayTargetDevice)
+    );
 }

@@ -286,3 +286,109 @@ fn scaling_helpers() {
     assert_eq!(a.torque_to_permille(-3.2), -500);
     assert!((a.rad_per_count() - std::f64::consts::TAU / 1_310_720.0).abs() < 1e-18);
 }
+
+const CELL: &str = r#"
+[[bus]]
+name = "cell"
+interface = "vcan0"
+[[bus.axis]]
+name = "shoulder"
+node_id = 3
+[[bus.axis]]
+name = "elbow"
+node_id = 4
+[[bus.group]]
+name = "arm"
+joints = ["shoulder", "elbow"]
+[[bus.heater]]
+name = "jaw"
+node_id = 10
+"#;
+
+#[test]
+fn groups_and_heaters_get_their_documented_defaults() {
+    let s = load(CELL).unwrap();
+    let b = &s.buses[0];
+    let g = &b.groups[0];
+    assert_eq!(g.joints, [0, 1]);
+    assert_eq!(g.controller, GroupController::CtRbf);
+    assert_eq!(g.model, control::arm::plant::ArmParams::default());
+    assert_eq!((g.kp, g.kv, g.lyapunov_q), (9.0, 6.0, 50.0));
+    assert_eq!((g.learning_rate, g.weight_leak), (20.0, 0.002));
+    let h = &b.heaters[0];
+    assert_eq!(h.controller, HeaterControllerKind::FuzzyNnPid);
+    assert_eq!(h.period_cycles, 100);
+    assert!((h.plant_period_s - 0.1).abs() < 1e-12);
+    assert_eq!(h.time_scale, 1.0);
+    assert_eq!((h.setpoint_max_c, h.over_temperature_c), (220.0, 240.0));
+    assert_eq!((h.sensor_min_c, h.sensor_max_c), (-40.0, 500.0));
+    assert_eq!(h.model, control::process::heater::HeaterParams::nominal());
+}
+
+#[test]
+fn bad_groups_and_heaters_are_refused_with_their_key() {
+    let cases = [
+        (
+            CELL.replace(
+                r#"joints = ["shoulder", "elbow"]"#,
+                r#"joints = ["shoulder", "wrist"]"#,
+            ),
+            "bus[0].group[0].joints",
+            "\"wrist\" is not an axis of this bus",
+        ),
+        (
+            CELL.replace(
+                r#"joints = ["shoulder", "elbow"]"#,
+                r#"joints = ["shoulder"]"#,
+            ),
+            "bus[0].group[0].joints",
+            "exactly two",
+        ),
+        (
+            CELL.replace(
+                r#"joints = ["shoulder", "elbow"]"#,
+                r#"joints = ["elbow", "elbow"]"#,
+            ),
+            "bus[0].group[0].joints",
+            "already a joint",
+        ),
+        (
+            CELL.replace("name = \"arm\"", "name = \"arm\"\ncontroller = \"pid\""),
+            "bus[0].group[0].controller",
+            "\"ct_rbf\" or \"ct\"",
+        ),
+        (
+            CELL.replace("node_id = 10", "node_id = 4"),
+            "bus[0].heater[0].node_id",
+            "4 is used by another node",
+        ),
+        (
+            CELL.replace("node_id = 10", "node_id = 10\nperiod_ms = 250"),
+            "bus[0].heater[0].period_ms",
+            "1 to 240",
+        ),
+        (
+            CELL.replace("node_id = 10", "node_id = 10\ntime_scale = 0.5"),
+            "bus[0].heater[0].time_scale",
+            "between 1 and 1000",
+        ),
+        (
+            CELL.replace("node_id = 10", "node_id = 10\nsetpoint_max_c = 260.0"),
+            "bus[0].heater[0].setpoint_max_c",
+            "below over_temperature_c",
+        ),
+        (
+            CELL.replace(
+                "node_id = 10",
+                "node_id = 10\n[bus.heater.model]\ntime_constant_s = 0.0",
+            ),
+            "bus[0].heater[0].model.time_constant_s",
+            "positive",
+        ),
+    ];
+    for (text, key, reason) in cases {
+        let (k, r) = refusal(&text);
+        assert_eq!(k, key, "{r}");
+        assert!(r.contains(reason), "{key}: {r}");
+    }
+}

@@ -17,6 +17,11 @@ pub const STANDARD_BITRATES: [u32; 8] = [
     10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000,
 ];
 
+/// Most axes, arm groups and heaters of one gateway (the register map's room for them).
+pub const MAX_AXES: usize = 39;
+pub const MAX_GROUPS: usize = 10;
+pub const MAX_HEATERS: usize = 10;
+
 /// The whole validated configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {
@@ -324,6 +329,20 @@ impl Settings {
                 );
             }
             buses.push(bus);
+        }
+        // The register map has room for this many of each (see `modbus::map`).
+        let count = |f: fn(&BusSettings) -> usize| buses.iter().map(f).sum::<usize>();
+        for (what, n, max) in [
+            ("axis", count(|b| b.axes.len()), MAX_AXES),
+            ("group", count(|b| b.groups.len()), MAX_GROUPS),
+            ("heater", count(|b| b.heaters.len()), MAX_HEATERS),
+        ] {
+            if n > max {
+                return refuse(
+                    format!("bus.{what}"),
+                    format!("{n} configured, the register map has room for {max}"),
+                );
+            }
         }
         if f.gateway.realtime_priority > 99 {
             return refuse(
