@@ -145,3 +145,157 @@ impl Drop for Proc {
         let _ = self.child.wait();
     }
 }
+
+/// linegate as a process with the configuration `text` (written to a temporary file named after
+/// `tag`), its Modbus server on a free loopback port; returns it with that address.
+pub fn start_linegate(text: &str, tag: &str) -> (Proc, std::net::SocketAddr) {
+    let dir = std::env::temp_dir().join(format!("linegate-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("gateway.toml");
+    std::fs::write(&path, text).unwrap();
+    let mut cmd = Command::new(workspace_bin("linegate"));
+    cmd.args(["run", "--log-format", "json", "--config"])
+        .arg(&path);
+    cmd.env("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0");
+    let gateway = Proc::spawn("linegate", cmd);
+    let line = gateway.wait_for("modbus: listening on ", Duration::from_secs(10));
+    let addr = line
+        .split("modbus: listening on ")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no address in {line:?}"));
+    (gateway, addr)
+}
+
+/// vcan-sim as a process with the configuration `text` on `iface`.
+pub fn start_vcan_sim(text: &str, iface: &str, tag: &str) -> Proc {
+    let dir = std::env::temp_dir().join(format!("linegate-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sim.toml");
+    std::fs::write(&path, text).unwrap();
+    let mut cmd = Command::new(workspace_bin("vcan-sim"));
+    cmd.arg("--config").arg(&path).arg("--iface").arg(iface);
+    Proc::spawn("vcan-sim", cmd)
+}
+
+/// Writes `data` to `index`.`sub` of node `node` on `iface` by SDO, as a service tool on the
+/// same bus would; panics unless the node confirms within 3 s.
+pub fn sdo_download(iface: &str, node: u8, index: u16, sub: u8, data: &[u8]) {
+    use drives::master::{Master, MasterEvent};
+    use drives::{CanNode, NodeId};
+    use linegate::pacer::MonoTime;
+    use linegate::transport::socketcan::SocketCanTransport;
+    use linegate::transport::CanTransport;
+    let mut tool = SocketCanTransport::open(iface).unwrap();
+    let mut master = Master::new(Duration::from_millis(500));
+    let node = NodeId::new(node).unwrap();
+    let now = || MonoTime::now().to_instant();
+    master
+        .download(now(), node, index, sub, data.to_vec())
+        .unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        while let Some(f) = master.poll_transmit() {
+            tool.send(&f).unwrap();
+        }
+        if let Some(f) = tool
+            .recv_until(MonoTime::now().plus(Duration::from_millis(10)))
+            .unwrap()
+        {
+            master.handle_frame(now(), &f);
+        }
+        master.handle_timeout(now());
+        while let Some(ev) = master.poll_event() {
+            if let MasterEvent::Sdo { event, .. } = ev {
+                assert!(
+                    matches!(event, drives::sdo::SdoClientEvent::Downloaded { .. }),
+                    "SDO write {index:04X}h.{sub}: {event:?}"
+                );
+                return;
+            }
+        }
+    }
+    panic!("SDO write {index:04X}h.{sub} to node {node:?}: no answer within 3 s");
+}
+
+/// A PLC: a Modbus/TCP client (tokio-modbus) with a blocking face; 32-bit values high word
+/// first (the default `word_order`).
+pub struct Plc {
+    rt: tokio::runtime::Runtime,
+    ctx: tokio_modbus::client::Context,
+}
+
+impl Plc {
+    pub fn connect(addr: std::net::SocketAddr) -> Self {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let ctx = rt
+            .block_on(tokio_modbus::client::tcp::connect(addr))
+            .unwrap();
+        Self { rt, ctx }
+    }
+
+    /// Input registers `addr..addr + n`.
+    pub fn input(&mut self, addr: u16, n: u16) -> Vec<u16> {
+        use tokio_modbus::client::Reader;
+        self.rt
+            .block_on(self.ctx.read_input_registers(addr, n))
+            .unwrap()
+            .unwrap()
+    }
+
+    /// Writes holding registers from `addr`; the Modbus exception if refused.
+    pub fn write(&mut self, addr: u16, words: &[u16]) -> Result<(), tokio_modbus::ExceptionCode> {
+        use tokio_modbus::client::Writer;
+        self.rt
+            .block_on(self.ctx.write_multiple_registers(addr, words))
+            .unwrap()
+    }
+
+    pub fn input_u16(&mut self, addr: u16) -> u16 {
+        self.input(addr, 1)[0]
+    }
+
+    pub fn input_f32(&mut self, addr: u16) -> f64 {
+        let w = self.input(addr, 2);
+        f64::from(f32::from_bits((u32::from(w[0]) << 16) | u32::from(w[1])))
+    }
+
+    pub fn input_i32(&mut self, addr: u16) -> i32 {
+        let w = self.input(addr, 2);
+        ((u32::from(w[0]) << 16) | u32::from(w[1])) as i32
+    }
+
+    pub fn write_f32(&mut self, addr: u16, v: f32) -> Result<(), tokio_modbus::ExceptionCode> {
+        let b = v.to_bits();
+        self.write(addr, &[(b >> 16) as u16, b as u16])
+    }
+
+    pub fn write_i32(&mut self, addr: u16, v: i32) -> Result<(), tokio_modbus::ExceptionCode> {
+        let b = v as u32;
+        self.write(addr, &[(b >> 16) as u16, b as u16])
+    }
+
+    /// Polls the input register `addr` until `pred` holds; the last value on timeout.
+    pub fn poll(
+        &mut self,
+        addr: u16,
+        timeout: Duration,
+        pred: impl Fn(u16) -> bool,
+    ) -> Result<u16, u16> {
+        let t0 = Instant::now();
+        loop {
+            let v = self.input_u16(addr);
+            if pred(v) {
+                return Ok(v);
+            }
+            if t0.elapsed() > timeout {
+                return Err(v);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}

@@ -21,9 +21,11 @@ pub fn report(settings: &Settings) -> (String, bool) {
         };
         let _ = writeln!(
             out,
-            "bus {:?} ({medium}): {} axes, cycle {} us, {} kbit/s",
+            "bus {:?} ({medium}): {} axes, {} groups, {} heaters, cycle {} us, {} kbit/s",
             bus.name,
             bus.axes.len(),
+            bus.groups.len(),
+            bus.heaters.len(),
             bus.cycle.as_micros(),
             bus.bitrate / 1000
         );
@@ -48,11 +50,34 @@ pub fn report(settings: &Settings) -> (String, bool) {
                 WARN_LOAD * 100.0
             );
         }
-        for a in &bus.axes {
+        for (i, a) in bus.axes.iter().enumerate() {
+            let controller = match bus.groups.iter().find(|g| g.joints.contains(&i)) {
+                Some(g) => format!("joint of group {:?}", g.name),
+                None => format!("controller {:?}", a.controller),
+            };
             let _ = writeln!(
                 out,
-                "  axis {:?}: node {}, controller {:?}, bandwidth {} rad/s, torque limit {} N m",
-                a.name, a.node_id, a.controller, a.bandwidth_rad_s, a.torque_limit_nm
+                "  axis {:?}: node {}, {controller}, bandwidth {} rad/s, torque limit {} N m",
+                a.name, a.node_id, a.bandwidth_rad_s, a.torque_limit_nm
+            );
+        }
+        for g in &bus.groups {
+            let _ = writeln!(
+                out,
+                "  group {:?}: joints {:?} and {:?}, controller {:?}, kp {} 1/s^2, kv {} 1/s",
+                g.name,
+                bus.axes[g.joints[0]].name,
+                bus.axes[g.joints[1]].name,
+                g.controller,
+                g.kp,
+                g.kv
+            );
+        }
+        for h in &bus.heaters {
+            let _ = writeln!(
+                out,
+                "  heater {:?}: node {}, controller {:?}, every {} cycles ({:.3} s of plant time, time scale {}), over-temperature {} degC",
+                h.name, h.node_id, h.controller, h.period_cycles, h.plant_period_s, h.time_scale, h.over_temperature_c
             );
         }
     }

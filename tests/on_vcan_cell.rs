@@ -1,0 +1,227 @@
+//! The arm group and the heater loop on a real vcan bus: vcan-sim (`config/sim-cell.toml`) and
+//! linegate (`config/gateway-cell.toml`) as processes, a PLC over Modbus/TCP, and the figures
+//! compared with `linegate simulate`'s offline runs of the same plants and controllers.
+use std::time::{Duration, Instant};
+
+use control::arm::scenarios::{rms_rad, simulate, ArmController};
+use control::process::heater::HeaterParams;
+use control::process::scenarios::{HeaterCase, HeaterController};
+use system_tests::{
+    require_can_interface, root, sdo_download, start_linegate, start_vcan_sim, Plc, Proc,
+};
+
+// Register addresses (README, "Modbus/TCP register map").
+const GROUP0: u16 = 5000;
+const HEATER0: u16 = 6000;
+const G_ENABLE: u16 = 1;
+const G_FAULT_RESET: u16 = 2;
+const G_PATTERN: u16 = 32;
+const GS_ENABLED: u16 = 1;
+const GS_FAULT: u16 = 8;
+const GS_PATTERN: u16 = 128;
+const H_ENABLE: u16 = 1;
+const H_ALARM_RESET: u16 = 2;
+const HS_REGULATING: u16 = 1;
+const HS_ALARM: u16 = 4;
+const HA_OVER_TEMPERATURE: u16 = 1;
+const HA_SENSOR_FAULT: u16 = 2;
+/// vcan-sim's heater fault object: sub 1 sensor fault, sub 2 open circuit, sub 3 stuck on.
+const HEATER_FAULTS: u16 = 0x2007;
+/// The arm's pattern is compared over the scenario's length.
+const ARM_RUN_S: f64 = 10.0;
+
+/// The shipped configuration with `edits` applied (each must match).
+fn config(file: &str, iface: &str, edits: &[(&str, &str)]) -> String {
+    let text = std::fs::read_to_string(root().join("config").join(file)).unwrap();
+    let text = text.replace("\"vcan0\"", &format!("\"{iface}\""));
+    edits.iter().fold(text, |t, (from, to)| {
+        assert!(t.contains(from), "config/{file} has no {from:?}");
+        t.replace(from, to)
+    })
+}
+
+struct Cell {
+    _sim: Proc,
+    gateway: Proc,
+    plc: Plc,
+}
+
+impl Cell {
+    fn start(iface: &str, sim_edits: &[(&str, &str)], gw_edits: &[(&str, &str)]) -> Self {
+        require_can_interface(iface);
+        let sim = start_vcan_sim(&config("sim-cell.toml", iface, sim_edits), iface, iface);
+        // UML's timing is coarse: allow late TPDOs (the fault itself is tested in-process).
+        let mut edits = vec![(
+            "heartbeat_timeout_ms = 300",
+            "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5",
+        )];
+        edits.extend_from_slice(gw_edits);
+        let (gateway, addr) = start_linegate(&config("gateway-cell.toml", iface, &edits), iface);
+        for name in ["\"shoulder\"", "\"elbow\"", "\"jaw\""] {
+            let t0 = Instant::now();
+            while !gateway
+                .output()
+                .iter()
+                .any(|l| l.contains("drive booted") && l.contains(name))
+            {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(15),
+                    "{name} did not boot:\n{}",
+                    gateway.output().join("\n")
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        Self {
+            _sim: sim,
+            gateway,
+            plc: Plc::connect(addr),
+        }
+    }
+
+    fn wait(&mut self, addr: u16, what: &str, timeout: Duration, pred: impl Fn(u16) -> bool) {
+        if let Err(v) = self.plc.poll(addr, timeout, pred) {
+            panic!(
+                "{what}: register {addr} is {v:#06x} after {timeout:?}\nlinegate printed:\n{}",
+                self.gateway.output().join("\n")
+            );
+        }
+    }
+
+    /// Runs the reference pattern with group controller `controller` (0 ct_rbf, 1 ct) for
+    /// [`ARM_RUN_S`] and returns the RMS tracking errors of both joints [rad].
+    fn arm_pattern(&mut self, controller: u16) -> [f64; 2] {
+        self.plc.write(GROUP0 + 1, &[controller]).unwrap();
+        self.plc.write(GROUP0, &[G_ENABLE | G_PATTERN]).unwrap();
+        self.wait(GROUP0, "group enabled, pattern running", Duration::from_secs(5), |s| {
+            s & GS_ENABLED != 0 && s & GS_PATTERN != 0
+        });
+        let t0 = Instant::now();
+        loop {
+            let t = self.plc.input_f32(GROUP0 + 22);
+            if t >= ARM_RUN_S {
+                break;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(60),
+                "pattern time only {t} s\n{}",
+                self.gateway.output().join("\n")
+            );
+            let st = self.plc.input_u16(GROUP0);
+            assert_eq!(st & GS_FAULT, 0, "group faulted: fault code {:#06x} on joint {}\n{}",
+                self.plc.input_u16(GROUP0 + 1), self.plc.input_u16(GROUP0 + 2),
+                self.gateway.output().join("\n"));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // Degrees on the wire.
+        [8, 10].map(|off| self.plc.input_f32(GROUP0 + off).to_radians())
+    }
+}
+
+#[test]
+fn the_arm_tracks_the_papers_reference_on_the_bus_like_offline_and_better_than_ct() {
+    let offline = |c| {
+        let run = simulate(c, true, ARM_RUN_S);
+        [rms_rad(&run, 0, 0.0), rms_rad(&run, 1, 0.0)]
+    };
+    let (off_rbf, off_ct) = (offline(ArmController::CtRbf), offline(ArmController::Ct));
+    // Each controller from the arm's rest position: a fresh simulator per run.
+    let bus_rbf = Cell::start("vcan0", &[], &[]).arm_pattern(0);
+    let mut cell = Cell::start("vcan0", &[], &[]);
+    let bus_ct = cell.arm_pattern(1);
+    println!("arm-disturbed over {ARM_RUN_S} s, RMS [rad] joint 1 / joint 2:");
+    println!("  ct_rbf: bus {:.4} / {:.4}, offline {:.4} / {:.4}", bus_rbf[0], bus_rbf[1], off_rbf[0], off_rbf[1]);
+    println!("  ct:     bus {:.4} / {:.4}, offline {:.4} / {:.4}", bus_ct[0], bus_ct[1], off_ct[0], off_ct[1]);
+    for j in 0..2 {
+        let ratio = bus_rbf[j] / off_rbf[j];
+        assert!(
+            (0.8..=1.2).contains(&ratio),
+            "joint {}: ct_rbf on the bus {:.4} rad vs offline {:.4} rad (ratio {ratio:.3})",
+            j + 1,
+            bus_rbf[j],
+            off_rbf[j]
+        );
+        assert!(
+            bus_rbf[j] < bus_ct[j],
+            "joint {}: ct_rbf {:.4} rad is not better than ct {:.4} rad on the bus",
+            j + 1,
+            bus_rbf[j],
+            bus_ct[j]
+        );
+    }
+    // A drive fault on joint 2 stops both joints.
+    sdo_download("vcan0", 4, 0x2003, 0, &0x2310u16.to_le_bytes());
+    cell.wait(GROUP0, "group fault", Duration::from_secs(3), |s| s & GS_FAULT != 0);
+    assert_eq!(cell.plc.input_u16(GROUP0 + 2), 2, "joint 2 faulted first");
+    assert_eq!(cell.plc.input_u16(GROUP0 + 1), 0x2310, "its EMCY code");
+    cell.wait(GROUP0 + 3, "both joints disabled", Duration::from_secs(3), |s| s == 0);
+    // A reset brings the group back.
+    cell.plc.write(GROUP0, &[G_FAULT_RESET]).unwrap();
+    cell.plc.write(GROUP0, &[G_ENABLE]).unwrap();
+    cell.wait(GROUP0, "enabled after the reset", Duration::from_secs(5), |s| {
+        s & GS_ENABLED != 0 && s & GS_FAULT == 0
+    });
+}
+
+#[test]
+fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault_is_safe() {
+    // The mismatched jaw (the case where the self-tuning matters), 20 times faster than real
+    // time: the loop runs every 5 ms of real time, 100 ms of plant time, as offline.
+    let offline = control::process::scenarios::simulate(
+        &HeaterCase::step(HeaterParams::mismatched()),
+        HeaterController::both(0.0)[1].clone(),
+    );
+    let mut cell = Cell::start(
+        "vcan1",
+        &[("time_scale = 1.0", "time_scale = 20.0\nheater_model = \"mismatched\"")],
+        &[("period_ms = 100", "period_ms = 5"), ("time_scale = 1.0", "time_scale = 20.0")],
+    );
+    const SETPOINT: f64 = 160.0;
+    cell.plc.write_f32(HEATER0 + 2, SETPOINT as f32).unwrap();
+    cell.plc.write(HEATER0, &[H_ENABLE]).unwrap();
+    cell.wait(HEATER0, "regulating", Duration::from_secs(3), |s| s & HS_REGULATING != 0);
+    // Until the temperature has passed its peak: 3 K below the highest reading above the setpoint.
+    let (t0, mut peak) = (Instant::now(), f64::MIN);
+    loop {
+        let t = cell.plc.input_f32(HEATER0 + 4);
+        peak = peak.max(t);
+        if peak > SETPOINT && t < peak - 3.0 {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "no peak yet: {t} C, peak {peak} C");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let overshoot = 100.0 * (peak - SETPOINT) / (SETPOINT - 25.0);
+    println!(
+        "heater-mismatch, fuzzy_nn_pid: overshoot on the bus {overshoot:.2} %, offline {:.2} %",
+        offline.overshoot_pct
+    );
+    assert!(
+        (overshoot - offline.overshoot_pct).abs() <= 1.0,
+        "overshoot {overshoot:.2} % on the bus vs {:.2} % offline",
+        offline.overshoot_pct
+    );
+    // A broken thermocouple: power 0 at once, the alarm latched, the node's EMCY shown.
+    sdo_download("vcan1", 10, HEATER_FAULTS, 1, &[1]);
+    cell.wait(HEATER0 + 1, "sensor alarm", Duration::from_secs(2), |a| {
+        a & HA_SENSOR_FAULT != 0
+    });
+    assert_ne!(cell.plc.input_u16(HEATER0) & HS_ALARM, 0);
+    assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
+    assert_eq!(cell.plc.input_u16(HEATER0 + 3), 0x7300, "the node's sensor EMCY");
+    // Repaired: still latched until the PLC resets it, then regulating again.
+    sdo_download("vcan1", 10, HEATER_FAULTS, 1, &[0]);
+    std::thread::sleep(Duration::from_millis(200));
+    assert_ne!(cell.plc.input_u16(HEATER0 + 1) & HA_SENSOR_FAULT, 0, "latched");
+    cell.plc.write(HEATER0, &[H_ENABLE | H_ALARM_RESET]).unwrap();
+    cell.wait(HEATER0, "regulating after the reset", Duration::from_secs(2), |s| {
+        s & HS_REGULATING != 0 && s & HS_ALARM == 0
+    });
+    // A welded relay: the jaw heats past the over-temperature limit; power 0 and the alarm.
+    sdo_download("vcan1", 10, HEATER_FAULTS, 3, &[1]);
+    cell.wait(HEATER0 + 1, "over-temperature alarm", Duration::from_secs(20), |a| {
+        a & HA_OVER_TEMPERATURE != 0
+    });
+    assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
+    assert!(cell.plc.input_f32(HEATER0 + 4) > 240.0);
+}
