@@ -2,6 +2,7 @@
 //! and named defaults. Parsing TOML text is pure, so it lives in the library; reading the file
 //! is the binary's.
 
+use control::process::heater::HeaterParams;
 use serde::Deserialize;
 
 /// The whole file.
@@ -66,9 +67,41 @@ pub struct NodeConfig {
     /// Heater: film load (% of heater power).
     #[serde(default)]
     pub heater_load_pct: f64,
+    /// Heater: plant seconds per second of SYNC period, 1.0..=1000.0 (default 1.0). The
+    /// heater plant advances `1006h x time_scale` per SYNC, so a test can see a full heat-up
+    /// in seconds; the gateway's `[[bus.heater]] time_scale` must be set to the same value.
+    /// Shown read-only in 2008h (REAL32). Ignored by the other kinds.
+    #[serde(default = "default_time_scale")]
+    pub time_scale: f64,
+    /// Heater: which jaw, `"nominal"` ([`HeaterParams::nominal`]) or `"mismatched"`
+    /// ([`HeaterParams::mismatched`]). Ignored by the other kinds.
+    ///
+    #[serde(default)]
+    pub heater_model: HeaterModel,
     /// Faults from the start (the same as writing the 2000h.. objects).
     #[serde(default)]
     pub faults: FaultConfig,
+}
+
+/// The heater plant of a `kind = "heater"` node.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HeaterModel {
+    /// The note's nominal jaw (3 K/%, 40 s, 2 s dead time).
+    #[default]
+    Nominal,
+    /// The `heater-mismatch` jaw: gain 1.5x, time constant 0.6x, dead time 2x.
+    Mismatched,
+}
+
+impl HeaterModel {
+    /// The plant parameters.
+    pub fn params(self) -> HeaterParams {
+        match self {
+            HeaterModel::Nominal => HeaterParams::nominal(),
+            HeaterModel::Mismatched => HeaterParams::mismatched(),
+        }
+    }
 }
 
 /// Faults of a node (see the README's fault object table).
@@ -99,6 +132,15 @@ pub struct FaultConfig {
     /// Friction drift: factor and ramp (2004h).
     #[serde(default)]
     pub friction_drift: Option<DriftConfig>,
+    /// Heater only: broken thermocouple (2007h sub 1).
+    #[serde(default)]
+    pub heater_sensor_fault: bool,
+    /// Heater only: heater open circuit (2007h sub 2).
+    #[serde(default)]
+    pub heater_open_circuit: bool,
+    /// Heater only: output stuck on, a welded solid-state relay (2007h sub 3).
+    #[serde(default)]
+    pub heater_stuck_on: bool,
 }
 
 /// A friction drift.
@@ -137,6 +179,9 @@ fn default_rated() -> f64 {
 }
 fn default_temp() -> f64 {
     25.0
+}
+fn default_time_scale() -> f64 {
+    1.0
 }
 
 /// A configuration that cannot be simulated, with the key and the reason.
@@ -185,7 +230,17 @@ impl NodeConfig {
             start_position_rad: 0.0,
             start_temperature_c: default_temp(),
             heater_load_pct: 0.0,
+            time_scale: default_time_scale(),
+            heater_model: HeaterModel::Nominal,
             faults: FaultConfig::default(),
+        }
+    }
+
+    /// A heater node with every default.
+    pub fn heater(node_id: u8) -> Self {
+        NodeConfig {
+            kind: NodeKindConfig::Heater,
+            ..Self::axis(node_id)
         }
     }
 }

@@ -40,7 +40,9 @@ pub enum Mechanism {
         /// The arm.
         plant: ArmPlant,
     },
-    /// A heater behind an analog I/O node.
+    /// A heater behind an analog I/O node. The plant advances `1006h x time_scale` of plant
+    /// time per SYNC, with the power the node applies
+    /// ([`SimNode::heater_applied_power_pct`]: the command, or the heater faults' override).
     Heater {
         /// The I/O node.
         node: usize,
@@ -48,6 +50,8 @@ pub enum Mechanism {
         plant: HeaterPlant,
         /// Load (film) in % of heater power.
         load_pct: f64,
+        /// Plant seconds per second of SYNC period (1.0..=1000.0).
+        time_scale: f64,
     },
 }
 
@@ -171,15 +175,16 @@ impl Mechanism {
                 node,
                 plant,
                 load_pct,
+                time_scale,
             } => {
                 let n = &mut nodes[*node];
-                let dt = n.cycle_s();
+                let dt = n.cycle_s() * *time_scale;
                 if (plant.dt_s() - dt).abs() > 1e-9 {
                     let p = plant.params;
                     *plant =
                         HeaterPlant::new(p, plant.temp_c, p.steady_power_pct(plant.temp_c), dt);
                 }
-                let temp = plant.step(n.heater_power_pct(), *load_pct);
+                let temp = plant.step(n.heater_applied_power_pct(), *load_pct);
                 n.set_temperature(now, temp);
             }
         }

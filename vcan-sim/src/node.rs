@@ -76,6 +76,22 @@ struct TpdoFaults {
     delay_us: u32,
 }
 
+/// Heater faults in force (from 2007h) and what the node has signalled of them.
+#[derive(Debug, Clone, Copy, Default)]
+struct HeaterFaults {
+    sensor: bool,
+    open_circuit: bool,
+    stuck_on: bool,
+    /// EMCY 7300h sent and not yet reset.
+    sensor_signalled: bool,
+    /// EMCY 2300h sent and not yet reset.
+    open_signalled: bool,
+}
+
+/// What 6401h sub 1 reads with a sensor fault: 7FFFh, over-range (the CiA 401 convention for
+/// a broken sensor).
+pub const SENSOR_FAULT_READING: i16 = 0x7FFF;
+
 /// Velocity under which a stopping ramp counts as at rest (rad/s).
 const AT_REST_RADPS: f64 = 0.05;
 
@@ -104,6 +120,9 @@ pub struct SimNode {
     /// COB-IDs of other nodes' frames this node consumes (RPDOs, heartbeats of 1016h).
     listens: Vec<CanId>,
     tpdo_cobs: Vec<CanId>,
+    heater: HeaterFaults,
+    /// Heater: the true jaw temperature last published (degC).
+    temp_c: f64,
 }
 
 impl SimNode {
@@ -133,6 +152,8 @@ impl SimNode {
             tpdos_dropped: 0,
             listens: Vec::new(),
             tpdo_cobs: Vec::new(),
+            heater: HeaterFaults::default(),
+            temp_c: 0.0,
         }
     }
 
@@ -422,11 +443,80 @@ impl SimNode {
         self.od().int(index::ANALOG_OUTPUT, 1).unwrap_or(0) as f64 * 0.01
     }
 
-    /// Heater: publishes the jaw temperature in 6401h sub 1 (0.1 degC).
+    /// Heater: the power (%) that reaches the heater: 0 with an open circuit (2007h sub 2),
+    /// else 100 with the output stuck on (2007h sub 3), else the command
+    /// [`heater_power_pct`](Self::heater_power_pct).
+    pub fn heater_applied_power_pct(&self) -> f64 {
+        if self.heater.open_circuit {
+            0.0
+        } else if self.heater.stuck_on {
+            100.0
+        } else {
+            self.heater_power_pct()
+        }
+    }
+
+    /// Heater: publishes the jaw temperature in 6401h sub 1 (0.1 degC), or
+    /// [`SENSOR_FAULT_READING`] while the sensor fault (2007h sub 1) is on.
     pub fn set_temperature(&mut self, now: Instant, temp_c: f64) {
-        let v = (temp_c * 10.0).round().clamp(-32768.0, 32767.0) as i128;
-        let _ = self.device.od_mut().set_int(index::ANALOG_INPUT, 1, v);
+        self.temp_c = temp_c;
+        self.publish_temperature();
         self.after(now);
+    }
+
+    fn publish_temperature(&mut self) {
+        let v = if self.heater.sensor {
+            i128::from(SENSOR_FAULT_READING)
+        } else {
+            (self.temp_c * 10.0).round().clamp(-32768.0, 32767.0) as i128
+        };
+        let _ = self.device.od_mut().set_int(index::ANALOG_INPUT, 1, v);
+    }
+
+    /// Heater: the error register of the heater errors signalled and not reset.
+    fn heater_register(&self) -> ErrorRegister {
+        let h = self.heater;
+        let mut reg = 0;
+        if h.sensor_signalled || h.open_signalled {
+            reg |= ErrorRegister::GENERIC;
+        }
+        if h.open_signalled {
+            reg |= ErrorRegister::CURRENT;
+        }
+        ErrorRegister(reg)
+    }
+
+    /// Heater: EMCYs for the heater faults' changes (see the 2007h rows of the fault table):
+    /// 7300h when the sensor fault appears and 0000h when it is cleared; 2300h once when the
+    /// circuit is open while power is commanded, 0000h when the open circuit is cleared after
+    /// that. The error register (1001h) keeps the bits of the errors still signalled.
+    fn heater_emcys(&mut self, now: Instant) {
+        if self.kind != NodeKind::Heater {
+            return;
+        }
+        let sensor = self.heater.sensor;
+        if sensor != self.heater.sensor_signalled {
+            self.heater.sensor_signalled = sensor;
+            let code = if sensor {
+                EmcyCode::SENSOR
+            } else {
+                EmcyCode::NO_ERROR
+            };
+            let reg = self.heater_register();
+            self.device.signal_emcy(now, code, reg, [0; 5]);
+        }
+        let open = self.heater.open_circuit;
+        if open && !self.heater.open_signalled && self.heater_power_pct() > 0.0 {
+            self.heater.open_signalled = true;
+            let reg = self.heater_register();
+            self.device
+                .signal_emcy(now, EmcyCode::CURRENT_OUTPUT, reg, [0; 5]);
+        } else if !open && self.heater.open_signalled {
+            self.heater.open_signalled = false;
+            let reg = self.heater_register();
+            self.device
+                .signal_emcy(now, EmcyCode::NO_ERROR, reg, [0; 5]);
+        }
     }
 
     /// Raises an emergency `code` and takes the drive to Fault (CiA 402-2 §7.3 transition 13,
@@ -472,6 +562,10 @@ impl SimNode {
         self.following_since = None;
         self.last_state = None;
         self.crash = 0;
+        // A restarted node has signalled nothing yet: faults in force after the reset are
+        // signalled again after the boot-up message.
+        self.heater.sensor_signalled = false;
+        self.heater.open_signalled = false;
         self.load_faults();
         let seed = self.od().u32(index::TPDO_FAULTS, 4).unwrap_or(1);
         self.rng = fastrand::Rng::with_seed(u64::from(seed));
@@ -490,6 +584,17 @@ impl SimNode {
             .and_then(Value::as_f64)
             .unwrap_or(0.0)
             .max(0.0);
+        let on = |sub| od.int(index::HEATER_FAULTS, sub).unwrap_or(0) != 0;
+        let (sensor, open_circuit, stuck_on) = (on(1), on(2), on(3));
+        self.heater = HeaterFaults {
+            sensor,
+            open_circuit,
+            stuck_on,
+            ..self.heater
+        };
+        if self.kind == NodeKind::Heater {
+            self.publish_temperature();
+        }
     }
 
     fn fault_written(&mut self, now: Instant, idx: u16) {
@@ -499,7 +604,7 @@ impl SimNode {
                 let seed = self.od().u32(index::TPDO_FAULTS, 4).unwrap_or(1);
                 self.rng = fastrand::Rng::with_seed(u64::from(seed));
             }
-            index::CRASH | index::ENCODER_NOISE => self.load_faults(),
+            index::CRASH | index::ENCODER_NOISE | index::HEATER_FAULTS => self.load_faults(),
             index::REBOOT if self.od().int(index::REBOOT, 0).unwrap_or(0) != 0 => self.reboot(now),
             index::RAISE_EMCY => {
                 let code = self.od().int(index::RAISE_EMCY, 0).unwrap_or(0) as u16;
@@ -567,6 +672,7 @@ impl SimNode {
                 self.device.handle_timeout(now);
             }
         }
+        self.heater_emcys(now);
         self.collect(now);
     }
 

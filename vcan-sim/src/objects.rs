@@ -1,5 +1,5 @@
 //! The object dictionary of the built-in simulated drive and heater, and the manufacturer
-//! objects (2000h..2006h) that inject faults at run time.
+//! objects (2000h..2007h) that inject faults at run time (2007h and 2008h: heater only).
 //!
 //! | index | sub | type | name | meaning |
 //! |---|---|---|---|---|
@@ -14,7 +14,13 @@
 //! | 2004h | 2 | REAL32 | Friction drift ramp | seconds (plant time) to reach the factor |
 //! | 2005h | 0 | REAL32 | Encoder noise | standard deviation added to 6064h (counts) |
 //! | 2006h | 0 | U16 | Torque limit | per mille of 6076h, 0 = off; min with 6072h |
-
+//! | 2007h | 1 | U8 | Heater sensor fault | 1: broken thermocouple: 6401h:1 reads 32767 (7FFFh, over-range, CiA 401); EMCY 7300h when it appears, EMCY 0000h when cleared |
+//! | 2007h | 2 | U8 | Heater open circuit | 1: the plant gets 0 % whatever 6411h:1 says; EMCY 2300h once while open and 6411h:1 > 0 (again only after a clear), EMCY 0000h when cleared after it was sent |
+//! | 2007h | 3 | U8 | Heater output stuck on | 1: welded SSR, the plant gets 100 % whatever 6411h:1 says (over-temperature on demand); no EMCY (the device cannot know) |
+//! | 2008h | 0 | REAL32 | Heater time scale | read-only: the `time_scale` of the configuration, plant seconds per SYNC-period second |
+//!
+//! 2007h subs are 0 = off, 1 = on. Open circuit wins over stuck on (no current flows through
+//! an open heater, relay or not).
 use drives::cia402;
 use drives::device::standard_objects;
 use drives::od::{
@@ -37,6 +43,10 @@ pub mod index {
     pub const ENCODER_NOISE: u16 = 0x2005;
     /// Torque limit (per mille of rated torque).
     pub const TORQUE_LIMIT: u16 = 0x2006;
+    /// Heater faults: sensor fault (sub 1), open circuit (sub 2), output stuck on (sub 3).
+    pub const HEATER_FAULTS: u16 = 0x2007;
+    /// Heater time scale (REAL32, read-only).
+    pub const TIME_SCALE: u16 = 0x2008;
     /// Communication cycle period (us), CiA 301 §7.5.2.8.
     pub const CYCLE_PERIOD: u16 = 0x1006;
     /// Max torque (per mille of rated torque), CiA 402-2 §8.6.
@@ -255,6 +265,33 @@ pub fn fault_objects(od: &mut ObjectDictionary) {
     ));
 }
 
+/// The heater's manufacturer objects (module table): 2007h, the heater faults, and 2008h, the
+/// time scale (read-only, default 1.0; the simulator sets the configured value as default).
+pub fn heater_objects(od: &mut ObjectDictionary) {
+    let flag = |name: &str| {
+        SubObject::new(name, DataType::Unsigned8, AccessType::Rw)
+            .with_default(Value::Unsigned8(0))
+            .with_limits(Value::Unsigned8(0), Value::Unsigned8(1))
+    };
+    od.insert(Object::compound(
+        index::HEATER_FAULTS,
+        "Heater faults",
+        ObjectType::Record,
+        [
+            (1, flag("Sensor fault")),
+            (2, flag("Heater open circuit")),
+            (3, flag("Output stuck on")),
+        ],
+    ));
+    od.insert(var(
+        index::TIME_SCALE,
+        "Heater time scale",
+        DataType::Real32,
+        AccessType::Ro,
+        Value::Real32(1.0),
+    ));
+}
+
 /// Units of a drive: what its 6064h/606Ch/6071h mean (see the crate doc, "Units").
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveUnits {
@@ -433,7 +470,8 @@ pub fn complete_vendor_od(od: &mut ObjectDictionary, units: &DriveUnits, cycle_u
 }
 
 /// The dictionary of the heater node (device type 401, CiA 401-style analog I/O): 6401h sub 1
-/// temperature (INTEGER16, 0.1 degC) and 6411h sub 1 power (INTEGER16, 0.01 %, 0..=10000).
+/// temperature (INTEGER16, 0.1 degC; 32767 with a sensor fault) and 6411h sub 1 power
+/// (INTEGER16, 0.01 %, 0..=10000), the fault objects and [`heater_objects`] (2007h, 2008h).
 /// RPDO1 = 6411h:1 synchronous, TPDO1 = 6401h:1 synchronous (type 1).
 pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
     use AccessType::*;
@@ -463,6 +501,7 @@ pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
         )],
     ));
     fault_objects(&mut od);
+    heater_objects(&mut od);
     pdo_default(&mut od, 0x1400, 1, 0, 0, &[0x6411_0110]);
     pdo_default(&mut od, 0x1800, 1, 0, 0, &[0x6401_0110]);
     od

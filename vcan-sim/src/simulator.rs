@@ -12,7 +12,7 @@ use crate::node::{NodeKind, SimNode};
 use crate::objects::{self, index, DriveUnits, Identity};
 use control::arm::plant::{ArmParams, ArmPlant, ArmState};
 use control::axis::{AxisParams, AxisPlant};
-use control::process::heater::{HeaterParams, HeaterPlant};
+use control::process::heater::HeaterPlant;
 use drives::od::{DefaultValue, ObjectDictionary, Value};
 use drives::time::earliest;
 use drives::{CanFrame, CanNode, Instant, NodeId};
@@ -78,6 +78,18 @@ fn fault_defaults(od: &mut ObjectDictionary, c: &NodeConfig) {
     if let Some(d) = f.friction_drift {
         set_default(od, index::FRICTION_DRIFT, 1, Value::Real32(d.factor));
         set_default(od, index::FRICTION_DRIFT, 2, Value::Real32(d.ramp_s));
+    }
+    for (sub, on) in [
+        (1, f.heater_sensor_fault),
+        (2, f.heater_open_circuit),
+        (3, f.heater_stuck_on),
+    ] {
+        set_default(
+            od,
+            index::HEATER_FAULTS,
+            sub,
+            Value::Unsigned8(u8::from(on)),
+        );
     }
 }
 
@@ -162,6 +174,20 @@ impl Simulator {
                     ));
                 }
             }
+            if !(c.time_scale.is_finite() && (1.0..=1000.0).contains(&c.time_scale)) {
+                return Err(invalid(
+                    format!("node[{i}].time_scale"),
+                    format!("{} is not in 1.0..=1000.0", c.time_scale),
+                ));
+            }
+            let f = &c.faults;
+            let heater_faults = f.heater_sensor_fault || f.heater_open_circuit || f.heater_stuck_on;
+            if heater_faults && c.kind != NodeKindConfig::Heater {
+                return Err(invalid(
+                    format!("node[{i}].faults.heater_*"),
+                    "heater faults are for kind = \"heater\" nodes only",
+                ));
+            }
             match c.kind {
                 NodeKindConfig::Axis => {
                     let n = sim.add_node(Self::servo_node(c, cycle)?);
@@ -183,8 +209,14 @@ impl Simulator {
                     }
                     let mut od = objects::heater_od(&identity, cycle);
                     fault_defaults(&mut od, c);
+                    set_default(
+                        &mut od,
+                        index::TIME_SCALE,
+                        0,
+                        Value::Real32(c.time_scale as f32),
+                    );
                     let n = sim.add_node(SimNode::new(NodeKind::Heater, id, od, cycle));
-                    let p = HeaterParams::nominal();
+                    let p = c.heater_model.params();
                     let t = c.start_temperature_c;
                     sim.add_mechanism(Mechanism::Heater {
                         node: n,
@@ -192,9 +224,10 @@ impl Simulator {
                             p,
                             t,
                             p.steady_power_pct(t),
-                            f64::from(cycle) * 1e-6,
+                            f64::from(cycle) * 1e-6 * c.time_scale,
                         ),
                         load_pct: c.heater_load_pct,
+                        time_scale: c.time_scale,
                     });
                 }
             }
@@ -269,6 +302,16 @@ impl Simulator {
     pub fn axis(&self, id: NodeId) -> Option<&AxisPlant> {
         self.mechanisms.iter().find_map(|m| match m {
             Mechanism::Axis { node, plant } if self.nodes[*node].node_id() == id => Some(plant),
+            _ => None,
+        })
+    }
+
+    /// The heater plant of node `id` (true state, for tests).
+    pub fn heater(&self, id: NodeId) -> Option<&HeaterPlant> {
+        self.mechanisms.iter().find_map(|m| match m {
+            Mechanism::Heater { node, plant, .. } if self.nodes[*node].node_id() == id => {
+                Some(plant)
+            }
             _ => None,
         })
     }

@@ -20,6 +20,7 @@ fn sim() -> Simulator {
         [[node]]
         node_id = 4
         kind = "heater"
+        time_scale = 1000.0
         [[arm]]
         joints = [2, 3]
         "#,
@@ -91,8 +92,15 @@ fn fault_objects_take_any_value() {
         (0x2003, 0, 0xFFFFu16.to_le_bytes().to_vec()),
         (0x2000, 3, u32::MAX.to_le_bytes().to_vec()),
         (0x2000, 2, 1000u16.to_le_bytes().to_vec()),
+        (0x2007, 1, vec![1]),
+        (0x2007, 2, vec![0xFF]),
+        (0x2007, 3, vec![1]),
+        (0x2008, 0, f32::NAN.to_le_bytes().to_vec()),
+        (0x6411, 1, 10_000i16.to_le_bytes().to_vec()),
+        (0x2007, 2, vec![1]),
         (0x1006, 0, 1u32.to_le_bytes().to_vec()),
         (0x1006, 0, u32::MAX.to_le_bytes().to_vec()),
+        (0x1006, 0, 1_000_000u32.to_le_bytes().to_vec()),
     ] {
         // Expedited download with size indicated.
         let n = data.len() as u8;
