@@ -58,7 +58,7 @@ pub struct NodeConfig {
     /// Motor rated torque (6076h), N m.
     #[serde(default = "default_rated")]
     pub rated_torque_nm: f64,
-    /// Initial load angle (rad).
+    /// Initial load angle (rad); an `arm_joint` starts there at rest (q' = 0).
     #[serde(default)]
     pub start_position_rad: f64,
     /// Heater: initial jaw temperature (degC), at steady state.
@@ -160,6 +160,44 @@ pub struct DriftConfig {
 pub struct ArmConfig {
     /// Node-IDs of joint 1 and joint 2.
     pub joints: [u8; 2],
+    /// Holding brakes (default true): while either joint's drive is not in Operation enabled,
+    /// Quick stop active or Fault reaction active, both joints are held (q frozen, q' = 0), so
+    /// the arm does not fall before the master enables it or after it disables it. Once both
+    /// are powered again the brakes release and the dynamics run from rest.
+    #[serde(default = "default_true")]
+    pub brakes: bool,
+    /// Load torque on the plant side (default `"none"`); see [`ArmDisturbance`].
+    #[serde(default)]
+    pub disturbance: ArmDisturbance,
+}
+
+impl ArmConfig {
+    /// An arm on `joints` with every default (brakes on, no disturbance).
+    pub fn new(joints: [u8; 2]) -> Self {
+        ArmConfig {
+            joints,
+            brakes: true,
+            disturbance: ArmDisturbance::None,
+        }
+    }
+}
+
+/// A test load torque on an arm's joints.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmDisturbance {
+    /// No load.
+    #[default]
+    None,
+    /// The note's load `d_i = 2 + 3|e_i| + 6|e_i'|` (N m) against the paper's reference,
+    /// [`control::arm::scenarios::disturbance_nm`]`(t, state)`, where `t` is the arm's
+    /// reference clock: plant time since the SYNC at which both joints were first in
+    /// Operation enabled, reset whenever the brakes engage again (both drives powered again
+    /// restarts it at 0). The clock is the simulator's guess of when the master started the
+    /// paper's pattern, off by a few ms at most (the master sees the state and starts its
+    /// pattern a SYNC or two later); this is a test load, not a model of a real process.
+    /// While the clock does not run (either drive not powered) there is no load.
+    Paper,
 }
 
 fn default_iface() -> String {
@@ -182,6 +220,9 @@ fn default_temp() -> f64 {
 }
 fn default_time_scale() -> f64 {
     1.0
+}
+fn default_true() -> bool {
+    true
 }
 
 /// A configuration that cannot be simulated, with the key and the reason.

@@ -3,8 +3,10 @@
 //! two drives ([`control::arm::ArmPlant`]), or a heater behind an analog I/O node
 //! ([`control::process::HeaterPlant`]).
 
+use crate::config::ArmDisturbance;
 use crate::node::{Feedback, LoopGains, SimNode};
 use control::arm::plant::{ArmPlant, ArmState};
+use control::arm::scenarios::disturbance_nm;
 use control::axis::{AxisPlant, FrictionDrift};
 use control::process::heater::HeaterPlant;
 use drives::cia402::{DriveState, ModeOfOperation};
@@ -34,11 +36,25 @@ pub enum Mechanism {
     },
     /// A two-joint arm: joint 1 on `nodes[0]`, joint 2 on `nodes[1]` (load side, gear 1 in
     /// the arm's own units).
+    ///
+    /// The joints are *powered* while their drive is in Operation enabled, Quick stop active
+    /// or Fault reaction active. While either is not powered, the holding brakes (`brakes`)
+    /// hold both joints: q frozen, q' = 0; once both are powered they release and the dynamics
+    /// run from rest. `reference_start_s` is the plant time (`plant.t_s`) at the start of the
+    /// first SYNC period over which both drives were in Operation enabled, `None` while the
+    /// arm is held (not powered, whatever `brakes` says): the reference clock of the
+    /// disturbance is `plant.t_s - reference_start_s` (see [`ArmDisturbance::Paper`]).
     Arm {
         /// The two drives.
         nodes: [usize; 2],
         /// The arm.
         plant: ArmPlant,
+        /// Holding brakes on the joints.
+        brakes: bool,
+        /// Load torque on the plant side.
+        disturbance: ArmDisturbance,
+        /// Start of the reference clock (plant time, s), `None` until both are enabled.
+        reference_start_s: Option<f64>,
     },
     /// A heater behind an analog I/O node. The plant advances `1006h x time_scale` of plant
     /// time per SYNC, with the power the node applies
@@ -70,7 +86,9 @@ impl Mechanism {
             Mechanism::Axis { node, plant } => {
                 nodes[*node].set_gains(LoopGains::for_inertia(plant.params().inertia_kgm2()))
             }
-            Mechanism::Arm { nodes: ids, plant } => {
+            Mechanism::Arm {
+                nodes: ids, plant, ..
+            } => {
                 let m = plant.params.mass_matrix(&plant.state.q_rad);
                 for (k, id) in ids.iter().enumerate() {
                     nodes[*id].set_gains(LoopGains::for_inertia(m[(k, k)]));
@@ -86,7 +104,9 @@ impl Mechanism {
             Mechanism::Axis { node, plant } => {
                 nodes[*node].set_feedback(now, &axis_feedback(plant))
             }
-            Mechanism::Arm { nodes: ids, plant } => {
+            Mechanism::Arm {
+                nodes: ids, plant, ..
+            } => {
                 for (k, id) in ids.iter().enumerate() {
                     nodes[*id].set_feedback(now, &arm_feedback(&plant.state, k, 0.0));
                 }
@@ -142,7 +162,13 @@ impl Mechanism {
                 }
                 n.set_feedback(now, &axis_feedback(plant));
             }
-            Mechanism::Arm { nodes: ids, plant } => {
+            Mechanism::Arm {
+                nodes: ids,
+                plant,
+                brakes,
+                disturbance,
+                reference_start_s,
+            } => {
                 let dt = nodes[ids[0]].cycle_s();
                 let fb0 = arm_feedback(&plant.state, 0, 0.0);
                 let fb1 = arm_feedback(&plant.state, 1, 0.0);
@@ -160,12 +186,44 @@ impl Mechanism {
                         0.0
                     }
                 });
-                let chunks = ((dt / ARM_STEP_S).ceil() as usize).max(1);
-                plant.substeps = 1;
-                for _ in 0..chunks {
-                    plant.step(&tau, dt / chunks as f64, |_, _| Vector2::zeros());
-                    let s = &mut plant.state;
-                    s.qdot_rad_s = s.qdot_rad_s.map(|v| v.clamp(-ARM_MAX_RADPS, ARM_MAX_RADPS));
+                let states = [nodes[ids[0]].drive_state(), nodes[ids[1]].drive_state()];
+                let powered = states.iter().all(|s| {
+                    matches!(
+                        s,
+                        Some(
+                            DriveState::OperationEnabled
+                                | DriveState::QuickStopActive
+                                | DriveState::FaultReactionActive
+                        )
+                    )
+                });
+                let enabled = states
+                    .iter()
+                    .all(|s| *s == Some(DriveState::OperationEnabled));
+                if !powered {
+                    *reference_start_s = None;
+                } else if enabled && reference_start_s.is_none() {
+                    *reference_start_s = Some(plant.t_s);
+                }
+                if *brakes && !powered {
+                    plant.state.qdot_rad_s = Vector2::zeros();
+                    plant.t_s += dt;
+                } else {
+                    let chunks = ((dt / ARM_STEP_S).ceil() as usize).max(1);
+                    plant.substeps = 1;
+                    let start = *reference_start_s;
+                    for _ in 0..chunks {
+                        match (*disturbance, start) {
+                            (ArmDisturbance::Paper, Some(t0)) => {
+                                plant.step(&tau, dt / chunks as f64, |t, s| {
+                                    disturbance_nm(t - t0, s)
+                                })
+                            }
+                            _ => plant.step(&tau, dt / chunks as f64, |_, _| Vector2::zeros()),
+                        }
+                        let s = &mut plant.state;
+                        s.qdot_rad_s = s.qdot_rad_s.map(|v| v.clamp(-ARM_MAX_RADPS, ARM_MAX_RADPS));
+                    }
                 }
                 for (k, id) in ids.iter().enumerate() {
                     nodes[*id].set_feedback(now, &arm_feedback(&plant.state, k, tau[k]));

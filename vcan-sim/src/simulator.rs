@@ -253,9 +253,13 @@ impl Simulator {
                 q_rad: q,
                 qdot_rad_s: Vector2::zeros(),
             };
+            // The joints start at their nodes' start_position_rad, at rest.
             sim.add_mechanism(Mechanism::Arm {
                 nodes: idx,
                 plant: ArmPlant::new(ArmParams::default(), state, 4),
+                brakes: arm.brakes,
+                disturbance: arm.disturbance,
+                reference_start_s: None,
             });
         }
         if let Some((id, _, _)) = joints.first() {
@@ -302,6 +306,35 @@ impl Simulator {
     pub fn axis(&self, id: NodeId) -> Option<&AxisPlant> {
         self.mechanisms.iter().find_map(|m| match m {
             Mechanism::Axis { node, plant } if self.nodes[*node].node_id() == id => Some(plant),
+            _ => None,
+        })
+    }
+
+    /// The arm plant one of whose joints is node `id` (true state, for tests).
+    pub fn arm(&self, id: NodeId) -> Option<&ArmPlant> {
+        self.mechanisms.iter().find_map(|m| match m {
+            Mechanism::Arm { nodes, plant, .. }
+                if nodes.iter().any(|n| self.nodes[*n].node_id() == id) =>
+            {
+                Some(plant)
+            }
+            _ => None,
+        })
+    }
+
+    /// The arm's reference clock (s) of the arm one of whose joints is node `id`: plant time
+    /// since the SYNC at which both joints were first in Operation enabled, `None` while the
+    /// arm is held (see [`crate::config::ArmDisturbance::Paper`]).
+    pub fn arm_reference_clock_s(&self, id: NodeId) -> Option<f64> {
+        self.mechanisms.iter().find_map(|m| match m {
+            Mechanism::Arm {
+                nodes,
+                plant,
+                reference_start_s,
+                ..
+            } if nodes.iter().any(|n| self.nodes[*n].node_id() == id) => {
+                reference_start_s.map(|t0| plant.t_s - t0)
+            }
             _ => None,
         })
     }

@@ -23,6 +23,7 @@ fn sim() -> Simulator {
         time_scale = 1000.0
         [[arm]]
         joints = [2, 3]
+        disturbance = "paper"
         "#,
     )
     .unwrap();

@@ -1,14 +1,19 @@
 //! The packaging cell's simulated devices against the drives crate's master on a virtual
-//! clock: the heater's time scale, model, faults (2007h) and TPDO every Nth SYNC.
+//! clock: the heater's time scale, model, faults (2007h) and TPDO every Nth SYNC; the arm's
+//! holding brakes, disturbance and initial state.
 
 mod common;
 
 use common::{ms, node, Pair};
+use control::arm::plant::{ArmParams, ArmPlant, ArmState};
+use control::arm::scenarios::disturbance_nm;
 use control::process::heater::{HeaterParams, HeaterPlant};
 use drives::master::MasterEvent;
 use drives::nmt::NmtCommand;
 use drives::sdo::SdoClientEvent;
 use drives::Instant;
+use nalgebra::Vector2;
+use vcan_sim::objects::DriveUnits;
 use vcan_sim::{SimConfig, Simulator};
 
 const HEATER: u8 = 10;
@@ -274,4 +279,153 @@ fn heater_tpdo_every_tenth_sync_while_the_plant_advances_every_sync() {
     let end = direct(nominal, 100.0, 1.0, syncs);
     assert!((jaw_c(&p) - end).abs() < 1e-9);
     assert!(end > 200.0, "{end}");
+}
+
+/// The cell's arm: shoulder 3 at 0.6 rad, elbow 4 at 0.3 rad, 300 N m drives; `arm_keys`
+/// under `[[arm]]`.
+fn arm_cfg(arm_keys: &str) -> SimConfig {
+    SimConfig::from_toml(&format!(
+        r#"
+        [[node]]
+        node_id = 3
+        kind = "arm_joint"
+        start_position_rad = 0.6
+        rated_torque_nm = 300.0
+        [[node]]
+        node_id = 4
+        kind = "arm_joint"
+        start_position_rad = 0.3
+        rated_torque_nm = 300.0
+        [[arm]]
+        joints = [3, 4]
+        {arm_keys}
+        "#
+    ))
+    .unwrap()
+}
+
+fn arm_state(p: &Pair) -> ArmState {
+    p.sim.arm(node(3)).unwrap().state
+}
+
+fn enable(p: &mut Pair, n: u8) {
+    p.write(n, 0x6040, 0, &6u16.to_le_bytes());
+    p.write(n, 0x6040, 0, &0x0Fu16.to_le_bytes());
+}
+
+fn position_counts(p: &mut Pair, n: u8) -> i32 {
+    i32::from_le_bytes(p.read(n, 0x6064, 0).try_into().unwrap())
+}
+
+#[test]
+fn arm_joints_start_at_their_start_position_at_rest() {
+    let mut p = Pair::new(&arm_cfg(""));
+    let s = arm_state(&p);
+    assert_eq!(s.q_rad, Vector2::new(0.6, 0.3));
+    assert_eq!(s.qdot_rad_s, Vector2::zeros());
+    let cpr = DriveUnits::default().counts_per_rad();
+    assert_eq!(position_counts(&mut p, 3), (0.6 * cpr).round() as i32);
+    assert_eq!(position_counts(&mut p, 4), (0.3 * cpr).round() as i32);
+    assert_eq!(p.read(3, 0x606C, 0), 0i32.to_le_bytes());
+    assert_eq!(p.read(3, 0x6076, 0), 300_000u32.to_le_bytes());
+}
+
+#[test]
+fn brakes_hold_the_arm_until_both_drives_are_enabled_and_again_after() {
+    let start = arm_state(&Pair::new(&arm_cfg("")));
+    let mut p = Pair::new(&arm_cfg(""));
+    p.master.nmt(NmtCommand::Start, None);
+    p.settle();
+    p.start_sync(1000);
+    p.advance(ms(1000));
+    assert!(p.sim.syncs() >= 1000);
+    assert_eq!(
+        arm_state(&p),
+        start,
+        "held for 1 s with the drives disabled"
+    );
+    assert_eq!(p.sim.arm_reference_clock_s(node(3)), None);
+    // One joint enabled is not enough.
+    enable(&mut p, 3);
+    p.advance(ms(100));
+    assert_eq!(arm_state(&p), start, "held while joint 2 is disabled");
+    // Both: the brakes release, the arm falls from rest, the reference clock runs.
+    enable(&mut p, 4);
+    p.advance(ms(100));
+    let s = arm_state(&p);
+    assert!(s.q_rad[0] < start.q_rad[0] - 0.01, "falls: {:?}", s.q_rad);
+    let clock = p.sim.arm_reference_clock_s(node(3)).unwrap();
+    assert!((0.099..=0.102).contains(&clock), "clock {clock}");
+    // Joint 2 disabled (shutdown): both held where they are, at once.
+    p.write(4, 0x6040, 0, &6u16.to_le_bytes());
+    let held = arm_state(&p);
+    p.advance(ms(500));
+    let s = arm_state(&p);
+    assert_eq!(s.q_rad, held.q_rad, "frozen after the disable");
+    assert_eq!(s.qdot_rad_s, Vector2::zeros());
+    assert_eq!(p.sim.arm_reference_clock_s(node(3)), None, "clock reset");
+    // Enabled again: released from rest, the clock restarts at 0.
+    enable(&mut p, 4);
+    p.advance(ms(20));
+    let clock = p.sim.arm_reference_clock_s(node(3)).unwrap();
+    assert!((0.019..=0.021).contains(&clock), "clock {clock}");
+    assert_ne!(arm_state(&p).q_rad, held.q_rad);
+    // Without brakes the disabled arm falls.
+    let mut p = Pair::new(&arm_cfg("brakes = false"));
+    p.start_sync(1000);
+    p.advance(ms(1000));
+    assert!(arm_state(&p).q_rad[0] < start.q_rad[0] - 0.1);
+}
+
+/// Both drives enabled in CST before the first SYNC, zero torque, `run_ms` of 1 ms SYNCs.
+fn free_fall(arm_keys: &str, run_ms: u64) -> (u64, ArmState, Pair) {
+    let mut p = Pair::new(&arm_cfg(arm_keys));
+    enable(&mut p, 3);
+    enable(&mut p, 4);
+    p.master.nmt(NmtCommand::Start, None);
+    p.settle();
+    p.start_sync(1000);
+    p.advance(ms(run_ms));
+    (p.sim.syncs(), arm_state(&p), p)
+}
+
+/// The same fall offline: the simulator's integration (RK4 in 250 us steps, speed bounded)
+/// from the start state, with `load(t, state)` on the reference clock that starts at 0.
+fn offline_fall(syncs: u64, load: impl Fn(f64, &ArmState) -> Vector2<f64>) -> ArmState {
+    let s0 = ArmState {
+        q_rad: Vector2::new(0.6, 0.3),
+        qdot_rad_s: Vector2::zeros(),
+    };
+    let mut arm = ArmPlant::new(ArmParams::default(), s0, 1);
+    for _ in 0..syncs * 4 {
+        arm.step(&Vector2::zeros(), 250e-6, &load);
+        arm.state.qdot_rad_s = arm.state.qdot_rad_s.map(|v| v.clamp(-20.0, 20.0));
+    }
+    arm.state
+}
+
+#[test]
+fn paper_disturbance_is_the_notes_load_on_the_reference_clock() {
+    let (k0, none, _) = free_fall("", 300);
+    let (k1, paper, p) = free_fall("disturbance = \"paper\"", 300);
+    assert_eq!(k0, k1);
+    let clock = p.sim.arm_reference_clock_s(node(3)).unwrap();
+    assert!((clock - k1 as f64 * 1e-3).abs() < 1e-9, "clock {clock}");
+    let close = |a: &ArmState, b: &ArmState| {
+        (a.q_rad - b.q_rad).amax() < 1e-9 && (a.qdot_rad_s - b.qdot_rad_s).amax() < 1e-9
+    };
+    let expect_none = offline_fall(k0, |_, _| Vector2::zeros());
+    let expect_paper = offline_fall(k1, disturbance_nm);
+    assert!(close(&none, &expect_none), "{none:?} vs {expect_none:?}");
+    assert!(
+        close(&paper, &expect_paper),
+        "{paper:?} vs {expect_paper:?}"
+    );
+    // The load is felt: d >= 2 N m opposes each joint, so both fall a measurable amount
+    // differently (about 0.4 rad/s^2 on joint 2 at the start).
+    let dq = paper.q_rad - none.q_rad;
+    assert!(dq.amax() > 5e-3, "{dq:?}");
+    // On a clock started 1 s late the load would differ: the clock matters.
+    let late = offline_fall(k1, |t, s| disturbance_nm(t + 1.0, s));
+    assert!(!close(&paper, &late));
 }

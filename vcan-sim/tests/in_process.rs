@@ -357,6 +357,7 @@ fn a_two_joint_arm_falls_and_a_heater_heats() {
         kind = "heater"
         [[arm]]
         joints = [3, 4]
+        brakes = false
         "#,
     )
     .unwrap();
@@ -370,7 +371,7 @@ fn a_two_joint_arm_falls_and_a_heater_heats() {
     let q1 = i32::from_le_bytes(p.read(3, 0x6064, 0).try_into().unwrap());
     assert!(
         q1 < -1000,
-        "joint 1 falls under gravity with no torque: {q1}"
+        "joint 1 falls under gravity with no torque and no brakes: {q1}"
     );
     p.advance(ms(4500));
     let temp = i16::from_le_bytes(p.read(5, 0x6401, 1).try_into().unwrap());
