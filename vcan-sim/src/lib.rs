@@ -94,6 +94,12 @@
 //! which the offline runs use, so offline and on-bus results compare one to one (the bus run
 //! has one extra zero-torque period at its very start, the first SYNC).
 //!
+//! Two exceptions, both from the configuration: a heater's plant advances `1006h x
+//! time_scale` per SYNC (node key `time_scale`, 1.0..=1000.0, shown in 2008h), so a test can
+//! see a full heat-up in seconds (the gateway's `[[bus.heater]] time_scale` must be set to the
+//! same value); and an arm with holding brakes (`[[arm]] brakes`, default on) does not move
+//! while either joint's drive is not powered (see [`mechanism::Mechanism::Arm`]).
+//!
 //! ## Units (CiA 402-2 §8.6, §6.2 factor group)
 //!
 //! * 6064h position actual value: encoder increments of the motor, `608Fh` increments per
@@ -109,11 +115,11 @@
 //!
 //! | module | what |
 //! |---|---|
-//! | [`objects`] | the built-in dictionaries, the default PDO set, the fault objects 2000h.. |
+//! | [`objects`] | the built-in dictionaries, the default PDO set, the fault objects 2000h..2007h |
 //! | [`node`] | one node: CiA 301 device + CiA 402 drive + drive loops + faults |
 //! | [`mechanism`] | the physics: axis, two-joint arm, heater |
 //! | [`simulator`] | nodes plus mechanisms on one bus |
-//! | [`config`] | `config/sim.toml` |
+//! | [`config`] | `config/sim.toml`, `config/sim-cell.toml` |
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -1,7 +1,7 @@
 //! The physics behind the nodes, stepped at each SYNC (see the crate doc, "Timing"): an
 //! independent axis per drive ([`control::axis::AxisPlant`]), a two-joint arm whose joints are
-//! two drives ([`control::arm::ArmPlant`]), or a heater behind an analog I/O node
-//! ([`control::process::HeaterPlant`]).
+//! two drives ([`control::arm::plant::ArmPlant`]), or a heater behind an analog I/O node
+//! ([`control::process::heater::HeaterPlant`]).
 
 use crate::config::ArmDisturbance;
 use crate::node::{Feedback, LoopGains, SimNode};
