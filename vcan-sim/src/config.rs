@@ -2,6 +2,7 @@
 //! and named defaults. Parsing TOML text is pure, so it lives in the library; reading the file
 //! is the binary's.
 
+use control::process::heater::HeaterParams;
 use serde::Deserialize;
 
 /// The whole file.
@@ -57,7 +58,7 @@ pub struct NodeConfig {
     /// Motor rated torque (6076h), N m.
     #[serde(default = "default_rated")]
     pub rated_torque_nm: f64,
-    /// Initial load angle (rad).
+    /// Initial load angle (rad); an `arm_joint` starts there at rest (q' = 0).
     #[serde(default)]
     pub start_position_rad: f64,
     /// Heater: initial jaw temperature (degC), at steady state.
@@ -66,9 +67,41 @@ pub struct NodeConfig {
     /// Heater: film load (% of heater power).
     #[serde(default)]
     pub heater_load_pct: f64,
+    /// Heater: plant seconds per second of SYNC period, 1.0..=1000.0 (default 1.0). The
+    /// heater plant advances `1006h x time_scale` per SYNC, so a test can see a full heat-up
+    /// in seconds; the gateway's `[[bus.heater]] time_scale` must be set to the same value.
+    /// Shown read-only in 2008h (REAL32). Ignored by the other kinds.
+    #[serde(default = "default_time_scale")]
+    pub time_scale: f64,
+    /// Heater: which jaw, `"nominal"` ([`HeaterParams::nominal`]) or `"mismatched"`
+    /// ([`HeaterParams::mismatched`]). Ignored by the other kinds.
+    ///
+    #[serde(default)]
+    pub heater_model: HeaterModel,
     /// Faults from the start (the same as writing the 2000h.. objects).
     #[serde(default)]
     pub faults: FaultConfig,
+}
+
+/// The heater plant of a `kind = "heater"` node.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HeaterModel {
+    /// The note's nominal jaw (3 K/%, 40 s, 2 s dead time).
+    #[default]
+    Nominal,
+    /// The `heater-mismatch` jaw: gain 1.5x, time constant 0.6x, dead time 2x.
+    Mismatched,
+}
+
+impl HeaterModel {
+    /// The plant parameters.
+    pub fn params(self) -> HeaterParams {
+        match self {
+            HeaterModel::Nominal => HeaterParams::nominal(),
+            HeaterModel::Mismatched => HeaterParams::mismatched(),
+        }
+    }
 }
 
 /// Faults of a node (see the README's fault object table).
@@ -99,6 +132,15 @@ pub struct FaultConfig {
     /// Friction drift: factor and ramp (2004h).
     #[serde(default)]
     pub friction_drift: Option<DriftConfig>,
+    /// Heater only: broken thermocouple (2007h sub 1).
+    #[serde(default)]
+    pub heater_sensor_fault: bool,
+    /// Heater only: heater open circuit (2007h sub 2).
+    #[serde(default)]
+    pub heater_open_circuit: bool,
+    /// Heater only: output stuck on, a welded solid-state relay (2007h sub 3).
+    #[serde(default)]
+    pub heater_stuck_on: bool,
 }
 
 /// A friction drift.
@@ -118,6 +160,44 @@ pub struct DriftConfig {
 pub struct ArmConfig {
     /// Node-IDs of joint 1 and joint 2.
     pub joints: [u8; 2],
+    /// Holding brakes (default true): while either joint's drive is not in Operation enabled,
+    /// Quick stop active or Fault reaction active, both joints are held (q frozen, q' = 0), so
+    /// the arm does not fall before the master enables it or after it disables it. Once both
+    /// are powered again the brakes release and the dynamics run from rest.
+    #[serde(default = "default_true")]
+    pub brakes: bool,
+    /// Load torque on the plant side (default `"none"`); see [`ArmDisturbance`].
+    #[serde(default)]
+    pub disturbance: ArmDisturbance,
+}
+
+impl ArmConfig {
+    /// An arm on `joints` with every default (brakes on, no disturbance).
+    pub fn new(joints: [u8; 2]) -> Self {
+        ArmConfig {
+            joints,
+            brakes: true,
+            disturbance: ArmDisturbance::None,
+        }
+    }
+}
+
+/// A test load torque on an arm's joints.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmDisturbance {
+    /// No load.
+    #[default]
+    None,
+    /// The note's load `d_i = 2 + 3|e_i| + 6|e_i'|` (N m) against the paper's reference,
+    /// [`control::arm::scenarios::disturbance_nm`]`(t, state)`, where `t` is the arm's
+    /// reference clock: plant time since the SYNC at which both joints were first in
+    /// Operation enabled, reset whenever the brakes engage again (both drives powered again
+    /// restarts it at 0). The clock is the simulator's guess of when the master started the
+    /// paper's pattern, off by a few ms at most (the master sees the state and starts its
+    /// pattern a SYNC or two later); this is a test load, not a model of a real process.
+    /// While the clock does not run (either drive not powered) there is no load.
+    Paper,
 }
 
 fn default_iface() -> String {
@@ -137,6 +217,12 @@ fn default_rated() -> f64 {
 }
 fn default_temp() -> f64 {
     25.0
+}
+fn default_time_scale() -> f64 {
+    1.0
+}
+fn default_true() -> bool {
+    true
 }
 
 /// A configuration that cannot be simulated, with the key and the reason.
@@ -185,7 +271,17 @@ impl NodeConfig {
             start_position_rad: 0.0,
             start_temperature_c: default_temp(),
             heater_load_pct: 0.0,
+            time_scale: default_time_scale(),
+            heater_model: HeaterModel::Nominal,
             faults: FaultConfig::default(),
+        }
+    }
+
+    /// A heater node with every default.
+    pub fn heater(node_id: u8) -> Self {
+        NodeConfig {
+            kind: NodeKindConfig::Heater,
+            ..Self::axis(node_id)
         }
     }
 }
