@@ -93,9 +93,12 @@ impl Cell {
     fn arm_pattern(&mut self, controller: u16) -> [f64; 2] {
         self.plc.write(GROUP0 + 1, &[controller]).unwrap();
         self.plc.write(GROUP0, &[G_ENABLE | G_PATTERN]).unwrap();
-        self.wait(GROUP0, "group enabled, pattern running", Duration::from_secs(5), |s| {
-            s & GS_ENABLED != 0 && s & GS_PATTERN != 0
-        });
+        self.wait(
+            GROUP0,
+            "group enabled, pattern running",
+            Duration::from_secs(5),
+            |s| s & GS_ENABLED != 0 && s & GS_PATTERN != 0,
+        );
         let t0 = Instant::now();
         loop {
             let t = self.plc.input_f32(GROUP0 + 22);
@@ -108,9 +111,14 @@ impl Cell {
                 self.gateway.output().join("\n")
             );
             let st = self.plc.input_u16(GROUP0);
-            assert_eq!(st & GS_FAULT, 0, "group faulted: fault code {:#06x} on joint {}\n{}",
-                self.plc.input_u16(GROUP0 + 1), self.plc.input_u16(GROUP0 + 2),
-                self.gateway.output().join("\n"));
+            assert_eq!(
+                st & GS_FAULT,
+                0,
+                "group faulted: fault code {:#06x} on joint {}\n{}",
+                self.plc.input_u16(GROUP0 + 1),
+                self.plc.input_u16(GROUP0 + 2),
+                self.gateway.output().join("\n")
+            );
             std::thread::sleep(Duration::from_millis(5));
         }
         // Degrees on the wire.
@@ -130,8 +138,14 @@ fn the_arm_tracks_the_papers_reference_on_the_bus_like_offline_and_better_than_c
     let mut cell = Cell::start("vcan0", &[], &[]);
     let bus_ct = cell.arm_pattern(1);
     println!("arm-disturbed over {ARM_RUN_S} s, RMS [rad] joint 1 / joint 2:");
-    println!("  ct_rbf: bus {:.4} / {:.4}, offline {:.4} / {:.4}", bus_rbf[0], bus_rbf[1], off_rbf[0], off_rbf[1]);
-    println!("  ct:     bus {:.4} / {:.4}, offline {:.4} / {:.4}", bus_ct[0], bus_ct[1], off_ct[0], off_ct[1]);
+    println!(
+        "  ct_rbf: bus {:.4} / {:.4}, offline {:.4} / {:.4}",
+        bus_rbf[0], bus_rbf[1], off_rbf[0], off_rbf[1]
+    );
+    println!(
+        "  ct:     bus {:.4} / {:.4}, offline {:.4} / {:.4}",
+        bus_ct[0], bus_ct[1], off_ct[0], off_ct[1]
+    );
     for j in 0..2 {
         let ratio = bus_rbf[j] / off_rbf[j];
         assert!(
@@ -151,16 +165,26 @@ fn the_arm_tracks_the_papers_reference_on_the_bus_like_offline_and_better_than_c
     }
     // A drive fault on joint 2 stops both joints.
     sdo_download("vcan0", 4, 0x2003, 0, &0x2310u16.to_le_bytes());
-    cell.wait(GROUP0, "group fault", Duration::from_secs(3), |s| s & GS_FAULT != 0);
+    cell.wait(GROUP0, "group fault", Duration::from_secs(3), |s| {
+        s & GS_FAULT != 0
+    });
     assert_eq!(cell.plc.input_u16(GROUP0 + 2), 2, "joint 2 faulted first");
     assert_eq!(cell.plc.input_u16(GROUP0 + 1), 0x2310, "its EMCY code");
-    cell.wait(GROUP0 + 3, "both joints disabled", Duration::from_secs(3), |s| s == 0);
+    cell.wait(
+        GROUP0 + 3,
+        "both joints disabled",
+        Duration::from_secs(3),
+        |s| s == 0,
+    );
     // A reset brings the group back.
     cell.plc.write(GROUP0, &[G_FAULT_RESET]).unwrap();
     cell.plc.write(GROUP0, &[G_ENABLE]).unwrap();
-    cell.wait(GROUP0, "enabled after the reset", Duration::from_secs(5), |s| {
-        s & GS_ENABLED != 0 && s & GS_FAULT == 0
-    });
+    cell.wait(
+        GROUP0,
+        "enabled after the reset",
+        Duration::from_secs(5),
+        |s| s & GS_ENABLED != 0 && s & GS_FAULT == 0,
+    );
 }
 
 #[test]
@@ -173,13 +197,21 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
     );
     let mut cell = Cell::start(
         "vcan1",
-        &[("time_scale = 1.0", "time_scale = 20.0\nheater_model = \"mismatched\"")],
-        &[("period_ms = 100", "period_ms = 5"), ("time_scale = 1.0", "time_scale = 20.0")],
+        &[(
+            "time_scale = 1.0",
+            "time_scale = 20.0\nheater_model = \"mismatched\"",
+        )],
+        &[
+            ("period_ms = 100", "period_ms = 5"),
+            ("time_scale = 1.0", "time_scale = 20.0"),
+        ],
     );
     const SETPOINT: f64 = 160.0;
     cell.plc.write_f32(HEATER0 + 2, SETPOINT as f32).unwrap();
     cell.plc.write(HEATER0, &[H_ENABLE]).unwrap();
-    cell.wait(HEATER0, "regulating", Duration::from_secs(3), |s| s & HS_REGULATING != 0);
+    cell.wait(HEATER0, "regulating", Duration::from_secs(3), |s| {
+        s & HS_REGULATING != 0
+    });
     // Until the temperature has passed its peak: 3 K below the highest reading above the setpoint.
     let (t0, mut peak) = (Instant::now(), f64::MIN);
     loop {
@@ -188,7 +220,10 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
         if peak > SETPOINT && t < peak - 3.0 {
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(30), "no peak yet: {t} C, peak {peak} C");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no peak yet: {t} C, peak {peak} C"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     let overshoot = 100.0 * (peak - SETPOINT) / (SETPOINT - 25.0);
@@ -208,20 +243,36 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
     });
     assert_ne!(cell.plc.input_u16(HEATER0) & HS_ALARM, 0);
     assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
-    assert_eq!(cell.plc.input_u16(HEATER0 + 3), 0x7300, "the node's sensor EMCY");
+    assert_eq!(
+        cell.plc.input_u16(HEATER0 + 3),
+        0x7300,
+        "the node's sensor EMCY"
+    );
     // Repaired: still latched until the PLC resets it, then regulating again.
     sdo_download("vcan1", 10, HEATER_FAULTS, 1, &[0]);
     std::thread::sleep(Duration::from_millis(200));
-    assert_ne!(cell.plc.input_u16(HEATER0 + 1) & HA_SENSOR_FAULT, 0, "latched");
-    cell.plc.write(HEATER0, &[H_ENABLE | H_ALARM_RESET]).unwrap();
-    cell.wait(HEATER0, "regulating after the reset", Duration::from_secs(2), |s| {
-        s & HS_REGULATING != 0 && s & HS_ALARM == 0
-    });
+    assert_ne!(
+        cell.plc.input_u16(HEATER0 + 1) & HA_SENSOR_FAULT,
+        0,
+        "latched"
+    );
+    cell.plc
+        .write(HEATER0, &[H_ENABLE | H_ALARM_RESET])
+        .unwrap();
+    cell.wait(
+        HEATER0,
+        "regulating after the reset",
+        Duration::from_secs(2),
+        |s| s & HS_REGULATING != 0 && s & HS_ALARM == 0,
+    );
     // A welded relay: the jaw heats past the over-temperature limit; power 0 and the alarm.
     sdo_download("vcan1", 10, HEATER_FAULTS, 3, &[1]);
-    cell.wait(HEATER0 + 1, "over-temperature alarm", Duration::from_secs(20), |a| {
-        a & HA_OVER_TEMPERATURE != 0
-    });
+    cell.wait(
+        HEATER0 + 1,
+        "over-temperature alarm",
+        Duration::from_secs(20),
+        |a| a & HA_OVER_TEMPERATURE != 0,
+    );
     assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
     assert!(cell.plc.input_f32(HEATER0 + 4) > 240.0);
 }

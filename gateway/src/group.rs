@@ -317,6 +317,29 @@ impl GroupRuntime {
         let was_enabled = self.enabled;
         self.enabled = want_enabled && inp.enabled[0] && inp.enabled[1];
         self.t_s += self.period_s;
+        if want_enabled && !self.enabled && (inp.enabled[0] || inp.enabled[1]) {
+            // One joint is powered, the other not yet (or the master has not seen it yet):
+            // hold where the arm was with computed torque, so the powered joint does not
+            // sag while the other's brake may already be released. No learning, no motion.
+            let r = self.reference;
+            let state = ArmState {
+                q_rad: self.q,
+                qdot_rad_s: Vector2::new(inp.qdot[0], inp.qdot[1]),
+            };
+            let out = self.ctrl.ct.command(&state, &r);
+            return GroupOutputs {
+                commands,
+                drives: Some([0, 1].map(|k| JointDrive {
+                    reference: AxisReference {
+                        position_rad: r.q_rad[k],
+                        ..Default::default()
+                    },
+                    torque_nm: out.tau_nm[k],
+                    model_nm: out.tau_nm[k],
+                    learned_nm: 0.0,
+                })),
+            };
+        }
         if !self.enabled {
             // Not in control: follow the arm, start afresh when enabled.
             self.motion = Motion::Hold(self.q);
@@ -336,7 +359,7 @@ impl GroupRuntime {
             };
         }
         if !was_enabled {
-            self.start_motion(Motion::Hold(self.q));
+            self.start_motion(Motion::Hold(self.reference.q_rad));
         }
 
         // Motion commands.

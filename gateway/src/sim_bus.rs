@@ -3,7 +3,9 @@
 //!
 //! One simulated servo per configured axis, with the axis' node id, encoder resolution, gear
 //! and rated torque (so the boot's checks pass as they would on matching hardware), the
-//! packaging-axis plant, and the bus' cycle as its SYNC period.
+//! packaging-axis plant, and the bus' cycle as its SYNC period. The joints of an arm group are
+//! the paper's two-joint arm (holding brakes, the paper's test load, starting at rest at its
+//! initial angles 0.6 and 0.3 rad); a heater is the nominal jaw at the heater's `time_scale`.
 //!
 //! The simulator runs inline in the transport, not on a thread of its own: a frame the gateway
 //! sends is handed to the simulated drives at once, and their answers are queued for the
@@ -13,6 +15,7 @@
 use std::collections::VecDeque;
 
 use drives::{CanFrame, CanNode};
+use vcan_sim::config::{ArmConfig, ArmDisturbance, NodeKindConfig};
 use vcan_sim::{NodeConfig, SimConfig, Simulator};
 
 use crate::pacer::{sleep_until, MonoTime};
@@ -26,13 +29,36 @@ pub fn sim_config(bus: &BusSettings) -> SimConfig {
     cfg.nodes = bus
         .axes
         .iter()
-        .map(|a| {
+        .enumerate()
+        .map(|(i, a)| {
             let mut n = NodeConfig::axis(a.node_id);
             n.name = Some(a.name.clone());
             n.encoder_counts_per_rev = a.encoder_counts_per_rev;
             n.gear_ratio = a.gear_ratio;
             n.rated_torque_nm = a.rated_torque_nm;
+            if let Some(k) = bus
+                .groups
+                .iter()
+                .find_map(|g| g.joints.iter().position(|j| *j == i))
+            {
+                n.kind = NodeKindConfig::ArmJoint;
+                n.start_position_rad = control::arm::scenarios::initial_state().q_rad[k];
+            }
             n
+        })
+        .collect();
+    for h in &bus.heaters {
+        let mut n = NodeConfig::heater(h.node_id);
+        n.name = Some(h.name.clone());
+        n.time_scale = h.time_scale;
+        cfg.nodes.push(n);
+    }
+    cfg.arms = bus
+        .groups
+        .iter()
+        .map(|g| ArmConfig {
+            disturbance: ArmDisturbance::Paper,
+            ..ArmConfig::new(g.joints.map(|j| bus.axes[j].node_id))
         })
         .collect();
     cfg

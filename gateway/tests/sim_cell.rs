@@ -1,0 +1,180 @@
+//! The arm group and the heater loop through the whole gateway stack (boot, CiA 402, PDOs, the
+//! group and heater runtimes) against vcan-sim's arm and jaw in-process, cycles run back to
+//! back; the figures compared with the offline scenarios (`linegate simulate`).
+use std::collections::HashMap;
+
+use control::arm::scenarios::{rms_rad, simulate, ArmController};
+use control::process::heater::HeaterParams;
+use control::process::scenarios::{HeaterCase, HeaterController};
+use drives::Instant;
+use linegate::engine::{BusCommands, BusEngine, DriveLink};
+use linegate::image::{
+    group_command_bits as gb, group_status_bits as gs, heater_command_bits as hb, GroupCommand,
+    HeaterCommand,
+};
+use linegate::pacer::MonoTime;
+use linegate::settings::Settings;
+use linegate::sim_bus::SimTransport;
+use linegate::transport::CanTransport;
+
+/// config/gateway-cell.toml on the `sim` bus kind; the jaw 20 times faster than real time.
+fn settings() -> Settings {
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/gateway-cell.toml"),
+    )
+    .unwrap()
+    .replace("kind = \"socketcan\"", "kind = \"sim\"")
+    .replace("period_ms = 100", "period_ms = 5")
+    .replace("time_scale = 1.0", "time_scale = 20.0");
+    Settings::from_toml_str(&text, "gateway-cell.toml", Some(HashMap::new())).unwrap()
+}
+
+fn now() -> Instant {
+    MonoTime::now().to_instant()
+}
+
+struct Bench {
+    engine: BusEngine,
+    t: SimTransport,
+}
+
+impl Bench {
+    fn booted() -> Self {
+        let s = settings();
+        let bus = &s.buses[0];
+        let mut b = Self {
+            t: SimTransport::new(bus).unwrap(),
+            engine: BusEngine::new(bus, false),
+        };
+        b.engine.start(now());
+        let t0 = std::time::Instant::now();
+        while !b
+            .engine
+            .links()
+            .iter()
+            .all(|(_, l)| *l == DriveLink::Online)
+        {
+            assert!(t0.elapsed().as_secs() < 10, "boot: {:?}", b.engine.links());
+            b.drain();
+            b.engine.handle_timeout(now());
+            b.flush();
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        b
+    }
+
+    fn flush(&mut self) {
+        while let Some(f) = self.engine.poll_transmit() {
+            self.t.send(&f).unwrap();
+        }
+    }
+
+    fn drain(&mut self) {
+        while let Some(f) = self.t.try_recv().unwrap() {
+            self.engine.handle_frame(now(), &f);
+        }
+    }
+
+    fn cycle(&mut self, cmds: &BusCommands) {
+        self.engine.begin_cycle(now());
+        self.flush();
+        self.drain();
+        self.engine.compute_all(now(), cmds);
+        self.flush();
+        self.drain();
+        if self.engine.poll_timeout().is_some_and(|t| t <= now()) {
+            self.engine.handle_timeout(now());
+            self.flush();
+        }
+    }
+}
+
+fn commands(group: u16, controller: u16, heater: Option<HeaterCommand>) -> BusCommands {
+    BusCommands {
+        axes: vec![None; 2],
+        groups: vec![Some(GroupCommand {
+            command: group,
+            controller,
+            ..Default::default()
+        })],
+        heaters: vec![heater],
+    }
+}
+
+/// RMS of both joints over 10 s of the pattern [rad].
+fn arm_pattern(controller: u16) -> [f64; 2] {
+    let mut b = Bench::booted();
+    let cmds = commands(gb::ENABLE | gb::PATTERN, controller, None);
+    for _ in 0..20_000 {
+        b.cycle(&cmds);
+        let st = b.engine.group_statuses()[0];
+        if st.status & gs::ENABLED == 0 {
+            // Until the group runs, in real time: the joints' status TPDOs come on change
+            // with a 10 ms inhibit time, which back-to-back cycles would stretch to seconds
+            // of plant time.
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        assert_eq!(st.status & gs::FAULT, 0, "{st:?}");
+        if st.status & gs::PATTERN != 0 && st.motion_time_s >= 10.0 - 1e-9 {
+            return st.tracking_rms.map(f64::to_radians);
+        }
+    }
+    panic!("the pattern did not run 10 s");
+}
+
+#[test]
+fn the_arm_on_the_simulated_bus_matches_the_offline_figures() {
+    let offline = |c| {
+        let run = simulate(c, true, 10.0);
+        [rms_rad(&run, 0, 0.0), rms_rad(&run, 1, 0.0)]
+    };
+    let (off_rbf, off_ct) = (offline(ArmController::CtRbf), offline(ArmController::Ct));
+    let (bus_rbf, bus_ct) = (arm_pattern(0), arm_pattern(1));
+    println!("ct_rbf bus {bus_rbf:?} offline {off_rbf:?}; ct bus {bus_ct:?} offline {off_ct:?}");
+    for j in 0..2 {
+        for (bus, off) in [(bus_rbf[j], off_rbf[j]), (bus_ct[j], off_ct[j])] {
+            let ratio = bus / off;
+            assert!(
+                (0.8..=1.2).contains(&ratio),
+                "joint {}: {bus:.4} rad on the bus vs {off:.4} rad offline",
+                j + 1
+            );
+        }
+        assert!(bus_rbf[j] < bus_ct[j]);
+    }
+}
+
+#[test]
+fn the_heater_on_the_simulated_bus_heats_up_like_offline() {
+    let offline = control::process::scenarios::simulate(
+        &HeaterCase::step(HeaterParams::nominal()),
+        HeaterController::both(0.0)[1].clone(),
+    );
+    let mut b = Bench::booted();
+    let cmds = commands(
+        0,
+        0,
+        Some(HeaterCommand {
+            command: hb::ENABLE,
+            setpoint_c: 160.0,
+            ..Default::default()
+        }),
+    );
+    // 200 s of plant time at 20 ms per cycle.
+    let mut peak = f64::MIN;
+    for _ in 0..10_000 {
+        b.cycle(&cmds);
+        let st = b.engine.heater_statuses()[0];
+        assert_eq!(st.alarms, 0, "{st:?}");
+        peak = peak.max(st.temperature_c);
+    }
+    let st = b.engine.heater_statuses()[0];
+    let overshoot = 100.0 * (peak - 160.0).max(0.0) / 135.0;
+    println!(
+        "overshoot {overshoot:.2} % (offline {:.2} %), final {st:?}",
+        offline.overshoot_pct
+    );
+    assert!((overshoot - offline.overshoot_pct).abs() <= 1.0);
+    assert!((st.temperature_c - 160.0).abs() <= 0.02 * 135.0, "{st:?}");
+    assert!(st.kp > 0.0 && st.ki > 0.0);
+}
