@@ -111,14 +111,15 @@ impl Cell {
                 self.gateway.output().join("\n")
             );
             let st = self.plc.input_u16(GROUP0);
-            assert_eq!(
-                st & GS_FAULT,
-                0,
-                "group faulted: fault code {:#06x} on joint {}\n{}",
-                self.plc.input_u16(GROUP0 + 1),
-                self.plc.input_u16(GROUP0 + 2),
-                self.gateway.output().join("\n")
-            );
+            if st & GS_FAULT != 0 {
+                let joints = [100, 200].map(|a| self.plc.input(a, 3));
+                panic!(
+                    "group faulted: fault code {:#06x} on joint {}; joints' status, drive state, fault: {joints:x?}\n{}",
+                    self.plc.input_u16(GROUP0 + 1),
+                    self.plc.input_u16(GROUP0 + 2),
+                    self.gateway.output().join("\n")
+                );
+            }
             std::thread::sleep(Duration::from_millis(5));
         }
         // Degrees on the wire.

@@ -35,6 +35,9 @@ pub fn pattern(t_s: f64) -> JointReference {
     control::arm::scenarios::reference(t_s)
 }
 
+/// Time the joints get to carry out a fault reset before a fault still shown is latched again.
+pub const RESET_GRACE_S: f64 = 1.0;
+
 #[derive(Debug, Clone)]
 enum Motion {
     Hold(Vector2<f64>),
@@ -93,6 +96,8 @@ pub struct GroupRuntime {
     reset_out: u32,
     /// The first fault: (code, joint 1 or 2).
     first_fault: Option<(u16, u16)>,
+    /// After a fault reset, until when joint faults are not latched (the joints resetting).
+    resetting_until: Option<f64>,
     faulted: bool,
     enabled: bool,
     online: bool,
@@ -160,6 +165,7 @@ impl GroupRuntime {
             last_edges: (0, 0),
             reset_out: 0,
             first_fault: None,
+            resetting_until: None,
             faulted: false,
             enabled: false,
             online: false,
@@ -286,18 +292,27 @@ impl GroupRuntime {
         // Faults: live from the joints (each latches its own until reset); the first one is
         // kept for the PLC until a reset finds both joints healthy.
         self.online = inp.joints.iter().all(|j| j.status & sb::BUS_OK != 0);
-        self.faulted = false;
-        for (k, j) in inp.joints.iter().enumerate() {
-            if j.status & sb::FAULT != 0 || j.status & sb::BUS_OK == 0 {
-                self.faulted = true;
-                if self.first_fault.is_none() {
-                    self.first_fault = Some((j.fault_code, k as u16 + 1));
-                }
-            }
-        }
         if rising & gb::FAULT_RESET != 0 {
             self.reset_out = self.reset_out.wrapping_add(1);
             self.first_fault = None;
+            self.resetting_until = Some(self.t_s + RESET_GRACE_S);
+        }
+        // While the joints carry out a reset, their faults are still shown for a few cycles:
+        // no new first fault is latched until they are clear or the grace time is over.
+        let all_clear = inp.joints.iter().all(|j| j.status & sb::FAULT == 0);
+        if all_clear || self.resetting_until.is_some_and(|t| self.t_s >= t) {
+            self.resetting_until = None;
+        }
+        self.faulted = false;
+        for (k, j) in inp.joints.iter().enumerate() {
+            // A joint still booting is not a fault (it cannot be enabled yet); one that goes
+            // offline while running raises its own fault (heartbeat lost).
+            if j.status & sb::FAULT != 0 {
+                self.faulted = true;
+                if self.first_fault.is_none() && self.resetting_until.is_none() {
+                    self.first_fault = Some((j.fault_code, k as u16 + 1));
+                }
+            }
         }
         let want_enabled = bits & gb::ENABLE != 0 && !self.faulted;
         let joint_cmd = AxisCommand {
@@ -613,12 +628,38 @@ joints = ["shoulder", "elbow"]
         );
         assert!(g.status([&healthy(), &healthy()]).status & gs::FAULT != 0);
         c.reset_edges += 1;
-        let out = g.step(&following(&g), Some(&c));
-        assert_eq!(
-            out.commands[0].reset_edges, 1,
-            "the reset reaches the joints"
-        );
+        // The joint still shows its fault for a few cycles while it resets.
+        for _ in 0..5 {
+            let out = g.step(&inp, Some(&c));
+            assert_eq!(
+                out.commands[0].reset_edges, 1,
+                "the reset reaches the joints"
+            );
+        }
+        g.step(&following(&g), Some(&c));
         assert_eq!(g.status([&healthy(), &healthy()]).status & gs::FAULT, 0);
+        assert_eq!(g.status([&healthy(), &healthy()]).fault_joint, 0);
+        // A fault that persists past the grace time is latched again.
+        c.reset_edges += 1;
+        for _ in 0..1100 {
+            g.step(&inp, Some(&c));
+        }
+        assert_eq!(g.status([&inp.joints[0], &inp.joints[1]]).fault_joint, 2);
+    }
+
+    #[test]
+    fn joints_still_booting_are_not_a_fault() {
+        let mut g = group();
+        let mut inp = following(&g);
+        inp.joints = [AxisStatus::default(); 2]; // offline, no fault
+        inp.enabled = [false; 2];
+        inp.fresh = false;
+        for _ in 0..10 {
+            g.step(&inp, Some(&cmd(gb::ENABLE)));
+        }
+        let st = g.status([&inp.joints[0], &inp.joints[1]]);
+        assert_eq!(st.status & (gs::FAULT | gs::BUS_OK), 0, "{st:?}");
+        assert_eq!(st.fault_joint, 0);
     }
 
     #[test]
