@@ -31,13 +31,49 @@ fn the_readme_register_map_matches_the_code() {
     );
 }
 
+/// The README's group and heater rows are those of `config/gateway-cell.toml`.
+#[test]
+fn the_readme_group_and_heater_registers_match_the_code() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let begin = readme
+        .find("<!-- regmap-cell:begin -->\n")
+        .expect("regmap-cell:begin marker")
+        + 27;
+    let end = readme
+        .find("<!-- regmap-cell:end -->")
+        .expect("regmap-cell:end marker");
+    let settings = Settings::load_with_env(
+        &root().join("config/gateway-cell.toml"),
+        Some(Default::default()),
+    )
+    .unwrap();
+    let generated: String = RegisterMap::new(&settings)
+        .to_markdown()
+        .lines()
+        .filter(|l| {
+            l.starts_with("| name")
+                || l.starts_with("|---")
+                || l.starts_with("| `group")
+                || l.starts_with("| `heater")
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(
+        readme[begin..end] == generated,
+        "README.md's group and heater registers are stale: regenerate them with\n  linegate regmap --config config/gateway-cell.toml --format md | grep -E '^\\| (name|---|`group|`heater)'"
+    );
+}
+
 #[test]
 fn every_shipped_configuration_loads() {
     let mut n = 0;
     for entry in std::fs::read_dir(root().join("config")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml")
-            && path.file_name().is_some_and(|n| n != "sim.toml")
+            && path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| !n.starts_with("sim"))
         {
             Settings::load_with_env(&path, Some(Default::default()))
                 .unwrap_or_else(|e| panic!("{e}"));
