@@ -245,3 +245,29 @@ fn events_of_other_nodes_are_ignored() {
     );
     assert_eq!(boot.current_step(), Some(&Step::ResetCommunication));
 }
+
+#[test]
+fn a_heater_node_boots_with_its_temperature_tpdo_every_n_syncs() {
+    let od = vcan_sim::objects::heater_od(&vcan_sim::objects::Identity::heater(), 1000);
+    let mut d = Device::new(node(), od);
+    d.boot(Instant::ZERO);
+    let cfg = BootConfig {
+        heater_tpdo_every: Some(7),
+        ..cfg()
+    };
+    let (outcome, _) = run(Some(&mut d), cfg.clone(), 0);
+    assert_eq!(outcome, BootOutcome::Operational);
+    let od = d.od();
+    assert_eq!(od.u32(0x1800, 1), Some(0x185), "TPDO1 valid at 180h + node");
+    assert_eq!(od.u32(0x1800, 2), Some(7), "sent every 7th SYNC");
+    assert_eq!(od.u32(0x1A00, 1), Some(0x6401_0110), "temperature");
+    assert_eq!(od.u32(0x1600, 1), Some(0x6411_0110), "power");
+    assert_eq!(od.u32(0x1400, 2), Some(1), "power applied at the next SYNC");
+    assert_eq!(od.u32(0x1017, 0), Some(100));
+    assert_eq!(d.nmt_state(), drives::nmt::NmtState::Operational);
+    // A drive's objects are neither checked nor written.
+    assert!(!plan(&cfg).iter().any(|s| matches!(
+        s,
+        Step::Check { index: 0x6076, .. } | Step::Write { index: 0x6060, .. }
+    )));
+}
