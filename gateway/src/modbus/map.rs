@@ -1129,25 +1129,17 @@ impl RegisterMap {
                     .get(i)
                     .is_some_and(|s| s.status & status_bits::BUS_OK != 0);
                 let c: &mut AxisCommand = &mut commands.axes[i];
-                let within = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
                 match af {
-                    AxisField::Command => {
-                        let bits = v as u16;
-                        if bits & !command_bits::ALL != 0 {
-                            return Err(bad);
-                        }
-                        if bits != 0 && !online {
-                            return Err(ExceptionCode::GatewayTargetDevice);
-                        }
-                        let rising = bits & !c.command;
-                        if rising & command_bits::START_MOVE != 0 {
-                            c.start_edges = c.start_edges.wrapping_add(1);
-                        }
-                        if rising & command_bits::FAULT_RESET != 0 {
-                            c.reset_edges = c.reset_edges.wrapping_add(1);
-                        }
-                        c.command = bits;
-                    }
+                    AxisField::Command => command_write(
+                        v,
+                        command_bits::ALL,
+                        online,
+                        &mut c.command,
+                        &mut [
+                            (command_bits::START_MOVE, &mut c.start_edges),
+                            (command_bits::FAULT_RESET, &mut c.reset_edges),
+                        ],
+                    )?,
                     AxisField::Controller if v <= 2.0 => c.controller = v as u16,
                     AxisField::TargetPosition if within(v, lim.soft_min, lim.soft_max) => {
                         c.target_position = v
@@ -1173,26 +1165,18 @@ impl RegisterMap {
                         .is_some_and(|s| s.status & status_bits::BUS_OK != 0)
                 });
                 let c: &mut GroupCommand = &mut commands.groups[g];
-                let within = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
                 let lim = |k: usize| &self.axis_limits[joints[k]];
                 match gf {
-                    GroupField::Command => {
-                        let bits = v as u16;
-                        if bits & !group_command_bits::ALL != 0 {
-                            return Err(bad);
-                        }
-                        if bits != 0 && !online {
-                            return Err(ExceptionCode::GatewayTargetDevice);
-                        }
-                        let rising = bits & !c.command;
-                        if rising & group_command_bits::START_MOVE != 0 {
-                            c.start_edges = c.start_edges.wrapping_add(1);
-                        }
-                        if rising & group_command_bits::FAULT_RESET != 0 {
-                            c.reset_edges = c.reset_edges.wrapping_add(1);
-                        }
-                        c.command = bits;
-                    }
+                    GroupField::Command => command_write(
+                        v,
+                        group_command_bits::ALL,
+                        online,
+                        &mut c.command,
+                        &mut [
+                            (group_command_bits::START_MOVE, &mut c.start_edges),
+                            (group_command_bits::FAULT_RESET, &mut c.reset_edges),
+                        ],
+                    )?,
                     GroupField::Controller if v <= 1.0 => c.controller = v as u16,
                     GroupField::TargetPosition(k)
                         if within(v, lim(k).soft_min, lim(k).soft_max) =>
@@ -1217,19 +1201,13 @@ impl RegisterMap {
                     .is_some_and(|s| s.status & heater_status_bits::BUS_OK != 0);
                 let c: &mut HeaterCommand = &mut commands.heaters[h];
                 match hf {
-                    HeaterField::Command => {
-                        let bits = v as u16;
-                        if bits & !heater_command_bits::ALL != 0 {
-                            return Err(bad);
-                        }
-                        if bits != 0 && !online {
-                            return Err(ExceptionCode::GatewayTargetDevice);
-                        }
-                        if bits & !c.command & heater_command_bits::ALARM_RESET != 0 {
-                            c.reset_edges = c.reset_edges.wrapping_add(1);
-                        }
-                        c.command = bits;
-                    }
+                    HeaterField::Command => command_write(
+                        v,
+                        heater_command_bits::ALL,
+                        online,
+                        &mut c.command,
+                        &mut [(heater_command_bits::ALARM_RESET, &mut c.reset_edges)],
+                    )?,
                     HeaterField::Controller if v <= 1.0 => c.controller = v as u16,
                     HeaterField::Setpoint
                         if v.is_finite() && (0.0..=self.heaters[h].1).contains(&v) =>
@@ -1280,6 +1258,38 @@ impl RegisterMap {
         }
         out
     }
+}
+
+/// Whether `v` is a number in `lo..=hi`.
+fn within(v: f64, lo: f64, hi: f64) -> bool {
+    v.is_finite() && v >= lo && v <= hi
+}
+
+/// A write of a command register: only the bits of `all` (03 otherwise), no bit set for an
+/// offline unit (0B), and each rising edge of a bit of `counted` counted in its counter (so a
+/// PLC that sets and clears a bit between two cycles is not lost).
+fn command_write(
+    v: f64,
+    all: u16,
+    online: bool,
+    command: &mut u16,
+    counted: &mut [(u16, &mut u32)],
+) -> Result<(), Exception> {
+    let bits = v as u16;
+    if bits & !all != 0 {
+        return Err(ExceptionCode::IllegalDataValue);
+    }
+    if bits != 0 && !online {
+        return Err(ExceptionCode::GatewayTargetDevice);
+    }
+    let rising = bits & !*command;
+    for (bit, edges) in counted.iter_mut() {
+        if rising & *bit != 0 {
+            **edges = edges.wrapping_add(1);
+        }
+    }
+    *command = bits;
+    Ok(())
 }
 
 fn table_name(t: Table) -> &'static str {
