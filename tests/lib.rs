@@ -6,6 +6,8 @@
 
 use std::path::Path;
 
+pub mod line;
+
 /// Fails the calling test with instructions when the CAN interface `iface` does not exist.
 ///
 /// A vcan test must never pass without having run on a real interface, so this panics (fails

@@ -1,0 +1,291 @@
+//! A line under test: linegate and vcan-sim as real processes on real vcan buses, and a PLC's
+//! view over Modbus/TCP on loopback (tokio-modbus). Shared by the `on_vcan_*` tests.
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use tokio_modbus::client::{Context, Reader, Writer};
+
+use crate::{require_can_interface, root, workspace_bin, Proc};
+
+// Register addresses of the map (README, "Modbus/TCP register map").
+pub const AXIS0: u16 = 100;
+pub const AXIS1: u16 = 200;
+pub const ENABLE: u16 = 1;
+pub const FAULT_RESET: u16 = 2;
+pub const START_MOVE: u16 = 8;
+pub const JOG_POSITIVE: u16 = 32;
+pub const ST_ENABLED: u16 = 1;
+pub const ST_IN_POSITION: u16 = 2;
+pub const ST_MOVING: u16 = 4;
+pub const ST_FAULT: u16 = 8;
+pub const ST_BUS_OK: u16 = 32;
+pub const ST_QUICK_STOP: u16 = 128;
+
+/// vcan-sim with `config/sim.toml` (the two drives of `config/gateway.toml`) on `iface`.
+pub fn start_sim(iface: &str) -> Proc {
+    let mut cmd = Command::new(workspace_bin("vcan-sim"));
+    cmd.arg("--config")
+        .arg(root().join("config/sim.toml"))
+        .arg("--iface")
+        .arg(iface);
+    Proc::spawn("vcan-sim", cmd)
+}
+
+/// vcan-sim with `n` default axes (node ids 1..=n) on `iface`.
+pub fn start_sim_axes(iface: &str, n: usize) -> Proc {
+    let mut cmd = Command::new(workspace_bin("vcan-sim"));
+    cmd.args(["--axes", &n.to_string(), "--iface", iface]);
+    Proc::spawn(&format!("vcan-sim {iface}"), cmd)
+}
+
+/// `config/gateway.toml` on `iface`, with the tolerances these tests need under UML and the
+/// `(from, to)` text replacements of `edits`.
+pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {
+    let text = std::fs::read_to_string(root().join("config/gateway.toml")).unwrap();
+    let text = text.replace("interface = \"vcan0\"", &format!("interface = \"{iface}\""));
+    // UML's timing is coarse (one CPU shared by the guest's processes, descheduled for
+    // milliseconds at a time): these functional tests allow 50 late TPDOs in a row; the
+    // missing-TPDO fault itself is tested in-process.
+    let text = text.replace(
+        "heartbeat_timeout_ms = 300",
+        "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50",
+    );
+    edits.iter().fold(text, |t, (from, to)| {
+        assert!(t.contains(from), "config/gateway.toml has no {from:?}");
+        t.replace(from, to)
+    })
+}
+
+/// A linegate process and the address its Modbus/TCP server listens on.
+pub struct Gateway {
+    pub proc: Proc,
+    pub addr: SocketAddr,
+    pub dir: PathBuf,
+}
+
+impl Gateway {
+    /// `linegate run --log-format json --config <config> <args>` with the Modbus server on a
+    /// free loopback port; returns once it listens. `tag` names the temporary directory.
+    pub fn start(tag: &str, config: &str, args: &[&str]) -> Self {
+        let dir = std::env::temp_dir().join(format!("linegate-e2e-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("gateway.toml");
+        std::fs::write(&path, config).unwrap();
+        let mut cmd = Command::new(workspace_bin("linegate"));
+        cmd.args(["run", "--log-format", "json", "--config"])
+            .arg(&path)
+            .args(args);
+        cmd.env("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0");
+        let proc = Proc::spawn("linegate", cmd);
+        let line = proc.wait_for("modbus: listening on ", Duration::from_secs(10));
+        let addr = line
+            .split("modbus: listening on ")
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap();
+        let addr: SocketAddr = addr.parse().unwrap();
+        Self { proc, addr, dir }
+    }
+
+    /// Waits until the log says each of `axes` booted.
+    pub fn booted(&self, axes: &[&str]) {
+        for axis in axes {
+            let quoted = format!("\"{axis}\"");
+            let t0 = Instant::now();
+            while !self
+                .proc
+                .output()
+                .iter()
+                .any(|l| l.contains("drive booted") && l.contains(&quoted))
+            {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(10),
+                    "{axis} did not boot:\n{}",
+                    self.proc.output().join("\n")
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+}
+
+/// vcan-sim and linegate on one interface, and a PLC.
+pub struct Line {
+    pub sim: Option<Proc>,
+    pub gateway: Proc,
+    pub iface: String,
+    pub plc: Plc,
+}
+
+impl Line {
+    /// vcan-sim with config/sim.toml and linegate with config/gateway.toml (with the
+    /// `(from, to)` text replacements of `edits`), both on `iface`.
+    pub fn start(iface: &str, edits: &[(&str, &str)]) -> Self {
+        require_can_interface(iface);
+        let sim = start_sim(iface);
+        let gw = Gateway::start(iface, &gateway_config(iface, edits), &[]);
+        let plc = Plc::connect(gw.addr);
+        Self {
+            sim: Some(sim),
+            gateway: gw.proc,
+            iface: iface.to_string(),
+            plc,
+        }
+    }
+
+    /// Polls the PLC view until `pred(status)`; on timeout fails with the gateway's log.
+    pub fn wait_status(
+        &mut self,
+        axis: u16,
+        what: &str,
+        timeout: Duration,
+        pred: impl Fn(u16) -> bool,
+    ) -> u16 {
+        wait_status(&mut self.plc, &self.gateway, axis, what, timeout, pred)
+    }
+
+    /// Waits until both drives of config/gateway.toml booted.
+    pub fn booted(&self) {
+        for axis in ["\"infeed\"", "\"knife\""] {
+            let t0 = Instant::now();
+            while !self
+                .gateway
+                .output()
+                .iter()
+                .any(|l| l.contains("drive booted") && l.contains(axis))
+            {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(10),
+                    "{axis} did not boot:\n{}",
+                    self.gateway.output().join("\n")
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+}
+
+/// Polls `plc` until `pred(status)` of the axis block at `axis`; on timeout fails the test
+/// with `gateway`'s log.
+pub fn wait_status(
+    plc: &mut Plc,
+    gateway: &Proc,
+    axis: u16,
+    what: &str,
+    timeout: Duration,
+    pred: impl Fn(u16) -> bool,
+) -> u16 {
+    match plc.poll_status(axis, timeout, pred) {
+        Ok(s) => s,
+        Err(e) => panic!(
+            "axis at {axis}: {what} not reached within {timeout:?}: {e}\nlinegate printed:\n{}",
+            gateway.output().join("\n")
+        ),
+    }
+}
+
+/// A PLC: a Modbus/TCP client (tokio-modbus) with a blocking face.
+pub struct Plc {
+    rt: tokio::runtime::Runtime,
+    ctx: Context,
+}
+
+impl Plc {
+    pub fn connect(addr: SocketAddr) -> Self {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let ctx = rt
+            .block_on(tokio_modbus::client::tcp::connect(addr))
+            .unwrap();
+        Self { rt, ctx }
+    }
+    pub fn input(&mut self, addr: u16, n: u16) -> Vec<u16> {
+        self.rt
+            .block_on(self.ctx.read_input_registers(addr, n))
+            .unwrap()
+            .unwrap()
+    }
+    pub fn write(&mut self, addr: u16, words: &[u16]) -> Result<(), tokio_modbus::ExceptionCode> {
+        self.rt
+            .block_on(self.ctx.write_multiple_registers(addr, words))
+            .unwrap()
+    }
+    pub fn status(&mut self, axis: u16) -> u16 {
+        self.input(axis, 1)[0]
+    }
+    pub fn fault(&mut self, axis: u16) -> u16 {
+        self.input(axis + 2, 1)[0]
+    }
+    pub fn position(&mut self, axis: u16) -> f64 {
+        let w = self.input(axis + 4, 2);
+        f64::from(((u32::from(w[0]) << 16) | u32::from(w[1])) as i32) * 0.001
+    }
+    pub fn velocity(&mut self, axis: u16) -> f64 {
+        let w = self.input(axis + 6, 2);
+        f64::from(f32::from_bits((u32::from(w[0]) << 16) | u32::from(w[1])))
+    }
+    pub fn command(&mut self, axis: u16, bits: u16) {
+        self.write(axis, &[bits]).unwrap();
+    }
+    /// Writes a target (user units, thousandths on the wire) and a velocity limit, then makes a
+    /// rising edge of start move (enable kept).
+    pub fn move_to(&mut self, axis: u16, target: f64, velocity: f32) {
+        let mut words = i32_words((target * 1000.0).round() as i32).to_vec();
+        words.extend_from_slice(&f32_words(velocity));
+        self.write(axis + 2, &words).unwrap();
+        self.command(axis, ENABLE | START_MOVE);
+        self.command(axis, ENABLE);
+    }
+    /// Polls until `pred(status)`; `Err` after `timeout` (the caller reports).
+    pub fn poll_status(
+        &mut self,
+        axis: u16,
+        timeout: Duration,
+        pred: impl Fn(u16) -> bool,
+    ) -> Result<u16, String> {
+        let t0 = Instant::now();
+        loop {
+            let s = self.status(axis);
+            if pred(s) {
+                return Ok(s);
+            }
+            if t0.elapsed() > timeout {
+                return Err(format!("status {s:#06x}, fault {:#06x}", self.fault(axis)));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+pub fn f32_words(v: f32) -> [u16; 2] {
+    let b = v.to_bits();
+    [(b >> 16) as u16, b as u16]
+}
+
+pub fn i32_words(v: i32) -> [u16; 2] {
+    let b = v as u32;
+    [(b >> 16) as u16, b as u16]
+}
+
+/// The python with pymodbus and python-canopen: `LINEGATE_PYTHON` (set by scripts/test), or
+/// what `scripts/python-deps` installs. Fails (never skips) without it.
+pub fn python() -> String {
+    if let Ok(p) = std::env::var("LINEGATE_PYTHON") {
+        return p;
+    }
+    let out = Command::new(root().join("scripts/python-deps"))
+        .output()
+        .expect("run scripts/python-deps");
+    assert!(
+        out.status.success(),
+        "scripts/python-deps could not provide the python packages:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
