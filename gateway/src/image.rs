@@ -117,6 +117,64 @@ pub struct GatewayStatus {
     /// The last watchdog value the gateway saw, and whether it has expired.
     pub watchdog_echo: u16,
     pub watchdog_expired: bool,
+    /// Timing of each bus' cycle, in configuration order (published every
+    /// [`crate::runner::STATS_EVERY`] cycles by that bus' runner).
+    pub bus_timing: Vec<BusTiming>,
+}
+
+/// Buckets of the coarse timing histograms of [`BusTiming`].
+pub const TIMING_BUCKETS: usize = 16;
+
+/// The coarse, log-spaced bucket of a duration of `us` microseconds: bucket 0 counts
+/// `[0, 1)` us, bucket `k` (1 to 14) counts `[2^(k-1), 2^k)` us, bucket 15 counts 16384 us and
+/// more. So the edges are 1, 2, 4, ..., 16384 us: a 1 ms cycle's lateness of a few us lands in
+/// buckets 1 to 4, a missed period in 11 (1024 to 2047 us) or above.
+pub fn timing_bucket(us: u64) -> usize {
+    if us == 0 {
+        0
+    } else {
+        (64 - us.leading_zeros() as usize).min(TIMING_BUCKETS - 1)
+    }
+}
+
+/// The lower edge of coarse bucket `k` in microseconds (0 for bucket 0).
+pub fn timing_bucket_low_us(k: usize) -> u64 {
+    if k == 0 {
+        0
+    } else {
+        1 << (k - 1)
+    }
+}
+
+/// Percentiles of a duration over a window [us].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TimingFigures {
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+/// What the PLC reads of one bus' cycle timing.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BusTiming {
+    /// Cycles run since the start.
+    pub cycles: u64,
+    /// Position TPDOs that missed their cycle, since the start.
+    pub late_tpdos: u64,
+    /// Deadlines skipped because a wake-up was later than a whole period, since the start.
+    pub missed_deadlines: u64,
+    /// Cycles the window figures below cover (the window restarts every
+    /// [`crate::runner::STATS_WINDOW`] cycles).
+    pub window_cycles: u64,
+    /// Wake-up lateness against the absolute deadline over the window.
+    pub lateness: TimingFigures,
+    /// Compute time (every axis' controller and the RPDOs) over the window.
+    pub compute: TimingFigures,
+    /// Coarse histograms since the start (see [`timing_bucket`] for the edges); the counts
+    /// wrap at 2^32 on the wire. A client gets the histogram of any window of its choice by
+    /// subtracting two readings.
+    pub lateness_hist: [u64; TIMING_BUCKETS],
+    pub compute_hist: [u64; TIMING_BUCKETS],
 }
 
 /// A consistent snapshot of all status, published by the cycle.
@@ -141,6 +199,7 @@ impl ProcessImage {
         let status = StatusSnapshot {
             gateway: GatewayStatus {
                 bus_load: vec![0.0; buses],
+                bus_timing: vec![BusTiming::default(); buses],
                 ..Default::default()
             },
             axes: vec![AxisStatus::default(); axes],
@@ -282,5 +341,25 @@ mod tests {
         assert_eq!(now.axes[0].actual_position, 3.25);
         assert_eq!(now.gateway.cycle_counter, 7);
         assert_eq!(now.gateway.bus_load.len(), 2);
+        assert_eq!(now.gateway.bus_timing.len(), 2);
+    }
+
+    #[test]
+    fn coarse_timing_buckets_have_the_documented_edges() {
+        assert_eq!(timing_bucket(0), 0);
+        assert_eq!(timing_bucket(1), 1);
+        assert_eq!(timing_bucket(2), 2);
+        assert_eq!(timing_bucket(3), 2);
+        assert_eq!(timing_bucket(4), 3);
+        assert_eq!(timing_bucket(1023), 10);
+        assert_eq!(timing_bucket(1024), 11);
+        assert_eq!(timing_bucket(16383), 14);
+        assert_eq!(timing_bucket(16384), 15);
+        assert_eq!(timing_bucket(u64::MAX), 15);
+        for k in 1..TIMING_BUCKETS {
+            let low = timing_bucket_low_us(k);
+            assert_eq!(timing_bucket(low), k, "lower edge of {k} is in {k}");
+            assert_eq!(timing_bucket(low - 1), k - 1, "below it is {}", k - 1);
+        }
     }
 }

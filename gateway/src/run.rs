@@ -252,10 +252,11 @@ fn log_status(settings: &Settings, image: &ProcessImage) {
     let s = image.status();
     let mut i = 0;
     for (b, bus) in settings.buses.iter().enumerate() {
+        let t = s.gateway.bus_timing.get(b).copied().unwrap_or_default();
         tracing::info!(
             bus = bus.name,
-            jitter_p99_us = s.gateway.cycle_jitter_us,
-            compute_us = s.gateway.compute_time_us,
+            jitter_p99_us = t.lateness.p99_us,
+            compute_us = t.compute.p50_us,
             load_pct = format!(
                 "{:.1}",
                 s.gateway.bus_load.get(b).copied().unwrap_or(0.0) * 100.0

@@ -7,7 +7,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::engine::{BusEngine, EngineEvent};
-use crate::image::{command_bits as cb, AxisCommand, CommandImage, ProcessImage};
+use crate::image::{
+    command_bits as cb, timing_bucket, AxisCommand, BusTiming, CommandImage, ProcessImage,
+    TimingFigures, TIMING_BUCKETS,
+};
 use crate::pacer::{MonoTime, Pacer};
 use crate::trace::{TraceRow, TraceSender};
 use crate::transport::{CanTransport, TransportError};
@@ -65,8 +68,19 @@ impl Histogram {
         self.max_us
     }
 
+    /// p50, p99 and the maximum, as published in the process image.
+    pub fn figures(&self) -> TimingFigures {
+        TimingFigures {
+            p50_us: self.quantile_us(0.5) as f64,
+            p99_us: self.quantile_us(0.99) as f64,
+            max_us: self.max_us as f64,
+        }
+    }
+
     pub fn clear(&mut self) {
-        self.counts.iter_mut().for_each(|c| *c = 0);
+        // Only the buckets up to the largest value recorded can be non-zero.
+        let used = ((self.max_us / self.width_us) as usize + 1).min(self.counts.len());
+        self.counts[..used].iter_mut().for_each(|c| *c = 0);
         self.max_us = 0;
         self.total = 0;
     }
@@ -109,11 +123,17 @@ pub fn run_bus(
     }
     let period = engine.cycle();
     let mut pacer = Pacer::new(period, cfg.spin);
-    let mut jitter = Histogram::new(10, 10_000);
-    let mut compute = Histogram::new(1, 10_000);
+    // 1 us buckets up to 20 ms (the last one open; the maximum is kept exactly): the
+    // percentiles resolve the few-us differences the isolation measurement looks for.
+    let mut jitter = Histogram::new(1, 20_000);
+    let mut compute = Histogram::new(1, 20_000);
     // Over the whole run, for the summary logged at the end.
-    let mut jitter_run = Histogram::new(10, 10_000);
-    let mut compute_run = Histogram::new(1, 10_000);
+    let mut jitter_run = Histogram::new(1, 20_000);
+    let mut compute_run = Histogram::new(1, 20_000);
+    // The coarse histograms and counters of the process image, since the start.
+    let mut lateness_hist = [0u64; TIMING_BUCKETS];
+    let mut compute_hist = [0u64; TIMING_BUCKETS];
+    let mut missed_deadlines = 0u64;
     let mut seen_seq = 0u64;
     let mut commands: Option<CommandImage> = None;
     let mut watchdog = (0u16, MonoTime::now());
@@ -126,6 +146,8 @@ pub fn run_bus(
         let t0 = MonoTime::now();
         jitter.record(tick.lateness);
         jitter_run.record(tick.lateness);
+        lateness_hist[timing_bucket(tick.lateness.as_micros() as u64)] += 1;
+        missed_deadlines += tick.missed;
         let now = t0.to_instant();
         engine.begin_cycle(now);
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
@@ -194,7 +216,9 @@ pub fn run_bus(
                     lateness_p99_us = jitter_run.quantile_us(0.99),
                     lateness_max_us = jitter_run.max_us,
                     compute_p50_us = compute_run.quantile_us(0.5),
+                    compute_p99_us = compute_run.quantile_us(0.99),
                     compute_max_us = compute_run.max_us,
+                    missed_deadlines,
                     "cycle summary over the run (wake-up lateness against the absolute deadline; compute = all axes' controllers and RPDOs)"
                 );
                 engine.stop_all();
@@ -207,8 +231,10 @@ pub fn run_bus(
         if let Err(e) = flush(&mut engine, transport.as_mut()) {
             return RunnerExit::TransportFailed(e);
         }
-        compute.record(MonoTime::now().since(c0));
-        compute_run.record(MonoTime::now().since(c0));
+        let took = MonoTime::now().since(c0);
+        compute.record(took);
+        compute_run.record(took);
+        compute_hist[timing_bucket(took.as_micros() as u64)] += 1;
         if let Some((axis, tx)) = trace.as_mut() {
             if let Some(rt) = engine.runtime(*axis) {
                 let (r, out, actual) = rt.last();
@@ -249,9 +275,17 @@ pub fn run_bus(
         // Publish: axis status every cycle; the timing figures (a scan of the histograms)
         // every STATS_EVERY cycles, not on every cycle's hot path.
         let statuses = engine.statuses();
-        let (cycles, _) = engine.counters();
-        let timing = (tick.cycle % STATS_EVERY == STATS_EVERY - 1)
-            .then(|| (jitter.quantile_us(0.99), compute.quantile_us(0.5)));
+        let (cycles, late_tpdos) = engine.counters();
+        let timing = (tick.cycle % STATS_EVERY == STATS_EVERY - 1).then(|| BusTiming {
+            cycles,
+            late_tpdos,
+            missed_deadlines,
+            window_cycles: jitter.total,
+            lateness: jitter.figures(),
+            compute: compute.figures(),
+            lateness_hist,
+            compute_hist,
+        });
         let window_end = tick.cycle % STATS_WINDOW == STATS_WINDOW - 1;
         image.update_status(|s| {
             for (i, st) in statuses.iter().enumerate() {
@@ -264,9 +298,14 @@ pub fn run_bus(
                 s.gateway.watchdog_expired = watchdog_expired;
                 s.gateway.watchdog_echo = watchdog.0;
             }
-            if let Some((p99, c50)) = timing {
-                s.gateway.cycle_jitter_us = p99 as f64;
-                s.gateway.compute_time_us = c50 as f64;
+            if let Some(t) = &timing {
+                if cfg.bus_index == 0 {
+                    s.gateway.cycle_jitter_us = t.lateness.p99_us;
+                    s.gateway.compute_time_us = t.compute.p50_us;
+                }
+                if let Some(slot) = s.gateway.bus_timing.get_mut(cfg.bus_index) {
+                    *slot = *t;
+                }
             }
         });
         if window_end {
@@ -281,4 +320,81 @@ fn flush(engine: &mut BusEngine, transport: &mut dyn CanTransport) -> Result<(),
         transport.send(&f)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    use crate::settings::Settings;
+    use crate::sim_bus::SimTransport;
+
+    #[test]
+    fn histogram_figures_and_a_partial_clear() {
+        let mut h = Histogram::new(1, 100);
+        for us in [3, 3, 4, 5, 250] {
+            h.record(Duration::from_micros(us));
+        }
+        let f = h.figures();
+        // The upper edge of the 1 us bucket holding the median (4 us): 5 us.
+        assert_eq!((f.p50_us, f.max_us), (5.0, 250.0));
+        assert_eq!(f.p99_us, 100.0, "in the open last bucket: its upper edge");
+        h.clear();
+        assert!(h.counts.iter().all(|&c| c == 0));
+        assert_eq!((h.total, h.max_us), (0, 0));
+    }
+
+    #[test]
+    fn the_runner_publishes_per_bus_timing_every_stats_period() {
+        let cfg = "[[bus]]\nname = \"line\"\nkind = \"sim\"\n[[bus.axis]]\nname = \"knife\"\nnode_id = 1\n";
+        let settings = Settings::from_toml_str(cfg, "t.toml", Some(HashMap::new())).unwrap();
+        let bus = &settings.buses[0];
+        let image = ProcessImage::new(1, 1);
+        let stop = Arc::new(AtomicBool::new(false));
+        let (img, st) = (image.clone(), stop.clone());
+        let transport = Box::new(SimTransport::new(bus).unwrap());
+        let engine = BusEngine::new(bus, true);
+        let runner = std::thread::spawn(move || {
+            let cfg = RunnerConfig {
+                bus_index: 0,
+                axis_offset: 0,
+                watchdog_timeout: None,
+                spin: Duration::from_micros(50),
+                realtime_priority: None,
+            };
+            run_bus(engine, transport, img, cfg, st, None, |_| {})
+        });
+        let t0 = std::time::Instant::now();
+        while image.status().gateway.bus_timing[0].cycles < 300 {
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "no timing published"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        stop.store(true, Ordering::Relaxed);
+        assert!(matches!(runner.join().unwrap(), RunnerExit::Stopped));
+        let t = image.status().gateway.bus_timing[0];
+        // Published at the end of every STATS_EVERY-th cycle: every cycle of the run so far is
+        // in both histograms, once.
+        assert_eq!(t.cycles % STATS_EVERY, 0, "{t:?}");
+        assert_eq!(t.lateness_hist.iter().sum::<u64>(), t.cycles, "{t:?}");
+        assert_eq!(t.compute_hist.iter().sum::<u64>(), t.cycles, "{t:?}");
+        assert!(
+            t.window_cycles >= 1 && t.window_cycles <= STATS_WINDOW,
+            "{t:?}"
+        );
+        for f in [t.lateness, t.compute] {
+            assert!(
+                f.p50_us <= f.p99_us && f.p99_us <= f.max_us.max(1.0),
+                "{f:?}"
+            );
+        }
+        assert_eq!(
+            image.status().gateway.cycle_jitter_us,
+            t.lateness.p99_us,
+            "gateway.cycle_jitter is bus 0's p99"
+        );
+    }
 }

@@ -4,7 +4,8 @@
 //! Layout (addresses are 0-based protocol addresses; add 1 for the "4x/3x" numbering some PLC
 //! tools show):
 //! - the gateway block at address 0 of both tables;
-//! - the block of axis `i` at `AXIS_BASE + i * AXIS_STRIDE` in both tables.
+//! - the block of axis `i` at `AXIS_BASE + i * AXIS_STRIDE` in both tables;
+//! - the timing block of bus `b` at `BUS_BASE + b * BUS_STRIDE` in the input table.
 //!
 //! Holding registers carry what the PLC commands (and read back what it wrote); input registers
 //! carry status. 32-bit values take two registers, the high word first unless the server is
@@ -26,6 +27,12 @@ pub const AXIS_STRIDE: u16 = 100;
 pub const POSITION_SCALE: f64 = 0.001;
 /// Most buses whose load is reported.
 pub const MAX_REPORTED_BUSES: usize = 8;
+/// First address of bus 0's timing block (input registers).
+pub const BUS_BASE: u16 = 4000;
+/// Distance between the timing blocks of consecutive buses.
+pub const BUS_STRIDE: u16 = 100;
+/// Registers of a bus' timing block (one read of 84 registers covers it).
+pub const BUS_BLOCK_LEN: u16 = 84;
 
 /// The two register tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -90,6 +97,25 @@ pub enum Field {
     ComputeTime,
     BusLoad(usize),
     Axis(usize, AxisField),
+    Bus(usize, BusField),
+}
+
+/// The per-bus timing values (input registers of the bus block).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BusField {
+    Cycles,
+    LateTpdos,
+    MissedDeadlines,
+    LatenessP50,
+    LatenessP99,
+    LatenessMax,
+    ComputeP50,
+    ComputeP99,
+    ComputeMax,
+    WindowCycles,
+    /// Coarse histogram bucket `k` (see `image::timing_bucket`).
+    LatenessHist(usize),
+    ComputeHist(usize),
 }
 
 /// The per-axis values.
@@ -515,6 +541,116 @@ impl RegisterMap {
                 );
             }
         }
+        // The per-bus timing blocks, where they cannot meet an axis block (up to 39 axes).
+        let axis_end = u32::from(AXIS_BASE) + axes.len() as u32 * u32::from(AXIS_STRIDE);
+        if axis_end <= u32::from(BUS_BASE) {
+            for (b, bus) in settings.buses.iter().take(buses).enumerate() {
+                let base = BUS_BASE + b as u16 * BUS_STRIDE;
+                let p = format!("bus{b}");
+                let n = &bus.name;
+                let f = |bf| Field::Bus(b, bf);
+                let window = format!(
+                    "over the current window of bus {n:?} (restarted every {} cycles, figures updated every {}; see bus{b}.window_cycles)",
+                    crate::runner::STATS_WINDOW,
+                    crate::runner::STATS_EVERY
+                );
+                let counters = [
+                    (0, "cycles", "cycles run since the start (wraps)", BusField::Cycles),
+                    (2, "late_tpdos", "position TPDOs that missed their cycle since the start (wraps)", BusField::LateTpdos),
+                    (4, "missed_deadlines", "cycle deadlines skipped because a wake-up was more than a period late, since the start (wraps)", BusField::MissedDeadlines),
+                ];
+                for (off, name, desc, field) in counters {
+                    add(
+                        format!("{p}.{name}"),
+                        Input,
+                        base + off,
+                        U32,
+                        None,
+                        "",
+                        ReadOnly,
+                        format!("bus {n:?}: {desc}"),
+                        f(field),
+                    );
+                }
+                let figures = [
+                    (
+                        6,
+                        "jitter_p50",
+                        "median wake-up lateness of the cycle against its absolute deadline",
+                        BusField::LatenessP50,
+                    ),
+                    (
+                        8,
+                        "jitter_p99",
+                        "p99 of the wake-up lateness",
+                        BusField::LatenessP99,
+                    ),
+                    (
+                        10,
+                        "jitter_max",
+                        "largest wake-up lateness",
+                        BusField::LatenessMax,
+                    ),
+                    (
+                        12,
+                        "compute_p50",
+                        "median compute time of a cycle (every axis' controller and the RPDOs)",
+                        BusField::ComputeP50,
+                    ),
+                    (
+                        14,
+                        "compute_p99",
+                        "p99 of the compute time",
+                        BusField::ComputeP99,
+                    ),
+                    (
+                        16,
+                        "compute_max",
+                        "largest compute time",
+                        BusField::ComputeMax,
+                    ),
+                ];
+                for (off, name, desc, field) in figures {
+                    add(
+                        format!("{p}.{name}"),
+                        Input,
+                        base + off,
+                        F32,
+                        None,
+                        "us",
+                        ReadOnly,
+                        format!("{desc}, {window}; the upper edge of its 1 us bucket"),
+                        f(field),
+                    );
+                }
+                add(
+                    format!("{p}.window_cycles"),
+                    Input,
+                    base + 18,
+                    U32,
+                    None,
+                    "",
+                    ReadOnly,
+                    format!(
+                        "cycles the figures {p}.jitter_* and {p}.compute_* cover (1 to {})",
+                        crate::runner::STATS_WINDOW
+                    ),
+                    f(BusField::WindowCycles),
+                );
+                for k in 0..crate::image::TIMING_BUCKETS {
+                    let range = bucket_range(k);
+                    add(format!("{p}.jitter_hist{k}"), Input, base + 20 + 2 * k as u16, U32, None, "", ReadOnly,
+                        format!("bus {n:?}: cycles whose wake-up lateness was {range}, since the start (wraps; log-spaced buckets 0..15 with edges 1, 2, 4, ..., 16384 us)"),
+                        f(BusField::LatenessHist(k)));
+                }
+                for k in 0..crate::image::TIMING_BUCKETS {
+                    let range = bucket_range(k);
+                    add(format!("{p}.compute_hist{k}"), Input, base + 52 + 2 * k as u16, U32, None, "", ReadOnly,
+                        format!("bus {n:?}: cycles whose compute time was {range}, since the start (wraps; edges as {p}.jitter_hist)"),
+                        f(BusField::ComputeHist(k)));
+                }
+            }
+        }
         regs.sort_by_key(|r| (r.table as u8, r.address));
         Self {
             registers: regs,
@@ -623,6 +759,25 @@ impl RegisterMap {
                     AxisField::Sigma0 => s.sigma0_estimate,
                     AxisField::Sigma1 => s.sigma1_estimate,
                     AxisField::Sigma2 => s.sigma2_estimate,
+                }
+            }
+            Field::Bus(b, bf) => {
+                let t = g.bus_timing.get(b).copied().unwrap_or_default();
+                // Counters wrap at 2^32 on the wire, as the documentation says.
+                let wrap = |v: u64| (v & u64::from(u32::MAX)) as f64;
+                match bf {
+                    BusField::Cycles => wrap(t.cycles),
+                    BusField::LateTpdos => wrap(t.late_tpdos),
+                    BusField::MissedDeadlines => wrap(t.missed_deadlines),
+                    BusField::LatenessP50 => t.lateness.p50_us,
+                    BusField::LatenessP99 => t.lateness.p99_us,
+                    BusField::LatenessMax => t.lateness.max_us,
+                    BusField::ComputeP50 => t.compute.p50_us,
+                    BusField::ComputeP99 => t.compute.p99_us,
+                    BusField::ComputeMax => t.compute.max_us,
+                    BusField::WindowCycles => wrap(t.window_cycles),
+                    BusField::LatenessHist(k) => wrap(t.lateness_hist[k]),
+                    BusField::ComputeHist(k) => wrap(t.compute_hist[k]),
                 }
             }
         }
@@ -806,6 +961,23 @@ impl RegisterMap {
             let _ = writeln!(out, "| `{name}` | {} |", rest.join(" | "));
         }
         out
+    }
+}
+
+/// The range of coarse timing bucket `k` in words.
+fn bucket_range(k: usize) -> String {
+    use crate::image::{timing_bucket_low_us, TIMING_BUCKETS};
+    if k == 0 {
+        "below 1 us".into()
+    } else if k == TIMING_BUCKETS - 1 {
+        format!("{} us or more", timing_bucket_low_us(k))
+    } else {
+        let (lo, hi) = (timing_bucket_low_us(k), timing_bucket_low_us(k + 1) - 1);
+        if lo == hi {
+            format!("{lo} us")
+        } else {
+            format!("{lo} to {hi} us")
+        }
     }
 }
 

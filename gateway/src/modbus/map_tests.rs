@@ -267,3 +267,215 @@ fn rising_edges_are_counted_so_a_fast_plc_cannot_lose_them() {
     map.write(100, &[2], &status, &mut cmds).unwrap(); // fault reset
     assert_eq!((cmds.axes[0].start_edges, cmds.axes[0].reset_edges), (2, 1));
 }
+
+fn u32_of(w: &[u16]) -> u32 {
+    (u32::from(w[0]) << 16) | u32::from(w[1])
+}
+
+#[test]
+fn the_bus_timing_block_has_the_documented_layout() {
+    let (map, status, cmds) = setup("");
+    let expect = [
+        ("bus0.cycles", 4000, ValueType::U32),
+        ("bus0.late_tpdos", 4002, ValueType::U32),
+        ("bus0.missed_deadlines", 4004, ValueType::U32),
+        ("bus0.jitter_p50", 4006, ValueType::F32),
+        ("bus0.jitter_p99", 4008, ValueType::F32),
+        ("bus0.jitter_max", 4010, ValueType::F32),
+        ("bus0.compute_p50", 4012, ValueType::F32),
+        ("bus0.compute_p99", 4014, ValueType::F32),
+        ("bus0.compute_max", 4016, ValueType::F32),
+        ("bus0.window_cycles", 4018, ValueType::U32),
+        ("bus0.jitter_hist0", 4020, ValueType::U32),
+        ("bus0.jitter_hist15", 4050, ValueType::U32),
+        ("bus0.compute_hist0", 4052, ValueType::U32),
+        ("bus0.compute_hist15", 4082, ValueType::U32),
+    ];
+    for (name, addr, ty) in expect {
+        let r = map
+            .by_name(name)
+            .unwrap_or_else(|| panic!("{name} missing"));
+        assert_eq!(
+            (r.table, r.address, r.ty),
+            (Table::Input, addr, ty),
+            "{name}"
+        );
+    }
+    assert_eq!(map.by_name("bus0.jitter_p99").unwrap().unit, "us");
+    // The edges are in the descriptions a PLC programmer reads.
+    let d = |n: &str| map.by_name(n).unwrap().description.clone();
+    assert!(
+        d("bus0.jitter_hist0").contains("below 1 us"),
+        "{}",
+        d("bus0.jitter_hist0")
+    );
+    assert!(
+        d("bus0.jitter_hist1").contains("was 1 us,"),
+        "{}",
+        d("bus0.jitter_hist1")
+    );
+    assert!(
+        d("bus0.jitter_hist3").contains("4 to 7 us"),
+        "{}",
+        d("bus0.jitter_hist3")
+    );
+    assert!(d("bus0.jitter_hist15").contains("16384 us or more"));
+    // The whole block in one request; nothing past it.
+    assert_eq!(
+        map.read(Table::Input, BUS_BASE, BUS_BLOCK_LEN, &status, &cmds)
+            .unwrap()
+            .len(),
+        usize::from(BUS_BLOCK_LEN)
+    );
+    assert_eq!(
+        map.read(Table::Input, BUS_BASE, BUS_BLOCK_LEN + 1, &status, &cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    assert_eq!(
+        map.read(Table::Input, BUS_BASE + BUS_STRIDE, 2, &status, &cmds),
+        Err(ExceptionCode::IllegalDataAddress),
+        "one bus configured: no bus1 block"
+    );
+    // Input only: not in the holding table, and not writable.
+    assert_eq!(
+        map.read(Table::Holding, BUS_BASE, 2, &status, &cmds),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+    let mut c = cmds.clone();
+    assert_eq!(
+        map.write(BUS_BASE, &[0, 1], &status, &mut c),
+        Err(ExceptionCode::IllegalDataAddress)
+    );
+}
+
+#[test]
+fn bus_timing_reads_the_published_figures_and_wraps_counters() {
+    let (map, mut status, cmds) = setup("");
+    let mut t = crate::image::BusTiming {
+        cycles: (1u64 << 32) + 7,
+        late_tpdos: 3,
+        missed_deadlines: 2,
+        window_cycles: 400,
+        ..Default::default()
+    };
+    t.lateness.p50_us = 4.0;
+    t.lateness.p99_us = 37.0;
+    t.lateness.max_us = 1210.0;
+    t.compute.p99_us = 12.5;
+    t.lateness_hist[3] = 123_456;
+    t.lateness_hist[11] = 2;
+    t.compute_hist[15] = 9;
+    status.gateway.bus_timing = vec![t];
+    let w = map
+        .read(Table::Input, BUS_BASE, BUS_BLOCK_LEN, &status, &cmds)
+        .unwrap();
+    assert_eq!(u32_of(&w[0..2]), 7, "cycles wrap at 2^32");
+    assert_eq!(u32_of(&w[2..4]), 3);
+    assert_eq!(u32_of(&w[4..6]), 2);
+    assert_eq!(w[6..8], f32_words(4.0));
+    assert_eq!(w[8..10], f32_words(37.0));
+    assert_eq!(w[10..12], f32_words(1210.0));
+    assert_eq!(w[14..16], f32_words(12.5));
+    assert_eq!(u32_of(&w[18..20]), 400);
+    let hist = |at: usize| -> Vec<u32> {
+        (0..16)
+            .map(|k| u32_of(&w[at + 2 * k..at + 2 * k + 2]))
+            .collect()
+    };
+    let mut want = vec![0u32; 16];
+    want[3] = 123_456;
+    want[11] = 2;
+    assert_eq!(hist(20), want);
+    let mut want = vec![0u32; 16];
+    want[15] = 9;
+    assert_eq!(hist(52), want);
+    // A snapshot without timing (before the first publication) reads zeros.
+    status.gateway.bus_timing.clear();
+    let w = map
+        .read(Table::Input, BUS_BASE, 20, &status, &cmds)
+        .unwrap();
+    assert!(w.iter().all(|&x| x == 0));
+}
+
+#[test]
+fn each_bus_has_its_own_timing_block() {
+    let extra = r#"
+[[bus]]
+name = "sealer"
+interface = "vcan1"
+[[bus.axis]]
+name = "jaw"
+node_id = 1
+"#;
+    let s = Settings::from_toml_str(
+        &format!("{CONFIG}\n{extra}"),
+        "t.toml",
+        Some(HashMap::new()),
+    )
+    .unwrap();
+    let map = RegisterMap::new(&s);
+    let r = map.by_name("bus1.jitter_p99").expect("bus1 block");
+    assert_eq!(r.address, BUS_BASE + BUS_STRIDE + 8);
+    assert!(r.description.contains("\"sealer\""), "{}", r.description);
+    let mut status = StatusSnapshot {
+        axes: vec![Default::default(); 2],
+        ..Default::default()
+    };
+    let mut t1 = crate::image::BusTiming::default();
+    t1.lateness.p99_us = 55.0;
+    status.gateway.bus_timing = vec![Default::default(), t1];
+    let cmds = CommandImage {
+        watchdog: 0,
+        axes: vec![Default::default(); 2],
+    };
+    assert_eq!(
+        map.read(Table::Input, 4108, 2, &status, &cmds).unwrap(),
+        f32_words(55.0)
+    );
+    assert_eq!(
+        map.read(Table::Input, 4008, 2, &status, &cmds).unwrap(),
+        f32_words(0.0)
+    );
+}
+
+#[test]
+fn bus_blocks_are_left_out_rather_than_overlap_axis_blocks() {
+    // Axis 38's block is 3900..3999: 39 axes still fit below the bus blocks, 40 do not.
+    // Two axes per bus keeps every bus below its load limit.
+    let config = |axes: usize| {
+        let mut text = String::new();
+        for i in 0..axes {
+            if i % 2 == 0 {
+                text.push_str(&format!(
+                    "[[bus]]\nname = \"b{i}\"\ninterface = \"can{i}\"\n"
+                ));
+            }
+            text.push_str(&format!(
+                "[[bus.axis]]\nname = \"a{i}\"\nnode_id = {}\n",
+                i % 2 + 1
+            ));
+        }
+        RegisterMap::new(&Settings::from_toml_str(&text, "t.toml", Some(HashMap::new())).unwrap())
+    };
+    let map = config(40);
+    assert!(map.by_name("axis39.status").is_some());
+    assert!(map.by_name("bus0.cycles").is_none());
+    let map = config(39);
+    assert!(map.by_name("axis38.status").is_some());
+    assert!(map.by_name("bus0.cycles").is_some());
+    assert!(map.by_name("bus7.cycles").is_some(), "the first 8 buses");
+    assert!(map.by_name("bus8.cycles").is_none());
+    let regs: Vec<_> = map
+        .registers()
+        .iter()
+        .filter(|r| r.table == Table::Input)
+        .collect();
+    for w in regs.windows(2) {
+        assert!(
+            w[0].address + w[0].ty.count() <= w[1].address,
+            "{} overlaps {}",
+            w[0].name,
+            w[1].name
+        );
+    }
+}
