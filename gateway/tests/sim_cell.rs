@@ -178,3 +178,55 @@ fn the_heater_on_the_simulated_bus_heats_up_like_offline() {
     assert!((st.temperature_c - 160.0).abs() <= 0.02 * 135.0, "{st:?}");
     assert!(st.kp > 0.0 && st.ki > 0.0);
 }
+
+#[test]
+fn a_joint_space_move_on_the_simulated_bus_arrives_together_within_tolerance() {
+    let mut b = Bench::booted();
+    let mut cmd = GroupCommand {
+        command: gb::ENABLE,
+        ..Default::default()
+    };
+    let cmds = |c: &GroupCommand| BusCommands {
+        axes: vec![None; 2],
+        groups: vec![Some(*c)],
+        heaters: vec![None],
+    };
+    // Enabled and holding where the arm rests (0.6, 0.3 rad), learning its load meanwhile.
+    for _ in 0..3000 {
+        b.cycle(&cmds(&cmd));
+        if b.engine.group_statuses()[0].status & gs::ENABLED == 0 {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+    assert!(b.engine.group_statuses()[0].status & gs::ENABLED != 0);
+    // Joint 1 to 45 deg (a short move), joint 2 to 60 deg (a long one), both started together.
+    cmd.target_position = [45.0, 60.0];
+    cmd.start_edges += 1;
+    let mut both_moving_until = None;
+    for k in 0..20_000 {
+        b.cycle(&cmds(&cmd));
+        let st = b.engine.group_statuses()[0];
+        assert_eq!(st.status & gs::FAULT, 0, "{st:?}");
+        if st.status & gs::MOVING == 0 && k > 10 {
+            both_moving_until = Some(k);
+            break;
+        }
+    }
+    let done = both_moving_until.expect("the move ends");
+    // Settle, then both joints are at their targets.
+    for _ in 0..3000 {
+        b.cycle(&cmds(&cmd));
+    }
+    let joints = b.engine.statuses();
+    for (j, target) in [45.0, 60.0].into_iter().enumerate() {
+        assert!(
+            (joints[j].actual_position - target).abs() < 0.5,
+            "joint {} at {} deg, target {target} deg",
+            j + 1,
+            joints[j].actual_position
+        );
+    }
+    // From the rest position (34.4, 17.2 deg): joint 2's 42.8 deg at 3 rad/s and 20 rad/s^2
+    // takes about 0.6 s, joint 1's 10.6 deg alone about 0.3 s; the move lasts the longer one.
+    assert!(done > 400, "the move ended after {done} ms");
+}
