@@ -58,6 +58,57 @@ pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {
     })
 }
 
+/// vcan-sim as a process with the configuration `text` on `iface`.
+pub fn start_vcan_sim(text: &str, iface: &str, tag: &str) -> Proc {
+    let dir = std::env::temp_dir().join(format!("linegate-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sim.toml");
+    std::fs::write(&path, text).unwrap();
+    let mut cmd = Command::new(workspace_bin("vcan-sim"));
+    cmd.arg("--config").arg(&path).arg("--iface").arg(iface);
+    Proc::spawn("vcan-sim", cmd)
+}
+
+/// Writes `data` to `index`.`sub` of node `node` on `iface` by SDO, as a service tool on the
+/// same bus would; panics unless the node confirms within 3 s.
+pub fn sdo_download(iface: &str, node: u8, index: u16, sub: u8, data: &[u8]) {
+    use drives::master::{Master, MasterEvent};
+    use drives::{CanNode, NodeId};
+    use linegate::pacer::MonoTime;
+    use linegate::transport::socketcan::SocketCanTransport;
+    use linegate::transport::CanTransport;
+    let mut tool = SocketCanTransport::open(iface).unwrap();
+    let mut master = Master::new(Duration::from_millis(500));
+    let node = NodeId::new(node).unwrap();
+    let now = || MonoTime::now().to_instant();
+    master
+        .download(now(), node, index, sub, data.to_vec())
+        .unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        while let Some(f) = master.poll_transmit() {
+            tool.send(&f).unwrap();
+        }
+        if let Some(f) = tool
+            .recv_until(MonoTime::now().plus(Duration::from_millis(10)))
+            .unwrap()
+        {
+            master.handle_frame(now(), &f);
+        }
+        master.handle_timeout(now());
+        while let Some(ev) = master.poll_event() {
+            if let MasterEvent::Sdo { event, .. } = ev {
+                assert!(
+                    matches!(event, drives::sdo::SdoClientEvent::Downloaded { .. }),
+                    "SDO write {index:04X}h.{sub}: {event:?}"
+                );
+                return;
+            }
+        }
+    }
+    panic!("SDO write {index:04X}h.{sub} to node {node:?}: no answer within 3 s");
+}
+
 /// A linegate process and the address its Modbus/TCP server listens on.
 pub struct Gateway {
     pub proc: Proc,
@@ -232,6 +283,35 @@ impl Plc {
     }
     pub fn command(&mut self, axis: u16, bits: u16) {
         self.write(axis, &[bits]).unwrap();
+    }
+    pub fn input_u16(&mut self, addr: u16) -> u16 {
+        self.input(addr, 1)[0]
+    }
+    pub fn input_f32(&mut self, addr: u16) -> f64 {
+        let w = self.input(addr, 2);
+        f64::from(f32::from_bits((u32::from(w[0]) << 16) | u32::from(w[1])))
+    }
+    pub fn write_f32(&mut self, addr: u16, v: f32) -> Result<(), tokio_modbus::ExceptionCode> {
+        self.write(addr, &f32_words(v))
+    }
+    /// Polls the input register `addr` until `pred` holds; the last value on timeout.
+    pub fn poll(
+        &mut self,
+        addr: u16,
+        timeout: Duration,
+        pred: impl Fn(u16) -> bool,
+    ) -> Result<u16, u16> {
+        let t0 = Instant::now();
+        loop {
+            let v = self.input_u16(addr);
+            if pred(v) {
+                return Ok(v);
+            }
+            if t0.elapsed() > timeout {
+                return Err(v);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
     /// Writes a target (user units, thousandths on the wire) and a velocity limit, then makes a
     /// rising edge of start move (enable kept).

@@ -6,9 +6,8 @@ use std::time::{Duration, Instant};
 use control::arm::scenarios::{rms_rad, simulate, ArmController};
 use control::process::heater::HeaterParams;
 use control::process::scenarios::{HeaterCase, HeaterController};
-use system_tests::{
-    require_can_interface, root, sdo_download, start_linegate, start_vcan_sim, Plc, Proc,
-};
+use system_tests::line::{sdo_download, start_vcan_sim, Gateway, Plc};
+use system_tests::{require_can_interface, root, Proc};
 
 // Register addresses (README, "Modbus/TCP register map").
 const GROUP0: u16 = 5000;
@@ -56,7 +55,8 @@ impl Cell {
             "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5",
         )];
         edits.extend_from_slice(gw_edits);
-        let (gateway, addr) = start_linegate(&config("gateway-cell.toml", iface, &edits), iface);
+        let gw = Gateway::start(iface, &config("gateway-cell.toml", iface, &edits), &[]);
+        let (gateway, addr) = (gw.proc, gw.addr);
         for name in ["\"shoulder\"", "\"elbow\"", "\"jaw\""] {
             let t0 = Instant::now();
             while !gateway

@@ -2,11 +2,6 @@
 //! loopback. Each test takes its own interface (vcan0..vcan3), so they run side by side.
 use std::time::{Duration, Instant};
 
-use drives::master::{Master, MasterEvent};
-use drives::{CanNode, NodeId};
-use linegate::pacer::MonoTime;
-use linegate::transport::socketcan::SocketCanTransport;
-use linegate::transport::CanTransport;
 use system_tests::line::*;
 
 #[test]
@@ -150,37 +145,7 @@ fn an_emcy_from_a_drive_faults_its_axis_with_the_drive_code() {
     });
     // A service tool on the same bus raises over-temperature (4310h) in drive 2 by writing
     // vcan-sim's fault object 2003h.
-    let mut tool = SocketCanTransport::open(&line.iface).unwrap();
-    let mut master = Master::new(Duration::from_millis(500));
-    let node = NodeId::new(2).unwrap();
-    let now = || MonoTime::now().to_instant();
-    master
-        .download(now(), node, 0x2003, 0, 0x4310u16.to_le_bytes().to_vec())
-        .unwrap();
-    let t0 = Instant::now();
-    let mut done = false;
-    while !done && t0.elapsed() < Duration::from_secs(3) {
-        while let Some(f) = master.poll_transmit() {
-            tool.send(&f).unwrap();
-        }
-        if let Some(f) = tool
-            .recv_until(MonoTime::now().plus(Duration::from_millis(10)))
-            .unwrap()
-        {
-            master.handle_frame(now(), &f);
-        }
-        master.handle_timeout(now());
-        while let Some(ev) = master.poll_event() {
-            if let MasterEvent::Sdo { event, .. } = ev {
-                assert!(
-                    matches!(event, drives::sdo::SdoClientEvent::Downloaded { .. }),
-                    "{event:?}"
-                );
-                done = true;
-            }
-        }
-    }
-    assert!(done, "the SDO write to 2003h was answered");
+    sdo_download(&line.iface, 2, 0x2003, 0, &0x4310u16.to_le_bytes());
     line.wait_status(AXIS1, "fault", Duration::from_secs(3), |s| {
         s & ST_FAULT != 0
     });
