@@ -31,6 +31,10 @@ pub enum Command {
         /// The CSV file of --trace-axis.
         #[arg(long, requires = "trace_axis")]
         trace_file: Option<PathBuf>,
+        /// Commissioning aid: run the built-in motion pattern on every axis, also on SocketCAN
+        /// buses, until a PLC writes (simulated buses always do).
+        #[arg(long)]
+        demo: bool,
     },
     /// Validate a configuration and print each bus' frames per cycle and bus load.
     Check {

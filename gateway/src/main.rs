@@ -18,6 +18,7 @@ fn main() -> ExitCode {
             log_format,
             trace_axis,
             trace_file,
+            demo,
         } => {
             let filter = tracing_subscriber::EnvFilter::try_from_env("LINEGATE_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -31,6 +32,7 @@ fn main() -> ExitCode {
             let opts = linegate::run::RunOptions {
                 duration: duration_s.map(std::time::Duration::from_secs_f64),
                 trace: trace_axis.zip(trace_file),
+                demo,
             };
             match linegate::run::run(&config, opts) {
                 Ok(()) => ExitCode::SUCCESS,

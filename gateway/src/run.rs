@@ -26,6 +26,9 @@ pub struct RunOptions {
     pub duration: Option<Duration>,
     /// Write a per-cycle CSV trace of the axis of this name to this file.
     pub trace: Option<(String, std::path::PathBuf)>,
+    /// `--demo`: run the built-in pattern on the axes of every bus, SocketCAN ones too, until
+    /// a PLC writes (a commissioning aid); without it only simulated buses run it.
+    pub demo: bool,
 }
 
 fn log_event(bus: &str, ev: EngineEvent) {
@@ -90,8 +93,10 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     });
     let map = Arc::new(RegisterMap::new(&settings));
     let stop = Arc::new(AtomicBool::new(false));
-    // The demo pattern runs on simulated buses only: a real axis never moves without a PLC.
-    let demo = settings.buses.iter().any(|b| b.kind == BusKind::Sim);
+    // The demo pattern runs on simulated buses only, unless asked for with --demo: a real
+    // axis never moves without a PLC or an explicit request.
+    let demo_on = |b: &crate::settings::BusSettings| opts.demo || b.kind == BusKind::Sim;
+    let demo = settings.buses.iter().any(demo_on);
 
     let mut runners = Vec::new();
     let mut trace_writer = None;
@@ -118,7 +123,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     }
     let mut offset = 0;
     for (i, bus) in settings.buses.iter().enumerate() {
-        let engine = BusEngine::new(bus, bus.kind == BusKind::Sim);
+        let engine = BusEngine::new(bus, demo_on(bus));
         let cfg = RunnerConfig {
             bus_index: i,
             axis_offset: offset,
@@ -165,7 +170,9 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
                 })?,
         ));
     }
-    if demo {
+    if opts.demo {
+        tracing::warn!("demo (--demo): every axis, on every bus, runs a built-in motion pattern until a PLC writes to the Modbus registers");
+    } else if demo {
         tracing::info!("demo: the simulated axes run a built-in motion pattern until a PLC writes to the Modbus registers");
     }
 
