@@ -1,0 +1,148 @@
+//! Two buses side by side: linegate is the master of vcan0 and vcan1, one vcan-sim process and
+//! one axis on each. Both axes are enabled and moved to different targets over Modbus and
+//! arrive; the per-bus timing blocks count each bus' cycles; then one bus' drive crashes (its
+//! simulator is killed) and only that bus' axis faults (0xFF01 heartbeat lost) while the other
+//! stays enabled and holds.
+use std::time::{Duration, Instant};
+
+use system_tests::line::*;
+use system_tests::require_can_interface;
+
+const CONFIG: &str = r#"
+[gateway]
+name = "two-buses"
+status_interval_s = 0
+
+[modbus]
+listen = "127.0.0.1:5502"
+
+# UML's coarse timing (one CPU for linegate's two bus threads and both simulators): tolerate
+# late TPDOs and slow SDO answers; the faults themselves are tested in-process.
+[[bus]]
+name = "left"
+interface = "vcan0"
+max_missing_tpdos = 50
+sdo_timeout_ms = 500
+retries = 5
+[[bus.axis]]
+name = "feeder"
+node_id = 1
+
+[[bus]]
+name = "right"
+interface = "vcan1"
+max_missing_tpdos = 50
+sdo_timeout_ms = 500
+retries = 5
+[[bus.axis]]
+name = "sealer"
+node_id = 1
+"#;
+
+/// u32 at input register `addr` (high word first).
+fn input_u32(plc: &mut Plc, addr: u16) -> u32 {
+    let w = plc.input(addr, 2);
+    (u32::from(w[0]) << 16) | u32::from(w[1])
+}
+
+#[test]
+fn two_buses_run_side_by_side_and_a_lost_bus_faults_only_its_axis() {
+    require_can_interface("vcan0");
+    require_can_interface("vcan1");
+    let _left = start_sim_axes("vcan0", 1);
+    let mut right = Some(start_sim_axes("vcan1", 1));
+    let gw = Gateway::start("multibus", CONFIG, &[]);
+    gw.booted(&["feeder", "sealer"]);
+    let mut plc = Plc::connect(gw.addr);
+    let (a, b) = (AXIS0, AXIS1);
+    for axis in [a, b] {
+        wait_status(
+            &mut plc,
+            &gw.proc,
+            axis,
+            "bus ok",
+            Duration::from_secs(5),
+            |s| s & ST_BUS_OK != 0,
+        );
+        plc.command(axis, ENABLE);
+    }
+    for axis in [a, b] {
+        wait_status(
+            &mut plc,
+            &gw.proc,
+            axis,
+            "enabled",
+            Duration::from_secs(5),
+            |s| s & ST_ENABLED != 0,
+        );
+    }
+    plc.move_to(a, 90.0, 180.0);
+    plc.move_to(b, -45.0, 90.0);
+    for axis in [a, b] {
+        wait_status(
+            &mut plc,
+            &gw.proc,
+            axis,
+            "moving",
+            Duration::from_secs(2),
+            |s| s & ST_MOVING != 0,
+        );
+    }
+    for axis in [a, b] {
+        wait_status(
+            &mut plc,
+            &gw.proc,
+            axis,
+            "in position",
+            Duration::from_secs(10),
+            |s| s & ST_IN_POSITION != 0 && s & ST_MOVING == 0,
+        );
+    }
+    let (pa, pb) = (plc.position(a), plc.position(b));
+    // 0.1 deg as in on_vcan_gateway (UML's coarse timing).
+    assert!((pa - 90.0).abs() < 0.1, "feeder arrived at {pa} deg");
+    assert!((pb + 45.0).abs() < 0.1, "sealer arrived at {pb} deg");
+    // Each bus counts its own cycles in its timing block (bus0 at 4000, bus1 at 4100; published
+    // every 100 cycles; UML skips many deadlines, so no more than that is asked).
+    let (c0, c1) = (input_u32(&mut plc, 4000), input_u32(&mut plc, 4100));
+    assert!(c0 >= 100 && c1 >= 100, "cycles: bus0 {c0}, bus1 {c1}");
+    assert_eq!(plc.input(4, 1)[0], 2, "gateway.bus_count");
+
+    // The right bus' drive crashes.
+    right.take().unwrap().signal("KILL");
+    wait_status(
+        &mut plc,
+        &gw.proc,
+        b,
+        "fault, bus not ok",
+        Duration::from_secs(3),
+        |s| s & ST_FAULT != 0 && s & ST_BUS_OK == 0,
+    );
+    assert_eq!(plc.fault(b), 0xFF01, "heartbeat lost");
+    let lost = gw.proc.wait_for("heartbeat lost", Duration::from_secs(1));
+    assert!(lost.contains("\"right\""), "{lost}");
+    // The left bus goes on: its axis stays enabled, without fault, in place, for a second.
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(1) {
+        let s = plc.status(a);
+        assert!(
+            s & ST_ENABLED != 0 && s & ST_BUS_OK != 0 && s & ST_FAULT == 0,
+            "the left bus' axis was disturbed: status {s:#06x}, fault {:#06x}\nlinegate printed:\n{}",
+            plc.fault(a),
+            gw.proc.output().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(plc.fault(a), 0);
+    let pa2 = plc.position(a);
+    assert!((pa2 - 90.0).abs() < 0.1, "feeder holds at {pa2} deg");
+    let c0b = input_u32(&mut plc, 4000);
+    assert!(c0b > c0, "bus0 still cycles: {c0} then {c0b}");
+    assert!(
+        !gw.proc
+            .output()
+            .iter()
+            .any(|l| l.contains("heartbeat lost") && l.contains("\"left\"")),
+        "no heartbeat loss on the left bus"
+    );
+}

@@ -1,0 +1,136 @@
+//! The `reversal` benchmark through real processes: a linegate process (`run --demo`, the
+//! built-in pattern being the reversal reference 0.1 (1 - cos(pi t)) rad) against a vcan-sim
+//! process on vcan0, its RMS tracking error computed from linegate's `--trace-axis` CSV over
+//! the window `gateway/tests/sim_reversal.rs` uses (10 000 cycles from the first one that
+//! commands torque), and compared with `linegate simulate`'s offline figure for `ii`, computed
+//! here through the `control` crate.
+use std::process::Command;
+use std::time::Duration;
+
+use system_tests::{require_can_interface, workspace_bin, Proc};
+
+const CONFIG: &str = r#"
+[gateway]
+status_interval_s = 0
+
+[modbus]
+enabled = false
+
+[[bus]]
+name = "line"
+interface = "vcan0"
+# UML: a late TPDO holds the torque for a cycle instead of faulting the axis; how many there
+# were is printed (linegate's cycle summary).
+max_missing_tpdos = 50
+sdo_timeout_ms = 500
+retries = 5
+[[bus.axis]]
+name = "knife"
+node_id = 1
+"#;
+
+/// Cycles of the offline `reversal` scenario (10 s at 1 kHz).
+const WINDOW: usize = 10_000;
+
+/// vcan-sim with one default axis on `iface`, at real-time priority where that is allowed (as
+/// root, which the UML guest is): a drive answers SYNC within microseconds, and a simulator
+/// that waits behind linegate's other threads for the guest's one CPU makes TPDOs miss their
+/// cycle, which costs the controller what the offline model does not have.
+fn start_prompt_sim(iface: &str) -> Proc {
+    let sim = workspace_bin("vcan-sim");
+    let rt = Command::new("chrt")
+        .args(["-f", "20", "true"])
+        .status()
+        .is_ok_and(|s| s.success());
+    let mut cmd = if rt {
+        let mut c = Command::new("chrt");
+        c.args(["-f", "20"]).arg(sim);
+        c
+    } else {
+        Command::new(sim)
+    };
+    cmd.args(["--axes", "1", "--iface", iface]);
+    Proc::spawn("vcan-sim", cmd)
+}
+
+fn offline_rms() -> f64 {
+    control::scenarios()
+        .into_iter()
+        .find(|d| d.name == "reversal")
+        .map(|d| (d.run)())
+        .unwrap()
+        .into_iter()
+        .find(|r| r.controller == "ii")
+        .and_then(|r| r.metric("rms"))
+        .unwrap()
+}
+
+#[test]
+fn reversal_through_linegate_and_vcan_sim_processes_matches_the_offline_figure() {
+    require_can_interface("vcan0");
+    let dir = std::env::temp_dir().join(format!("linegate-reversal-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("gateway.toml");
+    std::fs::write(&cfg, CONFIG).unwrap();
+    let trace = dir.join("knife.csv");
+    let _sim = start_prompt_sim("vcan0");
+    std::thread::sleep(Duration::from_millis(300));
+    let mut cmd = Command::new(workspace_bin("linegate"));
+    cmd.args([
+        "run",
+        "--log-format",
+        "json",
+        "--demo",
+        "--duration-s",
+        "15",
+    ])
+    .arg("--config")
+    .arg(&cfg)
+    .args(["--trace-axis", "knife", "--trace-file"])
+    .arg(&trace);
+    let mut gw = Proc::spawn("linegate", cmd);
+    let status = gw.wait_exit(Duration::from_secs(40));
+    let log = gw.output().join("\n");
+    assert!(status.success(), "linegate exited {status:?}:\n{log}");
+    let summary = gw.wait_for("cycle summary", Duration::from_secs(1));
+    let csv = std::fs::read_to_string(&trace).unwrap();
+    let header = csv.lines().next().unwrap().split(',');
+    let col = |name: &str| {
+        header
+            .clone()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no {name} column"))
+    };
+    let (err_col, torque_col) = (col("error_rad"), col("torque_nm"));
+    let rows: Vec<(f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((
+                f.get(err_col)?.parse().ok()?,
+                f.get(torque_col)?.parse().ok()?,
+            ))
+        })
+        .collect();
+    let start = rows
+        .iter()
+        .position(|&(_, torque)| torque != 0.0)
+        .unwrap_or_else(|| panic!("the demo never commanded torque:\n{log}"));
+    assert!(
+        rows.len() >= start + WINDOW,
+        "{} rows, the pattern started at row {start}: less than {WINDOW} cycles of it\n{log}",
+        rows.len()
+    );
+    let window = &rows[start..start + WINDOW];
+    let rms = (window.iter().map(|(e, _)| e * e).sum::<f64>() / WINDOW as f64).sqrt();
+    let offline = offline_rms();
+    eprintln!(
+        "reversal, ii: through linegate + vcan-sim on vcan0 rms {rms:.4e} rad, offline {offline:.4e} rad, ratio {:.3}\n{summary}",
+        rms / offline
+    );
+    assert!(
+        (rms - offline).abs() <= 0.2 * offline,
+        "rms {rms:.4e} rad vs offline {offline:.4e} rad: more than 20 % apart\n{summary}"
+    );
+}
