@@ -224,7 +224,12 @@ impl BusEngine {
             let node = NodeId::new(h.node_id).expect("validated node id");
             slots.push(slot(
                 node,
-                Unit::Heater(Box::new(HeaterRuntime::new(h.clone(), demo))),
+                // The heater's demo (regulating to 160 degC without a PLC) only ever runs on a
+                // simulated jaw: `--demo` on a real line moves axes, it does not heat jaws.
+                Unit::Heater(Box::new(HeaterRuntime::new(
+                    h.clone(),
+                    demo && bus.kind == crate::settings::BusKind::Sim,
+                ))),
                 boot(node, h.identity, 0.0, Some(h.period_cycles)),
             ));
         }
