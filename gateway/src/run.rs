@@ -19,6 +19,22 @@ use crate::settings::{BusKind, Settings};
 use crate::transport::socketcan::SocketCanTransport;
 use crate::transport::CanTransport;
 
+/// Nice value of the tokio runtime's threads (the Modbus/TCP server, the status log, the
+/// signals). The bus threads keep nice 0 (or SCHED_FIFO with `gateway.realtime_priority`), so
+/// under CFS a waking bus thread preempts a busy Modbus thread at once. Measured with
+/// `scripts/modbus-isolation` (README, "Does the Modbus side disturb the cycle?"): with the
+/// server at nice 0, eight clients polling back to back tripled the p99 of the cycle's lateness;
+/// at 19 the server still answered about 120 000 requests/s.
+pub const MODBUS_THREAD_NICE: i32 = 19;
+
+/// Sets the nice value of the calling thread (on Linux `setpriority` with who = 0 acts on the
+/// calling thread only). Raising it needs no privilege; a failure leaves the thread as it was.
+#[allow(unsafe_code)]
+fn set_thread_nice(nice: i32) {
+    // SAFETY: plain integers, no pointers.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) };
+}
+
 /// Options of `linegate run` besides the configuration.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
@@ -178,6 +194,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
 
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
+        .on_thread_start(|| set_thread_nice(MODBUS_THREAD_NICE))
         .enable_all()
         .build()?;
     rt.block_on(async {

@@ -122,6 +122,7 @@ struct Run {
     load_s: f64,
     /// `--interleave`: the kept windows.
     windows: Vec<Window>,
+    active_clients: u64,
 }
 
 /// One complete 1000-cycle timing window of bus 0, as read from the register map.
@@ -234,6 +235,11 @@ fn one_run(a: &Args, clients: usize) -> Run {
         .arg(&a.config)
         .env("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0")
         .env("LINEGATE__GATEWAY__STATUS_INTERVAL_S", "0")
+        // The load clients and the monitor of --interleave, all served.
+        .env(
+            "LINEGATE__MODBUS__MAX_CONNECTIONS",
+            (a.clients + 2).to_string(),
+        )
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -260,11 +266,14 @@ fn one_run(a: &Args, clients: usize) -> Run {
     let stop = Arc::new(AtomicBool::new(false));
     let requests = Arc::new(AtomicU64::new(0));
     let errors = Arc::new(AtomicU64::new(0));
+    // Clients that had at least one answer (a client beyond modbus.max_connections has none).
+    let active = Arc::new(AtomicU64::new(0));
     let load_on = Arc::new(AtomicBool::new(a.interleave.is_none()));
     let (windows_tx, windows_rx) = mpsc::channel();
     let t0 = Instant::now();
     let load = (clients > 0).then(|| {
         let (stop, requests, errors) = (stop.clone(), requests.clone(), errors.clone());
+        let active = active.clone();
         let (address, count) = (a.address, a.count);
         let (load_on, want, nice) = (load_on.clone(), a.interleave, a.client_nice);
         std::thread::spawn(move || {
@@ -289,12 +298,13 @@ fn one_run(a: &Args, clients: usize) -> Run {
                 }
                 for _ in 0..clients {
                     let (stop, requests, errors) = (stop.clone(), requests.clone(), errors.clone());
-                    let load_on = load_on.clone();
+                    let (load_on, active) = (load_on.clone(), active.clone());
                     tasks.push(tokio::spawn(async move {
                         let Ok(mut ctx) = tokio_modbus::client::tcp::connect(addr).await else {
                             errors.fetch_add(1, Ordering::Relaxed);
                             return;
                         };
+                        let mut answered = false;
                         while !stop.load(Ordering::Relaxed) {
                             if !load_on.load(Ordering::Relaxed) {
                                 tokio::time::sleep(Duration::from_millis(1)).await;
@@ -303,6 +313,10 @@ fn one_run(a: &Args, clients: usize) -> Run {
                             match ctx.read_input_registers(address, count).await {
                                 Ok(Ok(w)) if w.len() == usize::from(count) => {
                                     requests.fetch_add(1, Ordering::Relaxed);
+                                    if !answered {
+                                        answered = true;
+                                        active.fetch_add(1, Ordering::Relaxed);
+                                    }
                                 }
                                 Ok(_) => {
                                     errors.fetch_add(1, Ordering::Relaxed);
@@ -361,6 +375,7 @@ fn one_run(a: &Args, clients: usize) -> Run {
         errors: errors.load(Ordering::Relaxed),
         load_s,
         windows: windows.unwrap_or_default(),
+        active_clients: active.load(Ordering::Relaxed),
     }
 }
 
@@ -407,19 +422,43 @@ fn main() {
             }
             1000.0 * above as f64 / all.max(1) as f64
         };
+        // Pooled over the phase's windows: the coarse bucket holding the p99 of all its cycles.
+        let pooled_p99 = |loaded: bool| {
+            let mut h = [0u64; 16];
+            for w in run.windows.iter().filter(|w| w.loaded == loaded) {
+                for (acc, c) in h.iter_mut().zip(w.hist) {
+                    *acc += u64::from(c);
+                }
+            }
+            let want = (0.99 * h.iter().sum::<u64>() as f64).ceil() as u64;
+            let mut seen = 0;
+            for (k, c) in h.iter().enumerate() {
+                seen += c;
+                if seen >= want.max(1) {
+                    let lo = if k == 0 { 0 } else { 1u64 << (k - 1) };
+                    return if k == 15 {
+                        format!(">= {lo}")
+                    } else {
+                        format!("{lo}..{}", (1u64 << k) - 1)
+                    };
+                }
+            }
+            "-".into()
+        };
         println!();
-        println!("interleaved in one run, {want} complete 1000-cycle windows per phase kept; medians over the windows:");
+        println!("interleaved in one run, {want} complete 1000-cycle windows per phase kept; {} of {} load clients answered; medians over the windows:", run.active_clients, a.clients);
         println!();
-        println!("| phase | windows | requests/s | lateness p50 us | p99 us | max us | cycles >= 128 us late (per mille, pooled) | >= 1024 us |");
-        println!("|---|---|---|---|---|---|---|---|");
+        println!("| phase | windows | requests/s | lateness p50 us | p99 us | max us | pooled p99 bucket us | cycles >= 128 us late (per mille, pooled) | >= 1024 us |");
+        println!("|---|---|---|---|---|---|---|---|---|");
         for (name, loaded) in [("idle", false), ("loaded", true)] {
             println!(
-                "| {name} | {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} | {:.1} |",
+                "| {name} | {} | {:.0} | {:.0} | {:.0} | {:.0} | {} | {:.1} | {:.1} |",
                 run.windows.iter().filter(|w| w.loaded == loaded).count(),
                 pick(loaded, 3),
                 pick(loaded, 0),
                 pick(loaded, 1),
                 pick(loaded, 2),
+                pooled_p99(loaded),
                 share_from(loaded, 8),
                 share_from(loaded, 11)
             );
@@ -469,10 +508,12 @@ fn main() {
                 s.p99,
                 s.max,
                 s.compute_p99,
-                if run.errors > 0 {
-                    format!(" ({} failed requests)", run.errors)
-                } else {
-                    String::new()
+                match (run.errors, clients > 0 && run.active_clients < clients as u64) {
+                    (0, false) => String::new(),
+                    (e, _) => format!(
+                        " ({e} failed requests, {} of {clients} clients answered)",
+                        run.active_clients
+                    ),
                 }
             );
             if clients == 0 {
