@@ -40,6 +40,29 @@ pub fn start_sim_axes(iface: &str, n: usize) -> Proc {
     Proc::spawn(&format!("vcan-sim {iface}"), cmd)
 }
 
+/// vcan-sim with `n` default axes on `iface`, at real-time priority (SCHED_FIFO 20, with
+/// `chrt`) where that is allowed, as root (the UML guest is); at normal priority otherwise.
+/// A drive answers SYNC within microseconds; a simulator that waits for the guest's one CPU
+/// behind linegate's threads makes TPDOs miss their cycle, which costs the controllers what
+/// neither the offline model nor a drive has. It only runs when a frame or its own timer wakes
+/// it, so it cannot starve linegate the way a real-time bus thread starved the simulator.
+pub fn start_prompt_sim(iface: &str, n: usize) -> Proc {
+    let sim = workspace_bin("vcan-sim");
+    let rt = Command::new("chrt")
+        .args(["-f", "20", "true"])
+        .status()
+        .is_ok_and(|s| s.success());
+    let mut cmd = if rt {
+        let mut c = Command::new("chrt");
+        c.args(["-f", "20"]).arg(sim);
+        c
+    } else {
+        Command::new(sim)
+    };
+    cmd.args(["--axes", &n.to_string(), "--iface", iface]);
+    Proc::spawn(&format!("vcan-sim {iface}"), cmd)
+}
+
 /// `config/gateway.toml` on `iface`, with the tolerances these tests need under UML and the
 /// `(from, to)` text replacements of `edits`.
 pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {

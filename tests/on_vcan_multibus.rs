@@ -49,8 +49,10 @@ fn input_u32(plc: &mut Plc, addr: u16) -> u32 {
 fn two_buses_run_side_by_side_and_a_lost_bus_faults_only_its_axis() {
     require_can_interface("vcan0");
     require_can_interface("vcan1");
-    let _left = start_sim_axes("vcan0", 1);
-    let mut right = Some(start_sim_axes("vcan1", 1));
+    // The simulators at real-time priority (see start_prompt_sim): at normal priority, with two
+    // of them and two bus threads on UML's one CPU, an axis once arrived 0.15 deg off.
+    let _left = start_prompt_sim("vcan0", 1);
+    let mut right = Some(start_prompt_sim("vcan1", 1));
     let gw = Gateway::start("multibus", CONFIG, &[]);
     gw.booted(&["feeder", "sealer"]);
     let mut plc = Plc::connect(gw.addr);

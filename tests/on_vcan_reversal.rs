@@ -7,6 +7,7 @@
 use std::process::Command;
 use std::time::Duration;
 
+use system_tests::line::start_prompt_sim;
 use system_tests::{require_can_interface, workspace_bin, Proc};
 
 const CONFIG: &str = r#"
@@ -32,27 +33,6 @@ node_id = 1
 /// Cycles of the offline `reversal` scenario (10 s at 1 kHz).
 const WINDOW: usize = 10_000;
 
-/// vcan-sim with one default axis on `iface`, at real-time priority where that is allowed (as
-/// root, which the UML guest is): a drive answers SYNC within microseconds, and a simulator
-/// that waits behind linegate's other threads for the guest's one CPU makes TPDOs miss their
-/// cycle, which costs the controller what the offline model does not have.
-fn start_prompt_sim(iface: &str) -> Proc {
-    let sim = workspace_bin("vcan-sim");
-    let rt = Command::new("chrt")
-        .args(["-f", "20", "true"])
-        .status()
-        .is_ok_and(|s| s.success());
-    let mut cmd = if rt {
-        let mut c = Command::new("chrt");
-        c.args(["-f", "20"]).arg(sim);
-        c
-    } else {
-        Command::new(sim)
-    };
-    cmd.args(["--axes", "1", "--iface", iface]);
-    Proc::spawn("vcan-sim", cmd)
-}
-
 fn offline_rms() -> f64 {
     control::scenarios()
         .into_iter()
@@ -73,7 +53,9 @@ fn reversal_through_linegate_and_vcan_sim_processes_matches_the_offline_figure()
     let cfg = dir.join("gateway.toml");
     std::fs::write(&cfg, CONFIG).unwrap();
     let trace = dir.join("knife.csv");
-    let _sim = start_prompt_sim("vcan0");
+    // The simulator at real-time priority: with it at normal priority 6 runs of 6 failed in
+    // UML (ratio 1.25 to 2.25, 37 to 153 late TPDOs), see start_prompt_sim.
+    let _sim = start_prompt_sim("vcan0", 1);
     std::thread::sleep(Duration::from_millis(300));
     let mut cmd = Command::new(workspace_bin("linegate"));
     cmd.args([

@@ -490,6 +490,9 @@ fn main() {
     println!();
     println!("| round | phase  | requests/s | cycles | late TPDOs | missed | lateness p50 us | p99 us | max us | compute p99 us |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
+    if a.rounds == 0 {
+        return; // `--rounds 0`: built and started, nothing measured
+    }
     let mut idle_p99 = Vec::new();
     let mut loaded_p99 = Vec::new();
     let mut rates = Vec::new();
