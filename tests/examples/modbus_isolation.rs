@@ -159,6 +159,7 @@ async fn interleave(
     let mut in_phase = 0; // complete windows seen in the current phase
     let mut last_cycles = 0u32;
     let mut last_requests = 0u64;
+    let mut last_t = Instant::now();
     let mut last_hist: Option<(u32, [u32; 16])> = None;
     while (kept.iter().filter(|w: &&Window| w.loaded).count() < want
         || kept.iter().filter(|w| !w.loaded).count() < want)
@@ -183,8 +184,10 @@ async fn interleave(
             .map(|(_, h)| std::array::from_fn(|k| hist[k].wrapping_sub(h[k])));
         last_hist = Some((cycles, hist));
         let n = requests.load(Ordering::Relaxed);
-        let rate = (n - last_requests) as f64; // over about one 1 s window
+        // Over the time between two complete windows (1000 cycles, plus skipped deadlines).
+        let rate = (n - last_requests) as f64 / last_t.elapsed().as_secs_f64();
         last_requests = n;
+        last_t = Instant::now();
         in_phase += 1;
         let loaded = load_on.load(Ordering::Relaxed);
         if in_phase == 2 {
