@@ -8,7 +8,7 @@
 //! its python in LINEGATE_PYTHON; run here if unset). Without it this test fails; it never skips.
 use std::process::Command;
 
-use system_tests::line::{gateway_config, python, start_sim, Gateway};
+use system_tests::line::{gateway_config, python, start_prompt_sim, Gateway};
 use system_tests::{require_can_interface, root};
 
 #[test]
@@ -16,7 +16,10 @@ fn pymodbus_plc_moves_an_axis_and_the_watchdog_stops_it() {
     let iface = "vcan0";
     require_can_interface(iface);
     let py = python();
-    let _sim = start_sim(iface);
+    // The two drives of config/gateway.toml (config/sim.toml's are the defaults), answering
+    // promptly (see start_prompt_sim): once, in a full suite on a loaded machine, with the
+    // simulator at normal priority, the axis reported in position at 71.4 deg of a 90 deg move.
+    let _sim = start_prompt_sim(iface, 2);
     let cfg = gateway_config(
         iface,
         &[("watchdog_timeout_ms = 0", "watchdog_timeout_ms = 300")],
