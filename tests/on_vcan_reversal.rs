@@ -58,20 +58,26 @@ fn reversal_through_linegate_and_vcan_sim_processes_matches_the_offline_figure()
     let _sim = start_prompt_sim("vcan0", 1);
     std::thread::sleep(Duration::from_millis(300));
     let mut cmd = Command::new(workspace_bin("linegate"));
-    cmd.args([
-        "run",
-        "--log-format",
-        "json",
-        "--demo",
-        "--duration-s",
-        "15",
-    ])
-    .arg("--config")
-    .arg(&cfg)
-    .args(["--trace-axis", "knife", "--trace-file"])
-    .arg(&trace);
+    cmd.args(["run", "--log-format", "json", "--demo"])
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--trace-axis", "knife", "--trace-file"])
+        .arg(&trace);
     let mut gw = Proc::spawn("linegate", cmd);
-    let status = gw.wait_exit(Duration::from_secs(40));
+    // Run until the trace holds the boot, the window and a margin (a loaded machine runs fewer
+    // cycles per second than 1000: cycles count, not seconds), then a controlled stop.
+    let t0 = std::time::Instant::now();
+    while std::fs::read_to_string(&trace).map_or(0, |t| t.lines().count()) < WINDOW + 3000 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(90),
+            "the trace did not reach {} rows in 90 s:\n{}",
+            WINDOW + 3000,
+            gw.output().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    gw.signal("TERM");
+    let status = gw.wait_exit(Duration::from_secs(20));
     let log = gw.output().join("\n");
     assert!(status.success(), "linegate exited {status:?}:\n{log}");
     let summary = gw.wait_for("cycle summary", Duration::from_secs(1));
