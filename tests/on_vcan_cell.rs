@@ -24,6 +24,7 @@ const HS_REGULATING: u16 = 1;
 const HS_ALARM: u16 = 4;
 const HA_OVER_TEMPERATURE: u16 = 1;
 const HA_SENSOR_FAULT: u16 = 2;
+const HA_OPEN_CIRCUIT: u16 = 4;
 /// vcan-sim's heater fault object: sub 1 sensor fault, sub 2 open circuit, sub 3 stuck on.
 const HEATER_FAULTS: u16 = 0x2007;
 /// The arm's pattern is compared over the scenario's length.
@@ -263,6 +264,27 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
     cell.wait(
         HEATER0,
         "regulating after the reset",
+        Duration::from_secs(2),
+        |s| s & HS_REGULATING != 0 && s & HS_ALARM == 0,
+    );
+    // An open heater circuit: the node reports it (EMCY 2300h) as soon as power is commanded.
+    sdo_download("vcan1", 10, HEATER_FAULTS, 2, &[1]);
+    cell.wait(
+        HEATER0 + 1,
+        "open-circuit alarm",
+        Duration::from_secs(3),
+        |a| a & HA_OPEN_CIRCUIT != 0,
+    );
+    assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
+    sdo_download("vcan1", 10, HEATER_FAULTS, 2, &[0]);
+    std::thread::sleep(Duration::from_millis(100)); // the node's EMCY 0000h (repaired)
+    cell.plc.write(HEATER0, &[H_ENABLE]).unwrap();
+    cell.plc
+        .write(HEATER0, &[H_ENABLE | H_ALARM_RESET])
+        .unwrap();
+    cell.wait(
+        HEATER0,
+        "regulating after the repair",
         Duration::from_secs(2),
         |s| s & HS_REGULATING != 0 && s & HS_ALARM == 0,
     );

@@ -53,6 +53,8 @@ fn reversal_through_linegate_and_vcan_sim_processes_matches_the_offline_figure()
     let cfg = dir.join("gateway.toml");
     std::fs::write(&cfg, CONFIG).unwrap();
     let trace = dir.join("knife.csv");
+    // Process ids repeat from one UML boot to the next: never read an earlier run's trace.
+    let _ = std::fs::remove_file(&trace);
     // The simulator at real-time priority: with it at normal priority 6 runs of 6 failed in
     // UML (ratio 1.25 to 2.25, 37 to 153 late TPDOs), see start_prompt_sim.
     let _sim = start_prompt_sim("vcan0", 1);
