@@ -10,6 +10,12 @@
 //! 3. once [`BusEngine::inputs_complete`] (or at the runner's cut-off), [`BusEngine::compute`]
 //!    steps every online axis and queues its RPDO1 (controlword, target torque), which the
 //!    drives apply at the next SYNC: the one-period delay of the offline model.
+//!
+//! Besides axes, a bus carries arm groups (two of its axes stepped together by a
+//! [`GroupRuntime`], which runs first each cycle and gives its joints their references and
+//! torques) and heater nodes (a [`HeaterRuntime`] fed by a temperature TPDO every few SYNCs; not
+//! waited for by [`BusEngine::inputs_complete`]). Axes and heaters share the boot, heartbeat,
+//! reboot and EMCY handling of a node.
 use std::collections::VecDeque;
 use std::time::Duration;
 
