@@ -124,6 +124,9 @@ pub struct AxisRuntime {
     velocity_radps: f64,
     /// Set when the axis needs a fault reset after a drive reboot.
     needs_reset: bool,
+    /// A move was cut short by the axis leaving Operation enabled: not "in position" until
+    /// the next move or jog.
+    move_cut_short: bool,
     /// A joint of an arm group: its reference and torque come from the group.
     joint: bool,
     joint_drive: Option<JointDrive>,
@@ -206,6 +209,7 @@ impl AxisRuntime {
             position_rad: 0.0,
             velocity_radps: 0.0,
             needs_reset: false,
+            move_cut_short: false,
             joint: false,
             joint_drive: None,
             cfg,
@@ -458,7 +462,13 @@ impl AxisRuntime {
         }
 
         if !self.enabled() {
-            // Not in control: follow the actual position so enabling is bumpless.
+            // Not in control: follow the actual position so enabling is bumpless. A move under
+            // way is lost: the PLC must not see "in position" where it stopped.
+            if let Motion::Move(m) = &self.motion {
+                if self.t_s < m.end_s() {
+                    self.move_cut_short = true;
+                }
+            }
             self.motion = Motion::Hold(self.position_rad);
             self.reference = AxisReference {
                 position_rad: self.position_rad,
@@ -524,6 +534,7 @@ impl AxisRuntime {
         } else if rising & cb::START_MOVE != 0 {
             let target = c.target_position / self.user_per_rad();
             let start = self.reference.position_rad;
+            self.move_cut_short = false;
             self.motion = Motion::Move(Box::new(PointToPoint::new(start, target, self.t_s, lim)));
         } else if cmd_bits & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) != 0
             && !matches!(self.motion, Motion::Move(_))
@@ -534,6 +545,7 @@ impl AxisRuntime {
                 -1.0
             };
             let v = (c.jog_velocity / self.user_per_rad()).min(lim.velocity_radps) * dir;
+            self.move_cut_short = false;
             match &mut self.motion {
                 Motion::Ramp {
                     v_target, accel, ..
@@ -607,7 +619,11 @@ impl AxisRuntime {
             bits |= sb::MOVING;
         }
         let err = self.reference.position_rad - self.position_rad;
-        if self.enabled() && !moving && err.abs() < 10.0 * self.cfg.rad_per_count().max(1e-4) {
+        if self.enabled()
+            && !moving
+            && !self.move_cut_short
+            && err.abs() < 10.0 * self.cfg.rad_per_count().max(1e-4)
+        {
             bits |= sb::IN_POSITION;
         }
         let drive_faulted = matches!(

@@ -310,3 +310,37 @@ fn a_missing_sample_holds_the_torque_and_the_reference_waits() {
     r.run(1500, Some(&c));
     assert!((r.axis.status().actual_position - 45.0).abs() < 0.05);
 }
+
+#[test]
+fn a_move_cut_short_by_a_disable_is_not_reported_in_position() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 90.0;
+    c.velocity_limit = 180.0;
+    r.run(20, Some(&c));
+    c.start_edges += 1;
+    r.run(200, Some(&c));
+    assert_ne!(r.axis.status().status & sb::MOVING, 0);
+    // The drive leaves Operation enabled for a moment (a statusword "switch on disabled"),
+    // then the axis is enabled again: the move is gone.
+    r.axis.statusword(r.now, 0x0040);
+    r.run(3000, Some(&c));
+    let s = r.axis.status();
+    assert_ne!(s.status & sb::ENABLED, 0, "enabled again: {s:?}");
+    assert!(
+        s.actual_position < 89.0,
+        "stopped short at {}",
+        s.actual_position
+    );
+    assert_eq!(s.status & (sb::IN_POSITION | sb::MOVING), 0, "{s:?}");
+    // The next move reaches its target and is in position.
+    c.start_edges += 1;
+    r.run(3000, Some(&c));
+    let s = r.axis.status();
+    assert!(
+        (s.actual_position - 90.0).abs() < 0.05,
+        "{}",
+        s.actual_position
+    );
+    assert_ne!(s.status & sb::IN_POSITION, 0, "{s:?}");
+}

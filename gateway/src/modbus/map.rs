@@ -506,7 +506,7 @@ impl RegisterMap {
                 );
             }
             add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                "bit 0 enabled, 1 in position (within 10 encoder counts, not moving), 2 moving, 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active".into(),
+                "bit 0 enabled, 1 in position (within 10 encoder counts, not moving; not after a move cut short by a disable, until the next move), 2 moving, 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active".into(),
                 f(AxisField::Status));
             add(format!("{p}.drive_state"), Input, base + 1, U16, None, "", ReadOnly,
                 "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
