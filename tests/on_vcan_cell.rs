@@ -89,6 +89,28 @@ impl Cell {
         }
     }
 
+    /// Waits for the heater alarm `bit`; the heater must then be in its safe state.
+    fn heater_alarm(&mut self, bit: u16, what: &str, timeout: Duration) {
+        self.wait(HEATER0 + 1, what, timeout, |a| a & bit != 0);
+        assert_ne!(
+            self.plc.input_u16(HEATER0) & HS_ALARM,
+            0,
+            "{what}: alarm bit"
+        );
+        assert_eq!(self.plc.input_f32(HEATER0 + 6), 0.0, "{what}: power 0");
+    }
+
+    /// An alarm reset (a rising edge, enable kept), then regulating again.
+    fn heater_reset(&mut self, what: &str) {
+        self.plc.write(HEATER0, &[H_ENABLE]).unwrap();
+        self.plc
+            .write(HEATER0, &[H_ENABLE | H_ALARM_RESET])
+            .unwrap();
+        self.wait(HEATER0, what, Duration::from_secs(2), |s| {
+            s & HS_REGULATING != 0 && s & HS_ALARM == 0
+        });
+    }
+
     /// Runs the reference pattern with group controller `controller` (0 ct_rbf, 1 ct) for
     /// [`ARM_RUN_S`] and returns the RMS tracking errors of both joints [rad].
     fn arm_pattern(&mut self, controller: u16) -> [f64; 2] {
@@ -240,11 +262,7 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
     );
     // A broken thermocouple: power 0 at once, the alarm latched, the node's EMCY shown.
     sdo_download("vcan1", 10, HEATER_FAULTS, 1, &[1]);
-    cell.wait(HEATER0 + 1, "sensor alarm", Duration::from_secs(2), |a| {
-        a & HA_SENSOR_FAULT != 0
-    });
-    assert_ne!(cell.plc.input_u16(HEATER0) & HS_ALARM, 0);
-    assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
+    cell.heater_alarm(HA_SENSOR_FAULT, "sensor alarm", Duration::from_secs(2));
     assert_eq!(
         cell.plc.input_u16(HEATER0 + 3),
         0x7300,
@@ -258,44 +276,23 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
         0,
         "latched"
     );
-    cell.plc
-        .write(HEATER0, &[H_ENABLE | H_ALARM_RESET])
-        .unwrap();
-    cell.wait(
-        HEATER0,
-        "regulating after the reset",
-        Duration::from_secs(2),
-        |s| s & HS_REGULATING != 0 && s & HS_ALARM == 0,
-    );
+    cell.heater_reset("regulating after the sensor was repaired");
     // An open heater circuit: the node reports it (EMCY 2300h) as soon as power is commanded.
     sdo_download("vcan1", 10, HEATER_FAULTS, 2, &[1]);
-    cell.wait(
-        HEATER0 + 1,
+    cell.heater_alarm(
+        HA_OPEN_CIRCUIT,
         "open-circuit alarm",
         Duration::from_secs(3),
-        |a| a & HA_OPEN_CIRCUIT != 0,
     );
-    assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
     sdo_download("vcan1", 10, HEATER_FAULTS, 2, &[0]);
     std::thread::sleep(Duration::from_millis(100)); // the node's EMCY 0000h (repaired)
-    cell.plc.write(HEATER0, &[H_ENABLE]).unwrap();
-    cell.plc
-        .write(HEATER0, &[H_ENABLE | H_ALARM_RESET])
-        .unwrap();
-    cell.wait(
-        HEATER0,
-        "regulating after the repair",
-        Duration::from_secs(2),
-        |s| s & HS_REGULATING != 0 && s & HS_ALARM == 0,
-    );
+    cell.heater_reset("regulating after the circuit was repaired");
     // A welded relay: the jaw heats past the over-temperature limit; power 0 and the alarm.
     sdo_download("vcan1", 10, HEATER_FAULTS, 3, &[1]);
-    cell.wait(
-        HEATER0 + 1,
+    cell.heater_alarm(
+        HA_OVER_TEMPERATURE,
         "over-temperature alarm",
         Duration::from_secs(20),
-        |a| a & HA_OVER_TEMPERATURE != 0,
     );
-    assert_eq!(cell.plc.input_f32(HEATER0 + 6), 0.0, "power 0");
     assert!(cell.plc.input_f32(HEATER0 + 4) > 240.0);
 }
