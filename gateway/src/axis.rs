@@ -66,6 +66,15 @@ enum Motion {
     Demo { centre: f64, t0: f64 },
 }
 
+/// One period `dt` of a velocity ramp towards `v_target` at `accel`: advances position `p` and
+/// velocity `v`, returns the acceleration applied.
+pub fn ramp_step(p: &mut f64, v: &mut f64, v_target: f64, accel: f64, dt: f64) -> f64 {
+    let dv = (v_target - *v).clamp(-accel * dt, accel * dt);
+    *p += *v * dt + 0.5 * dv * dt;
+    *v += dv;
+    dv / dt
+}
+
 /// Amplitude of the demo pattern [rad]: the reversal reference 0.1 (1 - cos(pi t)).
 pub const DEMO_AMPLITUDE_RAD: f64 = 0.1;
 
@@ -293,17 +302,12 @@ impl AxisRuntime {
     }
 
     fn user_per_rad(&self) -> f64 {
-        self.cfg.user_units_per_rev / std::f64::consts::TAU
+        self.cfg.user_units_per_rad()
     }
 
     fn limits(&self, c: &AxisCommand) -> MotionLimits {
-        let k = self.user_per_rad();
-        let pick = |plc: f64, cfg: f64| if plc > 0.0 { (plc / k).min(cfg) } else { cfg };
-        MotionLimits {
-            velocity_radps: pick(c.velocity_limit, self.cfg.velocity_limit_rad_s),
-            accel_radps2: pick(c.acceleration_limit, self.cfg.acceleration_limit_rad_s2),
-            jerk_radps3: pick(c.jerk_limit, self.cfg.jerk_limit_rad_s3),
-        }
+        self.cfg
+            .move_limits(c.velocity_limit, c.acceleration_limit, c.jerk_limit)
     }
 
     fn enabled(&self) -> bool {
@@ -345,10 +349,7 @@ impl AxisRuntime {
                 v_target,
                 accel,
             } => {
-                let dv = (*v_target - *v).clamp(-*accel * dt, *accel * dt);
-                let a = dv / dt;
-                *p += *v * dt + 0.5 * dv * dt;
-                *v += dv;
+                let a = ramp_step(p, v, *v_target, *accel, dt);
                 let r = AxisReference {
                     position_rad: *p,
                     velocity_radps: *v,

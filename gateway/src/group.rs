@@ -23,7 +23,7 @@ use control::axis::AxisReference;
 use control::trajectory::{MotionLimits, PointToPoint};
 use nalgebra::Vector2;
 
-use crate::axis::JointDrive;
+use crate::axis::{ramp_step, JointDrive};
 use crate::image::{
     group_command_bits as gb, group_status_bits as gs, status_bits as sb, AxisCommand, AxisStatus,
     GroupCommand, GroupStatus,
@@ -188,18 +188,15 @@ impl GroupRuntime {
     }
 
     fn user_per_rad(&self, k: usize) -> f64 {
-        self.joints[k].user_units_per_rev / std::f64::consts::TAU
+        self.joints[k].user_units_per_rad()
     }
 
     fn limits(&self, k: usize, c: &GroupCommand) -> MotionLimits {
-        let a = &self.joints[k];
-        let u = self.user_per_rad(k);
-        let pick = |plc: f64, cfg: f64| if plc > 0.0 { (plc / u).min(cfg) } else { cfg };
-        MotionLimits {
-            velocity_radps: pick(c.velocity_limit[k], a.velocity_limit_rad_s),
-            accel_radps2: pick(c.acceleration_limit[k], a.acceleration_limit_rad_s2),
-            jerk_radps3: pick(c.jerk_limit[k], a.jerk_limit_rad_s3),
-        }
+        self.joints[k].move_limits(
+            c.velocity_limit[k],
+            c.acceleration_limit[k],
+            c.jerk_limit[k],
+        )
     }
 
     fn start_motion(&mut self, m: Motion) {
@@ -250,12 +247,9 @@ impl GroupRuntime {
             Motion::Ramp { q, v, accel } => {
                 let mut r = zero_reference(Vector2::zeros());
                 for k in 0..2 {
-                    let dv = (-v[k]).clamp(-accel[k] * dt, accel[k] * dt);
-                    q[k] += v[k] * dt + 0.5 * dv * dt;
-                    v[k] += dv;
+                    r.qddot_rad_s2[k] = ramp_step(&mut q[k], &mut v[k], 0.0, accel[k], dt);
                     r.q_rad[k] = q[k];
                     r.qdot_rad_s[k] = v[k];
-                    r.qddot_rad_s2[k] = dv / dt;
                 }
                 if v[0] == 0.0 && v[1] == 0.0 {
                     self.motion = Motion::Hold(r.q_rad);

@@ -223,7 +223,7 @@ struct AxisLimits {
 
 impl AxisLimits {
     fn from_settings(a: &AxisSettings) -> Self {
-        let k = a.user_units_per_rev / std::f64::consts::TAU; // user units per rad
+        let k = a.user_units_per_rad();
         Self {
             soft_min: a.soft_min_rad * k,
             soft_max: a.soft_max_rad * k,

@@ -233,6 +233,28 @@ impl AxisSettings {
         std::f64::consts::TAU / (f64::from(self.encoder_counts_per_rev) * self.gear_ratio)
     }
 
+    /// User units (as the PLC sees positions) per load-side radian.
+    pub fn user_units_per_rad(&self) -> f64 {
+        self.user_units_per_rev / std::f64::consts::TAU
+    }
+
+    /// The limits of a move the PLC asked for in user units (0: the configured limit; never
+    /// above the configured limits).
+    pub fn move_limits(
+        &self,
+        velocity: f64,
+        acceleration: f64,
+        jerk: f64,
+    ) -> control::trajectory::MotionLimits {
+        let k = self.user_units_per_rad();
+        let pick = |plc: f64, cfg: f64| if plc > 0.0 { (plc / k).min(cfg) } else { cfg };
+        control::trajectory::MotionLimits {
+            velocity_radps: pick(velocity, self.velocity_limit_rad_s),
+            accel_radps2: pick(acceleration, self.acceleration_limit_rad_s2),
+            jerk_radps3: pick(jerk, self.jerk_limit_rad_s3),
+        }
+    }
+
     /// Target torque 0x6071 (thousandths of rated motor torque) for a load-side torque.
     pub fn torque_to_permille(&self, torque_nm: f64) -> i16 {
         let permille = torque_nm / self.gear_ratio / self.rated_torque_nm * 1000.0;
