@@ -164,6 +164,8 @@ pub struct BusEngine {
     n_axes: usize,
     groups: Vec<GroupRuntime>,
     group_compute_us: Vec<f64>,
+    /// Per axis, the command its group gives it this cycle (kept across cycles).
+    joint_cmds: Vec<Option<AxisCommand>>,
     cycle: Duration,
     /// SYNC counter overflow value (1019h), and the last counter sent.
     sync_overflow: Option<u8>,
@@ -250,6 +252,7 @@ impl BusEngine {
         Self {
             master: Master::new(bus.sdo_timeout),
             n_axes: bus.axes.len(),
+            joint_cmds: vec![None; bus.axes.len()],
             group_compute_us: vec![0.0; groups.len()],
             groups,
             slots,
@@ -316,7 +319,7 @@ impl BusEngine {
     /// Steps every group, axis and heater with the PLC's commands and queues the RPDOs.
     pub fn compute_all(&mut self, now: Instant, commands: &BusCommands) {
         // Groups first: they give their joints this cycle's commands, references and torques.
-        let mut joint_cmds: Vec<Option<AxisCommand>> = vec![None; self.n_axes];
+        let joint_cmds = &mut self.joint_cmds;
         for (g, group) in self.groups.iter_mut().enumerate() {
             let t0 = std::time::Instant::now();
             let [j1, j2] = group.joints();

@@ -141,9 +141,11 @@ pub fn run_bus(
     let mut watchdog = (0u16, MonoTime::now());
     let mut watchdog_expired = false;
     let mut stopping: Option<u64> = None;
-    let n_axes = engine.statuses().len();
-    let n_groups = engine.group_statuses().len();
-    let n_heaters = engine.heater_statuses().len();
+    let mut cmds = BusCommands {
+        axes: vec![None; engine.statuses().len()],
+        groups: vec![None; engine.group_statuses().len()],
+        heaters: vec![None; engine.heater_statuses().len()],
+    };
     engine.start(MonoTime::now().to_instant());
     loop {
         let tick = pacer.wait();
@@ -180,19 +182,11 @@ pub fn run_bus(
                 watchdog_expired = true;
             }
         }
-        let mut cmds = BusCommands {
-            axes: pick(commands.as_ref().map(|c| &c.axes), cfg.axis_offset, n_axes),
-            groups: pick(
-                commands.as_ref().map(|c| &c.groups),
-                cfg.group_offset,
-                n_groups,
-            ),
-            heaters: pick(
-                commands.as_ref().map(|c| &c.heaters),
-                cfg.heater_offset,
-                n_heaters,
-            ),
-        };
+        // This bus' slice of the PLC's commands, into buffers kept across cycles.
+        let c = commands.as_ref();
+        pick(&mut cmds.axes, c.map(|c| &c.axes), cfg.axis_offset);
+        pick(&mut cmds.groups, c.map(|c| &c.groups), cfg.group_offset);
+        pick(&mut cmds.heaters, c.map(|c| &c.heaters), cfg.heater_offset);
         if watchdog_expired {
             // Motion stops; heaters keep their temperature (see the heater module).
             for c in cmds.axes.iter_mut().flatten() {
@@ -353,11 +347,11 @@ pub fn run_bus(
     }
 }
 
-/// `n` entries of `v` from `offset` (`None` for all while the PLC has not written).
-fn pick<T: Copy>(v: Option<&Vec<T>>, offset: usize, n: usize) -> Vec<Option<T>> {
-    (0..n)
-        .map(|i| v.and_then(|v| v.get(offset + i).copied()))
-        .collect()
+/// Fills `out` with the entries of `v` from `offset` (`None` while the PLC has not written).
+fn pick<T: Copy>(out: &mut [Option<T>], v: Option<&Vec<T>>, offset: usize) {
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = v.and_then(|v| v.get(offset + i).copied());
+    }
 }
 
 fn flush(engine: &mut BusEngine, transport: &mut dyn CanTransport) -> Result<(), TransportError> {
