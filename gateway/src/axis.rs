@@ -136,6 +136,8 @@ pub struct AxisRuntime {
     /// A move was cut short by the axis leaving Operation enabled: not "in position" until
     /// the next move or jog.
     move_cut_short: bool,
+    /// The controller has been stepped (or its kind changed) since it was built.
+    controller_used: bool,
     /// A joint of an arm group: its reference and torque come from the group.
     joint: bool,
     joint_drive: Option<JointDrive>,
@@ -219,6 +221,7 @@ impl AxisRuntime {
             velocity_radps: 0.0,
             needs_reset: false,
             move_cut_short: false,
+            controller_used: false,
             joint: false,
             joint_drive: None,
             cfg,
@@ -475,7 +478,6 @@ impl AxisRuntime {
                 position_rad: self.position_rad,
                 ..Default::default()
             };
-            self.controller = make_controller(&self.cfg, self.kind);
             self.joint_drive = None;
             if !self.joint && c.controller != self.kind as u16 {
                 self.kind = match c.controller {
@@ -483,7 +485,12 @@ impl AxisRuntime {
                     2 => ControllerKind::Pid,
                     _ => ControllerKind::Ii,
                 };
+                self.controller_used = true;
+            }
+            // A fresh controller for the next enable, built once, not on every cycle.
+            if self.controller_used {
                 self.controller = make_controller(&self.cfg, self.kind);
+                self.controller_used = false;
             }
             self.last_out = ControlOutput::default();
             return AxisOutput {
@@ -584,6 +591,7 @@ impl AxisRuntime {
             true_friction_nm: None,
         };
         self.last_out = self.controller.step(&meas, &r, self.period_s);
+        self.controller_used = true;
         self.checked_output()
     }
 

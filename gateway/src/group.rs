@@ -85,6 +85,9 @@ pub struct GroupRuntime {
     joints: [AxisSettings; 2],
     kind: GroupController,
     ctrl: CtRbf,
+    /// The controller as built (weights zero): copied in at each enable instead of solving
+    /// the Lyapunov equation again.
+    fresh_ctrl: CtRbf,
     motion: Motion,
     t_s: f64,
     period_s: f64,
@@ -154,6 +157,7 @@ impl GroupRuntime {
         Self {
             kind: cfg.controller,
             ctrl: controller(&cfg),
+            fresh_ctrl: controller(&cfg),
             cfg,
             joints,
             motion: Motion::Hold(Vector2::zeros()),
@@ -353,7 +357,7 @@ impl GroupRuntime {
             // Not in control: follow the arm, start afresh when enabled.
             self.motion = Motion::Hold(self.q);
             self.reference = zero_reference(self.q);
-            self.ctrl = controller(&self.cfg);
+            self.ctrl.clone_from(&self.fresh_ctrl);
             self.last = None;
             if cmd.is_some() {
                 self.kind = if c.controller == 1 {
