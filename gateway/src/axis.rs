@@ -28,6 +28,9 @@ pub mod fault {
     pub const TPDO_MISSING: u16 = 0xFF05;
     pub const SEQUENCE_TIMEOUT: u16 = 0xFF06;
     pub const REBOOTED: u16 = 0xFF07;
+    /// The drive lacks the objects that stop it when the gateway stops (see
+    /// [`crate::supervision`]) and the configuration does not allow it to run unsupervised.
+    pub const UNSUPERVISED: u16 = 0xFF08;
 }
 
 /// The `drive_state` register value of a CiA 402 state.
@@ -133,6 +136,8 @@ pub struct AxisRuntime {
     velocity_radps: f64,
     /// Set when the axis needs a fault reset after a drive reboot.
     needs_reset: bool,
+    /// A fault no reset clears while its cause stays (see [`AxisRuntime::inhibit`]).
+    inhibit: Option<u16>,
     /// A move was cut short by the axis leaving Operation enabled: not "in position" until
     /// the next move or jog.
     move_cut_short: bool,
@@ -220,6 +225,7 @@ impl AxisRuntime {
             position_rad: 0.0,
             velocity_radps: 0.0,
             needs_reset: false,
+            inhibit: None,
             move_cut_short: false,
             controller_used: false,
             joint: false,
@@ -284,6 +290,15 @@ impl AxisRuntime {
             None => self.fault = Some(code),
             Some(fault::TPDO_MISSING) if code == fault::HEARTBEAT_LOST => self.fault = Some(code),
             Some(_) => {}
+        }
+    }
+
+    /// Holds the axis in fault `code` whatever the PLC resets, until lifted with `None` (a drive
+    /// that may not be enabled, see [`fault::UNSUPERVISED`]).
+    pub fn inhibit(&mut self, code: Option<u16>) {
+        self.inhibit = code;
+        if let Some(c) = code {
+            self.raise(c);
         }
     }
 
@@ -434,6 +449,9 @@ impl AxisRuntime {
             self.drive_fault_code = 0;
             self.missing_in_row = 0;
             self.sequencer.request(now, Goal::FaultReset);
+        }
+        if let Some(code) = self.inhibit {
+            self.raise(code);
         }
         let drive_faulted = matches!(
             self.sequencer.state(),

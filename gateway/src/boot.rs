@@ -10,7 +10,13 @@
 //!    the heartbeat producer time (1017h), the communication cycle period (1006h); the rated
 //!    torque (6076h) is read back and compared with the configured one, because every torque
 //!    setpoint is scaled by it;
-//! 4. **start** (NMT 01h).
+//! 4. **supervision of the gateway** (see [`crate::supervision`]): the quick stop deceleration
+//!    (6085h), the reaction to losing the gateway (6007h), the error behaviour (1029h sub 1),
+//!    the torque RPDO's deadline (1400h sub 5) and the consumer heartbeat of the gateway (1016h
+//!    sub 1); for a heater node its output's error mode and value (6443h/6444h sub 1). A node
+//!    that answers "object does not exist" (or "read only") to one of these is not failed: the
+//!    object is noted in [`Boot::missing_supervision`], for the engine to decide;
+//! 5. **start** (NMT 01h).
 //!
 //! A failed step is retried on an SDO timeout; an SDO abort fails the drive at once with the
 //! abort code in words. Steps marked optional tolerate "object does not exist" aborts (a drive
@@ -25,6 +31,10 @@ use drives::{Instant, NodeId};
 
 use crate::plan::{STATUS_EVENT_TIMER_MS, STATUS_INHIBIT_MS};
 use crate::settings::validated::Identity;
+use crate::supervision::{
+    NodeSupervision, SupervisionObject, ABORT_CONNECTION, CONSUMER_HEARTBEAT, ERROR_BEHAVIOUR,
+    OUTPUT_ERROR_MODE, OUTPUT_ERROR_VALUE, RPDO_DEADLINE,
+};
 
 /// One step of a boot.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,12 +50,14 @@ pub enum Step {
         tolerance: f64,
         what: &'static str,
     },
-    /// Write an entry.
+    /// Write an entry. `optional`: "object does not exist" skips it; `supervision`: a
+    /// supervision object, whose absence is noted rather than failing the boot.
     Write {
         index: u16,
         sub: u8,
         data: Vec<u8>,
         optional: bool,
+        supervision: Option<SupervisionObject>,
     },
     /// NMT start remote node.
     Start,
@@ -58,6 +70,7 @@ impl Step {
             sub,
             data: vec![v],
             optional: false,
+            supervision: None,
         }
     }
     fn write_u16(index: u16, sub: u8, v: u16) -> Self {
@@ -66,6 +79,7 @@ impl Step {
             sub,
             data: v.to_le_bytes().to_vec(),
             optional: false,
+            supervision: None,
         }
     }
     fn write_u32(index: u16, sub: u8, v: u32) -> Self {
@@ -74,19 +88,23 @@ impl Step {
             sub,
             data: v.to_le_bytes().to_vec(),
             optional: false,
+            supervision: None,
         }
     }
-    fn optional(self) -> Self {
-        match self {
-            Step::Write {
-                index, sub, data, ..
-            } => Step::Write {
-                index,
-                sub,
-                data,
-                optional: true,
-            },
-            other => other,
+    fn optional(mut self) -> Self {
+        if let Step::Write { optional, .. } = &mut self {
+            *optional = true;
+        }
+        self
+    }
+    /// A write of supervision object `o` with `data`.
+    fn supervise(o: SupervisionObject, data: Vec<u8>) -> Self {
+        Step::Write {
+            index: o.index,
+            sub: o.sub,
+            data,
+            optional: false,
+            supervision: Some(o),
         }
     }
 
@@ -118,6 +136,8 @@ pub struct BootConfig {
     pub retries: u32,
     /// A heater I/O node instead of a drive: its temperature TPDO every this many SYNCs.
     pub heater_tpdo_every: Option<u8>,
+    /// How the node is told to watch the gateway.
+    pub supervision: NodeSupervision,
 }
 
 /// COB-ID "PDO does not exist / not valid" bit (CiA 301 §7.5.2.35, bit 31).
@@ -228,10 +248,46 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
     ] {
         steps.push(Step::write_u32(comm, 1, COB_INVALID | (cob + n)).optional());
     }
+    supervision_steps(&cfg.supervision, &mut steps);
     steps.push(Step::write_u16(0x1017, 0, cfg.heartbeat_ms));
     steps.push(Step::write_u32(0x1006, 0, cfg.cycle.as_micros() as u32).optional());
     steps.push(Step::Start);
     steps
+}
+
+/// The writes that make a node watch the gateway (see [`crate::supervision`]); the consumer
+/// heartbeat last, once the node's reaction is set.
+fn supervision_steps(s: &NodeSupervision, steps: &mut Vec<Step>) {
+    match s.reaction {
+        Some(r) => {
+            if let Some(d) = s.quick_stop_decel_counts_s2 {
+                steps.push(Step::write_u32(0x6085, 0, d).optional());
+            }
+            steps.push(Step::supervise(
+                ABORT_CONNECTION,
+                r.code().to_le_bytes().to_vec(),
+            ));
+        }
+        None => {
+            steps.push(Step::supervise(OUTPUT_ERROR_MODE, vec![1]));
+            steps.push(Step::supervise(
+                OUTPUT_ERROR_VALUE,
+                0i32.to_le_bytes().to_vec(),
+            ));
+        }
+    }
+    // 1: no change of NMT state; the CiA 402 reaction (or the output's error value) acts.
+    steps.push(Step::supervise(ERROR_BEHAVIOUR, vec![1]));
+    if let Some(ms) = s.rpdo_deadline_ms {
+        steps.push(Step::supervise(RPDO_DEADLINE, ms.to_le_bytes().to_vec()));
+    }
+    if let Some(ms) = s.consumer_timeout_ms {
+        let entry = (u32::from(s.master_node_id) << 16) | u32::from(ms);
+        steps.push(Step::supervise(
+            CONSUMER_HEARTBEAT,
+            entry.to_le_bytes().to_vec(),
+        ));
+    }
 }
 
 /// The rest of a heater node's boot (after the reset and the identity checks): RPDO1 power
@@ -260,6 +316,7 @@ fn heater_plan(cfg: &BootConfig, mut steps: Vec<Step>, every: u8) -> Vec<Step> {
     ] {
         steps.push(Step::write_u32(comm, 1, COB_INVALID | (cob + n)).optional());
     }
+    supervision_steps(&cfg.supervision, &mut steps);
     steps.push(Step::write_u16(0x1017, 0, cfg.heartbeat_ms));
     steps.push(Step::write_u32(0x1006, 0, cfg.cycle.as_micros() as u32).optional());
     steps.push(Step::Start);
@@ -313,6 +370,7 @@ pub struct Boot {
     deadline: Option<Instant>,
     waiting_sdo: bool,
     done: Option<BootOutcome>,
+    missing: Vec<SupervisionObject>,
 }
 
 impl Boot {
@@ -326,6 +384,7 @@ impl Boot {
             deadline: None,
             waiting_sdo: false,
             done: None,
+            missing: Vec::new(),
         }
     }
 
@@ -337,6 +396,16 @@ impl Boot {
     /// The outcome, once there is one.
     pub fn outcome(&self) -> Option<&BootOutcome> {
         self.done.as_ref()
+    }
+
+    /// The supervision objects the node did not accept in the last boot (see the module doc).
+    pub fn missing_supervision(&self) -> &[SupervisionObject] {
+        &self.missing
+    }
+
+    /// The supervision the boot sets up.
+    pub fn supervision(&self) -> &NodeSupervision {
+        &self.cfg.supervision
     }
 
     /// The step under way (for logs).
@@ -358,6 +427,7 @@ impl Boot {
         self.current = 0;
         self.tries = 0;
         self.done = None;
+        self.missing.clear();
         self.issue(now, master);
     }
 
@@ -495,6 +565,18 @@ impl Boot {
                         );
                         if optional && missing {
                             return self.advance(now, master);
+                        }
+                        if let Step::Write {
+                            supervision: Some(o),
+                            ..
+                        } = step
+                        {
+                            let read_only =
+                                matches!(code, ReceivedAbort::Known(SdoAbortCode::ReadOnly));
+                            if missing || read_only {
+                                self.missing.push(o);
+                                return self.advance(now, master);
+                            }
                         }
                         if matches!(code, ReceivedAbort::Known(SdoAbortCode::ProtocolTimedOut)) {
                             let e = BootError::Timeout {

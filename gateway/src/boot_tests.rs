@@ -11,6 +11,10 @@ use drives::{CanFrame, CanNode, Instant, NodeId};
 
 use super::boot::*;
 use crate::settings::validated::Identity;
+use crate::supervision::{
+    CommErrorReaction, NodeSupervision, SupervisionObject, ABORT_CONNECTION, CONSUMER_HEARTBEAT,
+    ERROR_BEHAVIOUR,
+};
 
 fn node() -> NodeId {
     NodeId::new(5).unwrap()
@@ -38,15 +42,79 @@ fn cfg() -> BootConfig {
         heater_tpdo_every: None,
         boot_timeout: Duration::from_millis(500),
         retries: 2,
+        supervision: supervision(),
     }
+}
+
+fn supervision() -> NodeSupervision {
+    NodeSupervision {
+        master_node_id: 127,
+        consumer_timeout_ms: Some(300),
+        rpdo_deadline_ms: Some(10),
+        reaction: Some(CommErrorReaction::QuickStop),
+        quick_stop_decel_counts_s2: Some(500_000),
+        allow_unsupervised: false,
+    }
+}
+
+/// The drive of [`drive`] with the CiA 402 supervision objects a real drive has: 6007h, 6085h
+/// and 1029h (1016h and 1400h sub 5 are in the standard objects).
+fn supervised_drive() -> Device {
+    let mut od = ObjectDictionary::new();
+    standard_objects(&mut od, 4, 4);
+    drive_objects(&mut od);
+    od.insert(Object::var(
+        0x6076,
+        SubObject::new("Motor rated torque", DataType::Unsigned32, AccessType::Rw)
+            .with_default(Value::Unsigned32(2000)),
+    ));
+    od.insert(Object::var(
+        0x6007,
+        SubObject::new(
+            "Abort connection option code",
+            DataType::Integer16,
+            AccessType::Rw,
+        )
+        .with_default(Value::Integer16(1)),
+    ));
+    od.insert(Object::var(
+        0x6085,
+        SubObject::new(
+            "Quick stop deceleration",
+            DataType::Unsigned32,
+            AccessType::Rw,
+        )
+        .with_default(Value::Unsigned32(1000)),
+    ));
+    od.insert(Object::compound(
+        0x1029,
+        "Error behaviour",
+        drives::od::ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Communication error", DataType::Unsigned8, AccessType::Rw)
+                .with_default(Value::Unsigned8(0)),
+        )],
+    ));
+    Device::new(node(), od)
 }
 
 /// Runs master, boot and (optionally) device until the boot ends or 10 s pass.
 fn run(
-    mut dev: Option<&mut Device>,
+    dev: Option<&mut Device>,
     cfg: BootConfig,
     lose_first_sdo_answers: usize,
 ) -> (BootOutcome, Instant) {
+    let (o, t, _) = run_noting(dev, cfg, lose_first_sdo_answers);
+    (o, t)
+}
+
+/// [`run`], also returning the supervision objects the boot found missing.
+fn run_noting(
+    mut dev: Option<&mut Device>,
+    cfg: BootConfig,
+    lose_first_sdo_answers: usize,
+) -> (BootOutcome, Instant, Vec<SupervisionObject>) {
     let mut master = Master::new(Duration::from_millis(100));
     let mut boot = Boot::new(cfg);
     let mut now = Instant::ZERO;
@@ -83,7 +151,7 @@ fn run(
             }
         }
         if let Some(o) = boot.outcome() {
-            return (o.clone(), now);
+            return (o.clone(), now, boot.missing_supervision().to_vec());
         }
         now = now + Duration::from_millis(1);
         master.handle_timeout(now);
@@ -270,4 +338,43 @@ fn a_heater_node_boots_with_its_temperature_tpdo_every_n_syncs() {
         s,
         Step::Check { index: 0x6076, .. } | Step::Write { index: 0x6060, .. }
     )));
+}
+
+#[test]
+fn a_drive_is_told_to_watch_the_gateway_and_how_to_react() {
+    let mut d = supervised_drive();
+    d.boot(Instant::ZERO);
+    let (outcome, _, missing) = run_noting(Some(&mut d), cfg(), 0);
+    assert_eq!(outcome, BootOutcome::Operational);
+    assert!(missing.is_empty(), "{missing:?}");
+    let od = d.od();
+    assert_eq!(
+        od.u32(0x1016, 1),
+        Some((127 << 16) | 300),
+        "the gateway's heartbeat (node 127) watched with 300 ms"
+    );
+    assert_eq!(od.u32(0x1400, 5), Some(10), "torque RPDO deadline");
+    assert_eq!(
+        od.int(0x6007, 0),
+        Some(3),
+        "quick stop on a lost connection"
+    );
+    assert_eq!(od.u32(0x1029, 1), Some(1), "no NMT state change");
+    assert_eq!(od.u32(0x6085, 0), Some(500_000), "quick stop deceleration");
+    assert!(supervision().is_supervised(&missing));
+}
+
+#[test]
+fn a_drive_without_the_supervision_objects_boots_and_names_them() {
+    // drive() has 1016h and 1400h but neither 6007h nor 1029h (nor 6085h, which is optional).
+    let mut d = drive(2000, 4);
+    d.boot(Instant::ZERO);
+    let (outcome, _, missing) = run_noting(Some(&mut d), cfg(), 0);
+    assert_eq!(outcome, BootOutcome::Operational);
+    assert_eq!(missing, vec![ABORT_CONNECTION, ERROR_BEHAVIOUR]);
+    assert!(
+        !supervision().is_supervised(&missing),
+        "it would keep its torque: it must be refused"
+    );
+    assert!(!missing.contains(&CONSUMER_HEARTBEAT));
 }

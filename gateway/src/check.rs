@@ -3,6 +3,30 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::settings::{BusKind, Settings, SettingsError};
+use crate::supervision::{NodeSupervision, Protection};
+
+/// One line of what protects a node when the gateway stops.
+fn protection_line(p: &Protection) -> String {
+    let by = if p.by.is_empty() {
+        "nothing watches the gateway (allow_unsupervised)".to_string()
+    } else {
+        p.by.join(" and ")
+    };
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    let when = match (p.detection, p.bound) {
+        (Some(d), Some(b)) => format!(
+            "detected within {:.0} ms, safe within {:.0} ms of the gateway's last frame",
+            ms(d),
+            ms(b)
+        ),
+        (Some(d), None) => format!(
+            "detected within {:.0} ms; no bound on the time to rest (friction or a brake stops it)",
+            ms(d)
+        ),
+        _ => "no bound: it keeps its last command".to_string(),
+    };
+    format!("if the gateway stops: {by} -> {}; {when}", p.reaction)
+}
 
 /// Bus load above which `check` warns (a plan still runs, but leaves little room for SDO
 /// traffic, EMCY bursts and retransmissions).
@@ -50,6 +74,16 @@ pub fn report(settings: &Settings) -> (String, bool) {
                 WARN_LOAD * 100.0
             );
         }
+        let m = &bus.master;
+        let _ = writeln!(
+            out,
+            "  gateway node {}: heartbeat {}",
+            m.node_id,
+            match m.heartbeat {
+                Some(p) => format!("every {} ms (700h + {})", p.as_millis(), m.node_id),
+                None => "none".into(),
+            }
+        );
         for (i, a) in bus.axes.iter().enumerate() {
             let controller = match bus.groups.iter().find(|g| g.joints.contains(&i)) {
                 Some(g) => format!("joint of group {:?}", g.name),
@@ -60,6 +94,12 @@ pub fn report(settings: &Settings) -> (String, bool) {
                 "  axis {:?}: node {}, {controller}, bandwidth {} rad/s, torque limit {} N m",
                 a.name, a.node_id, a.bandwidth_rad_s, a.torque_limit_nm
             );
+            let p = NodeSupervision::for_axis(m, a).protection(
+                bus.cycle,
+                a.velocity_limit_rad_s,
+                a.acceleration_limit_rad_s2,
+            );
+            let _ = writeln!(out, "    {}", protection_line(&p));
         }
         for g in &bus.groups {
             let _ = writeln!(
@@ -79,6 +119,12 @@ pub fn report(settings: &Settings) -> (String, bool) {
                 "  heater {:?}: node {}, controller {:?}, every {} cycles ({:.3} s of plant time, time scale {}), over-temperature {} degC",
                 h.name, h.node_id, h.controller, h.period_cycles, h.plant_period_s, h.time_scale, h.over_temperature_c
             );
+            let p = NodeSupervision::for_heater(m, h, bus.cycle).protection(
+                bus.cycle * u32::from(h.period_cycles),
+                0.0,
+                1.0,
+            );
+            let _ = writeln!(out, "    {}", protection_line(&p));
         }
     }
     (out, warned)

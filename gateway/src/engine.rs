@@ -33,6 +33,7 @@ use crate::image::{
     HeaterStatus,
 };
 use crate::settings::BusSettings;
+use crate::supervision::{is_master_loss_emcy, MasterHeartbeat, NodeSupervision};
 
 /// One cycle's commands of the PLC for a bus (`None`: no PLC write seen yet).
 #[derive(Debug, Clone, Default)]
@@ -83,6 +84,22 @@ pub enum EngineEvent {
         code: u16,
         name: Option<&'static str>,
     },
+    /// A booted node did not accept some of the supervision objects (named). `supervised`:
+    /// it still reaches a safe state by itself when the gateway stops; otherwise it is refused
+    /// unless `allowed` (`allow_unsupervised = true`).
+    Supervision {
+        axis: String,
+        node: u8,
+        missing: Vec<&'static str>,
+        supervised: bool,
+        allowed: bool,
+    },
+    /// A lost node's heartbeat came back without a boot-up message: it is booted again (and
+    /// stays faulted until the PLC resets it).
+    HeartbeatResumed {
+        axis: String,
+        node: u8,
+    },
 }
 
 /// What a node on the bus is to the gateway.
@@ -115,6 +132,15 @@ impl Unit {
                 fault::REBOOTED => ha::REBOOTED,
                 _ => ha::COMMUNICATION,
             }),
+        }
+    }
+
+    /// Holds the unit faulted whatever the PLC resets (`None` lifts it): an axis with gateway
+    /// fault `code`, a heater with its `UNSUPERVISED` alarm.
+    fn inhibit(&mut self, code: Option<u16>) {
+        match self {
+            Unit::Axis(a) => a.inhibit(code),
+            Unit::Heater(h) => h.inhibit(code.is_some()),
         }
     }
 
@@ -171,6 +197,8 @@ pub struct BusEngine {
     sync_overflow: Option<u8>,
     sync_counter: u8,
     heartbeat_timeout: Duration,
+    /// The gateway's own heartbeat, sent from the cycle (so a stalled cycle stops it).
+    master_heartbeat: Option<MasterHeartbeat>,
     events: VecDeque<EngineEvent>,
     tx: VecDeque<CanFrame>,
     cycles: u64,
@@ -189,7 +217,8 @@ impl std::fmt::Debug for BusEngine {
 impl BusEngine {
     /// The engine for `bus`; `demo` runs the built-in motion pattern until the PLC writes.
     pub fn new(bus: &BusSettings, demo: bool) -> Self {
-        let boot = |node, identity, rated_torque_nm, heater_tpdo_every| {
+        let m = bus.master;
+        let boot = |node, identity, rated_torque_nm, heater_tpdo_every, supervision| {
             Boot::new(BootConfig {
                 node,
                 identity,
@@ -199,8 +228,11 @@ impl BusEngine {
                 boot_timeout: bus.boot_timeout,
                 retries: bus.retries,
                 heater_tpdo_every,
+                supervision,
             })
         };
+        let axis_supervision = |a| NodeSupervision::for_axis(&m, a);
+        let heater_supervision = |h| NodeSupervision::for_heater(&m, h, bus.cycle);
         let slot = |node, unit, boot| Slot {
             node,
             unit,
@@ -224,7 +256,13 @@ impl BusEngine {
                 slot(
                     node,
                     Unit::Axis(Box::new(rt)),
-                    boot(node, a.identity, a.rated_torque_nm, None),
+                    boot(
+                        node,
+                        a.identity,
+                        a.rated_torque_nm,
+                        None,
+                        axis_supervision(a),
+                    ),
                 )
             })
             .collect();
@@ -238,7 +276,13 @@ impl BusEngine {
                     h.clone(),
                     demo && bus.kind == crate::settings::BusKind::Sim,
                 ))),
-                boot(node, h.identity, 0.0, Some(h.period_cycles)),
+                boot(
+                    node,
+                    h.identity,
+                    0.0,
+                    Some(h.period_cycles),
+                    heater_supervision(h),
+                ),
             ));
         }
         let groups: Vec<GroupRuntime> = bus
@@ -260,6 +304,7 @@ impl BusEngine {
             sync_overflow: bus.sync_counter,
             sync_counter: 0,
             heartbeat_timeout: bus.heartbeat_timeout,
+            master_heartbeat: m.heartbeat.map(|p| MasterHeartbeat::new(m.node_id, p)),
             events: VecDeque::new(),
             tx: VecDeque::new(),
             cycles: 0,
@@ -276,9 +321,10 @@ impl BusEngine {
     }
 
     /// Sends this cycle's SYNC (CiA 301 §7.2.5: COB-ID 080h, no data, or the counter 1..=
-    /// overflow when 1019h is set). Call at each cycle deadline: the cycle is the SYNC
-    /// time base, so no second timer can drift against it.
-    pub fn begin_cycle(&mut self, _now: Instant) {
+    /// overflow when 1019h is set), and the gateway's heartbeat when it is due. Call at each
+    /// cycle deadline: the cycle is the SYNC time base, so no second timer can drift against
+    /// it, and a cycle that stalls stops the heartbeat the drives watch.
+    pub fn begin_cycle(&mut self, now: Instant) {
         for s in &mut self.slots {
             s.fresh = false;
         }
@@ -294,6 +340,9 @@ impl BusEngine {
             None => CanFrame::new(0x080, &[]),
         };
         self.tx.push_back(frame.expect("valid SYNC frame"));
+        if let Some(hb) = self.master_heartbeat.as_mut().and_then(|h| h.poll(now)) {
+            self.tx.push_back(hb);
+        }
         self.cycles += 1;
     }
 
@@ -469,6 +518,20 @@ impl BusEngine {
                             axis: s.unit.name().to_string(),
                             node: s.node.raw(),
                         });
+                        let missing = s.boot.missing_supervision();
+                        let sup = s.boot.supervision();
+                        let supervised = sup.is_supervised(missing);
+                        let refused = !supervised && !sup.allow_unsupervised;
+                        s.unit.inhibit(refused.then_some(fault::UNSUPERVISED));
+                        if !missing.is_empty() || !supervised {
+                            self.events.push_back(EngineEvent::Supervision {
+                                axis: s.unit.name().to_string(),
+                                node: s.node.raw(),
+                                missing: missing.iter().map(|o| o.name).collect(),
+                                supervised,
+                                allowed: sup.allow_unsupervised,
+                            });
+                        }
                     }
                     Some(BootOutcome::Failed(e)) => {
                         s.link = DriveLink::Failed(e.clone());
@@ -531,6 +594,17 @@ impl BusEngine {
                     node: slot.node.raw(),
                 });
             }
+            MasterEvent::Heartbeat(HeartbeatEvent::Resumed(_)) if slot.link == DriveLink::Lost => {
+                // A reseated connector, or the gateway itself stalled: the drive never rebooted,
+                // so nothing else would bring it back. Boot it again (the gateway's view of its
+                // configuration is stale); the fault stays until the PLC resets it.
+                slot.link = DriveLink::Booting;
+                slot.boot.start(now, &mut self.master);
+                self.events.push_back(EngineEvent::HeartbeatResumed {
+                    axis: name,
+                    node: slot.node.raw(),
+                });
+            }
             MasterEvent::Heartbeat(HeartbeatEvent::StateChanged { state, .. })
                 if slot.link == DriveLink::Online && *state != NmtState::Operational =>
             {
@@ -540,6 +614,11 @@ impl BusEngine {
             }
             MasterEvent::Emcy { emcy, .. } => {
                 slot.unit.emcy(emcy.code.0);
+                if is_master_loss_emcy(emcy.code.0) {
+                    // The node lost the gateway (a stall, or a lost frame burst) and reacted
+                    // (6007h, or its output's error value): it comes back on the PLC's reset only.
+                    slot.unit.raise(emcy.code.0);
+                }
                 self.events.push_back(EngineEvent::Emcy {
                     axis: name,
                     node: slot.node.raw(),

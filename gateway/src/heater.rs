@@ -114,6 +114,15 @@ impl HeaterRuntime {
         self.alarms |= alarm;
     }
 
+    /// Holds (or lifts) the `UNSUPERVISED` alarm, which no alarm reset clears.
+    pub fn inhibit(&mut self, on: bool) {
+        if on {
+            self.alarms |= ha::UNSUPERVISED;
+        } else {
+            self.alarms &= !ha::UNSUPERVISED;
+        }
+    }
+
     /// The active alarms.
     pub fn alarms(&self) -> u16 {
         self.alarms

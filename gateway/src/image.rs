@@ -128,6 +128,10 @@ pub mod heater_alarm_bits {
     pub const BOOT_FAILED: u16 = 1 << 4;
     /// The node rebooted while running.
     pub const REBOOTED: u16 = 1 << 5;
+    /// The node lacks the objects that switch its output off when the gateway stops (1016h,
+    /// 6443h, 6444h) and the configuration does not allow it to run unsupervised; no reset
+    /// clears it.
+    pub const UNSUPERVISED: u16 = 1 << 6;
 }
 
 /// What the PLC commands for one arm group (each joint in its axis' user units).

@@ -23,6 +23,7 @@ pub mod runner;
 pub mod settings;
 pub mod sim_bus;
 pub mod simulate;
+pub mod supervision;
 pub mod trace;
 pub mod transport;
 

@@ -83,6 +83,43 @@ fn log_event(bus: &str, ev: EngineEvent) {
                 name.unwrap_or("manufacturer-specific")
             )
         }
+        EngineEvent::Supervision {
+            axis,
+            node,
+            missing,
+            supervised,
+            allowed,
+        } => {
+            let missing = missing.join(", ");
+            if supervised {
+                tracing::warn!(
+                    bus,
+                    axis,
+                    node,
+                    "the node lacks {missing}; it still stops by itself when the gateway stops"
+                )
+            } else if allowed {
+                tracing::warn!(
+                    bus,
+                    axis,
+                    node,
+                    "UNSUPERVISED: the node lacks {missing}, so it keeps its last torque or power if the gateway stops; running it because allow_unsupervised = true"
+                )
+            } else {
+                tracing::error!(
+                    bus,
+                    axis,
+                    node,
+                    "refused: the node lacks {missing}, so it would keep its last torque or power if the gateway stops (fault 0xFF08); set allow_unsupervised = true for it to accept that"
+                )
+            }
+        }
+        EngineEvent::HeartbeatResumed { axis, node } => tracing::warn!(
+            bus,
+            axis,
+            node,
+            "heartbeat back without a boot-up: booting the node again; it waits for a fault reset"
+        ),
     }
 }
 

@@ -128,6 +128,9 @@ pub struct BusFile {
     /// an axis.
     #[serde(default = "default_max_missing_tpdos")]
     pub max_missing_tpdos: u32,
+    /// The gateway as a node the drives supervise, `[bus.master]`.
+    #[serde(default)]
+    pub master: MasterFile,
     /// The axes on this bus, `[[bus.axis]]`.
     #[serde(default)]
     pub axis: Vec<AxisFile>,
@@ -137,6 +140,38 @@ pub struct BusFile {
     /// Heater nodes (sealing jaws) with their temperature loop, `[[bus.heater]]`.
     #[serde(default)]
     pub heater: Vec<HeaterFile>,
+}
+
+/// `[bus.master]`: the gateway's own heartbeat on the bus, and how each node is told to watch it
+/// (see the `supervision` module: 1016h, the RPDO deadline 1400h sub 5, 6007h).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MasterFile {
+    /// The gateway's node id on this bus (heartbeat COB-ID 700h + it); no node may use it.
+    #[serde(default = "default_master_node_id")]
+    pub node_id: u8,
+    /// Period of the gateway's heartbeat [ms]; 0: none (and no 1016h entry in the nodes).
+    #[serde(default = "default_master_heartbeat_ms")]
+    pub heartbeat_ms: u16,
+    /// Consumer time written into each node's 1016h [ms]; default 3 heartbeat periods.
+    #[serde(default)]
+    pub consumer_timeout_ms: Option<u16>,
+    /// Deadline of each drive's torque RPDO (1400h sub 5) [ms]; 0: not monitored. Default: 10
+    /// cycles (at least 1 ms) on a `socketcan` bus, 0 on a `sim` bus (its in-process drives
+    /// stop with the gateway).
+    #[serde(default)]
+    pub rpdo_deadline_ms: Option<u16>,
+}
+
+impl Default for MasterFile {
+    fn default() -> Self {
+        Self {
+            node_id: default_master_node_id(),
+            heartbeat_ms: default_master_heartbeat_ms(),
+            consumer_timeout_ms: None,
+            rpdo_deadline_ms: None,
+        }
+    }
 }
 
 /// `[[bus.group]]`: two axes of the bus that are the joints of one arm, controlled together.
@@ -259,6 +294,10 @@ pub struct HeaterFile {
     pub sensor_max_c: f64,
     #[serde(default)]
     pub model: HeaterModelFile,
+    /// Run the node even if it lacks the objects that switch its output off when the gateway
+    /// stops (1016h, 6443h, 6444h): a visible choice, logged at every boot.
+    #[serde(default)]
+    pub allow_unsupervised: bool,
 }
 
 /// `[bus.heater.model]`: the jaw's first-order-plus-dead-time model, which both controllers
@@ -316,6 +355,14 @@ pub struct AxisFile {
     pub friction: FrictionFile,
     #[serde(default)]
     pub tuning: TuningFile,
+    /// What the drive does when it loses the gateway (6007h): `quick_stop` (3), `fault` (1) or
+    /// `disable_voltage` (2).
+    #[serde(default = "default_comm_error_reaction")]
+    pub comm_error_reaction: String,
+    /// Run the drive even if it lacks the objects that stop it when the gateway stops (1016h or
+    /// the RPDO deadline, and 6007h): a visible choice, logged at every boot.
+    #[serde(default)]
+    pub allow_unsupervised: bool,
 }
 
 /// `identity = { vendor_id = ..., product_code = ... }`
@@ -536,6 +583,15 @@ pub fn default_heartbeat_ms() -> u16 {
 }
 pub fn default_heartbeat_timeout_ms() -> u16 {
     300
+}
+pub fn default_master_node_id() -> u8 {
+    127
+}
+pub fn default_master_heartbeat_ms() -> u16 {
+    100
+}
+pub fn default_comm_error_reaction() -> String {
+    "quick_stop".into()
 }
 pub fn default_max_missing_tpdos() -> u32 {
     3

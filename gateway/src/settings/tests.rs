@@ -53,7 +53,21 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(b.heartbeat_period, Duration::from_millis(100));
     assert_eq!(b.heartbeat_timeout, Duration::from_millis(300));
     assert_eq!(b.max_missing_tpdos, 3);
+    let m = b.master;
+    assert_eq!(m.node_id, 127);
+    assert_eq!(m.heartbeat, Some(Duration::from_millis(100)));
+    assert_eq!(m.consumer_timeout, Some(Duration::from_millis(300)));
+    assert_eq!(
+        m.rpdo_deadline,
+        Some(Duration::from_millis(10)),
+        "10 cycles"
+    );
     let a = &b.axes[0];
+    assert_eq!(
+        a.comm_error_reaction,
+        crate::supervision::CommErrorReaction::QuickStop
+    );
+    assert!(!a.allow_unsupervised);
     assert_eq!(a.controller, ControllerKind::Ii);
     assert_eq!(a.identity, None);
     assert_eq!(a.encoder_counts_per_rev, 131_072);
@@ -391,4 +405,48 @@ fn bad_groups_and_heaters_are_refused_with_their_key() {
         assert_eq!(k, key, "{r}");
         assert!(r.contains(reason), "{key}: {r}");
     }
+}
+
+#[test]
+fn the_gateway_supervision_keys_are_checked() {
+    let with_master = |m: &str| format!("{MINIMAL}\n[bus.master]\n{m}\n");
+    for (m, want) in [
+        ("node_id = 0", "bus[0].master.node_id"),
+        ("node_id = 1", "bus[0].master.node_id"),
+        ("heartbeat_ms = 20000", "bus[0].master.heartbeat_ms"),
+        (
+            "consumer_timeout_ms = 100",
+            "bus[0].master.consumer_timeout_ms",
+        ),
+        (
+            "heartbeat_ms = 0\nconsumer_timeout_ms = 300",
+            "bus[0].master.consumer_timeout_ms",
+        ),
+        ("rpdo_deadline_ms = 1", "bus[0].master.rpdo_deadline_ms"),
+        ("heartbeat_ms = 0\nrpdo_deadline_ms = 0", "bus[0].master"),
+    ] {
+        let (key, reason) = refusal(&with_master(m));
+        assert_eq!(key, want, "{m}: {reason}");
+    }
+    let (key, reason) = refusal(&format!("{MINIMAL}comm_error_reaction = \"coast\"\n"));
+    assert_eq!(key, "bus[0].axis[0].comm_error_reaction", "{reason}");
+    // Off, as a visible choice on every node.
+    let s = load(&format!(
+        "{MINIMAL}allow_unsupervised = true\n[bus.master]\nheartbeat_ms = 0\nrpdo_deadline_ms = 0\n"
+    ))
+    .unwrap();
+    let m = s.buses[0].master;
+    assert_eq!(
+        (m.heartbeat, m.consumer_timeout, m.rpdo_deadline),
+        (None, None, None)
+    );
+    let s = load(&with_master("heartbeat_ms = 50\nrpdo_deadline_ms = 0")).unwrap();
+    let m = s.buses[0].master;
+    assert_eq!(m.consumer_timeout, Some(Duration::from_millis(150)));
+    assert_eq!(m.rpdo_deadline, None);
+    // An in-process bus gets no RPDO deadline by default (its drives stop with the gateway).
+    let s =
+        load("[[bus]]\nname = \"s\"\nkind = \"sim\"\n[[bus.axis]]\nname = \"a\"\nnode_id = 1\n")
+            .unwrap();
+    assert_eq!(s.buses[0].master.rpdo_deadline, None);
 }

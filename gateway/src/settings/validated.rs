@@ -8,9 +8,11 @@ use control::arm::plant::ArmParams;
 use control::process::heater::HeaterParams;
 
 use super::file::{
-    AxisFile, BusFile, FileConfig, FrictionFile, GroupFile, HeaterFile, IdentityFile, ModbusFile,
+    AxisFile, BusFile, FileConfig, FrictionFile, GroupFile, HeaterFile, IdentityFile, MasterFile,
+    ModbusFile,
 };
 use crate::plan::CyclePlan;
+use crate::supervision::{CommErrorReaction, MasterSettings};
 
 /// CiA 301 bit rates (CiA 301 clause 7.2.1, bit timing table) [bit/s].
 pub const STANDARD_BITRATES: [u32; 8] = [
@@ -103,6 +105,8 @@ pub struct BusSettings {
     pub heartbeat_period: Duration,
     pub heartbeat_timeout: Duration,
     pub max_missing_tpdos: u32,
+    /// The gateway's heartbeat and the supervision each node is given.
+    pub master: MasterSettings,
     pub axes: Vec<AxisSettings>,
     pub groups: Vec<GroupSettings>,
     pub heaters: Vec<HeaterSettings>,
@@ -159,6 +163,7 @@ pub struct HeaterSettings {
     pub sensor_min_c: f64,
     pub sensor_max_c: f64,
     pub model: HeaterParams,
+    pub allow_unsupervised: bool,
 }
 
 impl BusSettings {
@@ -225,6 +230,9 @@ pub struct AxisSettings {
     pub adaptation_k1: f64,
     pub integral_rate_per_s: f64,
     pub ii_integral_rate_per_s: f64,
+    /// The drive's reaction to losing the gateway (6007h).
+    pub comm_error_reaction: CommErrorReaction,
+    pub allow_unsupervised: bool,
 }
 
 impl AxisSettings {
@@ -597,6 +605,31 @@ fn validate_bus(
         }
         heaters.push(heater);
     }
+    let master = validate_master(key, &b.master, &kind, cycle)?;
+    if node_ids.contains(&master.node_id) {
+        return refuse(
+            format!("{key}.master.node_id"),
+            format!(
+                "{} is the node id of a drive or heater on bus {:?}; the gateway needs its own",
+                master.node_id, b.name
+            ),
+        );
+    }
+    if !master.detects_a_stop() {
+        let unsupervised = axes
+            .iter()
+            .map(|a| (&a.name, a.allow_unsupervised))
+            .chain(heaters.iter().map(|h| (&h.name, h.allow_unsupervised)))
+            .find(|(_, allowed)| !allowed);
+        if let Some((name, _)) = unsupervised {
+            return refuse(
+                format!("{key}.master"),
+                format!(
+                    "with neither a heartbeat nor an RPDO deadline no node can notice that the gateway stopped: {name:?} would keep its last torque or power; set allow_unsupervised = true on every node of the bus to accept that"
+                ),
+            );
+        }
+    }
     let bus = BusSettings {
         name: b.name.clone(),
         kind,
@@ -609,6 +642,7 @@ fn validate_bus(
         heartbeat_period: Duration::from_millis(u64::from(b.heartbeat_ms)),
         heartbeat_timeout: Duration::from_millis(u64::from(b.heartbeat_timeout_ms)),
         max_missing_tpdos: b.max_missing_tpdos,
+        master,
         axes,
         groups,
         heaters,
@@ -624,6 +658,70 @@ fn validate_bus(
         );
     }
     Ok(bus)
+}
+
+/// `[bus.master]`: the gateway's heartbeat and the supervision every node gets.
+fn validate_master(
+    key: &str,
+    m: &MasterFile,
+    kind: &BusKind,
+    cycle: Duration,
+) -> Result<MasterSettings, Refusal> {
+    let mk = |f: &str| format!("{key}.master.{f}");
+    if !(1..=127).contains(&m.node_id) {
+        return refuse(mk("node_id"), format!("is {}, must be 1 to 127", m.node_id));
+    }
+    if m.heartbeat_ms > 10_000 {
+        return refuse(
+            mk("heartbeat_ms"),
+            format!("is {}, must be 0 (none) to 10000 ms", m.heartbeat_ms),
+        );
+    }
+    let heartbeat = (m.heartbeat_ms > 0).then(|| Duration::from_millis(u64::from(m.heartbeat_ms)));
+    let consumer_timeout = match (heartbeat, m.consumer_timeout_ms) {
+        (None, None | Some(0)) => None,
+        (None, Some(t)) => {
+            return refuse(
+                mk("consumer_timeout_ms"),
+                format!("is {t}, but heartbeat_ms is 0: the gateway sends no heartbeat to watch"),
+            )
+        }
+        (Some(_), None) => Some(Duration::from_millis(
+            (3 * u64::from(m.heartbeat_ms)).min(65_535),
+        )),
+        (Some(_), Some(t)) if t <= m.heartbeat_ms => {
+            return refuse(
+                mk("consumer_timeout_ms"),
+                format!(
+                    "is {t}, must be longer than heartbeat_ms ({}); 2 to 3 times it is usual",
+                    m.heartbeat_ms
+                ),
+            )
+        }
+        (Some(_), Some(t)) => Some(Duration::from_millis(u64::from(t))),
+    };
+    let cycle_ms = cycle.as_secs_f64() * 1e3;
+    let rpdo_deadline = match m.rpdo_deadline_ms {
+        None if *kind == BusKind::Sim => None,
+        None => Some(Duration::from_millis(((10.0 * cycle_ms).ceil() as u64).max(1))),
+        Some(0) => None,
+        Some(ms) if f64::from(ms) < 2.0 * cycle_ms => {
+            return refuse(
+                mk("rpdo_deadline_ms"),
+                format!(
+                    "is {ms}, must be 0 (off) or at least two cycles ({:.1} ms): shorter trips on every late cycle",
+                    2.0 * cycle_ms
+                ),
+            )
+        }
+        Some(ms) => Some(Duration::from_millis(u64::from(ms))),
+    };
+    Ok(MasterSettings {
+        node_id: m.node_id,
+        heartbeat,
+        consumer_timeout,
+        rpdo_deadline,
+    })
 }
 
 fn validate_identity(i: &Option<IdentityFile>) -> Option<Identity> {
@@ -810,6 +908,7 @@ fn validate_heater(key: &str, h: &HeaterFile, cycle: Duration) -> Result<HeaterS
         sensor_min_c,
         sensor_max_c: h.sensor_max_c,
         model,
+        allow_unsupervised: h.allow_unsupervised,
     })
 }
 
@@ -928,6 +1027,15 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
         wn_max,
         "rad/s (at most 0.2 / cycle)",
     )?;
+    let Some(comm_error_reaction) = CommErrorReaction::parse(&a.comm_error_reaction) else {
+        return refuse(
+            format!("{key}.comm_error_reaction"),
+            format!(
+                "is {:?}, must be \"quick_stop\", \"fault\" or \"disable_voltage\" (6007h 3, 1, 2)",
+                a.comm_error_reaction
+            ),
+        );
+    };
     Ok(AxisSettings {
         name: a.name.clone(),
         node_id: a.node_id,
@@ -1008,5 +1116,7 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
             1000.0,
             "1/s",
         )?,
+        comm_error_reaction,
+        allow_unsupervised: a.allow_unsupervised,
     })
 }
