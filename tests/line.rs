@@ -132,6 +132,111 @@ pub fn sdo_download(iface: &str, node: u8, index: u16, sub: u8, data: &[u8]) {
     panic!("SDO write {index:04X}h.{sub} to node {node:?}: no answer within 3 s");
 }
 
+/// A service tool on a bus: reads any object of any node by SDO (as a commissioning laptop on the
+/// bus would) and keeps every frame it receives, with its arrival time, so a test can look at
+/// the bus while no gateway runs.
+pub struct CanProbe {
+    tool: linegate::transport::socketcan::SocketCanTransport,
+    master: drives::master::Master,
+    /// Frames received, with the time they were read.
+    pub seen: Vec<(Instant, drives::CanFrame)>,
+}
+
+impl CanProbe {
+    pub fn open(iface: &str) -> Self {
+        Self {
+            tool: linegate::transport::socketcan::SocketCanTransport::open(iface).unwrap(),
+            master: drives::master::Master::new(Duration::from_millis(200)),
+            seen: Vec::new(),
+        }
+    }
+
+    /// Reads `index`.`sub` of `node` (up to 4 bytes, little-endian into a u32); `None` on an
+    /// abort or no answer within 1 s.
+    pub fn upload(&mut self, node: u8, index: u16, sub: u8) -> Option<u32> {
+        use drives::master::MasterEvent;
+        use drives::sdo::SdoClientEvent;
+        use drives::{CanNode, NodeId};
+        use linegate::pacer::MonoTime;
+        use linegate::transport::CanTransport;
+        let now = || MonoTime::now().to_instant();
+        let id = NodeId::new(node).unwrap();
+        self.master.upload(now(), id, index, sub).ok()?;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(1) {
+            while let Some(f) = self.master.poll_transmit() {
+                self.tool.send(&f).ok()?;
+            }
+            if let Some(f) = self
+                .tool
+                .recv_until(MonoTime::now().plus(Duration::from_millis(5)))
+                .ok()?
+            {
+                self.seen.push((Instant::now(), f));
+                self.master.handle_frame(now(), &f);
+            }
+            self.master.handle_timeout(now());
+            while let Some(ev) = self.master.poll_event() {
+                if let MasterEvent::Sdo { node: n, event } = ev {
+                    if n != id {
+                        continue;
+                    }
+                    return match event {
+                        SdoClientEvent::Uploaded { data, .. } if data.len() <= 4 => {
+                            let mut b = [0u8; 4];
+                            b[..data.len()].copy_from_slice(&data);
+                            Some(u32::from_le_bytes(b))
+                        }
+                        _ => None,
+                    };
+                }
+            }
+        }
+        None
+    }
+
+    /// The EMCY error codes `node` sent since the probe opened.
+    pub fn emcy_codes(&self, node: u8) -> Vec<u16> {
+        self.seen
+            .iter()
+            .filter(|(_, f)| f.std_id() == Some(0x80 + u16::from(node)) && f.data().len() >= 2)
+            .map(|(_, f)| u16::from_le_bytes([f.data()[0], f.data()[1]]))
+            .collect()
+    }
+}
+
+/// `linegate check --config` of `config`: its report.
+pub fn check_report(config: &str, tag: &str) -> String {
+    let dir = std::env::temp_dir().join(format!("linegate-check-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("gateway.toml");
+    std::fs::write(&path, config).unwrap();
+    let out = Command::new(workspace_bin("linegate"))
+        .args(["check", "--config"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "linegate check failed: {text}{}", String::from_utf8_lossy(&out.stderr));
+    text
+}
+
+/// The worst-case time to a safe state that `check` printed for the node `name` (the line
+/// after its own: "... safe within N ms of the gateway's last frame").
+pub fn safe_within(report: &str, name: &str) -> Duration {
+    let quoted = format!("{name:?}");
+    let mut lines = report.lines().skip_while(|l| !l.contains(&quoted));
+    lines.next();
+    let line = lines.next().unwrap_or_default();
+    let ms = line
+        .split("safe within ")
+        .nth(1)
+        .and_then(|r| r.split(" ms").next())
+        .and_then(|v| v.parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no bound for {name} in:\n{report}"));
+    Duration::from_millis(ms)
+}
+
 /// A linegate process and the address its Modbus/TCP server listens on.
 pub struct Gateway {
     pub proc: Proc,

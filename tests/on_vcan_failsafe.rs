@@ -1,0 +1,289 @@
+//! The fail-safe on master loss, on a real vcan bus: linegate and vcan-sim as processes, the
+//! simulator's plants on its own clock (they run on when SYNC stops, as a machine does), and a
+//! service tool on the bus that reads the drive by SDO once the gateway is gone.
+//!
+//! Each case kills (SIGKILL) or stalls (SIGSTOP) linegate while an axis jogs at constant
+//! velocity, a jaw heats or an arm holds a pose against gravity, and checks that the node reaches
+//! its safe state by itself within the bound `linegate check` prints. The negative control runs
+//! the same kill with the supervision switched off in the configuration (no heartbeat of the
+//! gateway, no RPDO deadline: an explicit `allow_unsupervised`): the axis runs on.
+use std::time::{Duration, Instant};
+
+use system_tests::line::*;
+use std::sync::Mutex;
+
+use system_tests::{require_can_interface, Proc};
+
+/// The cases run one after the other: UML gives the guest one CPU, and three lines at once would
+/// measure the scheduler, not the drives.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// Jog speed of the axis cases [deg/s] (1.57 rad/s).
+const JOG_DEG_S: f32 = 90.0;
+/// Encoder counts per degree of the default axis (131072 counts per revolution, gear 1).
+const COUNTS_PER_DEG: f64 = 131_072.0 / 360.0;
+/// 6041h: the state bits of the statusword, and their value in Operation enabled.
+const SW_STATE_MASK: u32 = 0x6F;
+const SW_OPERATION_ENABLED: u32 = 0x27;
+
+/// One axis (node 1) on `iface`, with UML's tolerances; `master` is the `[bus.master]` table and
+/// `axis_extra` more keys of the axis.
+fn axis_config(iface: &str, master: &str, axis_extra: &str) -> String {
+    format!(
+        r#"
+[gateway]
+name = "failsafe"
+status_interval_s = 0
+
+[modbus]
+listen = "127.0.0.1:5502"
+
+# UML's coarse timing: tolerate late TPDOs and slow SDO answers (the faults themselves are
+# tested in-process), and give the torque RPDO a deadline UML's scheduler cannot trip (it
+# stalls a process for tens of ms at times; on a line PC the default of 10 cycles is right).
+[[bus]]
+name = "line"
+interface = "{iface}"
+max_missing_tpdos = 50
+sdo_timeout_ms = 500
+retries = 5
+[bus.master]
+{master}
+
+[[bus.axis]]
+name = "feeder"
+node_id = 1
+{axis_extra}
+"#
+    )
+}
+
+const SUPERVISED: &str = "rpdo_deadline_ms = 100";
+const UNSUPERVISED: &str = "heartbeat_ms = 0\nrpdo_deadline_ms = 0";
+
+/// A sample of the drive read by SDO after the kill: time since the kill, position [counts],
+/// velocity [counts/s], statusword.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    t: Duration,
+    position: i32,
+    velocity: i32,
+    statusword: u32,
+}
+
+struct Jogging {
+    _sim: Proc,
+    gateway: Gateway,
+    plc: Plc,
+    bound: Duration,
+}
+
+/// vcan-sim and linegate on `iface`, the axis enabled and jogging at [`JOG_DEG_S`].
+fn jogging(iface: &str, tag: &str, master: &str, axis_extra: &str) -> Jogging {
+    require_can_interface(iface);
+    let sim = start_prompt_sim(iface, 1);
+    let config = axis_config(iface, master, axis_extra);
+    let report = check_report(&config, tag);
+    let bound = if master == UNSUPERVISED {
+        Duration::from_millis(500)
+    } else {
+        safe_within(&report, "feeder")
+    };
+    let gateway = Gateway::start(tag, &config, &[]);
+    gateway.booted(&["feeder"]);
+    let mut plc = Plc::connect(gateway.addr);
+    wait_status(
+        &mut plc,
+        &gateway.proc,
+        AXIS0,
+        "bus ok",
+        Duration::from_secs(5),
+        |s| s & ST_BUS_OK != 0,
+    );
+    plc.write_f32(AXIS0 + 10, JOG_DEG_S).unwrap();
+    plc.command(AXIS0, ENABLE);
+    wait_status(
+        &mut plc,
+        &gateway.proc,
+        AXIS0,
+        "enabled",
+        Duration::from_secs(5),
+        |s| s & ST_ENABLED != 0,
+    );
+    plc.command(AXIS0, ENABLE | JOG_POSITIVE);
+    let t0 = Instant::now();
+    while (plc.velocity(AXIS0) - f64::from(JOG_DEG_S)).abs() > 0.1 * f64::from(JOG_DEG_S) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the jog did not reach {JOG_DEG_S} deg/s: {} deg/s\n{}",
+            plc.velocity(AXIS0),
+            gateway.proc.output().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Jogging {
+        _sim: sim,
+        gateway,
+        plc,
+        bound,
+    }
+}
+
+/// Reads node 1's position, velocity and statusword by SDO until `span` after `t0`.
+fn observe(probe: &mut CanProbe, t0: Instant, span: Duration) -> Vec<Sample> {
+    let mut out = Vec::new();
+    while t0.elapsed() < span {
+        let (Some(p), Some(v), Some(sw)) = (
+            probe.upload(1, 0x6064, 0),
+            probe.upload(1, 0x606C, 0),
+            probe.upload(1, 0x6041, 0),
+        ) else {
+            continue;
+        };
+        out.push(Sample {
+            t: t0.elapsed(),
+            position: p as i32,
+            velocity: v as i32,
+            statusword: sw,
+        });
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    out
+}
+
+/// The drive reached rest by itself: it left Operation enabled, told so by EMCY, and from the
+/// bound on it is at rest (velocity under 1 deg/s, position within 0.5 deg); before that the
+/// axis moved on (the plant was not frozen by the missing SYNC).
+fn assert_stopped_itself(samples: &[Sample], probe: &CanProbe, bound: Duration, what: &str) {
+    let emcys = probe.emcy_codes(1);
+    assert!(
+        emcys.iter().any(|c| *c == 0x8130 || *c == 0x8250),
+        "{what}: no EMCY 8130h/8250h from the drive (saw {emcys:04X?})"
+    );
+    assert!(
+        samples
+            .iter()
+            .any(|s| s.statusword & SW_STATE_MASK != SW_OPERATION_ENABLED),
+        "{what}: the drive never left Operation enabled: {samples:?}"
+    );
+    let first = samples.first().expect("samples");
+    let travelled = samples.iter().map(|s| s.position).max().unwrap() - first.position;
+    assert!(
+        f64::from(travelled) > 2.0 * COUNTS_PER_DEG,
+        "{what}: the axis did not move on after the gateway stopped ({travelled} counts): is the plant frozen?"
+    );
+    let after: Vec<&Sample> = samples.iter().filter(|s| s.t >= bound).collect();
+    assert!(after.len() >= 5, "{what}: too few samples after {bound:?}");
+    for s in &after {
+        assert!(
+            f64::from(s.velocity.abs()) < COUNTS_PER_DEG,
+            "{what}: still moving {} deg/s at {:?}, after the bound {bound:?}: {samples:?}",
+            f64::from(s.velocity) / COUNTS_PER_DEG,
+            s.t
+        );
+    }
+    let (lo, hi) = after.iter().fold((i32::MAX, i32::MIN), |(lo, hi), s| {
+        (lo.min(s.position), hi.max(s.position))
+    });
+    assert!(
+        f64::from(hi - lo) < 0.5 * COUNTS_PER_DEG,
+        "{what}: the position changed by {} deg after the bound",
+        f64::from(hi - lo) / COUNTS_PER_DEG
+    );
+    eprintln!(
+        "{what}: bound {bound:?}; moved {:.1} deg after the stop; first sample at rest at {:?}",
+        f64::from(travelled) / COUNTS_PER_DEG,
+        samples
+            .iter()
+            .find(|s| f64::from(s.velocity.abs()) < COUNTS_PER_DEG)
+            .map(|s| s.t)
+    );
+}
+
+#[test]
+fn sigkill_while_jogging_the_drive_stops_itself_within_the_bound_check_prints() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut line = jogging("vcan0", "kill", SUPERVISED, "");
+    let mut probe = CanProbe::open("vcan0");
+    let t0 = Instant::now();
+    line.gateway.proc.signal("KILL");
+    let samples = observe(&mut probe, t0, line.bound + Duration::from_millis(800));
+    assert_stopped_itself(&samples, &probe, line.bound, "SIGKILL");
+}
+
+#[test]
+fn without_supervision_the_axis_runs_on_after_the_kill() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // The negative control: what every drive did before the gateway supervised it.
+    let mut line = jogging("vcan1", "kill-unsupervised", UNSUPERVISED, "allow_unsupervised = true");
+    let mut probe = CanProbe::open("vcan1");
+    let t0 = Instant::now();
+    line.gateway.proc.signal("KILL");
+    // probe.upload reads node 1 on vcan1 through the probe opened there.
+    let samples = observe(&mut probe, t0, line.bound + Duration::from_millis(1500));
+    let late: Vec<&Sample> = samples
+        .iter()
+        .filter(|s| s.t >= line.bound + Duration::from_millis(1000))
+        .collect();
+    assert!(!late.is_empty());
+    for s in &late {
+        assert!(
+            f64::from(s.velocity) > 0.5 * f64::from(JOG_DEG_S) * COUNTS_PER_DEG,
+            "the unsupervised axis stopped ({} deg/s at {:?}): the negative control shows nothing",
+            f64::from(s.velocity) / COUNTS_PER_DEG,
+            s.t
+        );
+        assert_eq!(s.statusword & SW_STATE_MASK, SW_OPERATION_ENABLED);
+    }
+    assert!(!probe.emcy_codes(1).iter().any(|c| *c == 0x8130 || *c == 0x8250));
+}
+
+#[test]
+fn sigstop_for_two_seconds_stops_the_drive_and_it_runs_again_only_after_a_fault_reset() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut line = jogging("vcan2", "stop", SUPERVISED, "");
+    let mut probe = CanProbe::open("vcan2");
+    let t0 = Instant::now();
+    line.gateway.proc.signal("STOP");
+    let samples = observe(&mut probe, t0, Duration::from_secs(2).max(line.bound + Duration::from_millis(800)));
+    line.gateway.proc.signal("CONT");
+    assert_stopped_itself(&samples, &probe, line.bound, "SIGSTOP");
+    // The gateway sees what the drive did and holds the axis faulted: nothing moves by itself.
+    let s = wait_status(
+        &mut line.plc,
+        &line.gateway.proc,
+        AXIS0,
+        "fault after the stall",
+        Duration::from_secs(5),
+        |s| s & ST_FAULT != 0,
+    );
+    assert_eq!(s & ST_ENABLED, 0, "faulted, not enabled: {s:#06x}");
+    let code = line.plc.fault(AXIS0);
+    assert!(
+        [0x8130, 0x8250, 0xFF01, 0xFF05].contains(&code),
+        "fault code {code:#06x}"
+    );
+    let p0 = line.plc.position(AXIS0);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        (line.plc.position(AXIS0) - p0).abs() < 0.5,
+        "the axis moved while faulted"
+    );
+    assert_eq!(line.plc.status(AXIS0) & ST_ENABLED, 0);
+    // The PLC's fault reset (jog still held) brings it back.
+    line.plc.command(AXIS0, ENABLE | FAULT_RESET);
+    line.plc.command(AXIS0, ENABLE);
+    wait_status(
+        &mut line.plc,
+        &line.gateway.proc,
+        AXIS0,
+        "enabled after the reset",
+        Duration::from_secs(10),
+        |s| s & ST_ENABLED != 0 && s & ST_FAULT == 0,
+    );
+    let log = line.gateway.proc.output().join("\n");
+    assert!(
+        log.contains("EMCY 0x8130") || log.contains("EMCY 0x8250") || log.contains("heartbeat"),
+        "the log says nothing of the drive's reaction:\n{log}"
+    );
+}
