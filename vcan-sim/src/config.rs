@@ -2,6 +2,7 @@
 //! and named defaults. Parsing TOML text is pure, so it lives in the library; reading the file
 //! is the binary's.
 
+use crate::simulator::ClockMode;
 use control::process::heater::HeaterParams;
 use serde::Deserialize;
 
@@ -16,6 +17,12 @@ pub struct SimConfig {
     /// at this value; the plant advances by 1006h per SYNC (by this value if 1006h is 0).
     #[serde(default = "default_cycle_us")]
     pub cycle_us: u32,
+    /// What moves the plants (see the crate doc, "Timing"): `"lockstep"` (each SYNC advances
+    /// them by one SYNC period) or `"realtime"` (they follow the clock). Unset: the library's
+    /// [`Simulator::from_config`](crate::Simulator::from_config) takes lockstep, the
+    /// `vcan-sim` binary real time (its `--clock` wins over both).
+    #[serde(default)]
+    pub clock: Option<ClockMode>,
     /// The nodes.
     #[serde(default, rename = "node")]
     pub nodes: Vec<NodeConfig>,
@@ -252,6 +259,7 @@ impl SimConfig {
         SimConfig {
             iface: default_iface(),
             cycle_us: default_cycle_us(),
+            clock: None,
             nodes: (1..=n).map(NodeConfig::axis).collect(),
             arms: Vec::new(),
         }

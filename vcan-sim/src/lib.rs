@@ -131,4 +131,4 @@ pub mod simulator;
 
 pub use config::{ConfigError, NodeConfig, SimConfig};
 pub use node::{Feedback, NodeKind, SimNode};
-pub use simulator::Simulator;
+pub use simulator::{ClockMode, Simulator};

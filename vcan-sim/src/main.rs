@@ -9,7 +9,7 @@ use std::os::fd::AsRawFd;
 use std::time::Duration;
 use vcan_sim::mechanism::Mechanism;
 use vcan_sim::objects::{complete_vendor_od, DriveUnits};
-use vcan_sim::{NodeConfig, NodeKind, SimConfig, SimNode, Simulator};
+use vcan_sim::{ClockMode, NodeConfig, NodeKind, SimConfig, SimNode, Simulator};
 
 /// Simulated CANopen CiA 402 servo drives with real physics, on a CAN bus such as vcan0.
 #[derive(Parser, Debug)]
@@ -32,6 +32,11 @@ struct Cli {
     /// CAN interface (default: the config's `iface`, else vcan0).
     #[arg(long)]
     iface: Option<String>,
+    /// What moves the plants: `realtime` (default: they follow the clock, the machine runs
+    /// on without SYNC) or `lockstep` (each SYNC advances them by one SYNC period); wins over
+    /// the config's `clock`.
+    #[arg(long)]
+    clock: Option<ClockMode>,
     /// Print, each second, how long each SYNC took to serve (SYNC read to last TPDO written):
     /// count, p50, p99, max in us.
     #[arg(long)]
@@ -57,11 +62,13 @@ fn main() -> anyhow::Result<()> {
         print!("{}", vcan_sim::objects::drive_eds(node));
         return Ok(());
     }
-    let (sim, iface) = if let Some(path) = &cli.config {
+    let mut clock = cli.clock;
+    let (mut sim, iface) = if let Some(path) = &cli.config {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         let cfg = SimConfig::from_toml(&text).with_context(|| path.display().to_string())?;
         let sim = Simulator::from_config(&cfg).with_context(|| path.display().to_string())?;
+        clock = clock.or(cfg.clock);
         (sim, cli.iface.unwrap_or(cfg.iface))
     } else if let Some(path) = &cli.eds {
         let n = cli.node_id.unwrap_or(0);
@@ -85,6 +92,8 @@ fn main() -> anyhow::Result<()> {
     } else {
         bail!("give --config FILE, --eds FILE --node-id N, --axes N, or the eds subcommand (see --help)");
     };
+    // The binary runs a machine: its plants follow the clock unless told otherwise.
+    sim.set_clock(clock.unwrap_or(ClockMode::RealTime));
     run(sim, &iface, cli.stats)
 }
 

@@ -12,6 +12,7 @@ use control::process::heater::HeaterPlant;
 use drives::cia402::{DriveState, ModeOfOperation};
 use drives::Instant;
 use nalgebra::Vector2;
+use std::time::Duration;
 
 /// The drive-side loop rate of CSP and CSV inside one SYNC period: the period is cut into
 /// steps of at most this many microseconds (a drive's velocity loop runs faster than the bus).
@@ -68,6 +69,8 @@ pub enum Mechanism {
         load_pct: f64,
         /// Plant seconds per second of SYNC period (1.0..=1000.0).
         time_scale: f64,
+        /// Real time: plant time (s) elapsed and not yet stepped (less than one step).
+        carry_s: f64,
     },
 }
 
@@ -117,13 +120,105 @@ impl Mechanism {
         }
     }
 
-    /// Advances by one SYNC period of its (first) node with the commands latched in the
-    /// nodes, then publishes the new measurement to them.
+    /// The SYNC period (1006h) of its first node, us: the longest step a mechanism takes in
+    /// one go.
+    pub fn cycle_us(&self, nodes: &[SimNode]) -> u64 {
+        (nodes[self.nodes()[0]].cycle_s() * 1e6).round().max(1.0) as u64
+    }
+
+    /// Lockstep (see the crate doc, "Timing"): advances by one SYNC period of its (first)
+    /// node with the commands latched in the nodes, then publishes the new measurement to
+    /// them, as the measurement of the SYNC about to be handled.
     pub fn step(&mut self, now: Instant, nodes: &mut [SimNode]) {
+        if let Mechanism::Heater { .. } = self {
+            self.heater_periods(now, nodes, 1);
+        } else {
+            let dt = nodes[self.nodes()[0]].cycle_s();
+            self.run(now, dt, true, nodes);
+        }
+    }
+
+    /// Real time (see the crate doc, "Timing"): advances by `elapsed` of real time, from
+    /// `now - elapsed` to `now`, with the commands latched in the nodes. An axis or an arm
+    /// advances in chunks of at most one SYNC period (1006h), each with the drive's loops as
+    /// in lockstep, and publishes after each; a heater accumulates `elapsed x time_scale` and
+    /// steps its plant in whole periods of its fixed step. `at_sync`: the frame about to be
+    /// handled is this mechanism's SYNC, so the last measurement published is that of a SYNC
+    /// (the CSP set-point difference runs from SYNC to SYNC).
+    pub fn advance(
+        &mut self,
+        now: Instant,
+        elapsed: Duration,
+        at_sync: bool,
+        nodes: &mut [SimNode],
+    ) {
+        if let Mechanism::Heater {
+            node,
+            time_scale,
+            carry_s,
+            ..
+        } = self
+        {
+            let dt = nodes[*node].cycle_s() * *time_scale;
+            *carry_s += elapsed.as_secs_f64() * *time_scale;
+            // Whole periods only; a rounding error of a nanosecond is not a period short.
+            let periods = ((*carry_s + 1e-9) / dt).floor().max(0.0);
+            *carry_s = (*carry_s - periods * dt).max(0.0);
+            self.heater_periods(now, nodes, periods as u64);
+            return;
+        }
+        let cycle_us = self.cycle_us(nodes);
+        let total_us = elapsed.as_micros() as u64;
+        let start = now - elapsed;
+        let mut done_us = 0;
+        while done_us < total_us {
+            let chunk = (total_us - done_us).min(cycle_us);
+            done_us += chunk;
+            let last = done_us == total_us;
+            let t = start + Duration::from_micros(done_us);
+            self.run(t, chunk as f64 * 1e-6, at_sync && last, nodes);
+        }
+        if total_us == 0 && at_sync {
+            // No time since the last measurement: it stands as the SYNC's.
+            for i in self.nodes() {
+                nodes[i].sync_sample();
+            }
+        }
+    }
+
+    /// Heater: `periods` steps of its plant with the power the node applies, then the
+    /// temperature published.
+    fn heater_periods(&mut self, now: Instant, nodes: &mut [SimNode], periods: u64) {
+        let Mechanism::Heater {
+            node,
+            plant,
+            load_pct,
+            time_scale,
+            ..
+        } = self
+        else {
+            return;
+        };
+        let n = &mut nodes[*node];
+        let dt = n.cycle_s() * *time_scale;
+        if (plant.dt_s() - dt).abs() > 1e-9 {
+            let p = plant.params;
+            *plant = HeaterPlant::new(p, plant.temp_c, p.steady_power_pct(plant.temp_c), dt);
+        }
+        for _ in 0..periods {
+            plant.step(n.heater_applied_power_pct(), *load_pct);
+        }
+        if periods > 0 {
+            n.set_temperature(now, plant.temp_c);
+        }
+    }
+
+    /// Axis or arm: advances by `dt` (at most one SYNC period) with the commands latched in
+    /// the nodes, then publishes the measurement (as a SYNC's when `at_sync`).
+    fn run(&mut self, now: Instant, dt: f64, at_sync: bool, nodes: &mut [SimNode]) {
         match self {
             Mechanism::Axis { node, plant } => {
                 let n = &mut nodes[*node];
-                let dt = n.cycle_s();
                 if let Some((factor, ramp_s)) = n.take_drift_request() {
                     let start_s = plant.time_s();
                     *plant = plant.clone().with_drift(FrictionDrift {
@@ -160,7 +255,7 @@ impl Mechanism {
                     let u = n.drive_torque_nm(&axis_feedback(plant), h);
                     plant.step(u, h);
                 }
-                n.set_feedback(now, &axis_feedback(plant));
+                n.publish_feedback(now, &axis_feedback(plant), at_sync);
             }
             Mechanism::Arm {
                 nodes: ids,
@@ -169,7 +264,6 @@ impl Mechanism {
                 disturbance,
                 reference_start_s,
             } => {
-                let dt = nodes[ids[0]].cycle_s();
                 let fb0 = arm_feedback(&plant.state, 0, 0.0);
                 let fb1 = arm_feedback(&plant.state, 1, 0.0);
                 let tau = Vector2::new(
@@ -226,25 +320,14 @@ impl Mechanism {
                     }
                 }
                 for (k, id) in ids.iter().enumerate() {
-                    nodes[*id].set_feedback(now, &arm_feedback(&plant.state, k, tau[k]));
+                    nodes[*id].publish_feedback(
+                        now,
+                        &arm_feedback(&plant.state, k, tau[k]),
+                        at_sync,
+                    );
                 }
             }
-            Mechanism::Heater {
-                node,
-                plant,
-                load_pct,
-                time_scale,
-            } => {
-                let n = &mut nodes[*node];
-                let dt = n.cycle_s() * *time_scale;
-                if (plant.dt_s() - dt).abs() > 1e-9 {
-                    let p = plant.params;
-                    *plant =
-                        HeaterPlant::new(p, plant.temp_c, p.steady_power_pct(plant.temp_c), dt);
-                }
-                let temp = plant.step(n.heater_applied_power_pct(), *load_pct);
-                n.set_temperature(now, temp);
-            }
+            Mechanism::Heater { .. } => {}
         }
     }
 }

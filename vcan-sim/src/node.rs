@@ -380,6 +380,25 @@ impl SimNode {
     /// encoder noise), 606Ch (counts/s), 6077h (per mille). Checks the following error (CSP,
     /// 6065h/6066h) and ends stopping ramps once at rest.
     pub fn set_feedback(&mut self, now: Instant, fb: &Feedback) {
+        self.publish_feedback(now, fb, true);
+    }
+
+    /// The measurement stands as that of the SYNC about to be handled (real time, when no
+    /// time passed since it was published): the CSP set-point difference restarts from the
+    /// target in force.
+    pub fn sync_sample(&mut self) {
+        if self.drive_state() == Some(DriveState::OperationEnabled)
+            && self.drive.as_ref().map(Cia402Drive::mode)
+                == Some(ModeOfOperation::CyclicSynchronousPosition)
+        {
+            self.prev_target = Some(self.csp_target());
+        }
+    }
+
+    /// [`set_feedback`](Self::set_feedback), for a measurement taken at a SYNC (`at_sync`) or
+    /// between SYNCs (real time: the plant ticks on its own). Only a SYNC's measurement moves
+    /// the CSP set-point difference on (the velocity feedforward is per SYNC period).
+    pub fn publish_feedback(&mut self, now: Instant, fb: &Feedback, at_sync: bool) {
         self.now = now;
         let cpr = self.counts_per_rad();
         let mut counts = self.position_counts(fb);
@@ -412,7 +431,9 @@ impl SimNode {
                 if drive.mode() == ModeOfOperation::CyclicSynchronousPosition =>
             {
                 let target = self.csp_target();
-                self.prev_target = Some(target);
+                if at_sync || self.prev_target.is_none() {
+                    self.prev_target = Some(target);
+                }
                 let od = self.device.od();
                 let window = od.u32(index::FOLLOWING_ERROR_WINDOW, 0).unwrap_or(u32::MAX);
                 let timeout = od

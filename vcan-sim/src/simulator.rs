@@ -1,10 +1,15 @@
 //! A set of simulated nodes and their mechanisms on one CAN bus, as one [`CanNode`].
 //!
-//! Calling contract: [`Simulator::boot`] once, then that of [`CanNode`]. On a SYNC frame each
-//! mechanism whose node recognises the frame as its SYNC is stepped first (plant advanced with
-//! the latched commands, measurement published to the dictionaries), then every node handles
-//! the frame (latches its RPDOs, sends its synchronous TPDOs). Frames a node sends are also
-//! delivered to the simulator's other nodes, as on a real bus.
+//! Calling contract: [`Simulator::boot`] once, then that of [`CanNode`]. What moves the
+//! plants is the [`ClockMode`] (see the crate doc, "Timing"). [`ClockMode::Lockstep`]: on a
+//! SYNC frame each mechanism whose node recognises the frame as its SYNC is stepped first by
+//! one SYNC period (plant advanced with the latched commands, measurement published to the
+//! dictionaries), then every node handles the frame (latches its RPDOs, sends its synchronous
+//! TPDOs). [`ClockMode::RealTime`]: on every input (frame or timeout) every mechanism is first
+//! advanced from where it was to `now`, then the input is handled, so at a SYNC the order is
+//! the same; [`poll_timeout`](CanNode::poll_timeout) asks for a plant tick at least every
+//! SYNC period, so the plants run on without SYNC. Frames a node sends are also delivered to
+//! the simulator's other nodes, as on a real bus.
 
 use crate::config::{ConfigError, NodeConfig, NodeKindConfig, SimConfig};
 use crate::mechanism::Mechanism;
@@ -17,7 +22,39 @@ use drives::od::{DefaultValue, ObjectDictionary, Value};
 use drives::time::earliest;
 use drives::{CanFrame, CanNode, Instant, NodeId};
 use nalgebra::Vector2;
+use serde::Deserialize;
 use std::collections::VecDeque;
+use std::time::Duration;
+
+/// What moves the plants (see the crate doc, "Timing").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// Each SYNC advances each mechanism by exactly one SYNC period (1006h); nothing moves
+    /// without SYNC. Reproducible whatever the host's scheduling; the in-process default.
+    #[default]
+    Lockstep,
+    /// Plant time follows `now` (times `time_scale` for a heater): the machine runs on when
+    /// the master stops sending SYNC, as a real one does. The `vcan-sim` binary's default.
+    RealTime,
+}
+
+impl std::str::FromStr for ClockMode {
+    type Err = String;
+
+    /// `"lockstep"` or `"realtime"` (the TOML and `--clock` spelling).
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "lockstep" => Ok(ClockMode::Lockstep),
+            "realtime" => Ok(ClockMode::RealTime),
+            _ => Err(format!("{s:?}: expected \"lockstep\" or \"realtime\"")),
+        }
+    }
+}
+
+/// Real time: the most plant time one input advances (a host that stalled for longer is
+/// caught up over the following inputs, which are due at once: time is never dropped).
+pub const MAX_ADVANCE: Duration = Duration::from_millis(100);
 
 /// Nodes plus mechanisms.
 #[derive(Debug, Default)]
@@ -26,6 +63,9 @@ pub struct Simulator {
     mechanisms: Vec<Mechanism>,
     tx: VecDeque<CanFrame>,
     syncs: u64,
+    clock: ClockMode,
+    /// Real time: the instant the plants have been advanced to.
+    plant_at: Option<Instant>,
 }
 
 fn set_default(od: &mut ObjectDictionary, index: u16, sub: u8, v: Value) {
@@ -106,6 +146,22 @@ impl Simulator {
         Self::default()
     }
 
+    /// The clock mode (default [`ClockMode::Lockstep`]).
+    pub fn clock(&self) -> ClockMode {
+        self.clock
+    }
+
+    /// Sets the clock mode; call before [`boot`](Self::boot).
+    pub fn set_clock(&mut self, clock: ClockMode) {
+        self.clock = clock;
+    }
+
+    /// The simulator with clock mode `clock` (builder form of [`set_clock`](Self::set_clock)).
+    pub fn with_clock(mut self, clock: ClockMode) -> Self {
+        self.clock = clock;
+        self
+    }
+
     /// Adds a node; returns its index.
     pub fn add_node(&mut self, node: SimNode) -> usize {
         self.nodes.push(node);
@@ -145,9 +201,10 @@ impl Simulator {
         AxisPlant::new(p).with_position_rad(c.start_position_rad)
     }
 
-    /// Builds the nodes and mechanisms of `config` (not booted).
+    /// Builds the nodes and mechanisms of `config` (not booted), with its `clock` (lockstep
+    /// if unset).
     pub fn from_config(config: &SimConfig) -> Result<Self, ConfigError> {
-        let mut sim = Simulator::new();
+        let mut sim = Simulator::new().with_clock(config.clock.unwrap_or_default());
         let cycle = config.cycle_us;
         if !(100..=1_000_000).contains(&cycle) {
             return Err(invalid("cycle_us".into(), "must be 100..=1000000 us"));
@@ -228,6 +285,7 @@ impl Simulator {
                         ),
                         load_pct: c.heater_load_pct,
                         time_scale: c.time_scale,
+                        carry_s: 0.0,
                     });
                 }
             }
@@ -279,7 +337,37 @@ impl Simulator {
         for m in &self.mechanisms {
             m.publish(now, &mut self.nodes);
         }
+        self.plant_at = Some(now);
         self.collect(now);
+    }
+
+    /// Real time: advances every mechanism from where it was to `now` (at most
+    /// [`MAX_ADVANCE`]); `frame` is the frame about to be handled, if any (a mechanism whose
+    /// SYNC it is publishes its last measurement as that SYNC's).
+    fn advance_plants(&mut self, now: Instant, frame: Option<&CanFrame>) {
+        let from = *self.plant_at.get_or_insert(now);
+        let elapsed = now.saturating_since(from).min(MAX_ADVANCE);
+        let to = from + elapsed;
+        for m in &mut self.mechanisms {
+            let first = m.nodes()[0];
+            let at_sync = frame.is_some_and(|f| self.nodes[first].is_sync(f));
+            m.advance(to, elapsed, at_sync, &mut self.nodes);
+        }
+        self.plant_at = Some(to);
+    }
+
+    /// Real time: when the plants are due to tick (one SYNC period, the shortest of the
+    /// mechanisms', after the instant they were advanced to).
+    fn plant_tick(&self) -> Option<Instant> {
+        if self.clock != ClockMode::RealTime {
+            return None;
+        }
+        let at = self.plant_at?;
+        self.mechanisms
+            .iter()
+            .map(|m| m.cycle_us(&self.nodes))
+            .min()
+            .map(|us| at + Duration::from_micros(us))
     }
 
     /// The nodes.
@@ -409,11 +497,22 @@ fn units(c: &NodeConfig) -> Result<DriveUnits, ConfigError> {
 impl CanNode for Simulator {
     fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
         let mut sync = false;
-        for m in &mut self.mechanisms {
-            let first = m.nodes()[0];
-            if self.nodes[first].is_sync(frame) {
-                sync = true;
-                m.step(now, &mut self.nodes);
+        match self.clock {
+            ClockMode::Lockstep => {
+                for m in &mut self.mechanisms {
+                    let first = m.nodes()[0];
+                    if self.nodes[first].is_sync(frame) {
+                        sync = true;
+                        m.step(now, &mut self.nodes);
+                    }
+                }
+            }
+            ClockMode::RealTime => {
+                sync = self
+                    .mechanisms
+                    .iter()
+                    .any(|m| self.nodes[m.nodes()[0]].is_sync(frame));
+                self.advance_plants(now, Some(frame));
             }
         }
         if sync {
@@ -426,6 +525,9 @@ impl CanNode for Simulator {
     }
 
     fn handle_timeout(&mut self, now: Instant) {
+        if self.clock == ClockMode::RealTime {
+            self.advance_plants(now, None);
+        }
         for n in &mut self.nodes {
             if n.poll_timeout().is_some_and(|t| t <= now) {
                 n.handle_timeout(now);
@@ -442,6 +544,6 @@ impl CanNode for Simulator {
         self.nodes
             .iter()
             .map(CanNode::poll_timeout)
-            .fold(None, earliest)
+            .fold(self.plant_tick(), earliest)
     }
 }
