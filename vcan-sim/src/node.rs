@@ -10,10 +10,10 @@
 //! [`SimNode::set_feedback`] before the SYNC frame is passed to `handle_frame`.
 
 use crate::objects::{index, DriveUnits};
-use drives::cia402::{Cia402Drive, DriveState, ModeOfOperation, Statusword};
+use drives::cia402::{AbortConnectionOption, Cia402Drive, DriveState, ModeOfOperation, Statusword};
 use drives::device::{Device, DeviceEvent};
 use drives::emcy::{EmcyCode, ErrorRegister};
-use drives::nmt::{NmtCommand, NmtRequest, NmtSlaveEvent, ResetKind};
+use drives::nmt::{HeartbeatEvent, NmtCommand, NmtRequest, NmtSlaveEvent, ResetKind};
 use drives::node_id::CobId;
 use drives::od::{ObjectDictionary, Value};
 use drives::sync::Sync;
@@ -653,6 +653,7 @@ impl SimNode {
     /// event TPDOs for a changed statusword, then the device's frames through the faults.
     fn after(&mut self, now: Instant) {
         let mut reconfigured = false;
+        let mut master_lost = None;
         for _ in 0..64 {
             let Some(e) = self.device.poll_event() else {
                 break;
@@ -672,8 +673,16 @@ impl SimNode {
                 DeviceEvent::Written { index: i, .. } if (0x2000..=0x20FF).contains(&i) => {
                     self.fault_written(now, i)
                 }
+                // The device has sent the EMCY and applied 1029h; the application reacts.
+                DeviceEvent::Heartbeat(HeartbeatEvent::Timeout(_)) => {
+                    master_lost = Some(EmcyCode::LIFE_GUARD_OR_HEARTBEAT)
+                }
+                DeviceEvent::RpdoTimeout(_) => master_lost = Some(EmcyCode::RPDO_TIMEOUT),
                 _ => {}
             }
+        }
+        if let Some(code) = master_lost {
+            self.master_lost(code);
         }
         if reconfigured || self.tpdo_cobs.is_empty() {
             self.refresh_cobs();
@@ -695,6 +704,17 @@ impl SimNode {
         }
         self.heater_emcys(now);
         self.collect(now);
+    }
+
+    /// The connection to the master is lost (EMCY `code` already sent by the device): a drive
+    /// in Operation enabled applies its abort connection option code 6007h (CiA 402-2; 0 no
+    /// action, 1 fault, 2 disable voltage, 3 quick stop), the quick stop and fault reaction
+    /// ramps being those of a controlword quick stop or a fault.
+    fn master_lost(&mut self, code: EmcyCode) {
+        let option = self.od().int(index::ABORT_CONNECTION, 0).unwrap_or(1) as i16;
+        if let Some(d) = &mut self.drive {
+            d.abort_connection(AbortConnectionOption::from_i16(option), code);
+        }
     }
 
     fn refresh_cobs(&mut self) {

@@ -49,6 +49,13 @@ pub mod index {
     pub const TIME_SCALE: u16 = 0x2008;
     /// Communication cycle period (us), CiA 301 §7.5.2.8.
     pub const CYCLE_PERIOD: u16 = 0x1006;
+    /// Consumer heartbeat time, CiA 301 §7.5.2.21 (one entry).
+    pub const CONSUMER_HEARTBEAT: u16 = 0x1016;
+    /// Error behaviour, CiA 301 §7.5.2.32: sub 1 communication error (0 pre-operational, 1 no
+    /// state change, 2 stopped).
+    pub const ERROR_BEHAVIOUR: u16 = 0x1029;
+    /// Abort connection option code (INTEGER16), CiA 402-2 6007h.
+    pub const ABORT_CONNECTION: u16 = 0x6007;
     /// Max torque (per mille of rated torque), CiA 402-2 §8.6.
     pub const MAX_TORQUE: u16 = 0x6072;
     /// Motor rated torque (mN m), CiA 402-2 §8.6.
@@ -153,7 +160,9 @@ fn identity_objects(od: &mut ObjectDictionary, id: &Identity, device_type: u32) 
 }
 
 /// CiA 301 objects every simulated node has beyond [`standard_objects`]: 1003h (error
-/// history, 8 entries), 1006h (communication cycle period, us, §7.5.2.8).
+/// history, 8 entries), 1006h (communication cycle period, us, §7.5.2.8), 1029h (error
+/// behaviour, §7.5.2.32, sub 1 communication error, default 0: pre-operational). The
+/// consumer heartbeat time 1016h (one entry) is one of the standard objects.
 fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
     let mut hist = Object::compound(
         0x1003,
@@ -186,6 +195,17 @@ fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
         )
         .with_default(Value::Unsigned32(cycle_us))
         .with_limits(Value::Unsigned32(0), Value::Unsigned32(1_000_000)),
+    ));
+    od.insert(Object::compound(
+        index::ERROR_BEHAVIOUR,
+        "Error behaviour",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Communication error", DataType::Unsigned8, AccessType::Rw)
+                .with_default(Value::Unsigned8(0))
+                .with_limits(Value::Unsigned8(0), Value::Unsigned8(2)),
+        )],
     ));
 }
 
@@ -331,11 +351,19 @@ impl Default for DriveUnits {
     }
 }
 
-/// CiA 402 objects beyond [`cia402::drive_objects`] that the simulated drive serves: 6072h,
-/// 6076h, 6065h/6066h, 607Dh, 6080h, 608Fh, 6091h; 6502h narrowed to CSP, CSV and CST (the modes simulated).
+/// CiA 402 objects beyond [`cia402::drive_objects`] that the simulated drive serves: 6007h
+/// (abort connection option code, default 1: fault), 6072h, 6076h, 6065h/6066h, 607Dh, 6080h,
+/// 608Fh, 6091h; 6502h narrowed to CSP, CSV and CST (the modes simulated).
 fn drive_extra_objects(od: &mut ObjectDictionary, units: &DriveUnits) {
     use AccessType::*;
     use DataType::*;
+    od.insert(var(
+        index::ABORT_CONNECTION,
+        "Abort connection option code",
+        Integer16,
+        Rw,
+        Value::Integer16(1),
+    ));
     od.insert(Object::var(
         index::MAX_TORQUE,
         SubObject::new("Max torque", Unsigned16, Rww)

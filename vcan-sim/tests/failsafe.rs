@@ -6,7 +6,11 @@
 mod common;
 
 use common::{ms, node, Pair};
-use drives::Instant;
+use drives::cia402::DriveState;
+use drives::master::MasterEvent;
+use drives::nmt::NmtCommand;
+use drives::{CanFrame, Instant};
+use std::time::Duration;
 use vcan_sim::{ClockMode, SimConfig};
 
 /// One axis (node 1) with the extra node keys `keys` (TOML lines) and the clock `clock`.
@@ -65,5 +69,221 @@ fn real_time_plants_run_on_without_sync_and_lockstep_ones_do_not() {
         (0.0, 0.0),
         "lockstep: nothing moves without SYNC"
     );
-    let _ = Instant::ZERO;
+}
+
+/// How the drive watches its master.
+#[derive(Clone, Copy, PartialEq)]
+enum Watch {
+    /// 1016h sub 1: the heartbeat of node 127 within 300 ms.
+    Heartbeat,
+    /// 1400h sub 5: RPDO1 within 50 ms.
+    RpdoDeadline,
+}
+
+/// The master's side of one run: configures the supervision and 6007h = `option`, sends its
+/// heartbeat (node 127, every 100 ms), SYNC and RPDO1 (enable, then CST `torque` per mille)
+/// for `alive`; then it dies (no frame at all) for `dead`.
+struct Run {
+    p: Pair,
+    /// When the master died.
+    died: Instant,
+    /// The axis (position, velocity) when the master died.
+    at_death: (f64, f64),
+}
+
+/// Sends RPDO1 (controlword, target torque) at each TPDO1 and the heartbeat of node 127
+/// every 100 ms, over `d`; `cw(k)` is the controlword of the k-th RPDO1.
+fn master_alive(p: &mut Pair, d: Duration, torque: i16, cw: impl Fn(u32) -> u16) {
+    let mut next_hb = p.now;
+    let mut k = 0u32;
+    p.advance_with(d, |p| {
+        if p.now >= next_hb {
+            p.master.send(CanFrame::new(0x77F, &[0x05]).unwrap());
+            next_hb = p.now + ms(100);
+        }
+        for e in std::mem::take(&mut p.events) {
+            if let MasterEvent::Frame(f) = e {
+                if f.std_id() == Some(0x181) {
+                    let mut data = cw(k).to_le_bytes().to_vec();
+                    data.extend(torque.to_le_bytes());
+                    p.master.send(CanFrame::new(0x201, &data).unwrap());
+                    k += 1;
+                }
+            }
+        }
+    });
+}
+
+fn run(keys: &str, watch: Watch, option: i16, torque: i16, alive: Duration, dead: Duration) -> Run {
+    let mut p = Pair::new(&axis_cfg(ClockMode::RealTime, keys));
+    // 1029h sub 1 = 1 (no state change, as the gateway sets it): TPDOs go on, so the
+    // statusword shows what the drive did.
+    p.write(1, 0x1029, 1, &[1]);
+    p.write(1, 0x6007, 0, &option.to_le_bytes());
+    match watch {
+        Watch::Heartbeat => p.write(1, 0x1016, 1, &((127u32 << 16) | 300).to_le_bytes()),
+        Watch::RpdoDeadline => p.write(1, 0x1400, 5, &50u16.to_le_bytes()),
+    }
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    p.start_sync(1000);
+    master_alive(&mut p, alive, torque, |k| if k < 5 { 0x06 } else { 0x0F });
+    assert_eq!(
+        p.sim.node(node(1)).unwrap().drive_state(),
+        Some(DriveState::OperationEnabled)
+    );
+    // The master dies: no SYNC, no RPDO, no heartbeat.
+    p.master.stop_sync();
+    let died = p.now;
+    let at_death = axis(&p);
+    p.advance(dead);
+    Run { p, died, at_death }
+}
+
+impl Run {
+    fn state(&self) -> Option<DriveState> {
+        self.p.sim.node(node(1)).unwrap().drive_state()
+    }
+
+    /// EMCY codes node 1 sent after the master died.
+    fn emcys(&self) -> Vec<u16> {
+        self.p
+            .sent(0x081, self.died)
+            .iter()
+            .map(|(_, f)| u16::from_le_bytes([f.data()[0], f.data()[1]]))
+            .collect()
+    }
+
+    /// The statusword's state in the last TPDO2.
+    fn tpdo2_state(&self) -> Option<DriveState> {
+        let (_, f) = *self.p.sent(0x281, self.died).last()?;
+        drives::cia402::Statusword(u16::from_le_bytes([f.data()[0], f.data()[1]])).state()
+    }
+}
+
+const SPIN: i16 = 400; // 0.8 N m: about 50 rad/s^2 once past friction
+
+#[test]
+fn heartbeat_loss_with_6007h_quick_stop_brings_the_axis_to_rest() {
+    let r = run("", Watch::Heartbeat, 3, SPIN, ms(400), ms(1000));
+    assert!(
+        r.at_death.1 > 5.0,
+        "spinning when the master died: {:?}",
+        r.at_death
+    );
+    assert_eq!(r.emcys().first(), Some(&0x8130), "{:04X?}", r.emcys());
+    assert_eq!(
+        r.state(),
+        Some(DriveState::SwitchOnDisabled),
+        "quick stop, then 605Ah = 2"
+    );
+    assert_eq!(r.tpdo2_state(), Some(DriveState::SwitchOnDisabled));
+    let (x, v) = axis(&r.p);
+    assert!(v.abs() < 0.1, "at rest: {v} rad/s");
+    // It stopped on the quick-stop ramp, well before the free run's distance.
+    assert!(
+        x - r.at_death.0 < 0.5 * r.at_death.1,
+        "{x} {:?}",
+        r.at_death
+    );
+}
+
+#[test]
+fn heartbeat_loss_with_6007h_no_action_keeps_the_last_torque() {
+    let r = run("", Watch::Heartbeat, 0, SPIN, ms(400), ms(1000));
+    assert_eq!(
+        r.emcys().first(),
+        Some(&0x8130),
+        "the EMCY is sent all the same"
+    );
+    assert_eq!(r.state(), Some(DriveState::OperationEnabled));
+    let (x, v) = axis(&r.p);
+    // Driven by its last torque up to the speed where viscous friction takes it all (20 rad/s).
+    assert!(
+        v > r.at_death.1 && v > 15.0,
+        "still driven: {v} after {:?}",
+        r.at_death
+    );
+    assert!(x - r.at_death.0 > 15.0, "{x} rad after {:?}", r.at_death);
+}
+
+#[test]
+fn heartbeat_loss_with_6007h_fault_stops_in_fault_and_a_fault_reset_clears_it() {
+    let mut r = run("", Watch::Heartbeat, 1, SPIN, ms(400), ms(1000));
+    assert_eq!(r.emcys().first(), Some(&0x8130));
+    assert_eq!(
+        r.state(),
+        Some(DriveState::Fault),
+        "fault reaction ramp, then Fault"
+    );
+    assert_eq!(r.tpdo2_state(), Some(DriveState::Fault));
+    assert!(axis(&r.p).1.abs() < 0.1, "at rest: {:?}", axis(&r.p));
+    assert_eq!(r.p.read(1, 0x603F, 0), 0x8130u16.to_le_bytes(), "603Fh");
+    // The master comes back: heartbeat, SYNC, a fault reset, then enable again.
+    r.p.start_sync(1000);
+    let reset = |k: u32| match k {
+        0..=4 => 0x00,
+        5..=9 => 0x80,
+        10..=14 => 0x06,
+        _ => 0x0F,
+    };
+    master_alive(&mut r.p, ms(100), 0, reset);
+    assert_eq!(r.state(), Some(DriveState::OperationEnabled));
+    assert!(
+        r.emcys().contains(&0x0000),
+        "error reset EMCY: {:04X?}",
+        r.emcys()
+    );
+}
+
+#[test]
+fn heartbeat_loss_with_6007h_disable_voltage_lets_the_axis_coast() {
+    let r = run("", Watch::Heartbeat, 2, SPIN, ms(400), ms(350));
+    assert_eq!(r.emcys().first(), Some(&0x8130));
+    assert_eq!(r.state(), Some(DriveState::SwitchOnDisabled));
+    let (x, v) = axis(&r.p);
+    // The trip is 200 to 300 ms after the last heartbeat; then free: friction slows it, no
+    // ramp.
+    assert!(v > 1.0 && x > r.at_death.0, "coasting: {x} {v}");
+}
+
+#[test]
+fn rpdo_deadline_miss_with_6007h_quick_stop_brings_the_axis_to_rest() {
+    let r = run("", Watch::RpdoDeadline, 3, SPIN, ms(400), ms(1000));
+    assert_eq!(r.emcys().first(), Some(&0x8250), "{:04X?}", r.emcys());
+    assert_eq!(r.state(), Some(DriveState::SwitchOnDisabled));
+    assert!(axis(&r.p).1.abs() < 0.1, "at rest: {:?}", axis(&r.p));
+    let r = run("", Watch::RpdoDeadline, 0, SPIN, ms(400), ms(1000));
+    assert_eq!(r.emcys().first(), Some(&0x8250));
+    assert_eq!(r.state(), Some(DriveState::OperationEnabled));
+    assert!(axis(&r.p).1 > 15.0, "no action: {:?}", axis(&r.p));
+}
+
+#[test]
+fn without_supervision_nothing_reacts() {
+    // Today's gateway configures neither 1016h nor 1400h sub 5: no EMCY, no state change.
+    let mut p = Pair::new(&axis_cfg(ClockMode::RealTime, ""));
+    p.master.nmt(NmtCommand::Start, Some(node(1)));
+    p.settle();
+    p.start_sync(1000);
+    master_alive(&mut p, ms(200), SPIN, |k| if k < 5 { 0x06 } else { 0x0F });
+    p.master.stop_sync();
+    let t = p.now;
+    p.advance(ms(1000));
+    assert!(p.sent(0x081, t).is_empty());
+    assert_eq!(
+        p.sim.node(node(1)).unwrap().drive_state(),
+        Some(DriveState::OperationEnabled)
+    );
+}
+
+#[test]
+fn the_supervision_objects_are_in_the_drive_eds() {
+    let eds = vcan_sim::objects::drive_eds(None);
+    for section in ["[1016sub1]", "[1029sub1]", "[1400sub5]", "[6007]"] {
+        assert!(eds.contains(section), "{section} missing");
+    }
+    let parsed = drives::eds::read_eds(&eds).unwrap();
+    assert_eq!(parsed.od.int(0x6007, 0), Some(1), "6007h default 1: fault");
+    assert_eq!(parsed.od.int(0x1029, 1), Some(0));
 }

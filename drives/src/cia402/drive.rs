@@ -1,9 +1,12 @@
 //! The device side of the drive state machine (CiA 402-2 §7.3, Figure 8, transitions 0..16),
-//! with the quick stop option code (605Ah) and fault reaction option code (605Eh).
+//! with the quick stop option code (605Ah), the fault reaction option code (605Eh) and the
+//! abort connection option code (6007h).
 //!
 //! Calling contract: [`Cia402Drive::initialised`] once self-test is done (transition 1);
 //! [`handle_controlword`](Cia402Drive::handle_controlword) for every controlword received;
 //! [`fault`](Cia402Drive::fault) when the application detects a fault;
+//! [`abort_connection`](Cia402Drive::abort_connection) when the device loses its master (a
+//! heartbeat or RPDO deadline missed, EMCY 8130h / 8250h);
 //! [`motion_stopped`](Cia402Drive::motion_stopped) when a quick stop or fault reaction ramp has
 //! brought the motor to rest; publish [`statusword`](Cia402Drive::statusword) to 6041h.
 //! [`sync_with_od`](Cia402Drive::sync_with_od) does the dictionary part of this for a device.
@@ -55,6 +58,35 @@ impl FaultReactionOption {
             0 => FaultReactionOption::Disable,
             1..=4 => FaultReactionOption::StopThenFault(v),
             _ => FaultReactionOption::StopThenFault(2),
+        }
+    }
+}
+
+/// Abort connection option code, 6007h (CiA 402-2, object 6007h): what the drive does in
+/// Operation enabled when the connection to its master is lost (a monitored heartbeat or an
+/// RPDO deadline missed, CiA 301 §7.2.8.3.2.2, §7.5.2.35 sub 5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AbortConnectionOption {
+    /// 0: no action: the drive goes on with the command it had (a CST drive keeps its last
+    /// torque).
+    NoAction,
+    /// 1: fault signal: Fault reaction active (605Eh), then Fault.
+    Fault,
+    /// 2: disable voltage command: Switch on disabled at once (transition 9), motor free.
+    DisableVoltage,
+    /// 3: quick stop command: Quick stop active (transition 11, 605Ah).
+    QuickStop,
+}
+
+impl AbortConnectionOption {
+    /// From 6007h; reserved (4..) and manufacturer-specific (negative) values act like 1, the
+    /// default: a drive that does not know what to do stops with a fault.
+    pub fn from_i16(v: i16) -> Self {
+        match v {
+            0 => AbortConnectionOption::NoAction,
+            2 => AbortConnectionOption::DisableVoltage,
+            3 => AbortConnectionOption::QuickStop,
+            _ => AbortConnectionOption::Fault,
         }
     }
 }
@@ -241,6 +273,32 @@ impl Cia402Drive {
         if self.fault_reaction == FaultReactionOption::Disable {
             self.go(14, DriveState::Fault);
         }
+    }
+
+    /// The connection to the master is lost (`code`: 8130h heartbeat, 8250h RPDO timeout):
+    /// in Operation enabled, `option` (6007h) is applied; in any other state nothing happens
+    /// (the drive is not following the master's commands). With [`AbortConnectionOption::Fault`]
+    /// the fault is not kept present: once the master is back, a fault reset clears it.
+    /// Returns whether the state changed.
+    pub fn abort_connection(&mut self, option: AbortConnectionOption, code: EmcyCode) -> bool {
+        if self.state != DriveState::OperationEnabled {
+            return false;
+        }
+        match option {
+            AbortConnectionOption::NoAction => return false,
+            AbortConnectionOption::Fault => {
+                self.fault(code);
+                self.clear_fault();
+            }
+            AbortConnectionOption::DisableVoltage => self.go(9, DriveState::SwitchOnDisabled),
+            AbortConnectionOption::QuickStop => {
+                self.go(11, DriveState::QuickStopActive);
+                if self.quick_stop == QuickStopOption::Disable {
+                    self.go(12, DriveState::SwitchOnDisabled);
+                }
+            }
+        }
+        true
     }
 
     /// The fault condition has gone; a fault reset may now leave Fault.
@@ -566,6 +624,60 @@ mod tests {
             od.u32(0x6041, 0).unwrap() & 0x3400,
             0x1400,
             "homing attained"
+        );
+    }
+
+    #[test]
+    fn abort_connection_applies_6007h_in_operation_enabled_only() {
+        let enabled = || {
+            let mut d = Cia402Drive::new();
+            d.initialised();
+            d.handle_controlword(cw(Command::Shutdown));
+            d.handle_controlword(cw(Command::SwitchOnEnableOperation));
+            d
+        };
+        let hb = EmcyCode::LIFE_GUARD_OR_HEARTBEAT;
+        let mut d = enabled();
+        assert!(!d.abort_connection(AbortConnectionOption::NoAction, hb));
+        assert_eq!(d.state(), OperationEnabled, "0: no action");
+        let mut d = enabled();
+        assert!(d.abort_connection(AbortConnectionOption::Fault, hb));
+        assert_eq!(
+            d.state(),
+            FaultReactionActive,
+            "1: fault reaction (605Eh = 2)"
+        );
+        assert_eq!(d.fault_code(), Some(hb));
+        d.motion_stopped();
+        assert_eq!(d.state(), Fault);
+        d.handle_controlword(cw(Command::FaultReset));
+        assert_eq!(d.state(), SwitchOnDisabled, "a fault reset clears it");
+        let mut d = enabled();
+        d.abort_connection(
+            AbortConnectionOption::DisableVoltage,
+            EmcyCode::RPDO_TIMEOUT,
+        );
+        assert_eq!(d.state(), SwitchOnDisabled, "2: disable voltage, at once");
+        let mut d = enabled();
+        d.abort_connection(AbortConnectionOption::QuickStop, hb);
+        assert_eq!(d.state(), QuickStopActive, "3: quick stop");
+        d.motion_stopped();
+        assert_eq!(
+            d.state(),
+            SwitchOnDisabled,
+            "605Ah = 2: then switch on disabled"
+        );
+        let mut d = Cia402Drive::new();
+        d.initialised();
+        assert!(!d.abort_connection(AbortConnectionOption::Fault, hb));
+        assert_eq!(d.state(), SwitchOnDisabled, "not enabled: nothing to abort");
+        assert_eq!(
+            AbortConnectionOption::from_i16(-5),
+            AbortConnectionOption::Fault
+        );
+        assert_eq!(
+            AbortConnectionOption::from_i16(3),
+            AbortConnectionOption::QuickStop
         );
     }
 

@@ -14,7 +14,9 @@ mod state;
 mod statusword;
 
 pub use controlword::{Command, Controlword};
-pub use drive::{Cia402Drive, DriveEvent, FaultReactionOption, QuickStopOption, Setpoint};
+pub use drive::{
+    AbortConnectionOption, Cia402Drive, DriveEvent, FaultReactionOption, QuickStopOption, Setpoint,
+};
 pub use homing::{Homing, HomingCommand, HomingStatus, HOMING_START};
 pub use modes::ModeOfOperation;
 pub use node::{Cia402Event, Cia402Node};
