@@ -68,6 +68,16 @@ pub struct NodeConfig {
     /// Initial load angle (rad); an `arm_joint` starts there at rest (q' = 0).
     #[serde(default)]
     pub start_position_rad: f64,
+    /// Axis: a constant load torque on the axis (N m, load side), pulling towards decreasing
+    /// position (gravity on a vertical axis whose positive direction is up, a tensioned film
+    /// pulling back); applied in every drive state: it is physics, not drive. Default 0.
+    #[serde(default)]
+    pub load_torque_nm: f64,
+    /// Axis: a holding brake (default false): while the drive is not powered (not in
+    /// Operation enabled, Quick stop active or Fault reaction active) the axis is held at
+    /// zero velocity, whatever the load.
+    #[serde(default)]
+    pub brake: bool,
     /// Heater: initial jaw temperature (degC), at steady state.
     #[serde(default = "default_temp")]
     pub start_temperature_c: f64,
@@ -277,6 +287,8 @@ impl NodeConfig {
             gear_ratio: default_gear(),
             rated_torque_nm: default_rated(),
             start_position_rad: 0.0,
+            load_torque_nm: 0.0,
+            brake: false,
             start_temperature_c: default_temp(),
             heater_load_pct: 0.0,
             time_scale: default_time_scale(),

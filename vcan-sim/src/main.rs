@@ -81,7 +81,12 @@ fn main() -> anyhow::Result<()> {
         let mut sim = Simulator::new();
         let i = sim.add_node(SimNode::new(NodeKind::Servo, node, od, 1000));
         let plant = Simulator::axis_plant(&NodeConfig::axis(n));
-        sim.add_mechanism(Mechanism::Axis { node: i, plant });
+        sim.add_mechanism(Mechanism::Axis {
+            node: i,
+            plant,
+            load_torque_nm: 0.0,
+            brake: false,
+        });
         (sim, cli.iface.unwrap_or_else(|| "vcan0".into()))
     } else if let Some(n) = cli.axes {
         if !(1..=127).contains(&n) {

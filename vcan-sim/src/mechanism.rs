@@ -28,12 +28,18 @@ const ARM_MAX_TORQUE_NM: f64 = 2000.0;
 /// One mechanism and the indices (into the simulator's node list) of its nodes.
 #[derive(Debug, Clone)]
 pub enum Mechanism {
-    /// One drive, one axis.
+    /// One drive, one axis. The load torque acts in every drive state (towards decreasing
+    /// position); with a holding brake, the axis is held (velocity 0) while the drive is not
+    /// powered (not in Operation enabled, Quick stop active or Fault reaction active).
     Axis {
         /// The drive.
         node: usize,
         /// The axis.
         plant: AxisPlant,
+        /// Constant load torque (N m, load side, towards decreasing position).
+        load_torque_nm: f64,
+        /// Holding brake.
+        brake: bool,
     },
     /// A two-joint arm: joint 1 on `nodes[0]`, joint 2 on `nodes[1]` (load side, gear 1 in
     /// the arm's own units).
@@ -86,7 +92,7 @@ impl Mechanism {
     /// Sets the drive gains of its nodes from the plant's inertia.
     pub fn tune(&self, nodes: &mut [SimNode]) {
         match self {
-            Mechanism::Axis { node, plant } => {
+            Mechanism::Axis { node, plant, .. } => {
                 nodes[*node].set_gains(LoopGains::for_inertia(plant.params().inertia_kgm2()))
             }
             Mechanism::Arm {
@@ -104,7 +110,7 @@ impl Mechanism {
     /// Publishes the initial measurement (before the first SYNC).
     pub fn publish(&self, now: Instant, nodes: &mut [SimNode]) {
         match self {
-            Mechanism::Axis { node, plant } => {
+            Mechanism::Axis { node, plant, .. } => {
                 nodes[*node].set_feedback(now, &axis_feedback(plant))
             }
             Mechanism::Arm {
@@ -217,8 +223,19 @@ impl Mechanism {
     /// the nodes, then publishes the measurement (as a SYNC's when `at_sync`).
     fn run(&mut self, now: Instant, dt: f64, at_sync: bool, nodes: &mut [SimNode]) {
         match self {
-            Mechanism::Axis { node, plant } => {
+            Mechanism::Axis {
+                node,
+                plant,
+                load_torque_nm,
+                brake,
+            } => {
                 let n = &mut nodes[*node];
+                plant.disturbance_nm = -*load_torque_nm;
+                if *brake && !powered(n.drive_state()) {
+                    plant.hold(dt);
+                    n.publish_feedback(now, &axis_feedback(plant), at_sync);
+                    return;
+                }
                 if let Some((factor, ramp_s)) = n.take_drift_request() {
                     let start_s = plant.time_s();
                     *plant = plant.clone().with_drift(FrictionDrift {
@@ -281,16 +298,7 @@ impl Mechanism {
                     }
                 });
                 let states = [nodes[ids[0]].drive_state(), nodes[ids[1]].drive_state()];
-                let powered = states.iter().all(|s| {
-                    matches!(
-                        s,
-                        Some(
-                            DriveState::OperationEnabled
-                                | DriveState::QuickStopActive
-                                | DriveState::FaultReactionActive
-                        )
-                    )
-                });
+                let powered = states.iter().all(|s| powered(*s));
                 let enabled = states
                     .iter()
                     .all(|s| *s == Some(DriveState::OperationEnabled));
@@ -330,6 +338,19 @@ impl Mechanism {
             Mechanism::Heater { .. } => {}
         }
     }
+}
+
+/// Whether a drive in `state` holds its motor powered (torque available): Operation enabled,
+/// Quick stop active, Fault reaction active (CiA 402-2 §7.3.2).
+fn powered(state: Option<DriveState>) -> bool {
+    matches!(
+        state,
+        Some(
+            DriveState::OperationEnabled
+                | DriveState::QuickStopActive
+                | DriveState::FaultReactionActive
+        )
+    )
 }
 
 fn axis_feedback(plant: &AxisPlant) -> Feedback {

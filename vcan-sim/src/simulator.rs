@@ -223,6 +223,7 @@ impl Simulator {
                 ("start_position_rad", c.start_position_rad),
                 ("start_temperature_c", c.start_temperature_c),
                 ("heater_load_pct", c.heater_load_pct),
+                ("load_torque_nm", c.load_torque_nm),
             ] {
                 if !v.is_finite() || v.abs() > 1e6 {
                     return Err(invalid(
@@ -251,6 +252,8 @@ impl Simulator {
                     sim.add_mechanism(Mechanism::Axis {
                         node: n,
                         plant: Self::axis_plant(c),
+                        load_torque_nm: c.load_torque_nm,
+                        brake: c.brake,
                     });
                 }
                 NodeKindConfig::ArmJoint => {
@@ -393,7 +396,7 @@ impl Simulator {
     /// The axis plant of node `id`, if it drives an independent axis (true state, for tests).
     pub fn axis(&self, id: NodeId) -> Option<&AxisPlant> {
         self.mechanisms.iter().find_map(|m| match m {
-            Mechanism::Axis { node, plant } if self.nodes[*node].node_id() == id => Some(plant),
+            Mechanism::Axis { node, plant, .. } if self.nodes[*node].node_id() == id => Some(plant),
             _ => None,
         })
     }

@@ -287,3 +287,32 @@ fn the_supervision_objects_are_in_the_drive_eds() {
     assert_eq!(parsed.od.int(0x6007, 0), Some(1), "6007h default 1: fault");
     assert_eq!(parsed.od.int(0x1029, 1), Some(0));
 }
+
+/// A vertical axis: 1 N m of load (past the 0.45 N m of static friction), held by 500 per
+/// mille (1 N m) while the master is there; 6007h = 2 (disable voltage) on a heartbeat loss.
+fn vertical_axis(brake: bool) -> Run {
+    let keys = format!("load_torque_nm = 1.0\nbrake = {brake}");
+    run(&keys, Watch::Heartbeat, 2, 500, ms(400), ms(1000))
+}
+
+#[test]
+fn a_load_moves_the_axis_once_the_drive_lets_go_and_a_brake_holds_it() {
+    let free = vertical_axis(false);
+    assert_eq!(free.state(), Some(DriveState::SwitchOnDisabled));
+    let (x, v) = axis(&free.p);
+    assert!(
+        v < -5.0 && x < free.at_death.0 - 1.0,
+        "falls: {x} {v} after {:?}",
+        free.at_death
+    );
+
+    let held = vertical_axis(true);
+    assert_eq!(held.state(), Some(DriveState::SwitchOnDisabled));
+    let (x, v) = axis(&held.p);
+    assert_eq!(v, 0.0, "braked");
+    assert!(
+        (x - held.at_death.0).abs() < 0.05,
+        "held: {x} after {:?}",
+        held.at_death
+    );
+}

@@ -203,6 +203,15 @@ impl AxisPlant {
         }
     }
 
+    /// Advances by `dt_s` held still (a holding brake engaged): the velocity is zero, the
+    /// position, bristle state and friction stay, the encoder does not move, no command.
+    pub fn hold(&mut self, dt_s: f64) {
+        self.velocity_radps = 0.0;
+        self.velocity_estimate_radps = 0.0;
+        self.command_applied = 0.0;
+        self.time_s += dt_s.max(0.0);
+    }
+
     /// Encoder position (counts) at the last sample.
     pub fn encoder_counts(&self) -> i64 {
         self.counts
