@@ -88,6 +88,18 @@ struct HeaterFaults {
     open_signalled: bool,
 }
 
+/// The heater output's error state (CiA 401 6443h/6444h) after a communication error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+enum SafeOutput {
+    /// The output follows 6411h sub 1.
+    #[default]
+    Off,
+    /// The output is at the error value 6444h sub 1 until the master writes a power again;
+    /// `heartbeat_lost`: the master's heartbeat has not come back yet (a power written before
+    /// it does is not a recovery).
+    Held { heartbeat_lost: bool },
+}
+
 /// What 6401h sub 1 reads with a sensor fault: 7FFFh, over-range (the CiA 401 convention for
 /// a broken sensor).
 pub const SENSOR_FAULT_READING: i16 = 0x7FFF;
@@ -121,6 +133,7 @@ pub struct SimNode {
     listens: Vec<CanId>,
     tpdo_cobs: Vec<CanId>,
     heater: HeaterFaults,
+    safe_output: SafeOutput,
     /// Heater: the true jaw temperature last published (degC).
     temp_c: f64,
 }
@@ -153,6 +166,7 @@ impl SimNode {
             listens: Vec::new(),
             tpdo_cobs: Vec::new(),
             heater: HeaterFaults::default(),
+            safe_output: SafeOutput::Off,
             temp_c: 0.0,
         }
     }
@@ -465,16 +479,32 @@ impl SimNode {
     }
 
     /// Heater: the power (%) that reaches the heater: 0 with an open circuit (2007h sub 2),
-    /// else 100 with the output stuck on (2007h sub 3), else the command
-    /// [`heater_power_pct`](Self::heater_power_pct).
+    /// else 100 with the output stuck on (2007h sub 3), else after a communication error with
+    /// 6443h sub 1 = 1 the error value 6444h sub 1 (0.01 %, clamped to 0..=100 %) until the
+    /// master writes a power again (see [`heater_output_held`](Self::heater_output_held)),
+    /// else the command [`heater_power_pct`](Self::heater_power_pct).
     pub fn heater_applied_power_pct(&self) -> f64 {
         if self.heater.open_circuit {
             0.0
         } else if self.heater.stuck_on {
             100.0
+        } else if self.heater_output_held() {
+            let v = self
+                .od()
+                .int(index::ANALOG_OUTPUT_ERROR_VALUE, 1)
+                .unwrap_or(0);
+            (v as f64 * 0.01).clamp(0.0, 100.0)
         } else {
             self.heater_power_pct()
         }
+    }
+
+    /// Heater: whether the output is at its error value (CiA 401 6443h/6444h). It goes there
+    /// on a communication error (heartbeat loss 8130h, RPDO deadline miss 8250h) when 6443h
+    /// sub 1 = 1, and stays until the node is reset (NMT reset or reboot) or, the master's
+    /// heartbeat being back if it was lost, the master writes a power (RPDO or SDO to 6411h).
+    pub fn heater_output_held(&self) -> bool {
+        self.safe_output != SafeOutput::Off
     }
 
     /// Heater: publishes the jaw temperature in 6401h sub 1 (0.1 degC), or
@@ -583,6 +613,7 @@ impl SimNode {
         self.following_since = None;
         self.last_state = None;
         self.crash = 0;
+        self.safe_output = SafeOutput::Off;
         // A restarted node has signalled nothing yet: faults in force after the reset are
         // signalled again after the boot-up message.
         self.heater.sensor_signalled = false;
@@ -665,6 +696,7 @@ impl SimNode {
                 }
                 DeviceEvent::Nmt(NmtSlaveEvent::Reset(ResetKind::Communication)) => {
                     self.held.clear();
+                    self.safe_output = SafeOutput::Off;
                     reconfigured = true;
                 }
                 DeviceEvent::Written { index: i, .. } if (0x1000..=0x1FFF).contains(&i) => {
@@ -678,6 +710,26 @@ impl SimNode {
                     master_lost = Some(EmcyCode::LIFE_GUARD_OR_HEARTBEAT)
                 }
                 DeviceEvent::RpdoTimeout(_) => master_lost = Some(EmcyCode::RPDO_TIMEOUT),
+                DeviceEvent::Heartbeat(HeartbeatEvent::Resumed(_)) => {
+                    if let SafeOutput::Held { .. } = self.safe_output {
+                        self.safe_output = SafeOutput::Held {
+                            heartbeat_lost: false,
+                        };
+                    }
+                }
+                DeviceEvent::RpdoWritten(_)
+                | DeviceEvent::Written {
+                    index: index::ANALOG_OUTPUT,
+                    ..
+                } => {
+                    if self.safe_output
+                        == (SafeOutput::Held {
+                            heartbeat_lost: false,
+                        })
+                    {
+                        self.safe_output = SafeOutput::Off;
+                    }
+                }
                 _ => {}
             }
         }
@@ -706,11 +758,26 @@ impl SimNode {
         self.collect(now);
     }
 
-    /// The connection to the master is lost (EMCY `code` already sent by the device): a drive
+    /// The connection to the master is lost (EMCY `code` already sent by the device): a
+    /// heater with 6443h sub 1 = 1 puts its output at the error value 6444h sub 1; a drive
     /// in Operation enabled applies its abort connection option code 6007h (CiA 402-2; 0 no
     /// action, 1 fault, 2 disable voltage, 3 quick stop), the quick stop and fault reaction
     /// ramps being those of a controlword quick stop or a fault.
     fn master_lost(&mut self, code: EmcyCode) {
+        if self.kind == NodeKind::Heater {
+            let mode = self
+                .od()
+                .int(index::ANALOG_OUTPUT_ERROR_MODE, 1)
+                .unwrap_or(1);
+            if mode == 1 {
+                let heartbeat_lost = code == EmcyCode::LIFE_GUARD_OR_HEARTBEAT
+                    || self.safe_output
+                        == (SafeOutput::Held {
+                            heartbeat_lost: true,
+                        });
+                self.safe_output = SafeOutput::Held { heartbeat_lost };
+            }
+        }
         let option = self.od().int(index::ABORT_CONNECTION, 0).unwrap_or(1) as i16;
         if let Some(d) = &mut self.drive {
             d.abort_connection(AbortConnectionOption::from_i16(option), code);

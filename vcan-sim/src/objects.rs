@@ -76,6 +76,11 @@ pub mod index {
     pub const ANALOG_INPUT: u16 = 0x6401;
     /// CiA 401 write analog output 16 bit (heater power, 0.01 %).
     pub const ANALOG_OUTPUT: u16 = 0x6411;
+    /// CiA 401 analogue output error mode (sub 1, UNSIGNED8): 0 keep the last value on a
+    /// communication error, 1 take the error value 6444h.
+    pub const ANALOG_OUTPUT_ERROR_MODE: u16 = 0x6443;
+    /// CiA 401 analogue output error value (sub 1, INTEGER32, the unit of 6411h sub 1: 0.01 %).
+    pub const ANALOG_OUTPUT_ERROR_VALUE: u16 = 0x6444;
 }
 
 fn var(index: u16, name: &str, ty: DataType, acc: AccessType, d: Value) -> Object {
@@ -499,8 +504,11 @@ pub fn complete_vendor_od(od: &mut ObjectDictionary, units: &DriveUnits, cycle_u
 
 /// The dictionary of the heater node (device type 401, CiA 401-style analog I/O): 6401h sub 1
 /// temperature (INTEGER16, 0.1 degC; 32767 with a sensor fault) and 6411h sub 1 power
-/// (INTEGER16, 0.01 %, 0..=10000), the fault objects and [`heater_objects`] (2007h, 2008h).
-/// RPDO1 = 6411h:1 synchronous, TPDO1 = 6401h:1 synchronous (type 1).
+/// (INTEGER16, 0.01 %, 0..=10000), the output's behaviour on a communication error (CiA 401:
+/// 6443h sub 1 error mode, default 1 = go to the error value; 6444h sub 1 error value,
+/// INTEGER32 in 0.01 %, default 0), the fault objects and [`heater_objects`] (2007h, 2008h);
+/// 1016h and 1029h to supervise the master. RPDO1 = 6411h:1 synchronous, TPDO1 = 6401h:1
+/// synchronous (type 1).
 pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
     use AccessType::*;
     use DataType::*;
@@ -526,6 +534,27 @@ pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
             SubObject::new("Heater power (0.01 %)", Integer16, Rww)
                 .mappable()
                 .with_limits(Value::Integer16(0), Value::Integer16(10_000)),
+        )],
+    ));
+    od.insert(Object::compound(
+        index::ANALOG_OUTPUT_ERROR_MODE,
+        "Analogue output error mode",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Heater power error mode", Unsigned8, Rw)
+                .with_default(Value::Unsigned8(1))
+                .with_limits(Value::Unsigned8(0), Value::Unsigned8(1)),
+        )],
+    ));
+    od.insert(Object::compound(
+        index::ANALOG_OUTPUT_ERROR_VALUE,
+        "Analogue output error value",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Heater power error value (0.01 %)", Integer32, Rw)
+                .with_default(Value::Integer32(0)),
         )],
     ));
     fault_objects(&mut od);

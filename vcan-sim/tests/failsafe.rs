@@ -316,3 +316,99 @@ fn a_load_moves_the_axis_once_the_drive_lets_go_and_a_brake_holds_it() {
         held.at_death
     );
 }
+
+/// A heater (node 10, time scale 100) whose master watches it with 1016h (node 127, 300 ms),
+/// 1029h = 1 and 6443h sub 1 = `error_mode`, commands 100 % by RPDO1 with its heartbeat for
+/// 1 s, then dies for 1 s. Returns the pair, the temperature when it died and the peak after.
+fn heater_master_loss(error_mode: u8) -> (Pair, f64, f64) {
+    let mut c =
+        SimConfig::from_toml("[[node]]\nnode_id = 10\nkind = \"heater\"\ntime_scale = 100.0\n")
+            .unwrap();
+    c.clock = Some(ClockMode::RealTime);
+    let mut p = Pair::new(&c);
+    p.write(10, 0x1029, 1, &[1]);
+    p.write(10, 0x6443, 1, &[error_mode]);
+    p.write(10, 0x1016, 1, &((127u32 << 16) | 300).to_le_bytes());
+    p.master.nmt(NmtCommand::Start, Some(node(10)));
+    p.settle();
+    p.start_sync(1000);
+    let mut next_hb = p.now;
+    p.advance_with(ms(1000), |p| {
+        if p.now >= next_hb {
+            p.master.send(CanFrame::new(0x77F, &[0x05]).unwrap());
+            next_hb = p.now + ms(100);
+        }
+        for e in std::mem::take(&mut p.events) {
+            if let MasterEvent::Frame(f) = e {
+                if f.std_id() == Some(0x18A) {
+                    p.master
+                        .send(CanFrame::new(0x20A, &10_000i16.to_le_bytes()).unwrap());
+                }
+            }
+        }
+    });
+    let jaw = |p: &Pair| p.sim.heater(node(10)).unwrap().temp_c;
+    assert_eq!(
+        p.sim.node(node(10)).unwrap().heater_applied_power_pct(),
+        100.0
+    );
+    p.master.stop_sync();
+    let at_death = jaw(&p);
+    let mut peak = at_death;
+    p.advance_with(ms(1000), |p| peak = peak.max(jaw(p)));
+    (p, at_death, peak)
+}
+
+#[test]
+fn heater_output_goes_to_its_error_value_on_a_heartbeat_loss() {
+    let (p, at_death, peak) = heater_master_loss(1);
+    let h = p.sim.node(node(10)).unwrap();
+    assert!(h.heater_output_held());
+    assert_eq!(h.heater_applied_power_pct(), 0.0, "6444h sub 1 default 0");
+    assert_eq!(h.heater_power_pct(), 100.0, "the command itself stays");
+    let emcy: Vec<_> = p.sent(0x08A, Instant::ZERO);
+    assert_eq!(
+        emcy.first().map(|(_, f)| f.data()[..2].to_vec()),
+        Some(vec![0x30, 0x81])
+    );
+    let now = p.sim.heater(node(10)).unwrap().temp_c;
+    assert!(at_death > 60.0, "heated: {at_death}");
+    assert!(
+        now < peak - 20.0,
+        "cooling: {at_death} -> peak {peak} -> {now} degC"
+    );
+
+    let (p, at_death, peak) = heater_master_loss(0);
+    let h = p.sim.node(node(10)).unwrap();
+    assert!(!h.heater_output_held());
+    assert_eq!(
+        h.heater_applied_power_pct(),
+        100.0,
+        "6443h sub 1 = 0: the last value"
+    );
+    let now = p.sim.heater(node(10)).unwrap().temp_c;
+    assert!(
+        now > at_death + 20.0 && now >= peak,
+        "still heating: {at_death} -> {now}"
+    );
+}
+
+#[test]
+fn heater_output_comes_back_with_the_master() {
+    let (mut p, _, _) = heater_master_loss(1);
+    // An error value within 0..100 %: 6444h in 0.01 %.
+    p.write(10, 0x6444, 1, &2500i32.to_le_bytes());
+    assert_eq!(
+        p.sim.node(node(10)).unwrap().heater_applied_power_pct(),
+        25.0
+    );
+    // A power written before the heartbeat is back is no recovery.
+    p.write(10, 0x6411, 1, &5000i16.to_le_bytes());
+    assert!(p.sim.node(node(10)).unwrap().heater_output_held());
+    p.master.send(CanFrame::new(0x77F, &[0x05]).unwrap());
+    p.settle();
+    p.write(10, 0x6411, 1, &5000i16.to_le_bytes());
+    let h = p.sim.node(node(10)).unwrap();
+    assert!(!h.heater_output_held());
+    assert_eq!(h.heater_applied_power_pct(), 50.0);
+}
