@@ -49,6 +49,13 @@ pub mod index {
     pub const TIME_SCALE: u16 = 0x2008;
     /// Communication cycle period (us), CiA 301 §7.5.2.8.
     pub const CYCLE_PERIOD: u16 = 0x1006;
+    /// Consumer heartbeat time, CiA 301 §7.5.2.21 (one entry).
+    pub const CONSUMER_HEARTBEAT: u16 = 0x1016;
+    /// Error behaviour, CiA 301 §7.5.2.32: sub 1 communication error (0 pre-operational, 1 no
+    /// state change, 2 stopped).
+    pub const ERROR_BEHAVIOUR: u16 = 0x1029;
+    /// Abort connection option code (INTEGER16), CiA 402-2 6007h.
+    pub const ABORT_CONNECTION: u16 = 0x6007;
     /// Max torque (per mille of rated torque), CiA 402-2 §8.6.
     pub const MAX_TORQUE: u16 = 0x6072;
     /// Motor rated torque (mN m), CiA 402-2 §8.6.
@@ -69,6 +76,11 @@ pub mod index {
     pub const ANALOG_INPUT: u16 = 0x6401;
     /// CiA 401 write analog output 16 bit (heater power, 0.01 %).
     pub const ANALOG_OUTPUT: u16 = 0x6411;
+    /// CiA 401 analogue output error mode (sub 1, UNSIGNED8): 0 keep the last value on a
+    /// communication error, 1 take the error value 6444h.
+    pub const ANALOG_OUTPUT_ERROR_MODE: u16 = 0x6443;
+    /// CiA 401 analogue output error value (sub 1, INTEGER32, the unit of 6411h sub 1: 0.01 %).
+    pub const ANALOG_OUTPUT_ERROR_VALUE: u16 = 0x6444;
 }
 
 fn var(index: u16, name: &str, ty: DataType, acc: AccessType, d: Value) -> Object {
@@ -153,7 +165,9 @@ fn identity_objects(od: &mut ObjectDictionary, id: &Identity, device_type: u32) 
 }
 
 /// CiA 301 objects every simulated node has beyond [`standard_objects`]: 1003h (error
-/// history, 8 entries), 1006h (communication cycle period, us, §7.5.2.8).
+/// history, 8 entries), 1006h (communication cycle period, us, §7.5.2.8), 1029h (error
+/// behaviour, §7.5.2.32, sub 1 communication error, default 0: pre-operational). The
+/// consumer heartbeat time 1016h (one entry) is one of the standard objects.
 fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
     let mut hist = Object::compound(
         0x1003,
@@ -186,6 +200,17 @@ fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
         )
         .with_default(Value::Unsigned32(cycle_us))
         .with_limits(Value::Unsigned32(0), Value::Unsigned32(1_000_000)),
+    ));
+    od.insert(Object::compound(
+        index::ERROR_BEHAVIOUR,
+        "Error behaviour",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Communication error", DataType::Unsigned8, AccessType::Rw)
+                .with_default(Value::Unsigned8(0))
+                .with_limits(Value::Unsigned8(0), Value::Unsigned8(2)),
+        )],
     ));
 }
 
@@ -331,11 +356,19 @@ impl Default for DriveUnits {
     }
 }
 
-/// CiA 402 objects beyond [`cia402::drive_objects`] that the simulated drive serves: 6072h,
-/// 6076h, 6065h/6066h, 607Dh, 6080h, 608Fh, 6091h; 6502h narrowed to CSP, CSV and CST (the modes simulated).
+/// CiA 402 objects beyond [`cia402::drive_objects`] that the simulated drive serves: 6007h
+/// (abort connection option code, default 1: fault), 6072h, 6076h, 6065h/6066h, 607Dh, 6080h,
+/// 608Fh, 6091h; 6502h narrowed to CSP, CSV and CST (the modes simulated).
 fn drive_extra_objects(od: &mut ObjectDictionary, units: &DriveUnits) {
     use AccessType::*;
     use DataType::*;
+    od.insert(var(
+        index::ABORT_CONNECTION,
+        "Abort connection option code",
+        Integer16,
+        Rw,
+        Value::Integer16(1),
+    ));
     od.insert(Object::var(
         index::MAX_TORQUE,
         SubObject::new("Max torque", Unsigned16, Rww)
@@ -471,8 +504,11 @@ pub fn complete_vendor_od(od: &mut ObjectDictionary, units: &DriveUnits, cycle_u
 
 /// The dictionary of the heater node (device type 401, CiA 401-style analog I/O): 6401h sub 1
 /// temperature (INTEGER16, 0.1 degC; 32767 with a sensor fault) and 6411h sub 1 power
-/// (INTEGER16, 0.01 %, 0..=10000), the fault objects and [`heater_objects`] (2007h, 2008h).
-/// RPDO1 = 6411h:1 synchronous, TPDO1 = 6401h:1 synchronous (type 1).
+/// (INTEGER16, 0.01 %, 0..=10000), the output's behaviour on a communication error (CiA 401:
+/// 6443h sub 1 error mode, default 1 = go to the error value; 6444h sub 1 error value,
+/// INTEGER32 in 0.01 %, default 0), the fault objects and [`heater_objects`] (2007h, 2008h);
+/// 1016h and 1029h to supervise the master. RPDO1 = 6411h:1 synchronous, TPDO1 = 6401h:1
+/// synchronous (type 1).
 pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
     use AccessType::*;
     use DataType::*;
@@ -498,6 +534,27 @@ pub fn heater_od(identity: &Identity, cycle_us: u32) -> ObjectDictionary {
             SubObject::new("Heater power (0.01 %)", Integer16, Rww)
                 .mappable()
                 .with_limits(Value::Integer16(0), Value::Integer16(10_000)),
+        )],
+    ));
+    od.insert(Object::compound(
+        index::ANALOG_OUTPUT_ERROR_MODE,
+        "Analogue output error mode",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Heater power error mode", Unsigned8, Rw)
+                .with_default(Value::Unsigned8(1))
+                .with_limits(Value::Unsigned8(0), Value::Unsigned8(1)),
+        )],
+    ));
+    od.insert(Object::compound(
+        index::ANALOG_OUTPUT_ERROR_VALUE,
+        "Analogue output error value",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Heater power error value (0.01 %)", Integer32, Rw)
+                .with_default(Value::Integer32(0)),
         )],
     ));
     fault_objects(&mut od);
