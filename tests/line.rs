@@ -217,7 +217,11 @@ pub fn check_report(config: &str, tag: &str) -> String {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(out.status.success(), "linegate check failed: {text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "linegate check failed: {text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     text
 }
 

@@ -9,8 +9,8 @@
 //! gateway, no RPDO deadline: an explicit `allow_unsupervised`): the axis runs on.
 use std::time::{Duration, Instant};
 
-use system_tests::line::*;
 use std::sync::Mutex;
+use system_tests::line::*;
 
 use system_tests::{require_can_interface, Proc};
 
@@ -203,7 +203,7 @@ fn assert_stopped_itself(samples: &[Sample], probe: &CanProbe, bound: Duration, 
 #[test]
 fn sigkill_while_jogging_the_drive_stops_itself_within_the_bound_check_prints() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let mut line = jogging("vcan0", "kill", SUPERVISED, "");
+    let line = jogging("vcan0", "kill", SUPERVISED, "");
     let mut probe = CanProbe::open("vcan0");
     let t0 = Instant::now();
     line.gateway.proc.signal("KILL");
@@ -215,7 +215,12 @@ fn sigkill_while_jogging_the_drive_stops_itself_within_the_bound_check_prints() 
 fn without_supervision_the_axis_runs_on_after_the_kill() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // The negative control: what every drive did before the gateway supervised it.
-    let mut line = jogging("vcan1", "kill-unsupervised", UNSUPERVISED, "allow_unsupervised = true");
+    let line = jogging(
+        "vcan1",
+        "kill-unsupervised",
+        UNSUPERVISED,
+        "allow_unsupervised = true",
+    );
     let mut probe = CanProbe::open("vcan1");
     let t0 = Instant::now();
     line.gateway.proc.signal("KILL");
@@ -235,7 +240,10 @@ fn without_supervision_the_axis_runs_on_after_the_kill() {
         );
         assert_eq!(s.statusword & SW_STATE_MASK, SW_OPERATION_ENABLED);
     }
-    assert!(!probe.emcy_codes(1).iter().any(|c| *c == 0x8130 || *c == 0x8250));
+    assert!(!probe
+        .emcy_codes(1)
+        .iter()
+        .any(|c| *c == 0x8130 || *c == 0x8250));
 }
 
 #[test]
@@ -245,7 +253,11 @@ fn sigstop_for_two_seconds_stops_the_drive_and_it_runs_again_only_after_a_fault_
     let mut probe = CanProbe::open("vcan2");
     let t0 = Instant::now();
     line.gateway.proc.signal("STOP");
-    let samples = observe(&mut probe, t0, Duration::from_secs(2).max(line.bound + Duration::from_millis(800)));
+    let samples = observe(
+        &mut probe,
+        t0,
+        Duration::from_secs(2).max(line.bound + Duration::from_millis(800)),
+    );
     line.gateway.proc.signal("CONT");
     assert_stopped_itself(&samples, &probe, line.bound, "SIGSTOP");
     // The gateway sees what the drive did and holds the axis faulted: nothing moves by itself.

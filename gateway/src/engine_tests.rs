@@ -34,7 +34,24 @@ struct SimDrive {
 }
 
 impl SimDrive {
+    /// A CiA 402 drive with the abort connection option code 6007h (the supervision objects
+    /// 1016h and 1400h sub 5 are in the standard objects).
     fn new(id: u8) -> Self {
+        let mut d = Self::without_6007h(id);
+        d.node.device_mut().od_mut().insert(Object::var(
+            0x6007,
+            SubObject::new(
+                "Abort connection option code",
+                DataType::Integer16,
+                AccessType::Rw,
+            )
+            .with_default(Value::Integer16(1)),
+        ));
+        d
+    }
+
+    /// A drive that cannot be told how to react to losing its master.
+    fn without_6007h(id: u8) -> Self {
         let mut node = Cia402Node::standard(NodeId::new(id).unwrap(), Instant::ZERO);
         node.device_mut().od_mut().insert(Object::var(
             0x6076,
@@ -86,12 +103,16 @@ struct Bench {
 
 impl Bench {
     fn new() -> Self {
-        let s = Settings::from_toml_str(CONFIG, "t.toml", Some(HashMap::new())).unwrap();
+        Self::with(CONFIG, vec![SimDrive::new(1), SimDrive::new(2)])
+    }
+
+    fn with(config: &str, drives: Vec<SimDrive>) -> Self {
+        let s = Settings::from_toml_str(config, "t.toml", Some(HashMap::new())).unwrap();
         let mut engine = BusEngine::new(&s.buses[0], false);
         engine.start(Instant::ZERO);
         Self {
             engine,
-            drives: vec![SimDrive::new(1), SimDrive::new(2)],
+            drives,
             now: Instant::ZERO,
         }
     }
@@ -268,4 +289,105 @@ fn a_drive_lost_then_back_is_reconfigured_and_waits_for_a_reset() {
         b.engine.statuses()[0].fault_code,
         crate::axis::fault::REBOOTED
     );
+}
+
+#[test]
+fn a_drive_that_cannot_react_to_losing_the_gateway_is_refused_unless_allowed() {
+    let mut b = Bench::with(CONFIG, vec![SimDrive::new(1), SimDrive::without_6007h(2)]);
+    b.run(300, &[enable(), enable()]);
+    let reset = Some(AxisCommand {
+        command: cb::ENABLE | cb::FAULT_RESET,
+        ..Default::default()
+    });
+    b.run(5, &[enable(), reset]);
+    b.run(100, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(
+        st[1].fault_code,
+        crate::axis::fault::UNSUPERVISED,
+        "{:?}",
+        st[1]
+    );
+    assert_eq!(st[1].status & sb::ENABLED, 0, "no reset enables it");
+    assert_ne!(st[0].status & sb::ENABLED, 0, "the supervised drive runs");
+    // The same drive, with the choice made in the configuration.
+    let allowed = CONFIG.replace(
+        "name = \"infeed\"\nnode_id = 2",
+        "name = \"infeed\"\nnode_id = 2\nallow_unsupervised = true",
+    );
+    let mut b = Bench::with(&allowed, vec![SimDrive::new(1), SimDrive::without_6007h(2)]);
+    b.run(350, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(st[1].fault_code, 0);
+    assert_ne!(st[1].status & sb::ENABLED, 0, "{:?}", st[1]);
+}
+
+#[test]
+fn the_gateway_sends_its_heartbeat_from_the_cycle() {
+    let mut b = Bench::new();
+    let mut beats = Vec::new();
+    for ms in 0..1000u64 {
+        b.now = Instant::from_millis(ms);
+        b.engine.begin_cycle(b.now);
+        while let Some(f) = b.engine.poll_transmit() {
+            if f.std_id() == Some(0x77F) {
+                assert_eq!(f.data(), &[0x05], "state Operational");
+                beats.push(ms);
+            }
+        }
+    }
+    assert_eq!(beats, (0..10).map(|k| k * 100).collect::<Vec<u64>>());
+}
+
+#[test]
+fn a_drive_that_lost_the_gateway_faults_its_axis_until_a_reset() {
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    // The drive reports that the gateway's heartbeat stopped reaching it (CiA 301 EMCY 8130h).
+    let emcy = CanFrame::new(0x082, &[0x30, 0x81, 0x11, 0, 0, 0, 0, 0]).unwrap();
+    b.engine.handle_frame(b.now, &emcy);
+    b.run(50, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(st[1].fault_code, 0x8130, "{:?}", st[1]);
+    assert_eq!(st[1].status & sb::ENABLED, 0);
+    assert_ne!(st[0].status & sb::ENABLED, 0, "the other axis runs on");
+    let reset = Some(AxisCommand {
+        command: cb::ENABLE | cb::FAULT_RESET,
+        ..Default::default()
+    });
+    b.run(5, &[enable(), reset]);
+    b.run(100, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(st[1].fault_code, 0);
+    assert_ne!(st[1].status & sb::ENABLED, 0, "{:?}", st[1]);
+}
+
+#[test]
+fn a_heartbeat_that_resumes_without_a_boot_up_brings_the_drive_back_after_a_reset() {
+    // A loose connector: the drive is silent for 0.5 s, then talks again; it never rebooted.
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    b.drives[0].alive = false;
+    b.run(500, &[enable(), enable()]);
+    assert_eq!(b.engine.links()[0].1, DriveLink::Lost);
+    b.drives[0].alive = true;
+    b.run(500, &[enable(), enable()]);
+    assert_eq!(
+        b.engine.links()[0].1,
+        DriveLink::Online,
+        "booted again: {:?}",
+        b.engine.links()
+    );
+    let st = b.engine.statuses();
+    assert_eq!(st[0].fault_code, crate::axis::fault::HEARTBEAT_LOST);
+    assert_eq!(st[0].status & sb::ENABLED, 0, "not before a reset");
+    let reset = Some(AxisCommand {
+        command: cb::ENABLE | cb::FAULT_RESET,
+        ..Default::default()
+    });
+    b.run(5, &[reset, enable()]);
+    b.run(100, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(st[0].fault_code, 0);
+    assert_ne!(st[0].status & sb::ENABLED, 0, "{:?}", st[0]);
 }
