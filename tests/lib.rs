@@ -122,6 +122,15 @@ impl Proc {
         assert_eq!(ok.ok(), Some(true), "kill -{sig} {}", self.name);
     }
 
+    /// Sends signal `sig` (`libc::SIGKILL`, `libc::SIGSTOP`...) at once, with kill(2): no
+    /// process is started (in UML starting `kill` takes tens of milliseconds).
+    pub fn send_signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid; no memory is shared.
+        #[allow(unsafe_code)]
+        let r = unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        assert_eq!(r, 0, "kill({sig}) {}", self.name);
+    }
+
     /// Waits for the exit status.
     pub fn wait_exit(&mut self, timeout: Duration) -> std::process::ExitStatus {
         let t0 = Instant::now();

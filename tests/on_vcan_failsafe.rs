@@ -54,6 +54,9 @@ retries = 5
 name = "feeder"
 node_id = 1
 {axis_extra}
+# The jog ramps at 200 rad/s^2: about 0.22 rad behind at the default bandwidth.
+[bus.axis.limits]
+following_error_rad = 1.0
 "#
     )
 }
@@ -83,12 +86,9 @@ fn jogging(iface: &str, tag: &str, master: &str, axis_extra: &str) -> Jogging {
     require_can_interface(iface);
     let sim = start_prompt_sim(iface, 1);
     let config = axis_config(iface, master, axis_extra);
-    let report = check_report(&config, tag);
-    let bound = if master == UNSUPERVISED {
-        Duration::from_millis(500)
-    } else {
-        safe_within(&report, "feeder")
-    };
+    // The bound of the supervised line (the unsupervised one has none: its drive never reacts).
+    let report = check_report(&axis_config(iface, SUPERVISED, ""), tag);
+    let bound = safe_within(&report, "feeder");
     let gateway = Gateway::start(tag, &config, &[]);
     gateway.booted(&["feeder"]);
     let mut plc = Plc::connect(gateway.addr);
@@ -111,15 +111,25 @@ fn jogging(iface: &str, tag: &str, master: &str, axis_extra: &str) -> Jogging {
         |s| s & ST_ENABLED != 0,
     );
     plc.command(AXIS0, ENABLE | JOG_POSITIVE);
+    // At constant velocity: within 10 % of the jog speed for 300 ms on end (not the end of the
+    // ramp, where the controller brakes the overshoot).
     let t0 = Instant::now();
-    while (plc.velocity(AXIS0) - f64::from(JOG_DEG_S)).abs() > 0.1 * f64::from(JOG_DEG_S) {
+    let mut steady_since: Option<Instant> = None;
+    while steady_since.is_none_or(|t| t.elapsed() < Duration::from_millis(300)) {
+        let v = plc.velocity(AXIS0);
+        if (v - f64::from(JOG_DEG_S)).abs() <= 0.1 * f64::from(JOG_DEG_S) {
+            steady_since.get_or_insert_with(Instant::now);
+        } else {
+            steady_since = None;
+        }
         assert!(
             t0.elapsed() < Duration::from_secs(5),
-            "the jog did not reach {JOG_DEG_S} deg/s: {} deg/s\n{}",
-            plc.velocity(AXIS0),
+            "no steady jog at {JOG_DEG_S} deg/s: {v} deg/s, status {:#06x}, fault {:#06x}\n{}",
+            plc.status(AXIS0),
+            plc.fault(AXIS0),
             gateway.proc.output().join("\n")
         );
-        std::thread::sleep(Duration::from_millis(10));
+        std::thread::sleep(Duration::from_millis(5));
     }
     Jogging {
         _sim: sim,
@@ -129,9 +139,10 @@ fn jogging(iface: &str, tag: &str, master: &str, axis_extra: &str) -> Jogging {
     }
 }
 
-/// Reads node 1's position, velocity and statusword by SDO until `span` after `t0`.
-fn observe(probe: &mut CanProbe, t0: Instant, span: Duration) -> Vec<Sample> {
-    let mut out = Vec::new();
+/// Reads node 1's position, velocity and statusword by SDO until `span` after `t0`; the first
+/// sample is the one `before`, taken while the gateway ran.
+fn observe(probe: &mut CanProbe, t0: Instant, span: Duration, before: Sample) -> Vec<Sample> {
+    let mut out = vec![before];
     while t0.elapsed() < span {
         let (Some(p), Some(v), Some(sw)) = (
             probe.upload(1, 0x6064, 0),
@@ -151,6 +162,18 @@ fn observe(probe: &mut CanProbe, t0: Instant, span: Duration) -> Vec<Sample> {
     out
 }
 
+/// A sample read while the gateway still runs (its time is zero: just before the stop).
+fn sample_now(probe: &mut CanProbe) -> Sample {
+    let p = probe.upload(1, 0x6064, 0).expect("6064h");
+    let v = probe.upload(1, 0x606C, 0).expect("606Ch");
+    Sample {
+        t: Duration::ZERO,
+        position: p as i32,
+        velocity: v as i32,
+        statusword: probe.upload(1, 0x6041, 0).expect("6041h"),
+    }
+}
+
 /// The drive reached rest by itself: it left Operation enabled, told so by EMCY, and from the
 /// bound on it is at rest (velocity under 1 deg/s, position within 0.5 deg); before that the
 /// axis moved on (the plant was not frozen by the missing SYNC).
@@ -166,11 +189,13 @@ fn assert_stopped_itself(samples: &[Sample], probe: &CanProbe, bound: Duration, 
             .any(|s| s.statusword & SW_STATE_MASK != SW_OPERATION_ENABLED),
         "{what}: the drive never left Operation enabled: {samples:?}"
     );
-    let first = samples.first().expect("samples");
+    let first = samples.first().expect("the sample before the stop");
     let travelled = samples.iter().map(|s| s.position).max().unwrap() - first.position;
     assert!(
         f64::from(travelled) > 2.0 * COUNTS_PER_DEG,
-        "{what}: the axis did not move on after the gateway stopped ({travelled} counts): is the plant frozen?"
+        "{what}: the axis did not move on after the gateway stopped ({travelled} counts): is the plant frozen? {:?} .. {:?}",
+        &samples[..3.min(samples.len())],
+        samples.last()
     );
     let after: Vec<&Sample> = samples.iter().filter(|s| s.t >= bound).collect();
     assert!(after.len() >= 5, "{what}: too few samples after {bound:?}");
@@ -205,9 +230,15 @@ fn sigkill_while_jogging_the_drive_stops_itself_within_the_bound_check_prints() 
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let line = jogging("vcan0", "kill", SUPERVISED, "");
     let mut probe = CanProbe::open("vcan0");
+    let before = sample_now(&mut probe);
+    line.gateway.proc.send_signal(libc::SIGKILL);
     let t0 = Instant::now();
-    line.gateway.proc.signal("KILL");
-    let samples = observe(&mut probe, t0, line.bound + Duration::from_millis(800));
+    let samples = observe(
+        &mut probe,
+        t0,
+        line.bound + Duration::from_millis(800),
+        before,
+    );
     assert_stopped_itself(&samples, &probe, line.bound, "SIGKILL");
 }
 
@@ -222,24 +253,46 @@ fn without_supervision_the_axis_runs_on_after_the_kill() {
         "allow_unsupervised = true",
     );
     let mut probe = CanProbe::open("vcan1");
+    let before = sample_now(&mut probe);
+    line.gateway.proc.send_signal(libc::SIGKILL);
     let t0 = Instant::now();
-    line.gateway.proc.signal("KILL");
-    // probe.upload reads node 1 on vcan1 through the probe opened there.
-    let samples = observe(&mut probe, t0, line.bound + Duration::from_millis(1500));
-    let late: Vec<&Sample> = samples
-        .iter()
-        .filter(|s| s.t >= line.bound + Duration::from_millis(1000))
-        .collect();
-    assert!(!late.is_empty());
-    for s in &late {
-        assert!(
-            f64::from(s.velocity) > 0.5 * f64::from(JOG_DEG_S) * COUNTS_PER_DEG,
-            "the unsupervised axis stopped ({} deg/s at {:?}): the negative control shows nothing",
-            f64::from(s.velocity) / COUNTS_PER_DEG,
+    let samples = observe(
+        &mut probe,
+        t0,
+        line.bound + Duration::from_millis(1500),
+        before,
+    );
+    // What the drive does is certain: it never reacts, and keeps the torque it latched. What
+    // the axis then does depends on that torque against the friction at that speed (it may run
+    // on, or creep to a stop): reported, and it must still be moving at the bound, where the
+    // supervised drive is at rest.
+    for s in &samples {
+        assert_eq!(
+            s.statusword & SW_STATE_MASK,
+            SW_OPERATION_ENABLED,
+            "the unsupervised drive left Operation enabled at {:?}: the negative control shows nothing",
             s.t
         );
-        assert_eq!(s.statusword & SW_STATE_MASK, SW_OPERATION_ENABLED);
     }
+    let torque = probe.upload(1, 0x6077, 0).expect("6077h") as u16 as i16;
+    assert_ne!(torque, 0, "the drive still applies its last torque (6077h)");
+    let last = *samples.last().unwrap();
+    let at_bound = *samples
+        .iter()
+        .find(|s| s.t >= line.bound)
+        .expect("a sample after the bound");
+    eprintln!(
+        "unsupervised: torque actual {torque} per mille after {:?}; {:.1} deg/s at {:?} (the supervised drive's bound), {:.1} deg/s at the end, moved {:.1} deg",
+        last.t,
+        f64::from(at_bound.velocity) / COUNTS_PER_DEG,
+        at_bound.t,
+        f64::from(last.velocity) / COUNTS_PER_DEG,
+        f64::from(last.position - samples[0].position) / COUNTS_PER_DEG
+    );
+    assert!(
+        f64::from(at_bound.velocity.abs()) > COUNTS_PER_DEG,
+        "the unsupervised axis was at rest at the bound: {samples:?}"
+    );
     assert!(!probe
         .emcy_codes(1)
         .iter()
@@ -251,14 +304,16 @@ fn sigstop_for_two_seconds_stops_the_drive_and_it_runs_again_only_after_a_fault_
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut line = jogging("vcan2", "stop", SUPERVISED, "");
     let mut probe = CanProbe::open("vcan2");
+    let before = sample_now(&mut probe);
+    line.gateway.proc.send_signal(libc::SIGSTOP);
     let t0 = Instant::now();
-    line.gateway.proc.signal("STOP");
     let samples = observe(
         &mut probe,
         t0,
         Duration::from_secs(2).max(line.bound + Duration::from_millis(800)),
+        before,
     );
-    line.gateway.proc.signal("CONT");
+    line.gateway.proc.send_signal(libc::SIGCONT);
     assert_stopped_itself(&samples, &probe, line.bound, "SIGSTOP");
     // The gateway sees what the drive did and holds the axis faulted: nothing moves by itself.
     let s = wait_status(

@@ -90,7 +90,11 @@ fn log_event(bus: &str, ev: EngineEvent) {
             supervised,
             allowed,
         } => {
-            let missing = missing.join(", ");
+            let missing = if missing.is_empty() {
+                "nothing that watches the gateway (supervision is off in [bus.master])".to_string()
+            } else {
+                missing.join(", ")
+            };
             if supervised {
                 tracing::warn!(
                     bus,
