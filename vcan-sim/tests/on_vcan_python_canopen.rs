@@ -5,6 +5,9 @@
 //!
 //! The Python environment comes from `scripts/python-deps` (run by `scripts/test`, which passes
 //! its python in LINEGATE_PYTHON; run here if unset). Without it this test fails; it never skips.
+//!
+//! A second script (tests/python/canopen_master_loss.py) is the master a drive supervises:
+//! it stops its heartbeat and sees the drive's EMCY 8130h and quick stop (6007h = 3).
 
 mod wire;
 
@@ -26,25 +29,22 @@ fn python() -> String {
     String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
-#[test]
-fn python_canopen_runs_a_simulated_drive() {
-    let iface = "vcan0";
+/// Runs `script` (in tests/python) against a vcan-sim drive emulated from the built-in EDS
+/// as node `id` on `iface`; the script must print PASS.
+fn run_script(script: &str, iface: &str, id: &str) {
     wire::require_can_interface(iface);
     let py = python();
-    let eds = format!("{}/vcan-sim-node7.eds", env!("CARGO_TARGET_TMPDIR"));
+    let eds = format!("{}/vcan-sim-node{id}.eds", env!("CARGO_TARGET_TMPDIR"));
     let out = Command::new(env!("CARGO_BIN_EXE_vcan-sim"))
-        .args(["eds", "--node-id", "7"])
+        .args(["eds", "--node-id", id])
         .output()
         .unwrap();
     assert!(out.status.success());
     std::fs::write(&eds, &out.stdout).unwrap();
-    let _sim = SimProcess::spawn(&["--eds", &eds, "--node-id", "7", "--iface", iface]);
-    let script = format!(
-        "{}/tests/python/canopen_master.py",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let _sim = SimProcess::spawn(&["--eds", &eds, "--node-id", id, "--iface", iface]);
+    let script = format!("{}/tests/python/{script}", env!("CARGO_MANIFEST_DIR"));
     let run = Command::new(&py)
-        .args([&script, iface, &eds, "7"])
+        .args([&script, iface, &eds, id])
         .output()
         .unwrap_or_else(|e| panic!("run {py}: {e}"));
     let stdout = String::from_utf8_lossy(&run.stdout);
@@ -54,4 +54,18 @@ fn python_canopen_runs_a_simulated_drive() {
         run.status.success() && stdout.contains("PASS"),
         "python-canopen master failed"
     );
+}
+
+#[test]
+fn python_canopen_runs_a_simulated_drive() {
+    run_script("canopen_master.py", "vcan0", "7");
+}
+
+/// tests/python/canopen_master_loss.py: python-canopen configures the drive to supervise its
+/// heartbeat (1016h, node 127) with 6007h = 3, enables it, then stops its heartbeat: EMCY
+/// 8130h and the statusword leaving Operation enabled. On vcan1, so it runs beside the test
+/// above.
+#[test]
+fn python_canopen_master_loss_quick_stops_the_drive() {
+    run_script("canopen_master_loss.py", "vcan1", "8");
 }
