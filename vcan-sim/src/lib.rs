@@ -27,7 +27,7 @@
 //!
 //! In-process, as the gateway's `sim` bus kind runs it: the simulator on its own thread, fed
 //! by a channel standing in for the in-memory bus, with a clock for its timers (heartbeat,
-//! event timers, SDO timeouts; the physics needs none, see "Timing").
+//! event timers, SDO timeouts; the physics needs none in lockstep, see "Timing").
 //!
 //! ```
 //! use drives::{CanFrame, CanNode, Instant};
@@ -80,25 +80,60 @@
 //! sim_thread.join().unwrap();
 //! ```
 //!
-//! ## Timing: lockstep with SYNC
+//! ## Timing: lockstep or real time
 //!
-//! On each SYNC (COB-ID 1005h) a node, in this order: (1) advances its plant by exactly one
-//! SYNC period with the command it had latched, (2) sends its synchronous TPDOs with the new
-//! state, (3) latches the latest synchronous RPDO received since the previous SYNC for the next
-//! period (CiA 301 §7.2.2.2.4: a synchronous RPDO takes effect at the next SYNC). Between
-//! SYNCs nothing moves, so a run is reproducible whatever the host's scheduling. The period is
-//! the communication cycle period 1006h (us, CiA 301 §7.5.2.8), writable by SDO, initialised
-//! from `cycle_us` of the configuration (1000 us by default); the wall-clock time between
-//! SYNCs is not used. A master that samples at SYNC k and writes its RPDO before SYNC k+1 sees
-//! its command act over the period from SYNC k+1 to k+2: exactly `control::axis::SyncDelay`,
-//! which the offline runs use, so offline and on-bus results compare one to one (the bus run
-//! has one extra zero-torque period at its very start, the first SYNC).
+//! What moves the plants is the [`ClockMode`] ([`Simulator::set_clock`], the configuration's
+//! `clock`, the binary's `--clock lockstep|realtime`). The library defaults to lockstep (so
+//! the in-process tests are reproducible), the `vcan-sim` binary to real time.
+//!
+//! **Lockstep.** On each SYNC (COB-ID 1005h) a node, in this order: (1) advances its plant by
+//! exactly one SYNC period with the command it had latched, (2) sends its synchronous TPDOs
+//! with the new state, (3) latches the latest synchronous RPDO received since the previous
+//! SYNC for the next period (CiA 301 §7.2.2.2.4: a synchronous RPDO takes effect at the next
+//! SYNC). Between SYNCs nothing moves, so a run is reproducible whatever the host's
+//! scheduling. The period is the communication cycle period 1006h (us, CiA 301 §7.5.2.8),
+//! writable by SDO, initialised from `cycle_us` of the configuration (1000 us by default);
+//! the wall-clock time between SYNCs is not used. A master that samples at SYNC k and writes
+//! its RPDO before SYNC k+1 sees its command act over the period from SYNC k+1 to k+2:
+//! exactly `control::axis::SyncDelay`, which the offline runs use, so offline and on-bus
+//! results compare one to one (the bus run has one extra zero-torque period at its very
+//! start, the first SYNC).
+//!
+//! **Real time.** Plant time follows `now`: on every input (frame or timeout) every mechanism
+//! is first advanced from where it was to `now` with the commands latched, then the input is
+//! handled, so at a SYNC the plant runs to the SYNC instant with the previous command, then
+//! the node latches the new RPDO (the same order as lockstep). `poll_timeout` includes a
+//! plant tick one SYNC period (1006h) after the last advance, so the plants advance and
+//! publish their measurements (6064h, 606Ch, 6401h) even when no SYNC comes: a machine whose
+//! master died runs on with its last command, as a real one does unless its drives
+//! supervise the master (6007h, see [`node`]). An axis or an arm advances in chunks of at
+//! most one SYNC period, each with the drive's loops as in lockstep (the axis integrates at
+//! its own substep rate, the arm in RK4 steps of at most 250 us); a heater accumulates the
+//! elapsed time times `time_scale` and steps its fixed-step plant in whole periods. One
+//! input advances at most [`simulator::MAX_ADVANCE`] (100 ms) to bound its work; a host that
+//! stalled longer is caught up over the following inputs (the tick is then due at once),
+//! never by dropping time.
 //!
 //! Two exceptions, both from the configuration: a heater's plant advances `1006h x
-//! time_scale` per SYNC (node key `time_scale`, 1.0..=1000.0, shown in 2008h), so a test can
-//! see a full heat-up in seconds (the gateway's `[[bus.heater]] time_scale` must be set to the
-//! same value); and an arm with holding brakes (`[[arm]] brakes`, default on) does not move
-//! while either joint's drive is not powered (see [`mechanism::Mechanism::Arm`]).
+//! time_scale` per SYNC period (node key `time_scale`, 1.0..=1000.0, shown in 2008h), so a
+//! test can see a full heat-up in seconds (the gateway's `[[bus.heater]] time_scale` must be
+//! set to the same value); and an arm with holding brakes (`[[arm]] brakes`, default on), or
+//! an axis with `brake = true`, does not move while its drive is not powered (see
+//! [`mechanism::Mechanism`]).
+//!
+//! ## Losing the master
+//!
+//! A master that configures the consumer heartbeat 1016h (its own heartbeat, e.g. node 127)
+//! or an RPDO event timer (1400h sub 5) is supervised: on a heartbeat loss the device sends
+//! EMCY 8130h, on an RPDO deadline miss EMCY 8250h, applies 1029h sub 1 (error behaviour:
+//! 0 pre-operational, 1 no change, 2 stopped), and then a drive in Operation enabled applies
+//! its abort connection option code 6007h (default 1): 0 no action (the last torque stays:
+//! the realistic unsafe case), 1 fault (fault reaction ramp, then Fault; a fault reset
+//! clears it), 2 disable voltage (Switch on disabled at once, no torque: a load moves the
+//! axis), 3 quick stop (quick-stop ramp, then per 605Ah). A heater with 6443h sub 1 = 1
+//! (default) puts its output at 6444h sub 1 (0.01 %, default 0) until it is reset or, its
+//! master's heartbeat back, the master writes a power again. Without 1016h / 1400h sub 5
+//! (today's gateway) nothing is supervised.
 //!
 //! ## Units (CiA 402-2 §8.6, §6.2 factor group)
 //!

@@ -1,4 +1,5 @@
-//! The physics behind the nodes, stepped at each SYNC (see the crate doc, "Timing"): an
+//! The physics behind the nodes, stepped at each SYNC (lockstep) or advanced to the clock
+//! (real time; see the crate doc, "Timing"): an
 //! independent axis per drive ([`control::axis::AxisPlant`]), a two-joint arm whose joints are
 //! two drives ([`control::arm::plant::ArmPlant`]), or a heater behind an analog I/O node
 //! ([`control::process::heater::HeaterPlant`]).

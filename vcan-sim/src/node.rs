@@ -2,8 +2,9 @@
 //! device-side CiA 402 state machine, the drive-side control loops of CSP and CSV, unit
 //! conversion, and fault injection. The physics is not here: a mechanism
 //! ([`crate::mechanism`]) asks the node for its torque, steps its plant and hands the
-//! measurement back, at each SYNC, before the node handles that SYNC (see the crate doc,
-//! "Timing").
+//! measurement back, at each SYNC before the node handles that SYNC, and in real time also
+//! between SYNCs (see the crate doc, "Timing"). On a heartbeat loss or an RPDO deadline miss
+//! the drive applies 6007h and the heater 6443h/6444h (crate doc, "Losing the master").
 //!
 //! Calling contract: that of [`CanNode`]; [`SimNode::boot`] once first. The mechanism calls
 //! [`SimNode::drive_torque_nm`] (one or more times per SYNC period) and then
@@ -717,18 +718,17 @@ impl SimNode {
                         };
                     }
                 }
+                // The master writes a power again after a recovery: the output follows it.
                 DeviceEvent::RpdoWritten(_)
                 | DeviceEvent::Written {
                     index: index::ANALOG_OUTPUT,
                     ..
-                } => {
-                    if self.safe_output
-                        == (SafeOutput::Held {
-                            heartbeat_lost: false,
-                        })
-                    {
-                        self.safe_output = SafeOutput::Off;
-                    }
+                } if self.safe_output
+                    == (SafeOutput::Held {
+                        heartbeat_lost: false,
+                    }) =>
+                {
+                    self.safe_output = SafeOutput::Off;
                 }
                 _ => {}
             }

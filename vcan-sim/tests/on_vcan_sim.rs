@@ -40,7 +40,16 @@ fn boot_ups(wire: &Wire, master: &mut Master, ids: &[u8]) {
 fn shipped_config_boots_answers_every_sync_and_moves() {
     let iface = "vcan0";
     let wire = Wire::open(iface);
-    let _sim = SimProcess::spawn(&["--config", &repo_path("config/sim.toml"), "--iface", iface]);
+    // Lockstep (the binary's default is real time): the checks below count TPDOs per SYNC
+    // and tune the master's loop to one plant period per SYNC.
+    let _sim = SimProcess::spawn(&[
+        "--config",
+        &repo_path("config/sim.toml"),
+        "--iface",
+        iface,
+        "--clock",
+        "lockstep",
+    ]);
     let mut m = Master::new(Duration::from_millis(500));
     boot_ups(&wire, &mut m, &[1, 2]);
     assert_eq!(wire.read(&mut m, 1, 0x1008, 0), b"infeed");
