@@ -18,9 +18,10 @@ pub struct SimConfig {
     #[serde(default = "default_cycle_us")]
     pub cycle_us: u32,
     /// What moves the plants (see the crate doc, "Timing"): `"lockstep"` (each SYNC advances
-    /// them by one SYNC period) or `"realtime"` (they follow the clock). Unset: the library's
+    /// them by one SYNC period), `"realtime"` (they follow the clock) or `"synclocked"` (one
+    /// period per SYNC while SYNC comes, the clock once it stops). Unset: the library's
     /// [`Simulator::from_config`](crate::Simulator::from_config) takes lockstep, the
-    /// `vcan-sim` binary real time (its `--clock` wins over both).
+    /// `vcan-sim` binary synclocked (its `--clock` wins over both).
     #[serde(default)]
     pub clock: Option<ClockMode>,
     /// The nodes.

@@ -32,9 +32,10 @@ struct Cli {
     /// CAN interface (default: the config's `iface`, else vcan0).
     #[arg(long)]
     iface: Option<String>,
-    /// What moves the plants: `realtime` (default: they follow the clock, the machine runs
-    /// on without SYNC) or `lockstep` (each SYNC advances them by one SYNC period); wins over
-    /// the config's `clock`.
+    /// What moves the plants: `synclocked` (default: one SYNC period per SYNC while SYNC
+    /// comes, the clock once it stops, so the machine runs on without SYNC), `realtime` (the
+    /// clock always) or `lockstep` (each SYNC advances them by one SYNC period, nothing moves
+    /// without SYNC); wins over the config's `clock`.
     #[arg(long)]
     clock: Option<ClockMode>,
     /// Print, each second, how long each SYNC took to serve (SYNC read to last TPDO written):
@@ -98,7 +99,7 @@ fn main() -> anyhow::Result<()> {
         bail!("give --config FILE, --eds FILE --node-id N, --axes N, or the eds subcommand (see --help)");
     };
     // The binary runs a machine: its plants follow the clock unless told otherwise.
-    sim.set_clock(clock.unwrap_or(ClockMode::RealTime));
+    sim.set_clock(clock.unwrap_or(ClockMode::SyncLocked));
     run(sim, &iface, cli.stats)
 }
 

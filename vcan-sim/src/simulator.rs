@@ -35,19 +35,31 @@ pub enum ClockMode {
     #[default]
     Lockstep,
     /// Plant time follows `now` (times `time_scale` for a heater): the machine runs on when
-    /// the master stops sending SYNC, as a real one does. The `vcan-sim` binary's default.
+    /// the master stops sending SYNC, as a real one does, and a late SYNC lets the latched
+    /// torque act for longer, as on a real bus.
     RealTime,
+    /// While SYNC comes, each SYNC advances each mechanism by one SYNC period, as
+    /// [`ClockMode::Lockstep`] (the drive's control clock locked to the master's SYNC); once no
+    /// SYNC has come for two SYNC periods the plants run on in real time, as
+    /// [`ClockMode::RealTime`], until SYNC returns. The `vcan-sim` binary's default: a dead or
+    /// hung master leaves a machine that runs on, while a master descheduled for a few
+    /// milliseconds at a time (User-Mode Linux on a shared CPU) is not turned into plant error,
+    /// so the figures on a bus compare with the offline ones.
+    SyncLocked,
 }
 
 impl std::str::FromStr for ClockMode {
     type Err = String;
 
-    /// `"lockstep"` or `"realtime"` (the TOML and `--clock` spelling).
+    /// `"lockstep"`, `"realtime"` or `"synclocked"` (the TOML and `--clock` spelling).
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "lockstep" => Ok(ClockMode::Lockstep),
             "realtime" => Ok(ClockMode::RealTime),
-            _ => Err(format!("{s:?}: expected \"lockstep\" or \"realtime\"")),
+            "synclocked" => Ok(ClockMode::SyncLocked),
+            _ => Err(format!(
+                "{s:?}: expected \"lockstep\", \"realtime\" or \"synclocked\""
+            )),
         }
     }
 }
@@ -66,6 +78,10 @@ pub struct Simulator {
     clock: ClockMode,
     /// Real time: the instant the plants have been advanced to.
     plant_at: Option<Instant>,
+    /// SYNC-locked: the last SYNC, and whether the plants run on their own (no SYNC for two
+    /// periods).
+    last_sync: Option<Instant>,
+    free_running: bool,
 }
 
 fn set_default(od: &mut ObjectDictionary, index: u16, sub: u8, v: Value) {
@@ -359,18 +375,26 @@ impl Simulator {
         self.plant_at = Some(to);
     }
 
-    /// Real time: when the plants are due to tick (one SYNC period, the shortest of the
-    /// mechanisms', after the instant they were advanced to).
-    fn plant_tick(&self) -> Option<Instant> {
-        if self.clock != ClockMode::RealTime {
-            return None;
-        }
-        let at = self.plant_at?;
+    /// The shortest SYNC period of the mechanisms.
+    fn period(&self) -> Option<Duration> {
         self.mechanisms
             .iter()
             .map(|m| m.cycle_us(&self.nodes))
             .min()
-            .map(|us| at + Duration::from_micros(us))
+            .map(Duration::from_micros)
+    }
+
+    /// Real time (and SYNC-locked while free running): when the plants are due to tick (one
+    /// SYNC period after the instant they were advanced to). SYNC-locked while SYNC comes:
+    /// when the next SYNC is overdue (two periods after the last).
+    fn plant_tick(&self) -> Option<Instant> {
+        let period = self.period()?;
+        match self.clock {
+            ClockMode::Lockstep => None,
+            ClockMode::RealTime => Some(self.plant_at? + period),
+            ClockMode::SyncLocked if self.free_running => Some(self.plant_at? + period),
+            ClockMode::SyncLocked => Some(self.last_sync.or(self.plant_at)? + period * 2),
+        }
     }
 
     /// The nodes.
@@ -517,6 +541,28 @@ impl CanNode for Simulator {
                     .any(|m| self.nodes[m.nodes()[0]].is_sync(frame));
                 self.advance_plants(now, Some(frame));
             }
+            ClockMode::SyncLocked => {
+                sync = self
+                    .mechanisms
+                    .iter()
+                    .any(|m| self.nodes[m.nodes()[0]].is_sync(frame));
+                if self.free_running {
+                    // Run on to now; a SYNC ends the free run.
+                    self.advance_plants(now, Some(frame));
+                    self.free_running = !sync;
+                } else if sync {
+                    for m in &mut self.mechanisms {
+                        let first = m.nodes()[0];
+                        if self.nodes[first].is_sync(frame) {
+                            m.step(now, &mut self.nodes);
+                        }
+                    }
+                    self.plant_at = Some(now);
+                }
+                if sync {
+                    self.last_sync = Some(now);
+                }
+            }
         }
         if sync {
             self.syncs += 1;
@@ -528,8 +574,18 @@ impl CanNode for Simulator {
     }
 
     fn handle_timeout(&mut self, now: Instant) {
-        if self.clock == ClockMode::RealTime {
-            self.advance_plants(now, None);
+        match self.clock {
+            ClockMode::Lockstep => {}
+            ClockMode::RealTime => self.advance_plants(now, None),
+            ClockMode::SyncLocked => {
+                if !self.free_running && self.plant_tick().is_some_and(|t| now >= t) {
+                    // SYNC stopped (or never came): the plants run on from the last SYNC.
+                    self.free_running = true;
+                }
+                if self.free_running {
+                    self.advance_plants(now, None);
+                }
+            }
         }
         for n in &mut self.nodes {
             if n.poll_timeout().is_some_and(|t| t <= now) {
