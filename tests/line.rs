@@ -69,11 +69,12 @@ pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {
     let text = std::fs::read_to_string(root().join("config/gateway.toml")).unwrap();
     let text = text.replace("interface = \"vcan0\"", &format!("interface = \"{iface}\""));
     // UML's timing is coarse (one CPU shared by the guest's processes, descheduled for
-    // milliseconds at a time): these functional tests allow 50 late TPDOs in a row; the
-    // missing-TPDO fault itself is tested in-process.
+    // milliseconds at a time, tens of them at worst): these functional tests allow 50 late
+    // TPDOs in a row and give the drives' torque RPDO a 200 ms deadline; the missing-TPDO fault
+    // and the deadline are tested on their own (in-process, and on_vcan_failsafe).
     let text = text.replace(
         "heartbeat_timeout_ms = 300",
-        "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50",
+        "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nmaster = { rpdo_deadline_ms = 200 }",
     );
     edits.iter().fold(text, |t, (from, to)| {
         assert!(t.contains(from), "config/gateway.toml has no {from:?}");

@@ -53,7 +53,7 @@ impl Cell {
         // UML's timing is coarse: allow late TPDOs (the fault itself is tested in-process).
         let mut edits = vec![(
             "heartbeat_timeout_ms = 300",
-            "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5",
+            "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5\nmaster = { rpdo_deadline_ms = 200 }",
         )];
         edits.extend_from_slice(gw_edits);
         let gw = Gateway::start(iface, &config("gateway-cell.toml", iface, &edits), &[]);

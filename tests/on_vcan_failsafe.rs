@@ -354,3 +354,124 @@ fn sigstop_for_two_seconds_stops_the_drive_and_it_runs_again_only_after_a_fault_
         "the log says nothing of the drive's reaction:\n{log}"
     );
 }
+
+/// The cell of `config/gateway-cell.toml` and `config/sim-cell.toml` on `iface`, with UML's
+/// tolerances and the jaw at `time_scale` 20 on both sides (2 s of plant dead time are 0.1 s).
+fn cell(iface: &str, tag: &str) -> (Proc, Gateway, String) {
+    require_can_interface(iface);
+    let read = |f: &str| {
+        std::fs::read_to_string(system_tests::root().join("config").join(f))
+            .unwrap()
+            .replace("\"vcan0\"", &format!("\"{iface}\""))
+            .replace("time_scale = 1.0", "time_scale = 20.0")
+    };
+    let sim = start_vcan_sim(&read("sim-cell.toml"), iface, tag);
+    let gw_text = read("gateway-cell.toml").replace(
+        "heartbeat_timeout_ms = 300",
+        "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5\nmaster = { rpdo_deadline_ms = 100 }",
+    );
+    let gw = Gateway::start(tag, &gw_text, &[]);
+    gw.booted(&["shoulder", "elbow", "jaw"]);
+    (sim, gw, gw_text)
+}
+
+/// Heater block (README, register map) and its bits.
+const HEATER0: u16 = 6000;
+const H_ENABLE: u16 = 1;
+const HS_REGULATING: u16 = 1;
+/// vcan-sim's heater objects: 6401h sub 1 temperature (0.1 degC), 2009h applied power (0.01 %).
+const JAW: u8 = 10;
+
+#[test]
+fn sigkill_while_the_jaw_heats_its_power_goes_to_zero_and_it_cools() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (_sim, gw, text) = cell("vcan3", "jaw");
+    let bound = safe_within(&check_report(&text, "jaw"), "jaw");
+    let mut plc = Plc::connect(gw.addr);
+    plc.write_f32(HEATER0 + 2, 160.0).unwrap();
+    plc.write(HEATER0, &[H_ENABLE]).unwrap();
+    if let Err(v) = plc.poll(HEATER0, Duration::from_secs(5), |s| s & HS_REGULATING != 0) {
+        panic!("not regulating: {v:#06x}\n{}", gw.proc.output().join("\n"));
+    }
+    let mut probe = CanProbe::open("vcan3");
+    // Heating: the node applies power.
+    let t0 = Instant::now();
+    while probe.upload(JAW, 0x2009, 0).unwrap_or(0) < 1000 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the jaw never heated"
+        );
+    }
+    gw.proc.send_signal(libc::SIGKILL);
+    let t0 = Instant::now();
+    let mut samples = Vec::new();
+    while t0.elapsed() < bound + Duration::from_millis(1500) {
+        if let (Some(p), Some(t)) = (probe.upload(JAW, 0x2009, 0), probe.upload(JAW, 0x6401, 1)) {
+            samples.push((t0.elapsed(), p as i32, f64::from(t as u16 as i16) * 0.1));
+        }
+    }
+    let emcys = probe.emcy_codes(JAW);
+    assert!(
+        emcys.iter().any(|c| *c == 0x8130 || *c == 0x8250),
+        "no EMCY 8130h/8250h from the jaw: {emcys:04X?}"
+    );
+    let after: Vec<_> = samples.iter().filter(|s| s.0 >= bound).collect();
+    assert!(after.len() >= 5);
+    assert!(
+        after.iter().all(|s| s.1 == 0),
+        "power after the bound {bound:?}: {samples:?}"
+    );
+    let peak = samples.iter().map(|s| s.2).fold(f64::MIN, f64::max);
+    let last = samples.last().unwrap().2;
+    assert!(
+        last < peak - 0.5,
+        "the jaw did not cool: peak {peak} degC, last {last} degC"
+    );
+    let off = samples.iter().find(|s| s.1 == 0).map(|s| s.0);
+    eprintln!("jaw: bound {bound:?}; power 0 from {off:?}; {peak:.1} degC -> {last:.1} degC");
+}
+
+/// Group block and bits (README, register map); joints' drives are nodes 3 and 4.
+const GROUP0: u16 = 5000;
+const G_ENABLE: u16 = 1;
+const GS_ENABLED: u16 = 1;
+
+#[test]
+fn sigkill_while_the_arm_holds_a_pose_both_joints_stop_and_it_does_not_fall() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (_sim, gw, _) = cell("vcan3", "arm");
+    let mut plc = Plc::connect(gw.addr);
+    plc.write(GROUP0, &[G_ENABLE]).unwrap();
+    if let Err(v) = plc.poll(GROUP0, Duration::from_secs(10), |s| s & GS_ENABLED != 0) {
+        panic!(
+            "group not enabled: {v:#06x}\n{}",
+            gw.proc.output().join("\n")
+        );
+    }
+    // Holding against gravity (the arm's gravity torques are about 230 N m).
+    let mut probe = CanProbe::open("vcan3");
+    let q = |probe: &mut CanProbe, node| probe.upload(node, 0x6064, 0).map(|c| c as i32);
+    let before = [q(&mut probe, 3).unwrap(), q(&mut probe, 4).unwrap()];
+    gw.proc.send_signal(libc::SIGKILL);
+    let t0 = Instant::now();
+    let mut left_enabled = [false; 2];
+    let mut worst = [0i32; 2];
+    while t0.elapsed() < Duration::from_secs(2) {
+        for (k, node) in [3u8, 4].into_iter().enumerate() {
+            if let Some(p) = q(&mut probe, node) {
+                worst[k] = worst[k].max((p - before[k]).abs());
+            }
+            if let Some(sw) = probe.upload(node, 0x6041, 0) {
+                left_enabled[k] |= sw & SW_STATE_MASK != SW_OPERATION_ENABLED;
+            }
+        }
+    }
+    assert_eq!(left_enabled, [true, true], "both joints' drives reacted");
+    // 131072 counts per radian-turn: 0.05 rad is about 1043 counts.
+    let rad = worst.map(|c| f64::from(c) * std::f64::consts::TAU / 131_072.0);
+    eprintln!("arm: largest joint excursion after the kill {rad:?} rad");
+    assert!(
+        rad.iter().all(|r| *r < 0.05),
+        "a joint dropped {rad:?} rad: a free fall, not a stop"
+    );
+}

@@ -24,6 +24,7 @@ interface = "vcan0"
 max_missing_tpdos = 50
 sdo_timeout_ms = 500
 retries = 5
+master = { rpdo_deadline_ms = 200 }
 [[bus.axis]]
 name = "feeder"
 node_id = 1
@@ -34,6 +35,7 @@ interface = "vcan1"
 max_missing_tpdos = 50
 sdo_timeout_ms = 500
 retries = 5
+master = { rpdo_deadline_ms = 200 }
 [[bus.axis]]
 name = "sealer"
 node_id = 1

@@ -25,6 +25,8 @@ interface = "vcan0"
 max_missing_tpdos = 50
 sdo_timeout_ms = 500
 retries = 5
+# and a torque RPDO deadline UML's scheduler cannot trip (on a line PC: the default).
+master = { rpdo_deadline_ms = 200 }
 [[bus.axis]]
 name = "knife"
 node_id = 1

@@ -523,6 +523,11 @@ impl SimNode {
             (self.temp_c * 10.0).round().clamp(-32768.0, 32767.0) as i128
         };
         let _ = self.device.od_mut().set_int(index::ANALOG_INPUT, 1, v);
+        let applied = (self.heater_applied_power_pct() * 100.0).round() as i128;
+        let _ = self
+            .device
+            .od_mut()
+            .set_int(index::APPLIED_POWER, 0, applied);
     }
 
     /// Heater: the error register of the heater errors signalled and not reset.

@@ -47,6 +47,9 @@ pub mod index {
     pub const HEATER_FAULTS: u16 = 0x2007;
     /// Heater time scale (REAL32, read-only).
     pub const TIME_SCALE: u16 = 0x2008;
+    /// Heater output power the node applies now (INTEGER32, 0.01 %, read-only): the command,
+    /// or what a fault or the error value of 6444h puts in its place.
+    pub const APPLIED_POWER: u16 = 0x2009;
     /// Communication cycle period (us), CiA 301 §7.5.2.8.
     pub const CYCLE_PERIOD: u16 = 0x1006;
     /// Consumer heartbeat time, CiA 301 §7.5.2.21 (one entry).
@@ -290,8 +293,9 @@ pub fn fault_objects(od: &mut ObjectDictionary) {
     ));
 }
 
-/// The heater's manufacturer objects (module table): 2007h, the heater faults, and 2008h, the
-/// time scale (read-only, default 1.0; the simulator sets the configured value as default).
+/// The heater's manufacturer objects (module table): 2007h, the heater faults, 2008h, the
+/// time scale (read-only, default 1.0; the simulator sets the configured value as default), and
+/// 2009h, the power applied (read-only, 0.01 %).
 pub fn heater_objects(od: &mut ObjectDictionary) {
     let flag = |name: &str| {
         SubObject::new(name, DataType::Unsigned8, AccessType::Rw)
@@ -314,6 +318,13 @@ pub fn heater_objects(od: &mut ObjectDictionary) {
         DataType::Real32,
         AccessType::Ro,
         Value::Real32(1.0),
+    ));
+    od.insert(var(
+        index::APPLIED_POWER,
+        "Applied output power (0.01 %)",
+        DataType::Integer32,
+        AccessType::Ro,
+        Value::Integer32(0),
     ));
 }
 
