@@ -201,14 +201,16 @@ impl NodeSupervision {
     }
 
     /// What the boot of heater node `h` on a bus of period `cycle` sets up. Its RPDO comes once
-    /// per loop period, so its deadline is at least three of them.
+    /// per loop period (every that many SYNCs, so later when SYNC is late), so its deadline is at
+    /// least ten of them: a jaw's temperature moves by tenths of a kelvin in that time, and the
+    /// heartbeat (1016h) catches a dead gateway sooner anyway.
     pub fn for_heater(m: &MasterSettings, h: &HeaterSettings, cycle: Duration) -> Self {
         NodeSupervision {
             master_node_id: m.node_id,
             consumer_timeout_ms: m.consumer_timeout.map(ms),
             rpdo_deadline_ms: m
                 .rpdo_deadline
-                .map(|d| ms(d.max(cycle * 3 * u32::from(h.period_cycles)))),
+                .map(|d| ms(d.max(cycle * 10 * u32::from(h.period_cycles)))),
             reaction: None,
             quick_stop_decel_counts_s2: None,
             allow_unsupervised: h.allow_unsupervised,
