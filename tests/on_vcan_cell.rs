@@ -89,15 +89,27 @@ impl Cell {
         }
     }
 
-    /// Waits for the heater alarm `bit`; the heater must then be in its safe state.
+    /// Waits for the heater alarm `bit`; the heater must then be in its safe state. The PLC
+    /// contract: the status, the alarms and the power of one read (one snapshot) agree, so
+    /// they are read in one request (6000 status, 6001 alarms, 6006..6007 power).
     fn heater_alarm(&mut self, bit: u16, what: &str, timeout: Duration) {
-        self.wait(HEATER0 + 1, what, timeout, |a| a & bit != 0);
-        assert_ne!(
-            self.plc.input_u16(HEATER0) & HS_ALARM,
-            0,
-            "{what}: alarm bit"
-        );
-        assert_eq!(self.plc.input_f32(HEATER0 + 6), 0.0, "{what}: power 0");
+        let t0 = Instant::now();
+        let block = loop {
+            let block = self.plc.input(HEATER0, 8);
+            if block[1] & bit != 0 {
+                break block;
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "{what}: alarms {:#06x} after {timeout:?}\nlinegate printed:\n{}",
+                block[1],
+                self.gateway.output().join("\n")
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let power = f32::from_bits((u32::from(block[6]) << 16) | u32::from(block[7]));
+        assert_ne!(block[0] & HS_ALARM, 0, "{what}: alarm bit, in {block:04x?}");
+        assert_eq!(power, 0.0, "{what}: power 0, in {block:04x?}");
     }
 
     /// An alarm reset (a rising edge, enable kept), then regulating again.

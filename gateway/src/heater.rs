@@ -4,7 +4,8 @@
 //! fuzzy-neural self-tuning PID or the fixed SIMC PI) and sends the power (6411h sub 1, 0.01 %).
 //!
 //! Safe state: power 0 %. It is entered, with an alarm that latches until the PLC resets it
-//! once the cause is gone, on
+//! once the cause is gone, the moment the alarm latches (a status never shows an alarm with
+//! power; the RPDO with 0 % follows at the next step, within one bus cycle), on
 //! - over-temperature (a reading above `over_temperature_c`; for example a welded relay);
 //! - a sensor fault: a reading outside `sensor_min_c..sensor_max_c` (a broken thermocouple
 //!   reads over-range, 32767), or an EMCY 73xxh (sensor) from the node;
@@ -111,7 +112,28 @@ impl HeaterRuntime {
 
     /// Raises an alarm (bits of [`crate::image::heater_alarm_bits`]).
     pub fn raise(&mut self, alarm: u16) {
+        self.latch(alarm);
+    }
+
+    /// Latches `alarm` and enters the safe state at once: the power commanded is 0 from this
+    /// moment, so no status taken after it shows an alarm with power (the RPDO with 0 goes
+    /// out at the next [`HeaterRuntime::step`], within one bus cycle). Alarms come from the
+    /// node's frames (samples, EMCYs) and the engine's events between two steps, not only
+    /// from a step.
+    fn latch(&mut self, alarm: u16) {
         self.alarms |= alarm;
+        self.stop_regulating(self.kind);
+    }
+
+    /// Power 0 and no setpoint; the next regulation starts with a fresh `kind` controller.
+    fn stop_regulating(&mut self, kind: HeaterControllerKind) {
+        if self.regulating || kind != self.kind {
+            self.kind = kind;
+            self.ctrl = make_loop(&self.cfg, kind);
+        }
+        self.regulating = false;
+        self.power_pct = 0.0;
+        self.setpoint_c = 0.0;
     }
 
     /// The active alarms.
@@ -124,8 +146,8 @@ impl HeaterRuntime {
     pub fn emcy(&mut self, code: u16) {
         self.emcy_code = code;
         match code >> 8 {
-            0x73 => self.alarms |= ha::SENSOR_FAULT,
-            0x23 => self.alarms |= ha::OPEN_CIRCUIT,
+            0x73 => self.latch(ha::SENSOR_FAULT),
+            0x23 => self.latch(ha::OPEN_CIRCUIT),
             _ => {}
         }
     }
@@ -139,11 +161,11 @@ impl HeaterRuntime {
         let broken = raw == i16::MAX || raw == i16::MIN;
         if broken || t < self.cfg.sensor_min_c || t > self.cfg.sensor_max_c {
             self.temperature_c = None;
-            self.alarms |= ha::SENSOR_FAULT;
+            self.latch(ha::SENSOR_FAULT);
         } else {
             self.temperature_c = Some(t);
             if t > self.cfg.over_temperature_c {
-                self.alarms |= ha::OVER_TEMPERATURE;
+                self.latch(ha::OVER_TEMPERATURE);
             }
         }
     }
@@ -194,8 +216,8 @@ impl HeaterRuntime {
             self.cycles_since_sample += 1;
             let limit = MISSING_PERIODS * u32::from(self.cfg.period_cycles) + 2;
             if self.cycles_since_sample > limit {
-                self.alarms |= ha::COMMUNICATION;
                 self.temperature_c = None;
+                self.latch(ha::COMMUNICATION);
             }
         }
         if rising & hc::ALARM_RESET != 0 {
@@ -207,17 +229,11 @@ impl HeaterRuntime {
             && self.online
             && self.temperature_c.is_some();
         if !enabled {
-            if self.regulating || controller != self.kind as u16 {
-                self.kind = if controller == 1 {
-                    HeaterControllerKind::Pid
-                } else {
-                    HeaterControllerKind::FuzzyNnPid
-                };
-                self.ctrl = make_loop(&self.cfg, self.kind);
-            }
-            self.regulating = false;
-            self.power_pct = 0.0;
-            self.setpoint_c = 0.0;
+            self.stop_regulating(if controller == 1 {
+                HeaterControllerKind::Pid
+            } else {
+                HeaterControllerKind::FuzzyNnPid
+            });
         } else if fresh {
             self.regulating = true;
             let sp = setpoint.clamp(0.0, self.cfg.setpoint_max_c);
@@ -407,6 +423,79 @@ period_ms = 10
         }
         assert_eq!(h.alarms(), ha::COMMUNICATION);
         assert_eq!(h.status().power_pct, 0.0);
+    }
+
+    /// The engine feeds samples and EMCYs between two steps (a heater's TPDO is not waited
+    /// for: it is often handled after the cycle's compute, just before the status is
+    /// published): the status taken then must already show power 0 with the alarm.
+    #[test]
+    fn an_alarm_and_power_0_are_in_the_same_status() {
+        let cmd = enable(160.0);
+        let regulating = |h: &mut HeaterRuntime| {
+            period(h, 1500, &cmd);
+            let st = h.status();
+            assert!(st.power_pct > 0.0 && st.status & hs::ALARM == 0, "{st:?}");
+        };
+        let mut h = heater("");
+        regulating(&mut h);
+        h.sample(i16::MAX); // a broken thermocouple, between two steps
+        let st = h.status();
+        assert_eq!(st.alarms, ha::SENSOR_FAULT);
+        assert_eq!(
+            (st.status & (hs::ALARM | hs::REGULATING), st.power_pct),
+            (hs::ALARM, 0.0)
+        );
+        assert_eq!(h.step(Some(&cmd)), Some(0), "the 0 % RPDO at the next step");
+        for (emcy, alarm) in [(0x7300, ha::SENSOR_FAULT), (0x2300, ha::OPEN_CIRCUIT)] {
+            let mut h = heater("");
+            regulating(&mut h);
+            h.emcy(emcy);
+            let st = h.status();
+            assert_eq!(
+                (st.alarms, st.power_pct),
+                (alarm, 0.0),
+                "EMCY {emcy:04X}h: {st:?}"
+            );
+        }
+        let mut h = heater("over_temperature_c = 200.0\nsetpoint_max_c = 190.0");
+        regulating(&mut h);
+        h.sample(2010);
+        let st = h.status();
+        assert_eq!(
+            (st.alarms, st.power_pct),
+            (ha::OVER_TEMPERATURE, 0.0),
+            "{st:?}"
+        );
+        let mut h = heater("");
+        regulating(&mut h);
+        h.raise(ha::COMMUNICATION); // the engine: heartbeat lost
+        assert_eq!(h.status().power_pct, 0.0);
+    }
+
+    /// An alarm reset acts only on a heater in alarm: on a healthy, regulating one it changes
+    /// nothing (not the power, not the controller's state).
+    #[test]
+    fn an_alarm_reset_of_a_healthy_heater_changes_nothing() {
+        let (mut a, mut b) = (heater(""), heater(""));
+        let cmd = enable(160.0);
+        let mut reset = cmd;
+        for k in 0..50 {
+            let raw = 250 + 20 * k as i16;
+            if k == 20 {
+                reset.command |= hc::ALARM_RESET; // a rising edge
+            }
+            if k == 30 {
+                reset.command = cmd.command;
+                reset.reset_edges += 1; // an edge the cycle saw only as a count
+            }
+            assert_eq!(
+                period(&mut a, raw, &cmd),
+                period(&mut b, raw, &reset),
+                "period {k}"
+            );
+            assert_eq!(a.status(), b.status(), "period {k}");
+        }
+        assert!(b.status().status & hs::REGULATING != 0);
     }
 
     #[test]

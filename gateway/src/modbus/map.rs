@@ -809,7 +809,7 @@ impl RegisterMap {
                 f(HeaterField::Setpoint),
             );
             add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                "bit 0 regulating, 1 at setpoint (within 2 % of the span from ambient), 2 alarm (power 0), 3 bus ok, 4 PLC in control".into(),
+                "bit 0 regulating, 1 at setpoint (within 2 % of the span from ambient), 2 alarm (the power is 0 in the same read), 3 bus ok, 4 PLC in control".into(),
                 f(HeaterField::Status));
             add(format!("{p}.alarms"), Input, base + 1, Bits16, None, "", ReadOnly,
                 format!("latched until reset: bit 0 over-temperature (above {} degC), 1 sensor fault (reading outside {} to {} degC, or EMCY 73xxh), 2 heater open circuit (EMCY 23xxh), 3 communication lost, 4 boot failed, 5 node rebooted", heater.over_temperature_c, heater.sensor_min_c, heater.sensor_max_c),
