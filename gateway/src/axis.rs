@@ -319,6 +319,21 @@ impl AxisRuntime {
             && self.fault.is_none()
     }
 
+    /// The drive is in Fault or Fault reaction active.
+    fn drive_faulted(&self) -> bool {
+        matches!(
+            self.sequencer.state(),
+            Some(
+                drives::cia402::DriveState::Fault | drives::cia402::DriveState::FaultReactionActive
+            )
+        )
+    }
+
+    /// The axis shows a fault (the `fault` status bit): its own or its drive's.
+    fn faulted(&self) -> bool {
+        self.fault.is_some() || self.drive_faulted()
+    }
+
     fn start_ramp(&mut self, v_target: f64, accel: f64) {
         let (p, v) = (self.reference.position_rad, self.reference.velocity_radps);
         self.motion = Motion::Ramp {
@@ -427,20 +442,17 @@ impl AxisRuntime {
         let default_cmd = AxisCommand::default();
         let c = cmd.unwrap_or(&default_cmd);
 
-        // Fault reset (rising edge).
-        if rising & cb::FAULT_RESET != 0 {
+        // Fault reset (rising edge): only a faulted axis is reset. On a healthy one it is a
+        // no-op; CiA 402's fault reset would take its drive through Switch on disabled and
+        // restart it (zero torque, a fresh controller) under a running line.
+        if rising & cb::FAULT_RESET != 0 && self.faulted() {
             self.fault = None;
             self.needs_reset = false;
             self.drive_fault_code = 0;
             self.missing_in_row = 0;
             self.sequencer.request(now, Goal::FaultReset);
         }
-        let drive_faulted = matches!(
-            self.sequencer.state(),
-            Some(
-                drives::cia402::DriveState::Fault | drives::cia402::DriveState::FaultReactionActive
-            )
-        );
+        let drive_faulted = self.drive_faulted();
         // Enable / disable.
         let want_enabled =
             cmd_bits & cb::ENABLE != 0 && self.fault.is_none() && !drive_faulted && self.online;
@@ -635,13 +647,7 @@ impl AxisRuntime {
         {
             bits |= sb::IN_POSITION;
         }
-        let drive_faulted = matches!(
-            self.sequencer.state(),
-            Some(
-                drives::cia402::DriveState::Fault | drives::cia402::DriveState::FaultReactionActive
-            )
-        );
-        if self.fault.is_some() || drive_faulted {
+        if self.faulted() {
             bits |= sb::FAULT;
         }
         if err.abs() > 0.5 * self.cfg.following_error_rad {

@@ -53,7 +53,7 @@ impl Rig {
         }
     }
 
-    fn cycle(&mut self, cmd: Option<&AxisCommand>) {
+    fn cycle(&mut self, cmd: Option<&AxisCommand>) -> AxisOutput {
         self.now = self.now + Duration::from_millis(1);
         let counts = self.plant.encoder_counts() as i32;
         let vel = (self.plant.velocity_estimate_radps() / self.axis.settings().rad_per_count())
@@ -72,6 +72,7 @@ impl Rig {
         let applied = self.delay.push(if enabled { torque_nm } else { 0.0 });
         self.plant
             .step(if self.motor_ok { applied } else { 0.0 }, 1e-3);
+        out
     }
 
     fn run(&mut self, ms: usize, cmd: Option<&AxisCommand>) {
@@ -343,4 +344,30 @@ fn a_move_cut_short_by_a_disable_is_not_reported_in_position() {
         s.actual_position
     );
     assert_ne!(s.status & sb::IN_POSITION, 0, "{s:?}");
+}
+
+/// A fault reset acts only on a faulted axis: on a healthy, enabled one (here in the middle of
+/// a move) its rising edge, seen as a bit or only as a count, changes nothing: not the drive
+/// state, not the torque, not the friction estimates. Two identical rigs, one reset.
+#[test]
+fn a_fault_reset_of_a_healthy_axis_changes_nothing() {
+    let (mut a, mut b) = (Rig::new(false, ""), Rig::new(false, ""));
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 90.0;
+    a.run(20, Some(&c));
+    b.run(20, Some(&c));
+    c.start_edges += 1;
+    let mut reset = c;
+    for k in 0..1500 {
+        match k {
+            200 => reset.command |= cb::FAULT_RESET,
+            260 => reset.command = c.command,
+            400 => reset.reset_edges += 1,
+            _ => {}
+        }
+        assert_eq!(a.cycle(Some(&c)), b.cycle(Some(&reset)), "cycle {k}");
+        let (sa, sr) = (a.axis.status(), b.axis.status());
+        assert_eq!(sr.drive_state, 4, "cycle {k}: operation enabled throughout");
+        assert_eq!(sa, sr, "cycle {k}");
+    }
 }

@@ -290,7 +290,11 @@ impl GroupRuntime {
         // Faults: live from the joints (each latches its own until reset); the first one is
         // kept for the PLC until a reset finds both joints healthy.
         self.online = inp.joints.iter().all(|j| j.status & sb::BUS_OK != 0);
-        if rising & gb::FAULT_RESET != 0 {
+        // A reset acts only on a faulted group (a joint faulted, or the first fault still
+        // shown): on a healthy one it is a no-op, it neither restarts the joints' drives nor
+        // the network's learning.
+        let joint_faulted = inp.joints.iter().any(|j| j.status & sb::FAULT != 0);
+        if rising & gb::FAULT_RESET != 0 && (joint_faulted || self.first_fault.is_some()) {
             self.reset_out = self.reset_out.wrapping_add(1);
             self.first_fault = None;
             self.resetting_until = Some(self.t_s + RESET_GRACE_S);
@@ -707,5 +711,33 @@ joints = ["shoulder", "elbow"]
             let w = g.status([&healthy(), &healthy()]).weight_norm;
             assert_eq!(w > 0.0, learns, "controller {controller}: weight norm {w}");
         }
+    }
+
+    /// A reset acts only on a faulted group: on a healthy, enabled one that is learning, its
+    /// rising edge (a bit or a count) is not passed to the joints and keeps the weights.
+    #[test]
+    fn a_fault_reset_of_a_healthy_group_changes_nothing() {
+        let (mut a, mut b) = (group(), group());
+        let c = cmd(gb::ENABLE | gb::PATTERN);
+        let mut reset = c;
+        let inp = following(&a); // a held arm: the network keeps learning
+        for k in 0..400 {
+            match k {
+                100 => reset.command |= gb::FAULT_RESET,
+                150 => reset.command = c.command,
+                200 => reset.reset_edges += 1,
+                _ => {}
+            }
+            let (oa, ob) = (a.step(&inp, Some(&c)), b.step(&inp, Some(&reset)));
+            assert_eq!(oa, ob, "cycle {k}");
+            assert_eq!(
+                ob.commands[0].reset_edges, 0,
+                "cycle {k}: no reset to the joints"
+            );
+            let st = b.status([&healthy(), &healthy()]);
+            assert_eq!(a.status([&healthy(), &healthy()]), st, "cycle {k}");
+            assert!(st.status & gs::ENABLED != 0, "cycle {k}");
+        }
+        assert!(b.status([&healthy(), &healthy()]).weight_norm > 0.0);
     }
 }

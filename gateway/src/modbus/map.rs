@@ -443,7 +443,7 @@ impl RegisterMap {
             let joint = is_joint(i);
             if !joint {
                 add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
-                format!("{}: bit 0 enable, 1 fault reset (rising edge), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name),
+                format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name),
                 f(AxisField::Command));
                 add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
                 "position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled".into(),
@@ -629,7 +629,7 @@ impl RegisterMap {
             let names = joints.map(|j| axes[j].name.as_str());
             let units = joints.map(|j| axes[j].user_unit.as_str());
             add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
-                format!("{} (joints axis {} {:?} and axis {} {:?}; their own command blocks are not mapped): bit 0 enable, 1 fault reset (rising edge), 2 quick stop, 3 start move (rising edge), 4 halt, 5 reference pattern (while set)", group.name, joints[0], names[0], joints[1], names[1]),
+                format!("{} (joints axis {} {:?} and axis {} {:?}; their own command blocks are not mapped): bit 0 enable, 1 fault reset (rising edge; only of a faulted group, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 reference pattern (while set)", group.name, joints[0], names[0], joints[1], names[1]),
                 f(GroupField::Command));
             add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
                 "group controller: 0 ct_rbf (computed torque + RBF network), 1 ct; taken when the group is disabled".into(),
