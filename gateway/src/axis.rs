@@ -107,6 +107,11 @@ pub struct JointDrive {
     /// Its model-based (computed-torque) part and its learned (RBF network) part.
     pub model_nm: f64,
     pub learned_nm: f64,
+    /// No motion generator of the group runs (no move, stop ramp or pattern).
+    pub idle: bool,
+    /// Where the joint is to be "in position": the group's target when it is idle and no
+    /// stop cut its motion short; `None` otherwise.
+    pub target_rad: Option<f64>,
 }
 
 /// The runtime of one axis.
@@ -133,9 +138,15 @@ pub struct AxisRuntime {
     velocity_radps: f64,
     /// Set when the axis needs a fault reset after a drive reboot.
     needs_reset: bool,
-    /// A move was cut short by the axis leaving Operation enabled: not "in position" until
-    /// the next move or jog.
-    move_cut_short: bool,
+    /// A stop (quick stop, halt, the PLC watchdog's quick stop, a soft limit, a disable, the
+    /// PLC taking over from the demo) cut a motion generator short: there is no target to be
+    /// "in position" at until the next move or jog.
+    stopped_short: bool,
+    /// Since when (`t_s`) the axis has been at standstill and within its position window of
+    /// the target, and at standstill (idle and below its standstill velocity), without a
+    /// break.
+    in_window_since: Option<f64>,
+    still_since: Option<f64>,
     /// The controller has been stepped (or its kind changed) since it was built.
     controller_used: bool,
     /// A joint of an arm group: its reference and torque come from the group.
@@ -220,7 +231,9 @@ impl AxisRuntime {
             position_rad: 0.0,
             velocity_radps: 0.0,
             needs_reset: false,
-            move_cut_short: false,
+            stopped_short: false,
+            in_window_since: None,
+            still_since: None,
             controller_used: false,
             joint: false,
             joint_drive: None,
@@ -353,7 +366,14 @@ impl AxisRuntime {
                 position_rad: *p,
                 ..Default::default()
             },
-            Motion::Move(m) => m.sample(t),
+            Motion::Move(m) => {
+                let r = m.sample(t);
+                if t >= m.end_s() {
+                    // The profile is finished: its end is the target to hold.
+                    self.motion = Motion::Hold(r.position_rad);
+                }
+                r
+            }
             Motion::Demo { centre, t0 } => {
                 let r = control::trajectory::reversal(t - *t0);
                 AxisReference {
@@ -478,13 +498,13 @@ impl AxisRuntime {
         }
 
         if !self.enabled() {
-            // Not in control: follow the actual position so enabling is bumpless. A move under
-            // way is lost: the PLC must not see "in position" where it stopped.
-            if let Motion::Move(m) = &self.motion {
-                if self.t_s < m.end_s() {
-                    self.move_cut_short = true;
-                }
+            // Not in control: follow the actual position so enabling is bumpless. A move, jog
+            // or ramp under way is lost: the PLC must not see "in position" where it stopped.
+            if self.generator_active() {
+                self.stopped_short = true;
             }
+            self.in_window_since = None;
+            self.still_since = None;
             self.motion = Motion::Hold(self.position_rad);
             self.reference = AxisReference {
                 position_rad: self.position_rad,
@@ -520,6 +540,7 @@ impl AxisRuntime {
                 ..Default::default()
             });
             self.reference = d.reference;
+            self.settle(d.idle, d.target_rad.filter(|_| d.idle));
             let lim = self.cfg.torque_limit_nm;
             self.last_out = ControlOutput {
                 command: d.torque_nm.clamp(-lim, lim),
@@ -537,6 +558,9 @@ impl AxisRuntime {
         let quick_stop = cmd_bits & cb::QUICK_STOP != 0;
         let halt = cmd_bits & cb::HALT != 0;
         if quick_stop || (halt && !matches!(self.motion, Motion::Hold(_))) {
+            if self.generator_active() {
+                self.stopped_short = true;
+            }
             let accel = self.cfg.acceleration_limit_rad_s2;
             if !matches!(
                 self.motion,
@@ -554,7 +578,7 @@ impl AxisRuntime {
         } else if rising & cb::START_MOVE != 0 {
             let target = c.target_position / self.user_per_rad();
             let start = self.reference.position_rad;
-            self.move_cut_short = false;
+            self.stopped_short = false;
             self.motion = Motion::Move(Box::new(PointToPoint::new(start, target, self.t_s, lim)));
         } else if cmd_bits & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) != 0
             && !matches!(self.motion, Motion::Move(_))
@@ -565,7 +589,7 @@ impl AxisRuntime {
                 -1.0
             };
             let v = (c.jog_velocity / self.user_per_rad()).min(lim.velocity_radps) * dir;
-            self.move_cut_short = false;
+            self.stopped_short = false;
             match &mut self.motion {
                 Motion::Ramp {
                     v_target, accel, ..
@@ -581,6 +605,7 @@ impl AxisRuntime {
             }
         } else if let Motion::Demo { .. } = self.motion {
             self.motion = Motion::Hold(self.reference.position_rad); // the PLC took over
+            self.stopped_short = true;
         }
         let mut r = self.reference_now();
         // Software limits: the reference never leaves them.
@@ -589,12 +614,19 @@ impl AxisRuntime {
                 .position_rad
                 .clamp(self.cfg.soft_min_rad, self.cfg.soft_max_rad);
             self.motion = Motion::Hold(p);
+            self.stopped_short = true;
             r = AxisReference {
                 position_rad: p,
                 ..Default::default()
             };
         }
         self.reference = r;
+        let idle = !self.generator_active();
+        let target = match self.motion {
+            Motion::Hold(p) if !self.stopped_short => Some(p),
+            _ => None,
+        };
+        self.settle(idle, target);
 
         let meas = AxisMeasurement {
             position_rad: self.position_rad,
@@ -605,6 +637,38 @@ impl AxisRuntime {
         self.last_out = self.controller.step(&meas, &r, self.period_s);
         self.controller_used = true;
         self.checked_output()
+    }
+
+    /// A motion generator runs: a move whose profile is not finished, a jog, a stop ramp or
+    /// the demo pattern.
+    fn generator_active(&self) -> bool {
+        match &self.motion {
+            Motion::Hold(_) => false,
+            Motion::Move(m) => self.t_s < m.end_s(),
+            Motion::Ramp { .. } | Motion::Demo { .. } => true,
+        }
+    }
+
+    /// Updates the in-position and standstill timers with this cycle's sample. `idle`: no
+    /// motion generator runs; `target`: where the axis is to be in position (`None` while a
+    /// generator runs or after a stop cut one short). CiA 402 position window 6067h and
+    /// position window time 6068h, PLCopen's standstill; "in position" needs standstill too,
+    /// so an axis that passes through its window on arrival (overshooting at a few deg/s) is
+    /// not reported there.
+    fn settle(&mut self, idle: bool, target: Option<f64>) {
+        let t = self.t_s;
+        let still = idle && self.velocity_radps.abs() <= self.cfg.standstill_velocity_rad_s;
+        self.still_since = still.then(|| self.still_since.unwrap_or(t));
+        let in_window = still
+            && target
+                .is_some_and(|p| (self.position_rad - p).abs() <= self.cfg.position_window_rad);
+        self.in_window_since = in_window.then(|| self.in_window_since.unwrap_or(t));
+    }
+
+    /// Whether a condition that began at `since` has held for the position window time.
+    fn held(&self, since: Option<f64>) -> bool {
+        let window_s = self.cfg.position_window_time.as_secs_f64();
+        since.is_some_and(|t0| self.t_s - t0 >= window_s - 1e-9)
     }
 
     /// The output for `last_out`, unless the following error is exceeded: then the axis faults
@@ -631,21 +695,15 @@ impl AxisRuntime {
         if self.enabled() {
             bits |= sb::ENABLED;
         }
-        let moving = match &self.motion {
-            Motion::Hold(_) => false,
-            Motion::Move(m) => self.t_s < m.end_s(),
-            _ => true,
-        };
-        if moving {
+        if self.generator_active() {
             bits |= sb::MOVING;
         }
         let err = self.reference.position_rad - self.position_rad;
-        if self.enabled()
-            && !moving
-            && !self.move_cut_short
-            && err.abs() < 10.0 * self.cfg.rad_per_count().max(1e-4)
-        {
+        if self.enabled() && self.held(self.in_window_since) {
             bits |= sb::IN_POSITION;
+        }
+        if self.enabled() && self.held(self.still_since) {
+            bits |= sb::STANDSTILL;
         }
         if self.faulted() {
             bits |= sb::FAULT;
@@ -661,6 +719,9 @@ impl AxisRuntime {
         }
         if self.last_command & cb::QUICK_STOP != 0 {
             bits |= sb::QUICK_STOP_ACTIVE;
+        }
+        if self.last_command & cb::HALT != 0 {
+            bits |= sb::HALT_ACTIVE;
         }
         let est = self.last_out.estimate.unwrap_or_default();
         AxisStatus {

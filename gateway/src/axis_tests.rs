@@ -1,6 +1,6 @@
 //! The axis runtime in closed loop with the control crate's plant and drives' CiA 402 device
 //! state machine, with the one-SYNC delay of a bus: deterministic, no bus, no clock.
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::time::Duration;
 
 use control::axis::{AxisParams, AxisPlant, SyncDelay};
@@ -370,4 +370,168 @@ fn a_fault_reset_of_a_healthy_axis_changes_nothing() {
         assert_eq!(sr.drive_state, 4, "cycle {k}: operation enabled throughout");
         assert_eq!(sa, sr, "cycle {k}");
     }
+}
+
+/// The default position window (0.05 deg) and its time (10 ms, 10 samples after the first).
+const WINDOW_DEG: f64 = 0.05;
+const WINDOW_SAMPLES: usize = 10;
+
+/// Samples of one run, checked one by one against what "in position" promises.
+#[derive(Default)]
+struct Watch {
+    /// The last samples: (in position bit, moving bit, |actual - target| [deg], |velocity|
+    /// [deg/s]).
+    recent: VecDeque<(bool, bool, f64, f64)>,
+    in_position: usize,
+}
+
+impl Watch {
+    /// One cycle of `r` with `c`, `target_deg` the target of the PLC's last move; panics at
+    /// the first sample where the bit is set although, at this or any of the window's
+    /// samples before it, the axis was moving, outside the window of the target or faster
+    /// than the standstill velocity (1 deg/s).
+    fn cycle(&mut self, r: &mut Rig, c: &AxisCommand, target_deg: f64, what: &str) {
+        r.cycle(Some(c));
+        let s = r.axis.status();
+        let bit = s.status & sb::IN_POSITION != 0;
+        let err = (s.actual_position - target_deg).abs();
+        let v = s.actual_velocity.abs();
+        self.recent
+            .push_back((bit, s.status & sb::MOVING != 0, err, v));
+        if self.recent.len() > WINDOW_SAMPLES + 1 {
+            self.recent.pop_front();
+        }
+        if bit {
+            self.in_position += 1;
+            assert!(
+                self.recent.len() == WINDOW_SAMPLES + 1
+                    && self.recent.iter().all(|&(_, moving, e, v)| {
+                        !moving && e <= WINDOW_DEG + 1e-9 && v <= 1.0 + 1e-9
+                    }),
+                "{what}: in position at {:.4} deg ({:+.1} counts from the target {target_deg}, {:.2} deg/s) after (bit, moving, |error| deg, |velocity| deg/s) {:?}",
+                s.actual_position,
+                (s.actual_position - target_deg) / 360.0 * 131_072.0,
+                s.actual_velocity,
+                self.recent
+            );
+        }
+    }
+
+    fn run(&mut self, r: &mut Rig, ms: usize, c: &AxisCommand, target_deg: f64, what: &str) {
+        for _ in 0..ms {
+            self.cycle(r, c, target_deg, what);
+        }
+    }
+}
+
+/// Enabled, holding at 0; then a move to 90 deg at 180 deg/s is started.
+fn moving_to_90(extra: &str) -> (Rig, AxisCommand) {
+    let mut r = Rig::new(false, extra);
+    let mut c = cmd(cb::ENABLE);
+    c.target_position = 90.0;
+    c.velocity_limit = 180.0;
+    r.run(20, Some(&c));
+    c.start_edges += 1;
+    (r, c)
+}
+
+/// Arrival with an overshoot: the bit comes only once the axis has come to rest in the window
+/// for the window time, never as it passes through (at 3.9 deg/s 8 counts short of the
+/// target, on its way to an overshoot of 33 counts, with the default tuning). The default
+/// `ii` axis then hunts around its target (stick-slip against static friction, about 0.09 deg
+/// and 1 s): the bit comes and goes with it, on every sample truthfully.
+#[test]
+fn in_position_on_arrival_means_settled_in_the_window_for_the_window_time() {
+    for (extra, what) in [
+        ("", "default tuning"),
+        (
+            "controller = \"pid\"\n[bus.axis.model]\ninertia_kg_m2 = 0.004",
+            "overshooting pid",
+        ),
+    ] {
+        let (mut r, c) = moving_to_90(extra);
+        let mut w = Watch::default();
+        w.run(&mut r, 3000, &c, 90.0, what);
+        assert!(w.in_position > 100, "{what}: in position at times");
+    }
+}
+
+/// A quick stop, a halt and the PLC watchdog's stop in the middle of a move: never in
+/// position while stopping, held or after the stop is released, until the next move.
+#[test]
+fn a_stop_in_the_middle_of_a_move_is_never_in_position() {
+    // (what, command bits kept, bits added): the runner's watchdog stop makes every axis
+    // command enable + quick stop.
+    let stops = [
+        ("quick stop", u16::MAX, cb::QUICK_STOP),
+        ("halt", u16::MAX, cb::HALT),
+        ("watchdog stop", cb::ENABLE, cb::QUICK_STOP),
+    ];
+    for (what, keep, add) in stops {
+        let (mut r, c) = moving_to_90("");
+        let mut w = Watch::default();
+        w.run(&mut r, 250, &c, 90.0, what);
+        assert_ne!(r.axis.status().status & sb::MOVING, 0, "{what}: moving");
+        let stopped = AxisCommand {
+            command: (c.command & keep) | add,
+            ..c
+        };
+        w.run(&mut r, 1500, &stopped, 90.0, &format!("{what} held"));
+        let s = r.axis.status();
+        assert!(
+            s.actual_position < 85.0,
+            "{what}: stopped short at {}",
+            s.actual_position
+        );
+        assert_eq!(
+            s.status & (sb::MOVING | sb::IN_POSITION),
+            0,
+            "{what}: {s:?}"
+        );
+        w.run(&mut r, 500, &c, 90.0, &format!("{what} released"));
+        assert_eq!(w.in_position, 0, "{what}");
+        // The next move arrives and is in position.
+        let mut next = c;
+        next.start_edges += 1;
+        w.run(&mut r, 2000, &next, 90.0, &format!("{what}, the next move"));
+        assert_ne!(
+            r.axis.status().status & sb::IN_POSITION,
+            0,
+            "{what}: the next move"
+        );
+    }
+}
+
+/// Standstill: no motion generator and |velocity| within 1 deg/s (the default) for the window
+/// time, checked on every sample of a move, its arrival and a jog.
+#[test]
+fn standstill_means_nothing_running_and_no_velocity_for_the_window_time() {
+    let (mut r, mut c) = moving_to_90("");
+    let mut recent = VecDeque::new();
+    let mut seen = 0;
+    for k in 0..4000 {
+        if k == 3000 {
+            c.command |= cb::JOG_POSITIVE;
+            c.jog_velocity = 36.0;
+        }
+        r.cycle(Some(&c));
+        let s = r.axis.status();
+        recent.push_back((s.status & sb::MOVING != 0, s.actual_velocity.abs()));
+        if recent.len() > WINDOW_SAMPLES + 1 {
+            recent.pop_front();
+        }
+        if s.status & sb::STANDSTILL != 0 {
+            seen += 1;
+            assert!(
+                recent.len() == WINDOW_SAMPLES + 1
+                    && recent.iter().all(|&(moving, v)| !moving && v <= 1.0 + 1e-9),
+                "cycle {k}: standstill after (moving, |velocity| deg/s) {recent:?}"
+            );
+        }
+    }
+    assert!(
+        seen > 500,
+        "at standstill after the arrival: {seen} samples"
+    );
+    assert_eq!(r.axis.status().status & sb::STANDSTILL, 0, "jogging");
 }

@@ -102,6 +102,9 @@ pub struct GroupRuntime {
     /// After a fault reset, until when joint faults are not latched (the joints resetting).
     resetting_until: Option<f64>,
     faulted: bool,
+    /// A stop (quick stop, halt, the PLC watchdog, a disable) cut a move or the pattern short:
+    /// no target to be "in position" at until the next move.
+    stopped_short: bool,
     enabled: bool,
     online: bool,
     reference: JointReference,
@@ -171,6 +174,7 @@ impl GroupRuntime {
             first_fault: None,
             resetting_until: None,
             faulted: false,
+            stopped_short: false,
             enabled: false,
             online: false,
             reference: zero_reference(Vector2::zeros()),
@@ -354,11 +358,17 @@ impl GroupRuntime {
                     torque_nm: out.tau_nm[k],
                     model_nm: out.tau_nm[k],
                     learned_nm: 0.0,
+                    idle: false,
+                    target_rad: None,
                 })),
             };
         }
         if !self.enabled {
-            // Not in control: follow the arm, start afresh when enabled.
+            // Not in control: follow the arm, start afresh when enabled. A motion under way
+            // is lost: the PLC must not see "in position" where it stopped.
+            if self.moving() {
+                self.stopped_short = true;
+            }
             self.motion = Motion::Hold(self.q);
             self.reference = zero_reference(self.q);
             self.ctrl.clone_from(&self.fresh_ctrl);
@@ -384,11 +394,15 @@ impl GroupRuntime {
             || (bits & gb::HALT != 0 && !matches!(self.motion, Motion::Hold(_)));
         let stopping = matches!(self.motion, Motion::Ramp { .. } | Motion::Hold(_));
         if stop {
+            if self.moving() {
+                self.stopped_short = true;
+            }
             if !stopping {
                 self.start_ramp();
             }
         } else if bits & gb::PATTERN != 0 {
             if !matches!(self.motion, Motion::Pattern { .. }) {
+                self.stopped_short = false;
                 self.start_motion(Motion::Pattern { t0: self.t_s });
             }
         } else if matches!(self.motion, Motion::Pattern { .. }) {
@@ -402,6 +416,7 @@ impl GroupRuntime {
             let durations = [0, 1].map(|k| moves[k].end_s() - t0);
             let longest = durations[0].max(durations[1]);
             let warp = durations.map(|d| if longest > 0.0 { d / longest } else { 1.0 });
+            self.stopped_short = false;
             self.start_motion(Motion::Move {
                 moves: Box::new(moves),
                 warp,
@@ -426,6 +441,7 @@ impl GroupRuntime {
             self.last = Some(out);
         }
         let out = self.last.expect("set above");
+        let target = self.target();
         let drives = [0, 1].map(|k| JointDrive {
             reference: AxisReference {
                 position_rad: r.q_rad[k],
@@ -435,6 +451,8 @@ impl GroupRuntime {
             torque_nm: out.tau_nm[k],
             model_nm: out.tau_nm[k] - out.tau_rbf_nm[k],
             learned_nm: out.tau_rbf_nm[k],
+            idle: !self.moving(),
+            target_rad: target.map(|q| q[k]),
         });
         GroupOutputs {
             commands,
@@ -444,6 +462,16 @@ impl GroupRuntime {
 
     fn moving(&self) -> bool {
         !matches!(self.motion, Motion::Hold(_))
+    }
+
+    /// Where the joints are to be "in position": the held position after a finished move
+    /// (its targets), after the pattern or where the group was enabled; `None` while a
+    /// motion runs or after a stop cut one short.
+    fn target(&self) -> Option<Vector2<f64>> {
+        match self.motion {
+            Motion::Hold(q) if !self.stopped_short => Some(q),
+            _ => None,
+        }
     }
 
     /// The group's status for the process image.
@@ -458,9 +486,20 @@ impl GroupRuntime {
         if matches!(self.motion, Motion::Pattern { .. }) {
             bits |= gs::PATTERN;
         }
-        if self.enabled && !self.moving() && joints.iter().all(|j| j.status & sb::IN_POSITION != 0)
-        {
+        // Each joint's bit follows the axis rule (its own window and time) against the target
+        // the group gave it.
+        let all = |bit: u16| joints.iter().all(|j| j.status & bit != 0);
+        if self.enabled && self.target().is_some() && all(sb::IN_POSITION) {
             bits |= gs::IN_POSITION;
+        }
+        if self.enabled && !self.moving() && all(sb::STANDSTILL) {
+            bits |= gs::STANDSTILL;
+        }
+        if self.last_command & gb::HALT != 0 {
+            bits |= gs::HALT_ACTIVE;
+        }
+        if self.last_command & gb::QUICK_STOP != 0 {
+            bits |= gs::QUICK_STOP_ACTIVE;
         }
         if self.faulted || self.first_fault.is_some() {
             bits |= gs::FAULT;
@@ -739,5 +778,72 @@ joints = ["shoulder", "elbow"]
             assert!(st.status & gs::ENABLED != 0, "cycle {k}");
         }
         assert!(b.status([&healthy(), &healthy()]).weight_norm > 0.0);
+    }
+
+    /// The joints get a target (the axis rule's "in position" needs one) only while the group
+    /// is idle after a finished move or where it was enabled; never during or after a stop
+    /// that cut a move short. The group's bit needs both, whatever the joints claim.
+    #[test]
+    fn a_stop_in_the_middle_of_a_move_leaves_no_target_until_the_next_move() {
+        let claims = AxisStatus {
+            status: healthy().status | status_bits::IN_POSITION | status_bits::STANDSTILL,
+            ..Default::default()
+        };
+        let bits = |g: &GroupRuntime| g.status([&claims, &claims]).status;
+        for (what, stop, active) in [
+            ("quick stop", gb::QUICK_STOP, gs::QUICK_STOP_ACTIVE),
+            ("halt", gb::HALT, gs::HALT_ACTIVE),
+        ] {
+            let mut g = group();
+            let mut c = cmd(gb::ENABLE);
+            let d = g.step(&following(&g), Some(&c)).drives.unwrap();
+            assert!(
+                d[0].idle && d[0].target_rad.is_some(),
+                "{what}: held where enabled"
+            );
+            c.target_position = [20.0, 90.0];
+            c.start_edges += 1;
+            for _ in 0..300 {
+                let d = g.step(&following(&g), Some(&c)).drives.unwrap();
+                assert!(!d[0].idle && d[1].target_rad.is_none(), "{what}: moving");
+                assert_eq!(bits(&g) & (gs::IN_POSITION | gs::STANDSTILL), 0, "{what}");
+            }
+            let mut stopped = c;
+            stopped.command |= stop;
+            for k in 0..2000 {
+                let d = g.step(&following(&g), Some(&stopped)).drives.unwrap();
+                assert!(
+                    d[0].target_rad.is_none() && d[1].target_rad.is_none(),
+                    "{what} {k}"
+                );
+                assert_eq!(bits(&g) & (gs::IN_POSITION | active), active, "{what} {k}");
+            }
+            assert_ne!(bits(&g) & gs::STANDSTILL, 0, "{what}: at rest");
+            for _ in 0..100 {
+                let d = g.step(&following(&g), Some(&c)).drives.unwrap();
+                assert!(
+                    d[0].target_rad.is_none(),
+                    "{what} released: still no target"
+                );
+                assert_eq!(bits(&g) & gs::IN_POSITION, 0, "{what} released");
+            }
+            c.start_edges += 1;
+            for _ in 0..3000 {
+                g.step(&following(&g), Some(&c));
+            }
+            let d = g.step(&following(&g), Some(&c)).drives.unwrap();
+            let want = [20f64.to_radians(), 90f64.to_radians()];
+            for k in 0..2 {
+                assert!(
+                    (d[k].target_rad.unwrap() - want[k]).abs() < 1e-9,
+                    "{what}: {d:?}"
+                );
+            }
+            assert_ne!(
+                bits(&g) & gs::IN_POSITION,
+                0,
+                "{what}: the next move arrived"
+            );
+        }
     }
 }

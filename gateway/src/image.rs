@@ -36,9 +36,14 @@ pub mod command_bits {
 pub mod status_bits {
     /// The drive is in Operation enabled and the loop is closed.
     pub const ENABLED: u16 = 1 << 0;
-    /// The axis is within its in-position window of the target and not moving.
+    /// At the target: no motion generator runs (the move's profile is finished; no jog, no
+    /// stop ramp), and |actual - target| has been within `settling.position_window_rad` and
+    /// |velocity| within `settling.standstill_velocity_rad_s` for
+    /// `settling.position_window_ms`. Never after a stop or a disable that cut a move or jog
+    /// short, until the next move or jog (the target is then the move's, or where a jog
+    /// ended, or where the axis was enabled).
     pub const IN_POSITION: u16 = 1 << 1;
-    /// A move or jog is running.
+    /// A motion generator runs: a move, a jog, a stop ramp or the demo pattern.
     pub const MOVING: u16 = 1 << 2;
     /// The axis or its drive is faulted (see `fault_code`).
     pub const FAULT: u16 = 1 << 3;
@@ -50,6 +55,11 @@ pub mod status_bits {
     pub const PLC_CONTROL: u16 = 1 << 6;
     /// A quick stop is active.
     pub const QUICK_STOP_ACTIVE: u16 = 1 << 7;
+    /// No motion generator runs and |velocity actual| has been within
+    /// `settling.standstill_velocity_rad_s` for `settling.position_window_ms`.
+    pub const STANDSTILL: u16 = 1 << 8;
+    /// The PLC's halt is set.
+    pub const HALT_ACTIVE: u16 = 1 << 9;
 }
 
 /// Bits of `groupN.command` (holding register), set by the PLC.
@@ -75,7 +85,9 @@ pub mod group_command_bits {
 pub mod group_status_bits {
     /// Both joints are in Operation enabled and the group controller commands them.
     pub const ENABLED: u16 = 1 << 0;
-    /// Both joints are within their in-position window and no move runs.
+    /// No motion runs and both joints are in position by the axis rule (their own windows and
+    /// times) at the group's target; never after a stop or a disable that cut a move or the
+    /// pattern short, until the next move.
     pub const IN_POSITION: u16 = 1 << 1;
     /// A move, a stop ramp or the pattern is running.
     pub const MOVING: u16 = 1 << 2;
@@ -89,6 +101,12 @@ pub mod group_status_bits {
     pub const PLC_CONTROL: u16 = 1 << 6;
     /// The reference pattern is running.
     pub const PATTERN: u16 = 1 << 7;
+    /// No motion runs and both joints are at standstill (the axis rule).
+    pub const STANDSTILL: u16 = 1 << 8;
+    /// The PLC's halt is set.
+    pub const HALT_ACTIVE: u16 = 1 << 9;
+    /// A quick stop is active (the PLC's, or the PLC watchdog's).
+    pub const QUICK_STOP_ACTIVE: u16 = 1 << 10;
 }
 
 /// Bits of `heaterN.command`.

@@ -230,3 +230,83 @@ fn a_joint_space_move_on_the_simulated_bus_arrives_together_within_tolerance() {
     // takes about 0.6 s, joint 1's 10.6 deg alone about 0.3 s; the move lasts the longer one.
     assert!(done > 400, "the move ended after {done} ms");
 }
+
+/// The group's "in position" on the whole stack, on every cycle: both joints at standstill
+/// within their position windows of the move's targets (one snapshot: the statuses of one
+/// cycle); never during or after a quick stop that cut the move short, until the next move.
+#[test]
+fn the_group_is_in_position_only_at_its_targets_and_never_after_a_stop() {
+    let mut b = Bench::booted();
+    let mut cmd = GroupCommand {
+        command: gb::ENABLE,
+        ..Default::default()
+    };
+    let cmds = |c: &GroupCommand| BusCommands {
+        axes: vec![None; 2],
+        groups: vec![Some(*c)],
+        heaters: vec![None],
+    };
+    while b.engine.group_statuses()[0].status & gs::ENABLED == 0 {
+        b.cycle(&cmds(&cmd));
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let targets = [45.0, 60.0];
+    let window_deg = b
+        .engine
+        .runtime(0)
+        .map(|a| a.settings().position_window_rad.to_degrees())
+        .unwrap();
+    // Checks one cycle; true when the group is in position.
+    let check = |b: &Bench, what: &str| -> bool {
+        let g = b.engine.group_statuses()[0];
+        let joints = b.engine.statuses();
+        if g.status & gs::IN_POSITION == 0 {
+            return false;
+        }
+        assert_eq!(g.status & gs::MOVING, 0, "{what}: {g:?}");
+        for (j, t) in targets.iter().enumerate() {
+            let err = (joints[j].actual_position - t).abs();
+            assert!(
+                err <= window_deg + 1e-9,
+                "{what}: in position with joint {} at {} deg, target {t}",
+                j + 1,
+                joints[j].actual_position
+            );
+        }
+        true
+    };
+    // A move cut short by a quick stop, held, released: never in position.
+    cmd.target_position = targets;
+    cmd.start_edges += 1;
+    for k in 0..3000 {
+        let mut c = cmd;
+        if (150..2000).contains(&k) {
+            c.command |= gb::QUICK_STOP;
+        }
+        b.cycle(&cmds(&c));
+        assert!(
+            !check(&b, "stopped short"),
+            "cycle {k}: in position after a stop"
+        );
+        if k == 1999 {
+            let g = b.engine.group_statuses()[0];
+            assert_ne!(g.status & gs::QUICK_STOP_ACTIVE, 0, "{g:?}");
+        }
+    }
+    // The next move arrives.
+    cmd.start_edges += 1;
+    let mut in_position = 0;
+    for _ in 0..5000 {
+        b.cycle(&cmds(&cmd));
+        if check(&b, "the next move") {
+            in_position += 1;
+        }
+    }
+    let joints = b.engine.statuses();
+    assert!(
+        in_position > 100,
+        "in position for {in_position} cycles; joints at {} and {} deg",
+        joints[0].actual_position,
+        joints[1].actual_position
+    );
+}

@@ -253,6 +253,11 @@ pub struct RegisterMap {
 /// Why a request is refused: the Modbus exception to answer with.
 pub type Exception = ExceptionCode;
 
+/// A configured value in a description: six significant digits at most, no float noise.
+fn shown(v: f64) -> String {
+    format!("{}", format!("{v:.6e}").parse::<f64>().unwrap_or(v))
+}
+
 impl RegisterMap {
     /// The map for a configuration.
     pub fn new(settings: &Settings) -> Self {
@@ -506,7 +511,11 @@ impl RegisterMap {
                 );
             }
             add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                "bit 0 enabled, 1 in position (within 10 encoder counts, not moving; not after a move cut short by a disable, until the next move), 2 moving, 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active".into(),
+                format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active",
+                    shown(a.position_window_rad * a.user_units_per_rad()),
+                    a.position_window_time.as_millis(),
+                    shown(a.standstill_velocity_rad_s * a.user_units_per_rad()),
+                    a.position_window_time.as_millis()),
                 f(AxisField::Status));
             add(format!("{p}.drive_state"), Input, base + 1, U16, None, "", ReadOnly,
                 "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
@@ -718,7 +727,7 @@ impl RegisterMap {
                 );
             }
             add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                "bit 0 enabled, 1 in position (both joints), 2 moving, 3 fault (both joints stopped), 4 warning, 5 bus ok (both joints), 6 PLC in control, 7 reference pattern running".into(),
+                "bit 0 enabled, 1 in position (no motion running and both joints in position by the axis rule at the group's target; never after a stop or disable that cut a move or the pattern short, until the next move), 2 moving, 3 fault (both joints stopped), 4 warning, 5 bus ok (both joints), 6 PLC in control, 7 reference pattern running, 8 standstill (both joints), 9 halt active, 10 quick stop active".into(),
                 f(GroupField::Status));
             add(
                 format!("{p}.fault_code"),

@@ -316,6 +316,8 @@ pub struct AxisFile {
     pub friction: FrictionFile,
     #[serde(default)]
     pub tuning: TuningFile,
+    #[serde(default)]
+    pub settling: SettlingFile,
 }
 
 /// `identity = { vendor_id = ..., product_code = ... }`
@@ -493,6 +495,45 @@ impl Default for TuningFile {
             ii_integral_rate_per_s: default_ii_integral_rate(),
         }
     }
+}
+
+/// `[bus.axis.settling]`: when the axis is "in position" and "at standstill" (CiA 402 position
+/// window 6067h and its time 6068h; PLCopen standstill), load side.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SettlingFile {
+    /// Largest |actual - target| that is "in position" [rad].
+    #[serde(default = "default_position_window_rad")]
+    pub position_window_rad: f64,
+    /// How long the axis must stay in the window (and below the standstill velocity) before
+    /// the status says so [ms].
+    #[serde(default = "default_position_window_ms")]
+    pub position_window_ms: u32,
+    /// Largest |velocity actual| that is "at standstill" [rad/s].
+    #[serde(default = "default_standstill_velocity_rad_s")]
+    pub standstill_velocity_rad_s: f64,
+}
+
+impl Default for SettlingFile {
+    fn default() -> Self {
+        Self {
+            position_window_rad: default_position_window_rad(),
+            position_window_ms: default_position_window_ms(),
+            standstill_velocity_rad_s: default_standstill_velocity_rad_s(),
+        }
+    }
+}
+
+/// 0.05 deg: about 18 counts of the default 2^17-count encoder.
+pub fn default_position_window_rad() -> f64 {
+    0.05_f64.to_radians()
+}
+pub fn default_position_window_ms() -> u32 {
+    10
+}
+/// 1 deg/s.
+pub fn default_standstill_velocity_rad_s() -> f64 {
+    1.0_f64.to_radians()
 }
 
 fn default_true() -> bool {

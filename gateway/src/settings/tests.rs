@@ -86,6 +86,9 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(a.adaptation_k1, 3.0e5);
     assert_eq!(a.integral_rate_per_s, 50.0);
     assert_eq!(a.ii_integral_rate_per_s, 10.0);
+    assert_eq!(a.position_window_rad, 0.05_f64.to_radians());
+    assert_eq!(a.position_window_time, Duration::from_millis(10));
+    assert_eq!(a.standstill_velocity_rad_s, 1.0_f64.to_radians());
 }
 
 #[test]
@@ -165,6 +168,16 @@ fn out_of_range_values_name_key_and_reason() {
             "node_id = 1",
             "node_id = 1\n[bus.axis.model]\ninertia_kg_m2 = 0.0",
             "bus[0].axis[0].model.inertia_kg_m2",
+        ),
+        (
+            "node_id = 1",
+            "node_id = 1\n[bus.axis.settling]\nposition_window_rad = 0.0",
+            "bus[0].axis[0].settling.position_window_rad",
+        ),
+        (
+            "node_id = 1",
+            "node_id = 1\n[bus.axis.settling]\nposition_window_ms = 20000",
+            "bus[0].axis[0].settling.position_window_ms",
         ),
         (
             "node_id = 1",

@@ -225,6 +225,11 @@ pub struct AxisSettings {
     pub adaptation_k1: f64,
     pub integral_rate_per_s: f64,
     pub ii_integral_rate_per_s: f64,
+    /// In position: |actual - target| within this, for `position_window_time` [rad].
+    pub position_window_rad: f64,
+    pub position_window_time: Duration,
+    /// At standstill: |velocity| within this, for `position_window_time` [rad/s].
+    pub standstill_velocity_rad_s: f64,
 }
 
 impl AxisSettings {
@@ -1007,6 +1012,23 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
             0.0,
             1000.0,
             "1/s",
+        )?,
+        position_window_rad: check_positive(
+            &format!("{key}.settling.position_window_rad"),
+            a.settling.position_window_rad,
+            "rad",
+        )?,
+        position_window_time: Duration::from_millis(check_range(
+            &format!("{key}.settling.position_window_ms"),
+            f64::from(a.settling.position_window_ms),
+            0.0,
+            10_000.0,
+            "ms",
+        )? as u64),
+        standstill_velocity_rad_s: check_positive(
+            &format!("{key}.settling.standstill_velocity_rad_s"),
+            a.settling.standstill_velocity_rad_s,
+            "rad/s",
         )?,
     })
 }
