@@ -22,6 +22,10 @@ pub const ST_MOVING: u16 = 4;
 pub const ST_FAULT: u16 = 8;
 pub const ST_BUS_OK: u16 = 32;
 pub const ST_QUICK_STOP: u16 = 128;
+pub const ST_STANDSTILL: u16 = 256;
+/// The default position window of an axis (`settling.position_window_rad`, 0.05 deg) and the
+/// int32 rounding of a position on the wire (0.001 deg).
+pub const POSITION_WINDOW_DEG: f64 = 0.05 + 0.0005;
 
 /// vcan-sim with `config/sim.toml` (the two drives of `config/gateway.toml`) on `iface`.
 pub fn start_sim(iface: &str) -> Proc {
@@ -243,6 +247,17 @@ impl Line {
     }
 }
 
+/// Waits until the axis at `axis` is in position; returns the position of that snapshot. On
+/// timeout fails the test with `gateway`'s log.
+pub fn wait_in_position(plc: &mut Plc, gateway: &Proc, axis: u16, timeout: Duration) -> f64 {
+    plc.wait_in_position(axis, timeout).unwrap_or_else(|e| {
+        panic!(
+            "axis at {axis}: in position not reached within {timeout:?}: {e}\nlinegate printed:\n{}",
+            gateway.output().join("\n")
+        )
+    })
+}
+
 /// Polls `plc` until `pred(status)` of the axis block at `axis`; on timeout fails the test
 /// with `gateway`'s log.
 pub fn wait_status(
@@ -344,6 +359,28 @@ impl Plc {
         self.write(axis + 2, &words).unwrap();
         self.command(axis, ENABLE | START_MOVE);
         self.command(axis, ENABLE);
+    }
+    /// The status and the actual position of the axis block at `axis`, from one request: one
+    /// snapshot of the gateway, so the position is the one the status bits were set for.
+    pub fn status_and_position(&mut self, axis: u16) -> (u16, f64) {
+        let w = self.input(axis, 6);
+        let pos = ((u32::from(w[4]) << 16) | u32::from(w[5])) as i32;
+        (w[0], f64::from(pos) * 0.001)
+    }
+    /// Polls until the axis reports in position and not moving; returns the position of that
+    /// same snapshot. `Err` after `timeout` with the last status and position.
+    pub fn wait_in_position(&mut self, axis: u16, timeout: Duration) -> Result<f64, String> {
+        let t0 = Instant::now();
+        loop {
+            let (s, pos) = self.status_and_position(axis);
+            if s & ST_IN_POSITION != 0 && s & ST_MOVING == 0 {
+                return Ok(pos);
+            }
+            if t0.elapsed() > timeout {
+                return Err(format!("status {s:#06x} at {pos} deg"));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
     /// Polls until `pred(status)`; `Err` after `timeout` (the caller reports).
     pub fn poll_status(

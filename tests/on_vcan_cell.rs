@@ -224,7 +224,7 @@ fn the_arm_tracks_the_papers_reference_on_the_bus_like_offline_and_better_than_c
 }
 
 #[test]
-fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault_is_safe() {
+fn the_heater_reaches_its_setpoint_with_the_offline_overshoot() {
     // The mismatched jaw (the case where the self-tuning matters), 20 times faster than real
     // time: the loop runs every 5 ms of real time, 100 ms of plant time, as offline.
     let offline = control::process::scenarios::simulate(
@@ -272,8 +272,41 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
         "overshoot {overshoot:.2} % on the bus vs {:.2} % offline",
         offline.overshoot_pct
     );
+}
+
+/// The heater's safe states on the bus, each checked in one read of the heater block: the
+/// alarm bit, its alarm and power 0 together. A separate test from the overshoot (on its own
+/// interface), so that a heat-up figure off on a loaded machine does not hide them.
+#[test]
+fn a_sensor_fault_an_open_circuit_and_a_welded_relay_end_in_power_0_and_their_alarms() {
+    const IFACE: &str = "vcan2";
+    let mut cell = Cell::start(
+        IFACE,
+        &[(
+            "time_scale = 1.0",
+            "time_scale = 20.0\nheater_model = \"mismatched\"",
+        )],
+        &[
+            ("period_ms = 100", "period_ms = 5"),
+            ("time_scale = 1.0", "time_scale = 20.0"),
+        ],
+    );
+    cell.plc.write_f32(HEATER0 + 2, 160.0).unwrap();
+    cell.plc.write(HEATER0, &[H_ENABLE]).unwrap();
+    cell.wait(HEATER0, "regulating", Duration::from_secs(3), |s| {
+        s & HS_REGULATING != 0
+    });
+    // Heating (full power below the setpoint), so the alarm has a power to switch off.
+    let t0 = Instant::now();
+    while cell.plc.input_f32(HEATER0 + 4) < 100.0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the jaw does not heat"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
     // A broken thermocouple: power 0 at once, the alarm latched, the node's EMCY shown.
-    sdo_download("vcan1", 10, HEATER_FAULTS, 1, &[1]);
+    sdo_download(IFACE, 10, HEATER_FAULTS, 1, &[1]);
     cell.heater_alarm(HA_SENSOR_FAULT, "sensor alarm", Duration::from_secs(2));
     assert_eq!(
         cell.plc.input_u16(HEATER0 + 3),
@@ -281,7 +314,7 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
         "the node's sensor EMCY"
     );
     // Repaired: still latched until the PLC resets it, then regulating again.
-    sdo_download("vcan1", 10, HEATER_FAULTS, 1, &[0]);
+    sdo_download(IFACE, 10, HEATER_FAULTS, 1, &[0]);
     std::thread::sleep(Duration::from_millis(200));
     assert_ne!(
         cell.plc.input_u16(HEATER0 + 1) & HA_SENSOR_FAULT,
@@ -290,17 +323,17 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot_and_a_sensor_fault
     );
     cell.heater_reset("regulating after the sensor was repaired");
     // An open heater circuit: the node reports it (EMCY 2300h) as soon as power is commanded.
-    sdo_download("vcan1", 10, HEATER_FAULTS, 2, &[1]);
+    sdo_download(IFACE, 10, HEATER_FAULTS, 2, &[1]);
     cell.heater_alarm(
         HA_OPEN_CIRCUIT,
         "open-circuit alarm",
         Duration::from_secs(3),
     );
-    sdo_download("vcan1", 10, HEATER_FAULTS, 2, &[0]);
+    sdo_download(IFACE, 10, HEATER_FAULTS, 2, &[0]);
     std::thread::sleep(Duration::from_millis(100)); // the node's EMCY 0000h (repaired)
     cell.heater_reset("regulating after the circuit was repaired");
     // A welded relay: the jaw heats past the over-temperature limit; power 0 and the alarm.
-    sdo_download("vcan1", 10, HEATER_FAULTS, 3, &[1]);
+    sdo_download(IFACE, 10, HEATER_FAULTS, 3, &[1]);
     cell.heater_alarm(
         HA_OVER_TEMPERATURE,
         "over-temperature alarm",

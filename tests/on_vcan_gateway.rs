@@ -24,13 +24,16 @@ fn drives_boot_a_plc_enables_and_moves_an_axis_and_sigterm_stops_cleanly() {
     line.wait_status(AXIS0, "moving", Duration::from_secs(2), |s| {
         s & ST_MOVING != 0
     });
-    line.wait_status(AXIS0, "in position", Duration::from_secs(10), |s| {
-        s & ST_IN_POSITION != 0 && s & ST_MOVING == 0
-    });
-    let pos = line.plc.position(AXIS0);
-    // 0.1 deg (36 encoder counts): UML's coarse timing delays TPDOs now and then, and a
-    // holding axis settles slowly against static friction; in-process tests hold 0.02 deg.
-    assert!((pos - 90.0).abs() < 0.1, "arrived at {pos} deg");
+    // The PLC contract: "in position" means settled within the axis' position window of the
+    // target, so the position read with the bit, in the same request, is within it. The axis
+    // may take seconds to settle there: the default `ii` tuning hunts around its target
+    // against static friction (about 0.09 deg, see the in-process axis tests).
+    let pos = wait_in_position(&mut line.plc, &line.gateway, AXIS0, Duration::from_secs(20));
+    println!("in position at {pos} deg");
+    assert!(
+        (pos - 90.0).abs() <= POSITION_WINDOW_DEG,
+        "in position at {pos} deg"
+    );
     assert!(
         line.plc.position(AXIS1).abs() < 0.05,
         "the other axis did not move"
@@ -126,9 +129,17 @@ fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
         1,
         "gateway.status: watchdog expired"
     );
-    std::thread::sleep(Duration::from_millis(1500));
-    // Stopped and holding: the position no longer moves (the velocity reading of a holding
-    // axis dithers around zero by a few counts).
+    // Stopped and holding: at standstill, and not "in position" (the stop cut the jog short).
+    let s = line.wait_status(AXIS0, "standstill", Duration::from_secs(3), |s| {
+        s & ST_STANDSTILL != 0
+    });
+    assert_eq!(
+        s & ST_IN_POSITION,
+        0,
+        "in position after a watchdog stop: {s:#06x}"
+    );
+    // The position no longer moves (the velocity reading of a holding axis dithers around
+    // zero by a few counts).
     let p1 = line.plc.position(AXIS0);
     std::thread::sleep(Duration::from_millis(300));
     let p2 = line.plc.position(AXIS0);

@@ -90,20 +90,17 @@ fn two_buses_run_side_by_side_and_a_lost_bus_faults_only_its_axis() {
             |s| s & ST_MOVING != 0,
         );
     }
-    for axis in [a, b] {
-        wait_status(
-            &mut plc,
-            &gw.proc,
-            axis,
-            "in position",
-            Duration::from_secs(10),
-            |s| s & ST_IN_POSITION != 0 && s & ST_MOVING == 0,
-        );
-    }
-    let (pa, pb) = (plc.position(a), plc.position(b));
-    // 0.1 deg as in on_vcan_gateway (UML's coarse timing).
-    assert!((pa - 90.0).abs() < 0.1, "feeder arrived at {pa} deg");
-    assert!((pb + 45.0).abs() < 0.1, "sealer arrived at {pb} deg");
+    // Each position read with its in-position bit (one request): within the window.
+    let [pa, pb] =
+        [a, b].map(|axis| wait_in_position(&mut plc, &gw.proc, axis, Duration::from_secs(20)));
+    assert!(
+        (pa - 90.0).abs() <= POSITION_WINDOW_DEG,
+        "feeder in position at {pa} deg"
+    );
+    assert!(
+        (pb + 45.0).abs() <= POSITION_WINDOW_DEG,
+        "sealer in position at {pb} deg"
+    );
     // Each bus counts its own cycles in its timing block (bus0 at 4000, bus1 at 4100; published
     // every 100 cycles; UML skips many deadlines, so no more than that is asked).
     let (c0, c1) = (input_u32(&mut plc, 4000), input_u32(&mut plc, 4100));

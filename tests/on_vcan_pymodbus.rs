@@ -20,9 +20,13 @@ fn pymodbus_plc_moves_an_axis_and_the_watchdog_stops_it() {
     // promptly (see start_prompt_sim): once, in a full suite on a loaded machine, with the
     // simulator at normal priority, the axis reported in position at 71.4 deg of a 90 deg move.
     let _sim = start_prompt_sim(iface, 2);
+    // A 3 s watchdog: under UML on a loaded 2-core host the guest is descheduled for 1.2 to
+    // 1.9 s at times (the script's longest time between two watchdog writes), and a 300 ms
+    // watchdog then stopped the move half way, as it should; the watchdog's behaviour is the
+    // same at any timeout.
     let cfg = gateway_config(
         iface,
-        &[("watchdog_timeout_ms = 0", "watchdog_timeout_ms = 300")],
+        &[("watchdog_timeout_ms = 0", "watchdog_timeout_ms = 3000")],
     );
     let gw = Gateway::start("pymodbus", &cfg, &[]);
     gw.booted(&["infeed", "knife"]);
@@ -37,11 +41,12 @@ fn pymodbus_plc_moves_an_axis_and_the_watchdog_stops_it() {
             "90",
             "--velocity-deg-s",
             "180",
-            // 0.1 deg (36 encoder counts), as on_vcan_gateway: UML's coarse timing.
+            // The axis' position window (0.05 deg) and the wire's 0.001 deg: the position is
+            // read with the in-position bit, in one request.
             "--tolerance-deg",
-            "0.1",
+            "0.0505",
             "--watchdog-ms",
-            "300",
+            "3000",
         ])
         .output()
         .unwrap_or_else(|e| panic!("run {py}: {e}"));

@@ -10,7 +10,8 @@ move-and-watchdog, on axis 0 (register map of README.md, "Modbus/TCP register ma
   3. writes the target (holding 102..103, int32 thousandths of a degree, high word first) and
      a velocity limit (104..105, float32), makes a rising edge of start move (bit 3), waits for
      moving (bit 2) then in position and not moving (bit 1 set, bit 2 clear);
-  4. checks the actual position (input 104..105) within the tolerance of the target;
+  4. checks the actual position (input 104..105, read in the same request as the status that
+     said in position: one snapshot) within the tolerance of the target;
   5. stops writing the watchdog: within a few watchdog periods gateway.status (input 5) bit 0
      must be set and the axis must quick-stop (status bit 7), stay enabled and hold its position;
   6. writes the watchdog again: gateway.status bit 0 clears.
@@ -39,6 +40,8 @@ class Plc:
             raise Fail(f"cannot connect to {host}:{port}")
         self.watchdog = 0
         self.feed = feed_watchdog
+        self.last_feed = None
+        self.longest_gap_s = 0.0
 
     def _check(self, rr, what):
         if rr.isError():
@@ -57,6 +60,10 @@ class Plc:
         if self.feed:
             self.watchdog = (self.watchdog + 1) & 0xFFFF
             self.write(0, [self.watchdog])
+            now = time.monotonic()
+            if self.last_feed is not None:
+                self.longest_gap_s = max(self.longest_gap_s, now - self.last_feed)
+            self.last_feed = now
 
     def status(self, axis=AXIS0):
         return self.input(axis)[0]
@@ -68,6 +75,24 @@ class Plc:
     def fault(self, axis=AXIS0):
         return self.input(axis + 2)[0]
 
+    def status_and_position(self, axis=AXIS0):
+        """The status and the actual position [deg] from one request (one snapshot)."""
+        w = self.input(axis, 6)
+        return w[0], struct.unpack(">i", struct.pack(">HH", w[4], w[5]))[0] * 0.001
+
+    def wait_in_position(self, timeout_s):
+        """Waits for in position and not moving; the position of that same snapshot."""
+        t0 = time.monotonic()
+        while True:
+            self.tick()
+            s, pos = self.status_and_position()
+            if s & ST_IN_POSITION and not s & ST_MOVING:
+                print(f"  in position: status {s:#06x} after {time.monotonic() - t0:.2f} s", flush=True)
+                return pos
+            if time.monotonic() - t0 > timeout_s:
+                raise Fail(f"in position not reached within {timeout_s} s: status {s:#06x} at {pos:.3f} deg")
+            time.sleep(0.02)
+
     def wait(self, what, pred, timeout_s):
         t0 = time.monotonic()
         while True:
@@ -77,7 +102,7 @@ class Plc:
                 print(f"  {what}: status {s:#06x} after {time.monotonic() - t0:.2f} s", flush=True)
                 return s
             if time.monotonic() - t0 > timeout_s:
-                raise Fail(f"{what} not reached within {timeout_s} s: status {s:#06x}, fault {self.fault():#06x}")
+                raise Fail(f"{what} not reached within {timeout_s} s: status {s:#06x}, fault {self.fault():#06x}; longest time between two watchdog writes {self.longest_gap_s * 1000:.0f} ms")
             time.sleep(0.02)
 
 
@@ -101,8 +126,10 @@ def move_and_watchdog(plc, args):
     plc.write(AXIS0, [ENABLE | START_MOVE])
     plc.write(AXIS0, [ENABLE])
     plc.wait("moving", lambda s: s & ST_MOVING, 2)
-    plc.wait("in position", lambda s: s & ST_IN_POSITION and not s & ST_MOVING, 10)
-    pos = plc.position_deg()
+    try:
+        pos = plc.wait_in_position(20)
+    finally:
+        print(f"  longest time between two watchdog writes so far: {plc.longest_gap_s * 1000:.0f} ms", flush=True)
     err = pos - target / 1000
     print(f"4. actual position {pos:.3f} deg, error {err:+.4f} deg (tolerance {args.tolerance_deg})", flush=True)
     if abs(err) > args.tolerance_deg:
