@@ -95,9 +95,11 @@ fn a_lost_heartbeat_faults_the_axis_and_a_rebooted_drive_waits_for_a_reset() {
 
 #[test]
 fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
+    // A 3 s watchdog: under UML on a loaded host the guest stalls for 1.2 to 1.9 s at times
+    // (measured by the pymodbus PLC), and a 300 ms watchdog expired while this test fed it.
     let mut line = Line::start(
         "vcan2",
-        &[("watchdog_timeout_ms = 0", "watchdog_timeout_ms = 300")],
+        &[("watchdog_timeout_ms = 0", "watchdog_timeout_ms = 3000")],
     );
     line.booted();
     let mut wd = 0u16;
@@ -121,7 +123,7 @@ fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
         "watchdog not expired while written"
     );
     // The PLC hangs: no more watchdog writes.
-    line.wait_status(AXIS0, "quick stop", Duration::from_secs(2), |s| {
+    line.wait_status(AXIS0, "quick stop", Duration::from_secs(8), |s| {
         s & ST_QUICK_STOP != 0
     });
     assert_eq!(
