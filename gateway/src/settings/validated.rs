@@ -233,6 +233,11 @@ pub struct AxisSettings {
     /// The drive's reaction to losing the gateway (6007h).
     pub comm_error_reaction: CommErrorReaction,
     pub allow_unsupervised: bool,
+    /// In position: |actual - target| within this, for `position_window_time` [rad].
+    pub position_window_rad: f64,
+    pub position_window_time: Duration,
+    /// At standstill: |velocity| within this, for `position_window_time` [rad/s].
+    pub standstill_velocity_rad_s: f64,
 }
 
 impl AxisSettings {
@@ -1118,5 +1123,22 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
         )?,
         comm_error_reaction,
         allow_unsupervised: a.allow_unsupervised,
+        position_window_rad: check_positive(
+            &format!("{key}.settling.position_window_rad"),
+            a.settling.position_window_rad,
+            "rad",
+        )?,
+        position_window_time: Duration::from_millis(check_range(
+            &format!("{key}.settling.position_window_ms"),
+            f64::from(a.settling.position_window_ms),
+            0.0,
+            10_000.0,
+            "ms",
+        )? as u64),
+        standstill_velocity_rad_s: check_positive(
+            &format!("{key}.settling.standstill_velocity_rad_s"),
+            a.settling.standstill_velocity_rad_s,
+            "rad/s",
+        )?,
     })
 }
