@@ -521,7 +521,7 @@ impl RegisterMap {
                 "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
                 f(AxisField::DriveState));
             add(format!("{p}.fault_code"), Input, base + 2, U16, None, "", ReadOnly,
-                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run)".into(),
+                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself".into(),
                 f(AxisField::FaultCode));
             add(
                 format!("{p}.node_id"),
@@ -821,7 +821,7 @@ impl RegisterMap {
                 "bit 0 regulating, 1 at setpoint (within 2 % of the span from ambient), 2 alarm (the power is 0 in the same read), 3 bus ok, 4 PLC in control".into(),
                 f(HeaterField::Status));
             add(format!("{p}.alarms"), Input, base + 1, Bits16, None, "", ReadOnly,
-                format!("latched until reset: bit 0 over-temperature (above {} degC), 1 sensor fault (reading outside {} to {} degC, or EMCY 73xxh), 2 heater open circuit (EMCY 23xxh), 3 communication lost, 4 boot failed, 5 node rebooted", heater.over_temperature_c, heater.sensor_min_c, heater.sensor_max_c),
+                format!("latched until reset: bit 0 over-temperature (above {} degC), 1 sensor fault (reading outside {} to {} degC, or EMCY 73xxh), 2 heater open circuit (EMCY 23xxh), 3 communication lost (also EMCY 8130h/8250h: the node lost the gateway), 4 boot failed, 5 node rebooted, 6 unsupervised: the node cannot switch its output off when the gateway stops (no reset clears it)", heater.over_temperature_c, heater.sensor_min_c, heater.sensor_max_c),
                 f(HeaterField::Alarms));
             add(
                 format!("{p}.node_id"),
