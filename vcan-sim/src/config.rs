@@ -19,7 +19,7 @@ pub struct SimConfig {
     pub cycle_us: u32,
     /// What moves the plants (see the crate doc, "Timing"): `"lockstep"` (each SYNC advances
     /// them by one SYNC period), `"realtime"` (they follow the clock) or `"synclocked"` (one
-    /// period per SYNC while SYNC comes, the clock once it stops). Unset: the library's
+    /// period per SYNC while SYNC comes, the clock 100 ms after it stops). Unset: the library's
     /// [`Simulator::from_config`](crate::Simulator::from_config) takes lockstep, the
     /// `vcan-sim` binary synclocked (its `--clock` wins over both).
     #[serde(default)]

@@ -85,8 +85,8 @@
 //! What moves the plants is the [`ClockMode`] ([`Simulator::set_clock`], the configuration's
 //! `clock`, the binary's `--clock lockstep|realtime|synclocked`). The library defaults to
 //! lockstep (so the in-process tests are reproducible), the `vcan-sim` binary to SYNC-locked
-//! ([`ClockMode::SyncLocked`]: lockstep while SYNC comes, real time once it has stopped for two
-//! periods).
+//! ([`ClockMode::SyncLocked`]: lockstep while SYNC comes, real time once it has stopped for 100 ms,
+//! caught up from the last SYNC).
 //!
 //! **Lockstep.** On each SYNC (COB-ID 1005h) a node, in this order: (1) advances its plant by
 //! exactly one SYNC period with the command it had latched, (2) sends its synchronous TPDOs

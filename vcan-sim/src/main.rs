@@ -33,7 +33,7 @@ struct Cli {
     #[arg(long)]
     iface: Option<String>,
     /// What moves the plants: `synclocked` (default: one SYNC period per SYNC while SYNC
-    /// comes, the clock once it stops, so the machine runs on without SYNC), `realtime` (the
+    /// comes, the clock 100 ms after it stops, so the machine runs on without SYNC), `realtime` (the
     /// clock always) or `lockstep` (each SYNC advances them by one SYNC period, nothing moves
     /// without SYNC); wins over the config's `clock`.
     #[arg(long)]

@@ -40,11 +40,13 @@ pub enum ClockMode {
     RealTime,
     /// While SYNC comes, each SYNC advances each mechanism by one SYNC period, as
     /// [`ClockMode::Lockstep`] (the drive's control clock locked to the master's SYNC); once no
-    /// SYNC has come for two SYNC periods the plants run on in real time, as
-    /// [`ClockMode::RealTime`], until SYNC returns. The `vcan-sim` binary's default: a dead or
-    /// hung master leaves a machine that runs on, while a master descheduled for a few
-    /// milliseconds at a time (User-Mode Linux on a shared CPU) is not turned into plant error,
-    /// so the figures on a bus compare with the offline ones.
+    /// SYNC has come for [`FREE_RUN_AFTER`] the plants run on in real time from the last SYNC,
+    /// as [`ClockMode::RealTime`] (catching up the gap: no time is lost), until SYNC returns.
+    /// The `vcan-sim` binary's default: a dead or hung master leaves a machine that runs on,
+    /// while a master descheduled for some milliseconds at a time (User-Mode Linux on a shared
+    /// CPU) is not turned into plant error, so the figures on a bus compare with the offline
+    /// ones. The price: a drive reaction that fires less than `FREE_RUN_AFTER` after the last
+    /// SYNC acts on the plant from that SYNC on, up to 100 ms early.
     SyncLocked,
 }
 
@@ -64,6 +66,11 @@ impl std::str::FromStr for ClockMode {
     }
 }
 
+/// SYNC-locked: no SYNC for this long and the plants run on their own clock. Longer than the
+/// stalls of a descheduled master under User-Mode Linux (tens of ms), shorter than the
+/// supervision timeouts the fail-safe tests use (200 ms and more).
+pub const FREE_RUN_AFTER: Duration = Duration::from_millis(100);
+
 /// Real time: the most plant time one input advances (a host that stalled for longer is
 /// caught up over the following inputs, which are due at once: time is never dropped).
 pub const MAX_ADVANCE: Duration = Duration::from_millis(100);
@@ -78,8 +85,8 @@ pub struct Simulator {
     clock: ClockMode,
     /// Real time: the instant the plants have been advanced to.
     plant_at: Option<Instant>,
-    /// SYNC-locked: the last SYNC, and whether the plants run on their own (no SYNC for two
-    /// periods).
+    /// SYNC-locked: the last SYNC, and whether the plants run on their own (no SYNC for
+    /// [`FREE_RUN_AFTER`]).
     last_sync: Option<Instant>,
     free_running: bool,
 }
@@ -386,14 +393,14 @@ impl Simulator {
 
     /// Real time (and SYNC-locked while free running): when the plants are due to tick (one
     /// SYNC period after the instant they were advanced to). SYNC-locked while SYNC comes:
-    /// when the next SYNC is overdue (two periods after the last).
+    /// when SYNC is overdue ([`FREE_RUN_AFTER`] after the last).
     fn plant_tick(&self) -> Option<Instant> {
         let period = self.period()?;
         match self.clock {
             ClockMode::Lockstep => None,
             ClockMode::RealTime => Some(self.plant_at? + period),
             ClockMode::SyncLocked if self.free_running => Some(self.plant_at? + period),
-            ClockMode::SyncLocked => Some(self.last_sync.or(self.plant_at)? + period * 2),
+            ClockMode::SyncLocked => Some(self.last_sync.or(self.plant_at)? + FREE_RUN_AFTER),
         }
     }
 

@@ -412,3 +412,43 @@ fn heater_output_comes_back_with_the_master() {
     assert!(!h.heater_output_held());
     assert_eq!(h.heater_applied_power_pct(), 50.0);
 }
+
+/// Sends SYNC every 1 ms for `d`, then nothing for `gap`; returns the axis' plant time.
+fn sync_then_gap(p: &mut Pair, d: Duration, gap: Duration) -> f64 {
+    let end = p.now + d;
+    while p.now < end {
+        p.master.send(CanFrame::new(0x080, &[]).unwrap());
+        p.advance(ms(1));
+    }
+    p.advance(gap);
+    p.sim.axis(node(1)).unwrap().time_s()
+}
+
+#[test]
+fn sync_locked_plants_follow_sync_through_a_stall_and_run_on_once_sync_stops() {
+    let mut p = Pair::new(&axis_cfg(ClockMode::SyncLocked, ""));
+    enable_with_torque_by_sdo(&mut p, 500);
+    let t_enabled = p.sim.axis(node(1)).unwrap().time_s();
+    // 100 SYNCs: one period each, whatever the clock says.
+    let t = sync_then_gap(&mut p, ms(100), Duration::ZERO);
+    assert!(
+        (t - t_enabled - 0.1).abs() < 1.5e-3,
+        "one period per SYNC: {t} s after {t_enabled} s"
+    );
+    // A 50 ms stall of the master (shorter than FREE_RUN_AFTER): the plant waits for SYNC.
+    let stalled = sync_then_gap(&mut p, Duration::ZERO, ms(50));
+    assert_eq!(stalled, t, "no SYNC for 50 ms: the plant waits");
+    let (x_before, _) = axis(&p);
+    // The master is gone: 100 ms after its last SYNC the plant runs on, the gap caught up.
+    p.advance(ms(150));
+    let t_free = p.sim.axis(node(1)).unwrap().time_s();
+    assert!(
+        t_free - t > 0.19,
+        "runs on in real time, gap included: {t_free} s after {t} s"
+    );
+    let (x_after, v) = axis(&p);
+    assert!(
+        x_after > x_before && v > 0.0,
+        "it moves: {x_before} -> {x_after} rad, {v} rad/s"
+    );
+}
