@@ -249,6 +249,11 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot() {
         s & HS_REGULATING != 0
     });
     // Until the temperature has passed its peak: 3 K below the highest reading above the setpoint.
+    let cycles = |plc: &mut Plc| {
+        let w = plc.input(8, 2);
+        (u32::from(w[0]) << 16) | u32::from(w[1])
+    };
+    let c0 = cycles(&mut cell.plc);
     let (t0, mut peak) = (Instant::now(), f64::MIN);
     loop {
         let t = cell.plc.input_f32(HEATER0 + 4);
@@ -263,14 +268,28 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot() {
         std::thread::sleep(Duration::from_millis(10));
     }
     let overshoot = 100.0 * (peak - SETPOINT) / (SETPOINT - 25.0);
+    let (c1, late) = (cycles(&mut cell.plc), cell.plc.input(4002, 2));
+    println!(
+        "heat-up: {} cycles in {:.2} s, late TPDOs so far {}",
+        c1.wrapping_sub(c0),
+        t0.elapsed().as_secs_f64(),
+        (u32::from(late[0]) << 16) | u32::from(late[1])
+    );
     println!(
         "heater-mismatch, fuzzy_nn_pid: overshoot on the bus {overshoot:.2} %, offline {:.2} %",
         offline.overshoot_pct
     );
     assert!(
         (overshoot - offline.overshoot_pct).abs() <= 1.0,
-        "overshoot {overshoot:.2} % on the bus vs {:.2} % offline",
-        offline.overshoot_pct
+        "overshoot {overshoot:.2} % on the bus vs {:.2} % offline; the jaw's warnings:\n{}",
+        offline.overshoot_pct,
+        cell.gateway
+            .output()
+            .iter()
+            .filter(|l| l.contains("jaw") && !l.contains("INFO"))
+            .cloned()
+            .collect::<Vec<_>>()
+            .join("\n")
     );
 }
 
