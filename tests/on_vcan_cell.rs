@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use control::arm::scenarios::{rms_rad, simulate, ArmController};
 use control::process::heater::HeaterParams;
 use control::process::scenarios::{HeaterCase, HeaterController};
-use system_tests::line::{sdo_download, start_vcan_sim, Gateway, Plc};
+use system_tests::line::{sdo_download, start_vcan_sim, CanProbe, Gateway, Plc};
 use system_tests::{require_can_interface, root, Proc};
 
 // Register addresses (README, "Modbus/TCP register map").
@@ -25,6 +25,8 @@ const HS_ALARM: u16 = 4;
 const HA_OVER_TEMPERATURE: u16 = 1;
 const HA_SENSOR_FAULT: u16 = 2;
 const HA_OPEN_CIRCUIT: u16 = 4;
+/// The jaw's node id (config/sim-cell.toml).
+const JAW_NODE: u8 = 10;
 /// vcan-sim's heater fault object: sub 1 sensor fault, sub 2 open circuit, sub 3 stuck on.
 const HEATER_FAULTS: u16 = 0x2007;
 /// The arm's pattern is compared over the scenario's length.
@@ -243,6 +245,10 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot() {
         ],
     );
     const SETPOINT: f64 = 160.0;
+    // The node's own record of its peak reading (vcan-sim 200Ah), from now on: the test's
+    // poller shares UML's one CPU with linegate and vcan-sim and may be descheduled right over
+    // the peak (it once measured 1.78 % for an 18.3 % overshoot).
+    sdo_download("vcan1", JAW_NODE, 0x200A, 0, &i16::MIN.to_le_bytes());
     cell.plc.write_f32(HEATER0 + 2, SETPOINT as f32).unwrap();
     cell.plc.write(HEATER0, &[H_ENABLE]).unwrap();
     cell.wait(HEATER0, "regulating", Duration::from_secs(3), |s| {
@@ -267,6 +273,13 @@ fn the_heater_reaches_its_setpoint_with_the_offline_overshoot() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+    let polled_peak = peak;
+    let peak = f64::from(
+        CanProbe::open("vcan1")
+            .upload(JAW_NODE, 0x200A, 0)
+            .expect("200Ah, the jaw's peak reading") as u16 as i16,
+    ) * 0.1;
+    println!("peak reading {peak:.1} C (the poller saw {polled_peak:.1} C)");
     let overshoot = 100.0 * (peak - SETPOINT) / (SETPOINT - 25.0);
     let (c1, late) = (cycles(&mut cell.plc), cell.plc.input(4002, 2));
     println!(

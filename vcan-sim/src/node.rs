@@ -523,6 +523,13 @@ impl SimNode {
             (self.temp_c * 10.0).round().clamp(-32768.0, 32767.0) as i128
         };
         let _ = self.device.od_mut().set_int(index::ANALOG_INPUT, 1, v);
+        let peak = self
+            .od()
+            .int(index::PEAK_TEMPERATURE, 0)
+            .unwrap_or(i128::MIN);
+        if v > peak {
+            let _ = self.device.od_mut().set_int(index::PEAK_TEMPERATURE, 0, v);
+        }
         let applied = (self.heater_applied_power_pct() * 100.0).round() as i128;
         let _ = self
             .device

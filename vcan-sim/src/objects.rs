@@ -50,6 +50,10 @@ pub mod index {
     /// Heater output power the node applies now (INTEGER32, 0.01 %, read-only): the command,
     /// or what a fault or the error value of 6444h puts in its place.
     pub const APPLIED_POWER: u16 = 0x2009;
+    /// Highest temperature reading (6401h sub 1, 0.1 degC) since the last write of this object
+    /// (INTEGER16, rw: a write sets it, e.g. -32768 to start again). A test's record of the
+    /// jaw's peak that does not depend on a poller being scheduled at the right moment.
+    pub const PEAK_TEMPERATURE: u16 = 0x200A;
     /// Communication cycle period (us), CiA 301 §7.5.2.8.
     pub const CYCLE_PERIOD: u16 = 0x1006;
     /// Consumer heartbeat time, CiA 301 §7.5.2.21 (one entry).
@@ -294,8 +298,9 @@ pub fn fault_objects(od: &mut ObjectDictionary) {
 }
 
 /// The heater's manufacturer objects (module table): 2007h, the heater faults, 2008h, the
-/// time scale (read-only, default 1.0; the simulator sets the configured value as default), and
-/// 2009h, the power applied (read-only, 0.01 %).
+/// time scale (read-only, default 1.0; the simulator sets the configured value as default),
+/// 2009h, the power applied (read-only, 0.01 %), and 200Ah, the peak reading since it was last
+/// written.
 pub fn heater_objects(od: &mut ObjectDictionary) {
     let flag = |name: &str| {
         SubObject::new(name, DataType::Unsigned8, AccessType::Rw)
@@ -325,6 +330,13 @@ pub fn heater_objects(od: &mut ObjectDictionary) {
         DataType::Integer32,
         AccessType::Ro,
         Value::Integer32(0),
+    ));
+    od.insert(var(
+        index::PEAK_TEMPERATURE,
+        "Peak temperature reading (0.1 degC)",
+        DataType::Integer16,
+        AccessType::Rw,
+        Value::Integer16(i16::MIN),
     ));
 }
 
