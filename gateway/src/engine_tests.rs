@@ -291,6 +291,21 @@ fn a_drive_lost_then_back_is_reconfigured_and_waits_for_a_reset() {
     );
 }
 
+/// The PLC's fault reset of axis `i` (the other axis held enabled); then axis `i` must run.
+fn reset_and_expect_running(b: &mut Bench, i: usize) {
+    let reset = Some(AxisCommand {
+        command: cb::ENABLE | cb::FAULT_RESET,
+        ..Default::default()
+    });
+    let mut cmds = [enable(), enable()];
+    cmds[i] = reset;
+    b.run(5, &cmds);
+    b.run(100, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_eq!(st[i].fault_code, 0, "{:?}", st[i]);
+    assert_ne!(st[i].status & sb::ENABLED, 0, "{:?}", st[i]);
+}
+
 #[test]
 fn a_drive_that_cannot_react_to_losing_the_gateway_is_refused_unless_allowed() {
     let mut b = Bench::with(CONFIG, vec![SimDrive::new(1), SimDrive::without_6007h(2)]);
@@ -351,15 +366,7 @@ fn a_drive_that_lost_the_gateway_faults_its_axis_until_a_reset() {
     assert_eq!(st[1].fault_code, 0x8130, "{:?}", st[1]);
     assert_eq!(st[1].status & sb::ENABLED, 0);
     assert_ne!(st[0].status & sb::ENABLED, 0, "the other axis runs on");
-    let reset = Some(AxisCommand {
-        command: cb::ENABLE | cb::FAULT_RESET,
-        ..Default::default()
-    });
-    b.run(5, &[enable(), reset]);
-    b.run(100, &[enable(), enable()]);
-    let st = b.engine.statuses();
-    assert_eq!(st[1].fault_code, 0);
-    assert_ne!(st[1].status & sb::ENABLED, 0, "{:?}", st[1]);
+    reset_and_expect_running(&mut b, 1);
 }
 
 #[test]
@@ -381,13 +388,5 @@ fn a_heartbeat_that_resumes_without_a_boot_up_brings_the_drive_back_after_a_rese
     let st = b.engine.statuses();
     assert_eq!(st[0].fault_code, crate::axis::fault::HEARTBEAT_LOST);
     assert_eq!(st[0].status & sb::ENABLED, 0, "not before a reset");
-    let reset = Some(AxisCommand {
-        command: cb::ENABLE | cb::FAULT_RESET,
-        ..Default::default()
-    });
-    b.run(5, &[reset, enable()]);
-    b.run(100, &[enable(), enable()]);
-    let st = b.engine.statuses();
-    assert_eq!(st[0].fault_code, 0);
-    assert_ne!(st[0].status & sb::ENABLED, 0, "{:?}", st[0]);
+    reset_and_expect_running(&mut b, 0);
 }
