@@ -22,8 +22,11 @@ fn main() -> ExitCode {
         } => {
             let filter = tracing_subscriber::EnvFilter::try_from_env("LINEGATE_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+            // Colour only on a terminal: a file, a pipe or journald gets plain text.
+            let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
             let builder = tracing_subscriber::fmt()
                 .with_env_filter(filter)
+                .with_ansi(ansi)
                 .with_writer(std::io::stderr);
             match log_format {
                 LogFormat::Human => builder.init(),

@@ -153,3 +153,25 @@ fn regmap_prints_csv_and_markdown() {
     ]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn run_writes_no_colour_codes_to_a_pipe() {
+    // The embedded default for a moment, its log into a pipe (as into a file or journald).
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/demo.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_linegate"))
+        .args(["run", "--config", config, "--duration-s", "1.5"])
+        .env("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0")
+        .output()
+        .expect("run linegate");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("bus started"), "{log}");
+    assert!(
+        !log.contains('\u{1b}'),
+        "ANSI escape codes in a piped log:\n{log}"
+    );
+}
