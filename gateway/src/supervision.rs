@@ -115,11 +115,9 @@ impl MasterHeartbeat {
         if self.next.is_some_and(|t| now < t) {
             return None;
         }
-        let mut next = self.next.map_or(now, |t| t) + self.period;
-        if next <= now {
-            next = now + self.period;
-        }
-        self.next = Some(next);
+        // A period after the last one, or after now if that is already past (a stall).
+        let next = self.next.unwrap_or(now) + self.period;
+        self.next = Some(if next > now { next } else { now + self.period });
         Some(self.frame)
     }
 }
