@@ -271,8 +271,9 @@ fn sigkill_while_jogging_the_drive_stops_itself_within_the_bound_check_prints() 
 fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // The negative control: what every drive did before the gateway supervised it. Killed
-    // while the jog accelerates (at 20 rad/s^2 towards 720 deg/s), the drive keeps the torque
-    // it latched, 0.2 N m above the friction, and the axis speeds up by itself. (At constant
+    // while the jog accelerates (at 10 rad/s^2 towards 720 deg/s: a 1.26 s ramp, so a poller
+    // that UML deschedules still kills inside it), the drive keeps the torque it latched,
+    // 0.1 N m above the friction, and the axis speeds up by itself (about 230 deg/s more). (At constant
     // velocity the latched torque is near the friction, and an unloaded axis may run on or
     // creep to a stop: which one depends on the last sample, so it is no test.)
     let iface = "vcan1";
@@ -282,7 +283,7 @@ fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
         iface,
         UNSUPERVISED,
         "allow_unsupervised = true",
-        "acceleration_rad_s2 = 20.0",
+        "acceleration_rad_s2 = 10.0",
     );
     let gateway = Gateway::start("kill-unsupervised", &config, &[]);
     gateway.booted(&["feeder"]);
@@ -307,7 +308,7 @@ fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
     );
     plc.command(AXIS0, ENABLE | JOG_POSITIVE);
     let t0 = Instant::now();
-    while plc.velocity(AXIS0) < 150.0 {
+    while plc.velocity(AXIS0) < 100.0 {
         assert!(
             t0.elapsed() < Duration::from_secs(5),
             "the jog did not start: {} deg/s",
@@ -344,7 +345,12 @@ fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
         last.t
     );
     assert!(
-        deg_s(&last) > 1.5 * deg_s(&before) && deg_s(&last) > 400.0,
+        deg_s(&before) < 650.0,
+        "the kill came after the ramp ({:.0} deg/s): this case needs an accelerating axis",
+        deg_s(&before)
+    );
+    assert!(
+        deg_s(&last) > deg_s(&before) + 100.0,
         "the axis did not run away: {:.0} -> {:.0} deg/s",
         deg_s(&before),
         deg_s(&last)
