@@ -131,6 +131,11 @@ impl Proc {
         assert_eq!(r, 0, "kill({sig}) {}", self.name);
     }
 
+    /// Whether it is still running.
+    pub fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
     /// Waits for the exit status.
     pub fn wait_exit(&mut self, timeout: Duration) -> std::process::ExitStatus {
         let t0 = Instant::now();

@@ -67,11 +67,24 @@ pub fn start_prompt_sim(iface: &str, n: usize) -> Proc {
     Proc::spawn(&format!("vcan-sim {iface}"), cmd)
 }
 
-/// `config/gateway.toml` on `iface`, with the tolerances these tests need under UML and the
-/// `(from, to)` text replacements of `edits`.
+/// The shipped configurations' PLC watchdog, and what these tests make of it: off. Their PLC
+/// (a blocking client that sleeps between requests) does not feed it, and UML deschedules the
+/// guest for 1.2 to 1.9 s at times on a loaded host, far over the shipped 500 ms. The watchdog
+/// is tested with it on: `on_vcan_gateway`'s watchdog tests (3 s, fed) and in-process
+/// (`gateway/tests/plc_link.rs`, the watchdog and runner unit tests).
+pub const SHIPPED_WATCHDOG: &str = "watchdog_timeout_ms = 500";
+pub const TEST_WATCHDOG_OFF: &str = "watchdog_timeout_ms = 0";
+
+/// `config/gateway.toml` on `iface`, with the tolerances these tests need under UML, the PLC
+/// watchdog off (see [`TEST_WATCHDOG_OFF`]) and the `(from, to)` text replacements of `edits`.
 pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {
     let text = std::fs::read_to_string(root().join("config/gateway.toml")).unwrap();
     let text = text.replace("interface = \"vcan0\"", &format!("interface = \"{iface}\""));
+    assert!(
+        text.contains(SHIPPED_WATCHDOG),
+        "config/gateway.toml has no {SHIPPED_WATCHDOG:?}"
+    );
+    let text = text.replace(SHIPPED_WATCHDOG, TEST_WATCHDOG_OFF);
     // UML's timing is coarse (one CPU shared by the guest's processes, descheduled for
     // milliseconds at a time, tens of them at worst): these functional tests allow 50 late
     // TPDOs in a row and give the drives' torque RPDO a 200 ms deadline; the missing-TPDO fault
@@ -307,6 +320,8 @@ pub struct Line {
     pub gateway: Proc,
     pub iface: String,
     pub plc: Plc,
+    /// Where the gateway's Modbus/TCP server listens (for more PLCs).
+    pub addr: SocketAddr,
 }
 
 impl Line {
@@ -322,6 +337,7 @@ impl Line {
             gateway: gw.proc,
             iface: iface.to_string(),
             plc,
+            addr: gw.addr,
         }
     }
 
@@ -410,6 +426,20 @@ impl Plc {
             .unwrap()
             .unwrap()
     }
+    /// The event history (input 7000, one request of 100 registers): (source, code) of the
+    /// entries held, newest first.
+    pub fn history(&mut self) -> Vec<(u16, u16)> {
+        let w = self.input(7000, 100);
+        let held = ((u32::from(w[0]) << 16) | u32::from(w[1])).min(32) as usize;
+        (0..held).map(|k| (w[5 + 3 * k], w[6 + 3 * k])).collect()
+    }
+    /// Holding registers as they read back (function 3).
+    pub fn holding(&mut self, addr: u16, n: u16) -> Vec<u16> {
+        self.rt
+            .block_on(self.ctx.read_holding_registers(addr, n))
+            .unwrap()
+            .unwrap()
+    }
     pub fn write(&mut self, addr: u16, words: &[u16]) -> Result<(), tokio_modbus::ExceptionCode> {
         self.rt
             .block_on(self.ctx.write_multiple_registers(addr, words))
@@ -487,7 +517,8 @@ impl Plc {
                 return Ok(pos);
             }
             if t0.elapsed() > timeout {
-                return Err(format!("status {s:#06x} at {pos} deg"));
+                let fault = self.fault(axis);
+                return Err(format!("status {s:#06x} at {pos} deg, fault {fault:#06x}"));
             }
             std::thread::sleep(Duration::from_millis(10));
         }

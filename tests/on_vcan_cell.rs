@@ -6,7 +6,9 @@ use std::time::{Duration, Instant};
 use control::arm::scenarios::{rms_rad, simulate, ArmController};
 use control::process::heater::HeaterParams;
 use control::process::scenarios::{HeaterCase, HeaterController};
-use system_tests::line::{sdo_download, start_vcan_sim, CanProbe, Gateway, Plc};
+use system_tests::line::{
+    sdo_download, start_vcan_sim, CanProbe, Gateway, Plc, SHIPPED_WATCHDOG, TEST_WATCHDOG_OFF,
+};
 use system_tests::{require_can_interface, root, Proc};
 
 // Register addresses (README, "Modbus/TCP register map").
@@ -52,11 +54,15 @@ impl Cell {
     fn start(iface: &str, sim_edits: &[(&str, &str)], gw_edits: &[(&str, &str)]) -> Self {
         require_can_interface(iface);
         let sim = start_vcan_sim(&config("sim-cell.toml", iface, sim_edits), iface, iface);
-        // UML's timing is coarse: allow late TPDOs (the fault itself is tested in-process).
-        let mut edits = vec![(
-            "heartbeat_timeout_ms = 300",
-            "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5\nmaster = { rpdo_deadline_ms = 200 }",
-        )];
+        // UML's timing is coarse: allow late TPDOs (the fault itself is tested in-process),
+        // and the PLC watchdog off (see system_tests::line::TEST_WATCHDOG_OFF).
+        let mut edits = vec![
+            (
+                "heartbeat_timeout_ms = 300",
+                "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5\nmaster = { rpdo_deadline_ms = 200 }",
+            ),
+            (SHIPPED_WATCHDOG, TEST_WATCHDOG_OFF),
+        ];
         edits.extend_from_slice(gw_edits);
         let gw = Gateway::start(iface, &config("gateway-cell.toml", iface, &edits), &[]);
         let (gateway, addr) = (gw.proc, gw.addr);

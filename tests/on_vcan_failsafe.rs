@@ -46,6 +46,8 @@ status_interval_s = 0
 
 [modbus]
 listen = "127.0.0.1:5502"
+# Off: these tests stop the gateway, not the PLC (see system_tests::line::TEST_WATCHDOG_OFF).
+watchdog_timeout_ms = 0
 
 # UML's coarse timing: tolerate late TPDOs and slow SDO answers (the faults themselves are
 # tested in-process), and give the torque RPDO a deadline UML's scheduler cannot trip (it
@@ -440,10 +442,16 @@ fn cell(iface: &str, tag: &str) -> (Proc, Gateway, String) {
             .replace("time_scale = 1.0", "time_scale = 20.0")
     };
     let sim = start_vcan_sim(&read("sim-cell.toml"), iface, tag);
-    let gw_text = read("gateway-cell.toml").replace(
-        "heartbeat_timeout_ms = 300",
-        "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5\nmaster = { rpdo_deadline_ms = 200 }",
-    );
+    let gw_text = read("gateway-cell.toml")
+        .replace(
+            "heartbeat_timeout_ms = 300",
+            "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nsdo_timeout_ms = 500\nretries = 5\nmaster = { rpdo_deadline_ms = 200 }",
+        )
+        // Off: these tests stop the gateway, not the PLC (see line::TEST_WATCHDOG_OFF).
+        .replace(
+            SHIPPED_WATCHDOG,
+            TEST_WATCHDOG_OFF,
+        );
     let gw = Gateway::start(tag, &gw_text, &[]);
     gw.booted(&["shoulder", "elbow", "jaw"]);
     (sim, gw, gw_text)

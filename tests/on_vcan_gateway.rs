@@ -1,5 +1,6 @@
 //! linegate and vcan-sim as real processes on a real vcan bus, a PLC's view over Modbus/TCP on
-//! loopback. Each test takes its own interface (vcan0..vcan3), so they run side by side.
+//! loopback. Each test takes its own interface (vcan0..vcan3), so they run side by side; the two
+//! PLC watchdog tests share vcan2, one at a time.
 use std::time::{Duration, Instant};
 
 use system_tests::line::*;
@@ -93,8 +94,12 @@ fn a_lost_heartbeat_faults_the_axis_and_a_rebooted_drive_waits_for_a_reset() {
     assert_eq!(line.plc.fault(AXIS0), 0);
 }
 
+/// The PLC watchdog's tests share vcan2: one at a time.
+static VCAN2: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
+    let _one = VCAN2.lock().unwrap_or_else(|e| e.into_inner());
     // A 3 s watchdog: under UML on a loaded host the guest stalls for 1.2 to 1.9 s at times
     // (measured by the pymodbus PLC), and a 300 ms watchdog expired while this test fed it.
     let mut line = Line::start(
@@ -146,6 +151,87 @@ fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
     std::thread::sleep(Duration::from_millis(300));
     let p2 = line.plc.position(AXIS0);
     assert!((p2 - p1).abs() < 0.5, "still moving: {p1} then {p2} deg");
+}
+
+/// The PLC jogging an axis closes its connection (restarted, its process killed, the cable
+/// pulled at its end): the axis quick-stops at once, long before the watchdog's timeout (60 s
+/// here, so the close is the only cause within the test). Then another client writes a new
+/// watchdog value: the watchdog recovers, but the jog bit the first PLC left set moves
+/// nothing; only a fresh edge of it jogs again. (Before issue 16 the close went unnoticed and
+/// a new watchdog value resumed the jog.)
+#[test]
+fn the_plc_closing_its_connection_stops_the_jog_and_a_new_watchdog_value_moves_nothing() {
+    let _one = VCAN2.lock().unwrap_or_else(|e| e.into_inner());
+    let mut line = Line::start(
+        "vcan2",
+        &[("watchdog_timeout_ms = 0", "watchdog_timeout_ms = 60000")],
+    );
+    line.booted();
+    line.plc.write(0, &[1]).unwrap();
+    line.plc.write(AXIS0 + 10, &f32_words(90.0)).unwrap(); // jog at 90 deg/s
+    line.plc.command(AXIS0, ENABLE | JOG_POSITIVE);
+    let jogging = |line: &mut Line, what: &str| {
+        let t0 = Instant::now();
+        while line.plc.velocity(AXIS0) < 45.0 {
+            assert!(
+                t0.elapsed() < Duration::from_secs(5),
+                "{what}: not jogging: {} deg/s, status {:#06x}\n{}",
+                line.plc.velocity(AXIS0),
+                line.plc.status(AXIS0),
+                line.gateway.output().join("\n")
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    jogging(&mut line, "the PLC's jog");
+    assert_eq!(line.plc.input(5, 1)[0] & 1, 0, "watchdog not expired");
+    // The PLC's connection closes; an HMI that only reads takes its place as the observer.
+    let plc = std::mem::replace(&mut line.plc, Plc::connect(line.addr));
+    let t0 = Instant::now();
+    drop(plc);
+    line.wait_status(
+        AXIS0,
+        "quick stop on the close",
+        Duration::from_secs(5),
+        |s| s & ST_QUICK_STOP != 0,
+    );
+    let took = t0.elapsed();
+    eprintln!("quick stop seen {took:?} after the PLC's connection closed");
+    assert_eq!(
+        line.plc.input(5, 1)[0] & 1,
+        1,
+        "gateway.status: watchdog expired"
+    );
+    let s = line.wait_status(AXIS0, "standstill", Duration::from_secs(3), |s| {
+        s & ST_STANDSTILL != 0
+    });
+    assert_ne!(s & ST_ENABLED, 0, "holds enabled: {s:#06x}");
+    // A new watchdog value: recovered, and still nothing moves.
+    let held = line.plc.position(AXIS0);
+    line.plc.write(0, &[2]).unwrap();
+    let t0 = Instant::now();
+    while line.plc.input(5, 1)[0] & 1 != 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(3),
+            "watchdog not recovered"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for wd in 3..18u16 {
+        line.plc.write(0, &[wd]).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        let (s, p) = line.plc.status_and_position(AXIS0);
+        assert!(
+            s & ST_MOVING == 0 && (p - held).abs() < 0.5,
+            "moved after a new watchdog value alone: {held} -> {p} deg, status {s:#06x}"
+        );
+    }
+    // A fresh edge of the jog bit (released for a PLC scan, then set): it jogs.
+    line.plc.command(AXIS0, ENABLE);
+    std::thread::sleep(Duration::from_millis(50));
+    line.plc.command(AXIS0, ENABLE | JOG_POSITIVE);
+    jogging(&mut line, "a fresh jog edge");
+    line.plc.command(AXIS0, ENABLE);
 }
 
 #[test]

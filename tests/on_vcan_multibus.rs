@@ -15,6 +15,8 @@ status_interval_s = 0
 
 [modbus]
 listen = "127.0.0.1:5502"
+# Off: this PLC does not feed it (see system_tests::line::TEST_WATCHDOG_OFF).
+watchdog_timeout_ms = 0
 
 # UML's coarse timing (one CPU for linegate's two bus threads and both simulators): tolerate
 # late TPDOs and slow SDO answers; the faults themselves are tested in-process.

@@ -31,6 +31,26 @@ pub mod fault {
     /// The drive lacks the objects that stop it when the gateway stops (see
     /// [`crate::supervision`]) and the configuration does not allow it to run unsupervised.
     pub const UNSUPERVISED: u16 = 0xFF08;
+    /// The bus' interface failed (down, gone, bus-off, nothing acknowledging: see the bus'
+    /// `state` and `last_error` registers); the drive reacts to the silence by itself.
+    pub const BUS_FAULT: u16 = 0xFF09;
+
+    /// What a gateway fault code means, for the log; drive codes are named by their EMCY
+    /// class (`drives::emcy::EmcyCode::name`).
+    pub fn name(code: u16) -> Option<&'static str> {
+        Some(match code {
+            HEARTBEAT_LOST => "heartbeat lost",
+            BOOT_FAILED => "boot failed",
+            FOLLOWING_ERROR => "following error",
+            PLC_WATCHDOG => "PLC watchdog",
+            TPDO_MISSING => "TPDOs missing",
+            SEQUENCE_TIMEOUT => "CiA 402 sequence timeout",
+            REBOOTED => "drive rebooted",
+            UNSUPERVISED => "drive refused: it cannot stop itself",
+            BUS_FAULT => "bus fault",
+            _ => return None,
+        })
+    }
 }
 
 /// The `drive_state` register value of a CiA 402 state.
@@ -78,6 +98,79 @@ pub fn ramp_step(p: &mut f64, v: &mut f64, v_target: f64, accel: f64, dt: f64) -
     dv / dt
 }
 
+/// The soft limits of one axis or joint, as the reference generators keep to them: a reference
+/// is allowed only if the axis could still stop inside the limits from it, braking at `decel`
+/// (the axis' acceleration limit). So every motion (a jog, a move, a stop ramp, the demo
+/// pattern, a group's joint) starts braking in time and comes to rest at the limit at the
+/// latest, never past it, and the reference never jumps (no 0xFF03 from a limit).
+///
+/// Beyond a limit (enabled out there after a fault, a power-up or a machine moved by hand),
+/// a reference that does not take the axis further out is allowed: motion back towards the
+/// range, or standing still; the rest is refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SoftLimits {
+    pub min_rad: f64,
+    pub max_rad: f64,
+    /// Deceleration to brake with for a limit [rad/s^2].
+    pub decel_radps2: f64,
+}
+
+impl SoftLimits {
+    /// Rounding slack [rad]: a move planned to end exactly at a limit ends there within it.
+    const EPS_RAD: f64 = 1e-9;
+
+    pub fn of(cfg: &AxisSettings) -> Self {
+        Self {
+            min_rad: cfg.soft_min_rad,
+            max_rad: cfg.soft_max_rad,
+            decel_radps2: cfg.acceleration_limit_rad_s2,
+        }
+    }
+
+    /// How far past the upper and the lower limit the axis would come to rest from position
+    /// `p` at velocity `v` braking at `decel` (negative: that far inside).
+    fn excess(&self, p: f64, v: f64) -> (f64, f64) {
+        let stop = v * v / (2.0 * self.decel_radps2);
+        let up = p + if v > 0.0 { stop } else { 0.0 } - self.max_rad;
+        let down = self.min_rad - (p - if v < 0.0 { stop } else { 0.0 });
+        (up, down)
+    }
+
+    /// Whether the reference may go from `(p0, v0)` (last cycle's) to `(p1, v1)`: from `p1` the
+    /// axis can still stop within the limits, or, where it already could not (beyond a limit),
+    /// the step makes it no worse. Checked after the step, so "start braking when the distance
+    /// to the limit is at most v^2/2a plus one cycle's travel" is what it amounts to.
+    pub fn allows(&self, p0: f64, v0: f64, p1: f64, v1: f64) -> bool {
+        let (up0, down0) = self.excess(p0, v0);
+        let (up1, down1) = self.excess(p1, v1);
+        up1 <= up0.max(0.0) + Self::EPS_RAD && down1 <= down0.max(0.0) + Self::EPS_RAD
+    }
+
+    /// Where a braking step from `p0` that came to `p` is to end. [`SoftLimits::allows`]
+    /// checks the continuous stopping distance v^2/2a; braking in steps of one period goes up
+    /// to a dt^2/8 further (the last, partial step: 25 urad at 200 rad/s^2 and 1 ms, half an
+    /// encoder count of 2^17 per turn), so that last step ends at the limit instead: a
+    /// reference braking from inside the limits never passes them.
+    pub fn brake_end(&self, p0: f64, p: f64) -> f64 {
+        if p > self.max_rad && p > p0 {
+            self.max_rad.max(p0)
+        } else if p < self.min_rad && p < p0 {
+            self.min_rad.min(p0)
+        } else {
+            p
+        }
+    }
+}
+
+/// The direction of a jog: +1 for jog + (also when both bits are set), -1 for jog -.
+fn jog_direction(cmd_bits: u16) -> f64 {
+    if cmd_bits & cb::JOG_POSITIVE != 0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
 /// Amplitude of the demo pattern [rad]: the reversal reference 0.1 (1 - cos(pi t)).
 pub const DEMO_AMPLITUDE_RAD: f64 = 0.1;
 
@@ -123,6 +216,9 @@ pub struct AxisRuntime {
     kind: ControllerKind,
     controller: Box<dyn AxisController + Send>,
     sequencer: Sequencer,
+    /// The drive is in Operation enabled because the gateway took it there since it came
+    /// online (see [`Self::enabled`]).
+    enabled_by_gateway: bool,
     motion: Motion,
     t_s: f64,
     period_s: f64,
@@ -147,6 +243,10 @@ pub struct AxisRuntime {
     /// PLC taking over from the demo) cut a motion generator short: there is no target to be
     /// "in position" at until the next move or jog.
     stopped_short: bool,
+    /// A soft limit stopped the motion (see [`SoftLimits`]) in this direction (+1 up, -1
+    /// down, 0 none): a jog held that way does not start again and the demo pattern stays
+    /// stopped until a fresh jog edge, a move or a disable; a jog the other way runs.
+    limit_stopped: f64,
     /// Since when (`t_s`) the axis has been at standstill and within its position window of
     /// the target, and at standstill (idle and below its standstill velocity), without a
     /// break.
@@ -219,6 +319,7 @@ impl AxisRuntime {
             controller: make_controller(&cfg, kind),
             kind,
             sequencer: Sequencer::new(Duration::from_millis(500)),
+            enabled_by_gateway: false,
             motion: Motion::Hold(0.0),
             t_s: 0.0,
             period_s: period.as_secs_f64(),
@@ -238,6 +339,7 @@ impl AxisRuntime {
             needs_reset: false,
             inhibit: None,
             stopped_short: false,
+            limit_stopped: 0.0,
             in_window_since: None,
             still_since: None,
             controller_used: false,
@@ -284,6 +386,7 @@ impl AxisRuntime {
         if online && !self.online {
             self.sequencer = Sequencer::new(Duration::from_millis(500));
             self.sequencer.request(now, Goal::Disabled);
+            self.enabled_by_gateway = false;
         }
         self.online = online;
     }
@@ -295,13 +398,18 @@ impl AxisRuntime {
         self.fault = Some(fault::REBOOTED);
     }
 
-    /// Raises a gateway fault. The first one is kept until reset, except that a lost heartbeat
-    /// replaces "TPDOs missing": the TPDOs stop first (within a few cycles), the heartbeat
-    /// timeout then tells the cause.
+    /// Raises a gateway fault. The first one is kept until reset, except that a later one
+    /// that names the cause replaces the symptom: a lost heartbeat replaces "TPDOs missing"
+    /// (the TPDOs stop first, within a few cycles, the heartbeat timeout then tells the cause),
+    /// and a bus fault replaces both (a pulled cable shows as missing TPDOs before the
+    /// transmit queue has been full long enough to call it a bus fault).
     pub fn raise(&mut self, code: u16) {
         match self.fault {
             None => self.fault = Some(code),
             Some(fault::TPDO_MISSING) if code == fault::HEARTBEAT_LOST => self.fault = Some(code),
+            Some(fault::TPDO_MISSING | fault::HEARTBEAT_LOST) if code == fault::BUS_FAULT => {
+                self.fault = Some(code)
+            }
             Some(_) => {}
         }
     }
@@ -318,6 +426,18 @@ impl AxisRuntime {
     /// The active fault code, if any.
     pub fn fault(&self) -> Option<u16> {
         self.fault
+    }
+
+    /// The code the PLC reads while the axis' fault bit is set (a gateway fault, or the drive's
+    /// EMCY code), `None` while it is not faulted.
+    pub fn active_fault(&self) -> Option<u16> {
+        self.faulted()
+            .then(|| self.fault.unwrap_or(self.drive_fault_code))
+    }
+
+    /// Position error of the last cycle (reference minus actual) [rad].
+    pub fn position_error_rad(&self) -> f64 {
+        self.reference.position_rad - self.position_rad
     }
 
     /// An EMCY from the drive.
@@ -341,9 +461,14 @@ impl AxisRuntime {
             .move_limits(c.velocity_limit, c.acceleration_limit, c.jerk_limit)
     }
 
+    /// In control: online, not faulted, and the drive in Operation enabled because the gateway
+    /// took it there. A drive found in Operation enabled when it comes (back) online (its
+    /// heartbeat resumed, a reconnected bus) is not: the gateway first takes it through
+    /// Switch on disabled, and a move the PLC starts on a stale "enabled" would be cut short.
     fn enabled(&self) -> bool {
         self.online
             && self.sequencer.state() == Some(drives::cia402::DriveState::OperationEnabled)
+            && self.enabled_by_gateway
             && self.fault.is_none()
     }
 
@@ -370,6 +495,64 @@ impl AxisRuntime {
             v_target,
             accel,
         };
+    }
+
+    /// A jog while its bit is held: ramp to `jog_velocity` in the bit's direction.
+    fn jog(&mut self, cmd_bits: u16, c: &AxisCommand, lim: MotionLimits) {
+        let dir = jog_direction(cmd_bits);
+        let v = (c.jog_velocity / self.user_per_rad()).min(lim.velocity_radps) * dir;
+        self.stopped_short = false;
+        match &mut self.motion {
+            Motion::Ramp {
+                v_target, accel, ..
+            } => {
+                *v_target = v;
+                *accel = lim.accel_radps2;
+            }
+            _ => self.start_ramp(v, lim.accel_radps2),
+        }
+    }
+
+    /// This cycle's reference `r` kept to the soft limits: if [`SoftLimits::allows`] refuses
+    /// it, the motion is replaced by braking from last cycle's reference `prev` at the axis'
+    /// acceleration limit (to rest at the limit at the latest), and that is the reference.
+    fn keep_to_soft_limits(&mut self, prev: AxisReference, r: AxisReference) -> AxisReference {
+        let lim = SoftLimits::of(&self.cfg);
+        if lim.allows(
+            prev.position_rad,
+            prev.velocity_radps,
+            r.position_rad,
+            r.velocity_radps,
+        ) {
+            return r;
+        }
+        if self.generator_active() {
+            self.stopped_short = true;
+        }
+        let dir = if prev.velocity_radps != 0.0 {
+            prev.velocity_radps
+        } else {
+            r.position_rad - prev.position_rad
+        };
+        self.limit_stopped = if dir > 0.0 { 1.0 } else { -1.0 };
+        let (mut p, mut v) = (prev.position_rad, prev.velocity_radps);
+        let a = ramp_step(&mut p, &mut v, 0.0, lim.decel_radps2, self.period_s);
+        let p = lim.brake_end(prev.position_rad, p);
+        self.motion = if v == 0.0 {
+            Motion::Hold(p)
+        } else {
+            Motion::Ramp {
+                p,
+                v,
+                v_target: 0.0,
+                accel: lim.decel_radps2,
+            }
+        };
+        AxisReference {
+            position_rad: p,
+            velocity_radps: v,
+            accel_radps2: a,
+        }
     }
 
     /// Sample of the reference at the current time, advancing ramps by one period.
@@ -446,6 +629,7 @@ impl AxisRuntime {
         self.sequencer.handle_timeout(now);
         while let Some(ev) = self.sequencer.poll_event() {
             match ev {
+                SequencerEvent::Reached(Goal::OperationEnabled) => self.enabled_by_gateway = true,
                 SequencerEvent::Faulted(_) => {}
                 SequencerEvent::Timeout {
                     goal: Goal::OperationEnabled,
@@ -486,6 +670,7 @@ impl AxisRuntime {
             self.drive_fault_code = 0;
             self.missing_in_row = 0;
             self.sequencer.request(now, Goal::FaultReset);
+            self.enabled_by_gateway = false;
         }
         if let Some(code) = self.inhibit {
             self.raise(code);
@@ -496,10 +681,18 @@ impl AxisRuntime {
             cmd_bits & cb::ENABLE != 0 && self.fault.is_none() && !drive_faulted && self.online;
         let goal = self.sequencer.goal();
         let state = self.sequencer.state();
+        let in_op = state == Some(drives::cia402::DriveState::OperationEnabled);
+        if !in_op {
+            self.enabled_by_gateway = false;
+        }
         if want_enabled {
-            if state != Some(drives::cia402::DriveState::OperationEnabled)
+            // A drive found enabled (not by us) finishes the pending disable first; found
+            // enabled with nothing pending, it is taken over by an enable request.
+            let found_enabled = in_op && !self.enabled_by_gateway;
+            if (!in_op || found_enabled)
                 && goal != Some(Goal::OperationEnabled)
                 && goal != Some(Goal::FaultReset)
+                && !(found_enabled && goal == Some(Goal::Disabled))
             {
                 self.sequencer.request(now, Goal::OperationEnabled);
             }
@@ -523,6 +716,7 @@ impl AxisRuntime {
             }
             self.in_window_since = None;
             self.still_since = None;
+            self.limit_stopped = 0.0;
             self.motion = Motion::Hold(self.position_rad);
             self.reference = AxisReference {
                 position_rad: self.position_rad,
@@ -587,7 +781,7 @@ impl AxisRuntime {
                 self.start_ramp(0.0, accel);
             }
         } else if cmd.is_none() && self.demo {
-            if !matches!(self.motion, Motion::Demo { .. }) {
+            if !matches!(self.motion, Motion::Demo { .. }) && self.limit_stopped == 0.0 {
                 self.motion = Motion::Demo {
                     centre: self.reference.position_rad,
                     t0: self.t_s,
@@ -597,25 +791,16 @@ impl AxisRuntime {
             let target = c.target_position / self.user_per_rad();
             let start = self.reference.position_rad;
             self.stopped_short = false;
+            self.limit_stopped = 0.0;
             self.motion = Motion::Move(Box::new(PointToPoint::new(start, target, self.t_s, lim)));
         } else if cmd_bits & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) != 0
             && !matches!(self.motion, Motion::Move(_))
         {
-            let dir = if cmd_bits & cb::JOG_POSITIVE != 0 {
-                1.0
-            } else {
-                -1.0
-            };
-            let v = (c.jog_velocity / self.user_per_rad()).min(lim.velocity_radps) * dir;
-            self.stopped_short = false;
-            match &mut self.motion {
-                Motion::Ramp {
-                    v_target, accel, ..
-                } => {
-                    *v_target = v;
-                    *accel = lim.accel_radps2;
-                }
-                _ => self.start_ramp(v, lim.accel_radps2),
+            if rising & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) != 0 {
+                self.limit_stopped = 0.0;
+            }
+            if self.limit_stopped != jog_direction(cmd_bits) {
+                self.jog(cmd_bits, c, lim);
             }
         } else if let Motion::Ramp { v_target, .. } = &mut self.motion {
             if *v_target != 0.0 && cmd_bits & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) == 0 {
@@ -625,19 +810,10 @@ impl AxisRuntime {
             self.motion = Motion::Hold(self.reference.position_rad); // the PLC took over
             self.stopped_short = true;
         }
-        let mut r = self.reference_now();
-        // Software limits: the reference never leaves them.
-        if r.position_rad < self.cfg.soft_min_rad || r.position_rad > self.cfg.soft_max_rad {
-            let p = r
-                .position_rad
-                .clamp(self.cfg.soft_min_rad, self.cfg.soft_max_rad);
-            self.motion = Motion::Hold(p);
-            self.stopped_short = true;
-            r = AxisReference {
-                position_rad: p,
-                ..Default::default()
-            };
-        }
+        // Software limits: braked for in time, never passed (see SoftLimits).
+        let prev = self.reference;
+        let r = self.reference_now();
+        let r = self.keep_to_soft_limits(prev, r);
         self.reference = r;
         let idle = !self.generator_active();
         let target = match self.motion {

@@ -277,6 +277,49 @@ fn the_controller_follows_the_plc_choice_while_disabled() {
     );
 }
 
+/// A drive that kept Operation enabled while it was offline (its heartbeat resumed, its bus came
+/// back) is not "enabled" to the PLC until the gateway has taken it through Switch on disabled
+/// and enabled it again: a move the PLC starts on the stale state would be cut short by that
+/// disable (seen on vcan: stopped at 0 deg, never in position).
+#[test]
+fn a_drive_found_enabled_when_back_online_is_enabled_again_before_it_counts() {
+    let mut r = Rig::new(false, "");
+    let mut c = cmd(cb::ENABLE);
+    r.run(20, Some(&c));
+    assert_ne!(r.axis.status().status & sb::ENABLED, 0);
+    r.axis.set_online(false, r.now);
+    r.axis.set_online(true, r.now);
+    r.axis.statusword(r.now, r.drive.statusword().0);
+    assert_eq!(r.drive.state(), DriveState::OperationEnabled);
+    assert_eq!(
+        r.axis.status().status & sb::ENABLED,
+        0,
+        "a drive found enabled is not enabled by the gateway"
+    );
+    // The PLC enables; it starts its move once it reads "enabled".
+    let mut passed_through_disabled = false;
+    for _ in 0..200 {
+        r.cycle(Some(&c));
+        passed_through_disabled |= r.drive.state() == DriveState::SwitchOnDisabled;
+        if r.axis.status().status & sb::ENABLED != 0 {
+            break;
+        }
+    }
+    assert!(
+        passed_through_disabled,
+        "not taken through Switch on disabled"
+    );
+    assert_ne!(r.axis.status().status & sb::ENABLED, 0, "enabled again");
+    c.target_position = 30.0;
+    c.start_edges = 1;
+    r.run(1500, Some(&c));
+    let s = r.axis.status();
+    assert!(
+        (s.actual_position - 30.0).abs() < 0.05 && s.status & sb::IN_POSITION != 0,
+        "{s:?}"
+    );
+}
+
 #[test]
 fn a_start_edge_the_cycle_never_saw_as_a_bit_still_starts_the_move() {
     let mut r = Rig::new(false, "");
@@ -534,4 +577,220 @@ fn standstill_means_nothing_running_and_no_velocity_for_the_window_time() {
         "at standstill after the arrival: {seen} samples"
     );
     assert_eq!(r.axis.status().status & sb::STANDSTILL, 0, "jogging");
+}
+
+/// How far past a soft limit the actual position may go while the reference brakes for it at
+/// the axis' acceleration limit: the controller's overshoot when the braking ends (the
+/// reference itself never passes the limit) [rad]. Measured on this rig at 1100 deg/s, over
+/// stops at 20 phases of the last cycle: at most 3.5 mrad (0.20 deg); in `linegate run` with
+/// config/demo.toml 5.1 mrad (0.30 deg).
+const LIMIT_TOLERANCE_RAD: f64 = 0.01;
+
+/// Soft limits at +-3 rad (+-171.9 deg) on the default axis (20 rad/s, 200 rad/s^2).
+const LIMITS_3_RAD: &str = "\n[bus.axis.limits]\nsoft_min_rad = -3.0\nsoft_max_rad = 3.0\n";
+
+/// A jog at 1100 deg/s into the soft limit: the reference brakes at the acceleration limit in
+/// time (from 19.2 rad/s that is 0.92 rad, 53 deg), the axis stops at the limit and never
+/// passes it by more than the tolerance, there is no fault, and a jog back works. Today's
+/// clamp stopped the reference dead at the limit: following error 0xFF03, torque 0, the axis
+/// coasted 81 deg past the limit.
+#[test]
+fn a_jog_at_1100_deg_s_into_a_soft_limit_stops_at_it_and_jogs_back() {
+    let mut r = Rig::new(false, LIMITS_3_RAD);
+    let max_deg = 3.0f64.to_degrees();
+    let mut c = cmd(cb::ENABLE);
+    c.jog_velocity = 1100.0;
+    r.run(20, Some(&c));
+    c.command |= cb::JOG_POSITIVE;
+    let (mut peak_pos, mut peak_v) = (f64::MIN, 0.0f64);
+    for k in 0..2000 {
+        r.cycle(Some(&c));
+        let s = r.axis.status();
+        assert_eq!(s.fault_code, 0, "cycle {k}: {s:?}");
+        peak_pos = peak_pos.max(r.plant.position_rad());
+        peak_v = peak_v.max(s.actual_velocity);
+        let (reference, _, _) = r.axis.last();
+        assert!(
+            reference.position_rad <= 3.0 + 1e-9,
+            "cycle {k}: reference {} rad past the limit",
+            reference.position_rad
+        );
+    }
+    assert!(peak_v > 1000.0, "the jog ran at its speed: {peak_v} deg/s");
+    assert!(
+        peak_pos <= 3.0 + LIMIT_TOLERANCE_RAD,
+        "passed the limit by {:.4} rad ({:.3} deg)",
+        peak_pos - 3.0,
+        (peak_pos - 3.0).to_degrees()
+    );
+    let s = r.axis.status();
+    assert!(
+        s.actual_velocity.abs() < 1.0 && s.actual_position > max_deg - 2.0,
+        "stopped at the limit: {s:?}"
+    );
+    assert_ne!(s.status & sb::ENABLED, 0, "still enabled: {s:?}");
+    assert_eq!(
+        s.status & sb::MOVING,
+        0,
+        "nothing runs while held at the limit"
+    );
+    // Jog back.
+    c.command = cb::ENABLE;
+    r.run(50, Some(&c));
+    c.command = cb::ENABLE | cb::JOG_NEGATIVE;
+    c.jog_velocity = 90.0;
+    r.run(1000, Some(&c));
+    let s = r.axis.status();
+    assert_eq!(s.fault_code, 0, "{s:?}");
+    assert!(
+        s.actual_position < max_deg - 60.0 && (s.actual_velocity + 90.0).abs() < 5.0,
+        "jogging back: {s:?}"
+    );
+}
+
+/// Jog - pressed while the axis brakes for the upper limit (with the PLC's jog ramp at a
+/// tenth of the axis' acceleration): the braking goes on at the axis' limit until the axis is
+/// at rest, inside the limit, then the jog - runs without being pressed again.
+#[test]
+fn a_jog_the_other_way_while_braking_for_a_limit_runs_once_at_rest() {
+    let mut r = Rig::new(false, LIMITS_3_RAD);
+    let mut c = cmd(cb::ENABLE);
+    c.jog_velocity = 1100.0;
+    r.run(20, Some(&c));
+    c.command |= cb::JOG_POSITIVE;
+    let mut last_v = 0.0;
+    for _ in 0..2000 {
+        r.cycle(Some(&c));
+        let v = r.axis.last().0.velocity_radps;
+        if v < last_v - 1e-9 {
+            break; // braking for the limit
+        }
+        last_v = v;
+    }
+    assert!(last_v > 19.0, "braking began at {last_v} rad/s");
+    c.command = cb::ENABLE | cb::JOG_NEGATIVE;
+    c.jog_velocity = 90.0;
+    c.acceleration_limit = 200f64.to_degrees() / 10.0;
+    let mut peak = f64::MIN;
+    for _ in 0..1500 {
+        r.cycle(Some(&c));
+        assert_eq!(r.axis.status().fault_code, 0);
+        peak = peak.max(r.plant.position_rad());
+        assert!(r.axis.last().0.position_rad <= 3.0 + 1e-9);
+    }
+    assert!(peak <= 3.0 + LIMIT_TOLERANCE_RAD, "{peak}");
+    let s = r.axis.status();
+    assert!(
+        (s.actual_velocity + 90.0).abs() < 5.0,
+        "jogging back: {s:?}"
+    );
+}
+
+/// Powered up 0.5 rad below the soft minimum (after a fault out there, or a machine moved by
+/// hand): enabling holds where it is (no 0xFF03 from a reference clamped to the limit), a jog
+/// further out is refused, a jog back towards the range runs, into the range and up to the
+/// other limit, where it stops.
+#[test]
+fn beyond_a_soft_limit_only_motion_back_towards_the_range_is_accepted() {
+    let mut r = Rig::new(
+        false,
+        "\n[bus.axis.limits]\nsoft_min_rad = 0.5\nsoft_max_rad = 1.5\n",
+    );
+    let mut c = cmd(cb::ENABLE);
+    c.jog_velocity = 180.0;
+    r.run(100, Some(&c));
+    let s = r.axis.status();
+    assert_eq!(s.fault_code, 0, "enabled outside the limits: {s:?}");
+    assert_ne!(s.status & sb::ENABLED, 0, "{s:?}");
+    // Further out: refused.
+    c.command = cb::ENABLE | cb::JOG_NEGATIVE;
+    r.run(500, Some(&c));
+    let s = r.axis.status();
+    assert_eq!(s.fault_code, 0, "{s:?}");
+    assert!(
+        r.plant.position_rad().abs() < 0.005,
+        "a jog away from the range moved the axis to {} rad",
+        r.plant.position_rad()
+    );
+    assert_eq!(s.status & sb::MOVING, 0, "{s:?}");
+    // Back towards the range: runs, and stops at the far limit.
+    c.command = cb::ENABLE;
+    r.run(10, Some(&c));
+    c.command = cb::ENABLE | cb::JOG_POSITIVE;
+    let mut peak = f64::MIN;
+    for _ in 0..2000 {
+        r.cycle(Some(&c));
+        assert_eq!(r.axis.status().fault_code, 0);
+        peak = peak.max(r.plant.position_rad());
+    }
+    assert!(
+        peak > 1.4 && peak <= 1.5 + LIMIT_TOLERANCE_RAD,
+        "jogged into the range and up to the limit: peak {peak} rad"
+    );
+    // A move from outside towards the range is accepted as well.
+    let mut r = Rig::new(
+        false,
+        "\n[bus.axis.limits]\nsoft_min_rad = 0.5\nsoft_max_rad = 1.5\n",
+    );
+    let mut c = cmd(cb::ENABLE);
+    r.run(100, Some(&c));
+    c.target_position = 1.0f64.to_degrees();
+    c.start_edges += 1;
+    r.run(2000, Some(&c));
+    let s = r.axis.status();
+    assert_eq!(s.fault_code, 0, "{s:?}");
+    assert!(
+        (r.plant.position_rad() - 1.0).abs() < 0.001,
+        "moved into the range: {}",
+        r.plant.position_rad()
+    );
+}
+
+/// The demo pattern (0 to 0.2 rad and back) with the soft maximum at 0.1 rad: it brakes for
+/// the limit and holds there, no fault, and it does not start again into the limit.
+#[test]
+fn the_demo_pattern_stops_at_a_soft_limit() {
+    let mut r = Rig::new(
+        true,
+        "\n[bus.axis.limits]\nsoft_min_rad = -1.0\nsoft_max_rad = 0.1\n",
+    );
+    let mut peak = f64::MIN;
+    for _ in 0..3000 {
+        r.cycle(None);
+        assert_eq!(r.axis.status().fault_code, 0);
+        peak = peak.max(r.plant.position_rad());
+        let (reference, _, _) = r.axis.last();
+        assert!(reference.position_rad <= 0.1 + 1e-9, "{reference:?}");
+    }
+    assert!(peak > 0.09 && peak <= 0.1 + LIMIT_TOLERANCE_RAD, "{peak}");
+    assert_eq!(r.axis.status().status & sb::MOVING, 0, "held at the limit");
+}
+
+/// Where in its last cycle the reference comes to rest depends on where the limit lies: over
+/// ten limit positions 2 mrad apart, the jog at 1100 deg/s never takes the axis
+/// past the limit by more than the tolerance, and never faults.
+#[test]
+fn the_overshoot_past_a_soft_limit_is_within_the_tolerance_wherever_the_braking_ends() {
+    let mut worst = f64::MIN;
+    for k in 0..10 {
+        let max = 3.0 + 0.002 * f64::from(k);
+        let mut r = Rig::new(
+            false,
+            &format!("\n[bus.axis.limits]\nsoft_min_rad = -3.0\nsoft_max_rad = {max}\n"),
+        );
+        let mut c = cmd(cb::ENABLE);
+        c.jog_velocity = 1100.0;
+        r.run(20, Some(&c));
+        c.command |= cb::JOG_POSITIVE;
+        for _ in 0..1000 {
+            r.cycle(Some(&c));
+            worst = worst.max(r.plant.position_rad() - max);
+            assert_eq!(r.axis.status().fault_code, 0, "limit {max}");
+        }
+    }
+    assert!(
+        worst <= LIMIT_TOLERANCE_RAD,
+        "passed a limit by {worst} rad ({} deg)",
+        worst.to_degrees()
+    );
 }

@@ -1,5 +1,6 @@
 //! The `linegate` command line.
 use std::path::PathBuf;
+use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 
@@ -19,9 +20,10 @@ pub enum Command {
         /// The configuration file (TOML).
         #[arg(long, short)]
         config: PathBuf,
-        /// Stop (controlled) after this many seconds instead of waiting for SIGINT/SIGTERM.
-        #[arg(long)]
-        duration_s: Option<f64>,
+        /// Stop (controlled) after this many seconds instead of waiting for SIGINT/SIGTERM
+        /// (a finite number above 0, at most ten years).
+        #[arg(long, value_parser = parse_duration_s)]
+        duration_s: Option<Duration>,
         /// Log format.
         #[arg(long, value_enum, default_value_t = LogFormat::Human)]
         log_format: LogFormat,
@@ -73,8 +75,27 @@ pub enum LogFormat {
 /// Formats of `linegate regmap`.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RegmapFormat {
-    /// Comma-separated: name,table,address,count,type,scale,unit,access,description
+    /// Comma-separated, for PLC tools: name,table,address,count,type,scale,unit,access,
+    /// description,iec_type,reference,alias,bit (one row per register, and one per named bit)
     Csv,
     /// A Markdown table
     Md,
+}
+
+/// Longest `run --duration-s`: ten years [s].
+pub const MAX_DURATION_S: f64 = 10.0 * 365.25 * 86_400.0;
+
+/// `--duration-s`: a finite number of seconds above 0 and at most [`MAX_DURATION_S`] (so
+/// that it is a `Duration`: NaN, infinity, a negative number or 1e20 are usage errors).
+pub fn parse_duration_s(text: &str) -> Result<Duration, String> {
+    let s: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of seconds"))?;
+    if !s.is_finite() || s <= 0.0 || s > MAX_DURATION_S {
+        return Err(format!(
+            "is {s}, must be a number of seconds above 0 and at most {MAX_DURATION_S} (ten years)"
+        ));
+    }
+    Ok(Duration::from_secs_f64(s))
 }

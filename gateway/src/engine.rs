@@ -54,6 +54,8 @@ pub enum DriveLink {
     Failed(BootError),
     /// The heartbeat stopped.
     Lost,
+    /// The bus' interface failed: nothing goes out or comes in until it is open again.
+    BusDown,
 }
 
 /// A drive whose boot failed is booted again after this long.
@@ -100,6 +102,34 @@ pub enum EngineEvent {
         axis: String,
         node: u8,
     },
+    /// An axis' fault bit rose, or its code changed while set (a cause replacing a symptom):
+    /// `code` as the PLC reads it, `error_rad` the position error of the cycle it was seen in.
+    AxisFault {
+        axis: String,
+        node: u8,
+        code: u16,
+        name: Option<&'static str>,
+        error_rad: f64,
+    },
+    /// The PLC wrote a block for the first time: from now on it commands that axis, group or
+    /// heater (which leaves the demo pattern if it ran one); the other blocks run on.
+    PlcTakeover {
+        /// "axis", "group" or "heater".
+        kind: &'static str,
+        name: String,
+        demo: bool,
+    },
+    /// An axis' fault bit fell (the PLC's reset was taken).
+    AxisFaultCleared {
+        axis: String,
+        node: u8,
+        code: u16,
+    },
+}
+
+/// The name of a fault code an axis reports: a gateway fault, or the drive's EMCY class.
+pub fn fault_name(code: u16) -> Option<&'static str> {
+    fault::name(code).or_else(|| drives::emcy::EmcyCode(code).name())
 }
 
 /// What a node on the bus is to the gateway.
@@ -171,6 +201,10 @@ struct Slot {
     retry_at: Option<Instant>,
     /// Time the last cycle's computation of this unit took [us].
     compute_us: f64,
+    /// The axis fault last reported to the log (see [`EngineEvent::AxisFault`]).
+    reported_fault: Option<u16>,
+    /// The PLC has commanded this unit (see [`EngineEvent::PlcTakeover`]).
+    taken: bool,
 }
 
 impl Slot {
@@ -185,11 +219,16 @@ impl Slot {
 /// The engine of one bus.
 pub struct BusEngine {
     master: Master,
+    sdo_timeout: Duration,
     /// The axes first (in configuration order, so axis `i` is slot `i`), then the heaters.
     slots: Vec<Slot>,
     n_axes: usize,
     groups: Vec<GroupRuntime>,
     group_compute_us: Vec<f64>,
+    /// Per group, whether the PLC has commanded it.
+    group_taken: Vec<bool>,
+    /// The demo pattern runs where the PLC has not taken over.
+    demo: bool,
     /// Per axis, the command its group gives it this cycle (kept across cycles).
     joint_cmds: Vec<Option<AxisCommand>>,
     cycle: Duration,
@@ -242,6 +281,8 @@ impl BusEngine {
             fresh: false,
             retry_at: None,
             compute_us: 0.0,
+            reported_fault: None,
+            taken: false,
         };
         let mut slots: Vec<Slot> = bus
             .axes
@@ -295,9 +336,12 @@ impl BusEngine {
             .collect();
         Self {
             master: Master::new(bus.sdo_timeout),
+            sdo_timeout: bus.sdo_timeout,
             n_axes: bus.axes.len(),
             joint_cmds: vec![None; bus.axes.len()],
             group_compute_us: vec![0.0; groups.len()],
+            group_taken: vec![false; groups.len()],
+            demo,
             groups,
             slots,
             cycle: bus.cycle,
@@ -367,6 +411,7 @@ impl BusEngine {
 
     /// Steps every group, axis and heater with the PLC's commands and queues the RPDOs.
     pub fn compute_all(&mut self, now: Instant, commands: &BusCommands) {
+        self.note_takeovers(commands);
         // Groups first: they give their joints this cycle's commands, references and torques.
         let joint_cmds = &mut self.joint_cmds;
         for (g, group) in self.groups.iter_mut().enumerate() {
@@ -423,6 +468,28 @@ impl BusEngine {
                         commands.axes.get(i).and_then(|c| c.as_ref())
                     };
                     let out = rt.step(now, input, cmd);
+                    let active = rt.active_fault();
+                    if active != s.reported_fault {
+                        let axis = rt.settings().name.clone();
+                        let node = s.node.raw();
+                        let ev = if let Some(code) = active {
+                            EngineEvent::AxisFault {
+                                axis,
+                                node,
+                                code,
+                                name: fault_name(code),
+                                error_rad: rt.position_error_rad(),
+                            }
+                        } else {
+                            EngineEvent::AxisFaultCleared {
+                                axis,
+                                node,
+                                code: s.reported_fault.unwrap_or_default(),
+                            }
+                        };
+                        self.events.push_back(ev);
+                        s.reported_fault = active;
+                    }
                     if online {
                         let mut data = [0u8; 4];
                         data[..2].copy_from_slice(&out.controlword.to_le_bytes());
@@ -446,6 +513,45 @@ impl BusEngine {
                 }
             }
             s.compute_us = t0.elapsed().as_secs_f64() * 1e6;
+        }
+    }
+
+    /// A [`EngineEvent::PlcTakeover`] for each unit the PLC commands for the first time.
+    fn note_takeovers(&mut self, commands: &BusCommands) {
+        let demo = self.demo;
+        for (g, group) in self.groups.iter().enumerate() {
+            if !self.group_taken[g] && commands.groups.get(g).is_some_and(Option::is_some) {
+                self.group_taken[g] = true;
+                self.events.push_back(EngineEvent::PlcTakeover {
+                    kind: "group",
+                    name: group.settings().name.clone(),
+                    demo,
+                });
+            }
+        }
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            if s.taken {
+                continue;
+            }
+            let (kind, cmd) = match &s.unit {
+                Unit::Axis(rt) if rt.is_joint() => continue, // commanded through its group
+                Unit::Axis(_) => ("axis", commands.axes.get(i).is_some_and(Option::is_some)),
+                Unit::Heater(_) => (
+                    "heater",
+                    commands
+                        .heaters
+                        .get(i - self.n_axes)
+                        .is_some_and(Option::is_some),
+                ),
+            };
+            if cmd {
+                s.taken = true;
+                self.events.push_back(EngineEvent::PlcTakeover {
+                    kind,
+                    name: s.unit.name().to_string(),
+                    demo,
+                });
+            }
         }
     }
 
@@ -708,6 +814,37 @@ impl BusEngine {
     /// The groups (for tests).
     pub fn group(&self, group: usize) -> Option<&GroupRuntime> {
         self.groups.get(group)
+    }
+
+    /// The bus' interface failed (see [`crate::bus_link`]): every node goes offline with
+    /// [`fault::BUS_FAULT`] (kept until the PLC resets it), pending SDO transfers and frames are
+    /// forgotten. The drives themselves react to the silence (RPDO deadline, heartbeat
+    /// consumer: see [`crate::supervision`]).
+    pub fn bus_down(&mut self, now: Instant) {
+        for s in &mut self.slots {
+            s.unit.raise(fault::BUS_FAULT);
+            s.unit.set_online(false, now);
+            s.link = DriveLink::BusDown;
+            s.retry_at = None;
+            s.fresh = false;
+        }
+        self.master = Master::new(self.sdo_timeout);
+        self.tx.clear();
+    }
+
+    /// The bus' interface is open again: every node is booted again (the normal boot
+    /// sequence); the faults stay until the PLC resets them.
+    pub fn bus_up(&mut self, now: Instant) {
+        for s in &mut self.slots {
+            s.link = DriveLink::Booting;
+            s.boot.start(now, &mut self.master);
+        }
+        self.drain_master(now);
+    }
+
+    /// Whether a node is still being booted.
+    pub fn booting(&self) -> bool {
+        self.slots.iter().any(|s| s.link == DriveLink::Booting)
     }
 
     /// Cycles run and TPDOs that missed their cycle.

@@ -99,6 +99,8 @@ struct Bench {
     engine: BusEngine,
     drives: Vec<SimDrive>,
     now: Instant,
+    /// Every event the engine gave, in order.
+    events: Vec<EngineEvent>,
 }
 
 impl Bench {
@@ -114,6 +116,7 @@ impl Bench {
             engine,
             drives,
             now: Instant::ZERO,
+            events: Vec::new(),
         }
     }
 
@@ -154,7 +157,22 @@ impl Bench {
         self.deliver();
         self.engine.compute(self.now, cmds);
         self.deliver();
-        while self.engine.poll_event().is_some() {}
+        self.events
+            .extend(std::iter::from_fn(|| self.engine.poll_event()));
+    }
+
+    /// The axis-fault events given so far, as (axis, code, raised: true / cleared: false).
+    fn fault_events(&self) -> Vec<(String, u16, bool)> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                EngineEvent::AxisFault { axis, code, .. } => Some((axis.clone(), *code, true)),
+                EngineEvent::AxisFaultCleared { axis, code, .. } => {
+                    Some((axis.clone(), *code, false))
+                }
+                _ => None,
+            })
+            .collect()
     }
 
     fn run(&mut self, ms: usize, cmds: &[Option<AxisCommand>]) {
@@ -228,6 +246,46 @@ fn a_lost_heartbeat_faults_only_that_axis() {
         st[0].status & sb::ENABLED,
         0,
         "the healthy axis keeps running"
+    );
+}
+
+/// Every rise of an axis' fault bit, every change of its code while set and every reset is
+/// one event for the log, naming the axis and the code; a healthy axis gives none.
+#[test]
+fn axis_faults_and_their_resets_are_events_once_per_transition() {
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    assert_eq!(b.fault_events(), vec![], "nothing faulted while booting");
+    b.drives[1].alive = false; // the infeed drive dies
+    b.run(400, &[enable(), enable()]);
+    use crate::axis::fault;
+    // The TPDOs stop first, then the heartbeat timeout names the cause.
+    assert_eq!(
+        b.fault_events(),
+        vec![
+            ("infeed".to_string(), fault::TPDO_MISSING, true),
+            ("infeed".to_string(), fault::HEARTBEAT_LOST, true)
+        ]
+    );
+    assert!(b.events.iter().any(|e| matches!(
+        e,
+        EngineEvent::AxisFault {
+            name: Some("heartbeat lost"),
+            node: 2,
+            ..
+        }
+    )));
+    b.drives[1] = SimDrive::new(2); // power back: boot-up, then the reset
+    b.run(500, &[enable(), enable()]);
+    reset_and_expect_running(&mut b, 1);
+    let ev = b.fault_events();
+    assert_eq!(
+        ev[2..],
+        [
+            ("infeed".to_string(), fault::REBOOTED, true),
+            ("infeed".to_string(), fault::REBOOTED, false)
+        ],
+        "{ev:?}"
     );
 }
 
@@ -389,4 +447,46 @@ fn a_heartbeat_that_resumes_without_a_boot_up_brings_the_drive_back_after_a_rese
     assert_eq!(st[0].fault_code, crate::axis::fault::HEARTBEAT_LOST);
     assert_eq!(st[0].status & sb::ENABLED, 0, "not before a reset");
     reset_and_expect_running(&mut b, 0);
+}
+
+#[test]
+fn a_bus_down_takes_every_node_offline_and_bus_up_boots_them_again_until_a_reset() {
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    assert!(b
+        .engine
+        .statuses()
+        .iter()
+        .all(|s| s.status & sb::ENABLED != 0));
+    b.engine.bus_down(b.now);
+    assert!(b.engine.poll_transmit().is_none(), "nothing left to send");
+    for (name, link) in b.engine.links() {
+        assert_eq!(link, DriveLink::BusDown, "{name}");
+    }
+    let st = b.engine.statuses();
+    for s in &st {
+        assert_eq!(s.fault_code, crate::axis::fault::BUS_FAULT, "{s:?}");
+        assert_eq!(s.status & (sb::BUS_OK | sb::ENABLED), 0, "{s:?}");
+    }
+    assert!(!b.engine.booting());
+    // Heartbeats that time out meanwhile change nothing: the bus is already down.
+    b.drives.iter_mut().for_each(|d| d.alive = false);
+    b.run(500, &[enable(), enable()]);
+    assert_eq!(
+        b.engine.statuses()[0].fault_code,
+        crate::axis::fault::BUS_FAULT
+    );
+    b.drives.iter_mut().for_each(|d| d.alive = true);
+    b.engine.bus_up(b.now);
+    assert!(b.engine.booting());
+    b.run(500, &[enable(), enable()]);
+    assert!(!b.engine.booting(), "{:?}", b.engine.links());
+    let st = b.engine.statuses();
+    for s in &st {
+        assert_eq!(s.fault_code, crate::axis::fault::BUS_FAULT, "kept: {s:?}");
+        assert_eq!(s.status & sb::ENABLED, 0, "not before a reset: {s:?}");
+        assert_ne!(s.status & sb::BUS_OK, 0, "{s:?}");
+    }
+    reset_and_expect_running(&mut b, 0);
+    reset_and_expect_running(&mut b, 1);
 }

@@ -23,7 +23,7 @@ use control::axis::AxisReference;
 use control::trajectory::{MotionLimits, PointToPoint};
 use nalgebra::Vector2;
 
-use crate::axis::{ramp_step, JointDrive};
+use crate::axis::{ramp_step, JointDrive, SoftLimits};
 use crate::image::{
     group_command_bits as gb, group_status_bits as gs, status_bits as sb, AxisCommand, AxisStatus,
     GroupCommand, GroupStatus,
@@ -105,6 +105,9 @@ pub struct GroupRuntime {
     /// A stop (quick stop, halt, the PLC watchdog, a disable) cut a move or the pattern short:
     /// no target to be "in position" at until the next move.
     stopped_short: bool,
+    /// A joint's soft limit stopped the motion (see [`SoftLimits`]): a held pattern bit does
+    /// not start the pattern again until it is released and set again, or a move starts.
+    limit_stopped: bool,
     enabled: bool,
     online: bool,
     reference: JointReference,
@@ -124,7 +127,10 @@ impl std::fmt::Debug for GroupRuntime {
     }
 }
 
-fn controller(cfg: &GroupSettings) -> CtRbf {
+/// The group's controller; settings validation refuses a group for which this fails.
+pub(crate) fn try_controller(
+    cfg: &GroupSettings,
+) -> Result<CtRbf, control::arm::lyapunov::LyapunovError> {
     let ct = ComputedTorque {
         model: cfg.model,
         kp: cfg.kp,
@@ -137,7 +143,10 @@ fn controller(cfg: &GroupSettings) -> CtRbf {
         cfg.learning_rate,
         WeightBound::Sigma(cfg.weight_leak),
     )
-    .expect("kp, kv > 0 make the error system Hurwitz")
+}
+
+fn controller(cfg: &GroupSettings) -> CtRbf {
+    try_controller(cfg).expect("validated: settings refuse a group without a controller")
 }
 
 fn zero_reference(q: Vector2<f64>) -> JointReference {
@@ -175,6 +184,7 @@ impl GroupRuntime {
             resetting_until: None,
             faulted: false,
             stopped_short: false,
+            limit_stopped: false,
             enabled: false,
             online: false,
             reference: zero_reference(Vector2::zeros()),
@@ -265,6 +275,39 @@ impl GroupRuntime {
                 r
             }
         }
+    }
+
+    /// This cycle's joint-space reference `r` kept to both joints' soft limits: if either
+    /// joint's [`SoftLimits::allows`] refuses its step, both joints brake from last cycle's
+    /// reference `prev` at their acceleration limits (the stop ramp), and that is the
+    /// reference.
+    fn keep_to_soft_limits(&mut self, prev: JointReference, r: JointReference) -> JointReference {
+        let allowed = (0..2).all(|k| {
+            SoftLimits::of(&self.joints[k]).allows(
+                prev.q_rad[k],
+                prev.qdot_rad_s[k],
+                r.q_rad[k],
+                r.qdot_rad_s[k],
+            )
+        });
+        if allowed {
+            return r;
+        }
+        if self.moving() {
+            self.stopped_short = true;
+        }
+        self.limit_stopped = true;
+        self.reference = prev;
+        self.start_ramp();
+        let mut r = self.sample();
+        for k in 0..2 {
+            r.q_rad[k] = SoftLimits::of(&self.joints[k]).brake_end(prev.q_rad[k], r.q_rad[k]);
+        }
+        match &mut self.motion {
+            Motion::Hold(q) | Motion::Ramp { q, .. } => *q = r.q_rad,
+            _ => {}
+        }
+        r
     }
 
     /// Runs one cycle: `cmd` is the PLC's group command (None: no PLC write seen yet).
@@ -369,6 +412,7 @@ impl GroupRuntime {
             if self.moving() {
                 self.stopped_short = true;
             }
+            self.limit_stopped = false;
             self.motion = Motion::Hold(self.q);
             self.reference = zero_reference(self.q);
             self.ctrl.clone_from(&self.fresh_ctrl);
@@ -401,7 +445,10 @@ impl GroupRuntime {
                 self.start_ramp();
             }
         } else if bits & gb::PATTERN != 0 {
-            if !matches!(self.motion, Motion::Pattern { .. }) {
+            if rising & gb::PATTERN != 0 {
+                self.limit_stopped = false;
+            }
+            if !matches!(self.motion, Motion::Pattern { .. }) && !self.limit_stopped {
                 self.stopped_short = false;
                 self.start_motion(Motion::Pattern { t0: self.t_s });
             }
@@ -417,6 +464,7 @@ impl GroupRuntime {
             let longest = durations[0].max(durations[1]);
             let warp = durations.map(|d| if longest > 0.0 { d / longest } else { 1.0 });
             self.stopped_short = false;
+            self.limit_stopped = false;
             self.start_motion(Motion::Move {
                 moves: Box::new(moves),
                 warp,
@@ -424,7 +472,10 @@ impl GroupRuntime {
                 end: t0 + longest,
             });
         }
+        // Both joints' soft limits: braked for in time, never passed (see SoftLimits).
+        let prev = self.reference;
         let r = self.sample();
+        let r = self.keep_to_soft_limits(prev, r);
         self.reference = r;
 
         if inp.fresh || self.last.is_none() {
@@ -845,5 +896,102 @@ joints = ["shoulder", "elbow"]
                 "{what}: the next move arrived"
             );
         }
+    }
+
+    /// The group `CONFIG` with joint 1's soft limits at `min..max` rad.
+    fn group_limited(min: f64, max: f64) -> GroupRuntime {
+        let text = CONFIG.replacen(
+            "limits = { velocity_rad_s = 2.0,",
+            &format!(
+                "limits = {{ soft_min_rad = {min:?}, soft_max_rad = {max:?}, velocity_rad_s = 2.0,"
+            ),
+            1,
+        );
+        let s = Settings::from_toml_str(&text, "t.toml", Some(Default::default())).unwrap();
+        let bus = &s.buses[0];
+        let g = bus.groups[0].clone();
+        let joints = g.joints.map(|j| bus.axes[j].clone());
+        GroupRuntime::new(g, joints, Duration::from_millis(1), false)
+    }
+
+    /// The pattern takes joint 1 from 1.0 to 1.2 rad; with its soft maximum at 1.1 rad the
+    /// group brakes for it at the joints' acceleration limits (10 rad/s^2) and holds there:
+    /// joint 1's reference never passes the limit and its velocity never changes faster than
+    /// the limit allows; the held pattern bit does not start the pattern again (it would jump
+    /// back to its start), and after a release a move back runs.
+    #[test]
+    fn the_pattern_brakes_for_a_joint_soft_limit_and_holds_at_it() {
+        let mut g = group_limited(-1.0, 1.1);
+        let mut c = cmd(gb::ENABLE);
+        g.step(&following(&g), Some(&c));
+        c.command = gb::ENABLE | gb::PATTERN;
+        let mut last_v: Option<f64> = None;
+        let mut peak = f64::MIN;
+        for k in 0..3000 {
+            let d = g.step(&following(&g), Some(&c)).drives.unwrap();
+            let (q, v) = (d[0].reference.position_rad, d[0].reference.velocity_radps);
+            peak = peak.max(q);
+            assert!(q <= 1.1 + 1e-9, "cycle {k}: joint 1 reference at {q} rad");
+            if let Some(lv) = last_v.filter(|_| k > 0) {
+                assert!(
+                    (v - lv).abs() <= 10.0 * 1e-3 + 1e-9,
+                    "cycle {k}: joint 1 velocity {lv} -> {v} rad/s in one cycle"
+                );
+            }
+            last_v = Some(v);
+        }
+        assert!(peak > 1.09, "it went up to the limit: {peak}");
+        let st = g.status([&healthy(), &healthy()]);
+        assert_eq!(
+            st.status & (gs::MOVING | gs::PATTERN),
+            0,
+            "held at the limit: {st:?}"
+        );
+        // Released, then a move back.
+        c.command = gb::ENABLE;
+        g.step(&following(&g), Some(&c));
+        c.target_position = [0.5f64.to_degrees(), 45.0];
+        c.start_edges += 1;
+        for _ in 0..5000 {
+            g.step(&following(&g), Some(&c));
+        }
+        let q = g.reference.q_rad;
+        assert!(
+            (q[0] - 0.5).abs() < 1e-9 && (q[1] - 45f64.to_radians()).abs() < 1e-9,
+            "{q}"
+        );
+    }
+
+    /// Joint 1 beyond its soft maximum when enabled: a move back towards the range runs; a
+    /// move out past the limit (the register map refuses such a target; the group guards
+    /// anyway) stops at the limit.
+    #[test]
+    fn beyond_a_joint_soft_limit_only_motion_back_is_accepted() {
+        let mut g = group_limited(-1.0, 1.1);
+        let mut inp = following(&g);
+        inp.q = [1.5, 0.0];
+        inp.enabled = [false; 2]; // the joints' drives switching on
+        let mut c = cmd(gb::ENABLE);
+        g.step(&inp, Some(&c));
+        inp.enabled = [true; 2];
+        g.step(&inp, Some(&c));
+        assert_eq!(g.reference.q_rad[0], 1.5, "holds where it was enabled");
+        c.target_position = [1.0f64.to_degrees(), 0.0];
+        c.start_edges += 1;
+        for _ in 0..3000 {
+            g.step(&following(&g), Some(&c));
+        }
+        assert!(
+            (g.reference.q_rad[0] - 1.0).abs() < 1e-9,
+            "{}",
+            g.reference.q_rad
+        );
+        c.target_position = [1.6f64.to_degrees(), 0.0];
+        c.start_edges += 1;
+        for _ in 0..3000 {
+            let d = g.step(&following(&g), Some(&c)).drives.unwrap();
+            assert!(d[0].reference.position_rad <= 1.1 + 1e-9, "{d:?}");
+        }
+        assert!(g.reference.q_rad[0] > 1.09, "{}", g.reference.q_rad);
     }
 }

@@ -7,6 +7,7 @@
 //!   `try_lock`s: a Modbus write takes the lock, validates the whole request on a copy and
 //!   commits it at once, so the cycle sees every write whole (never half of a 32-bit value) or
 //!   not yet; if the lock is busy at that instant, the cycle keeps its previous copy.
+use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -166,6 +167,8 @@ pub struct GroupCommand {
     /// Counted rising edges (see [`AxisCommand`]).
     pub start_edges: u32,
     pub reset_edges: u32,
+    /// The PLC has written this block (see [`AxisCommand::plc`]).
+    pub plc: bool,
 }
 
 /// What the PLC reads of one arm group.
@@ -199,6 +202,8 @@ pub struct HeaterCommand {
     pub controller: u16,
     pub setpoint_c: f64,
     pub reset_edges: u32,
+    /// The PLC has written this block (see [`AxisCommand::plc`]).
+    pub plc: bool,
 }
 
 /// What the PLC reads of one heater.
@@ -237,6 +242,10 @@ pub struct AxisCommand {
     /// change even when it never sees the bit set). Not in the register map.
     pub start_edges: u32,
     pub reset_edges: u32,
+    /// The PLC has written this block: from then on the PLC commands it (it leaves the demo
+    /// pattern, if it ran one). Each block is taken on its own: the others keep running as
+    /// they were. Set by the first accepted write of any of its registers.
+    pub plc: bool,
 }
 
 /// Everything the PLC commands.
@@ -290,6 +299,84 @@ pub struct GatewayStatus {
     /// Timing of each bus' cycle, in configuration order (published every
     /// [`crate::runner::STATS_EVERY`] cycles by that bus' runner).
     pub bus_timing: Vec<BusTiming>,
+    /// The health of each bus' interface, in configuration order (published every cycle).
+    pub bus_health: Vec<BusHealth>,
+    /// The last events (faults, resets, alarms, takeovers, watchdog, bus faults).
+    pub history: crate::history::History,
+}
+
+/// Values of the per-bus `state` register.
+pub mod bus_state {
+    /// The interface works.
+    pub const OK: u16 = 0;
+    /// The interface failed (see `last_error`); nothing is sent on it, it is being reopened.
+    pub const FAULTED: u16 = 1;
+    /// The interface is back and its drives are being booted again.
+    pub const RECOVERING: u16 = 2;
+    /// The interface could not be opened at start (see `last_error`); retried like a fault.
+    pub const NOT_OPENED: u16 = 3;
+}
+
+/// Values of the per-bus `last_error` register: the cause of the last bus fault.
+pub mod bus_error {
+    pub const NONE: u16 = 0;
+    /// The interface is down (ENETDOWN; `ip link set ... down`, or the driver stopped it).
+    pub const INTERFACE_DOWN: u16 = 1;
+    /// The interface is gone (ENODEV/ENXIO: a USB adapter unplugged, the module unloaded).
+    pub const INTERFACE_GONE: u16 = 2;
+    /// The transmit queue stayed full (ENOBUFS or EAGAIN) for [`crate::bus_link::TX_STALL`]:
+    /// nothing on the bus acknowledges (cable, termination, every drive unpowered).
+    pub const TX_QUEUE_FULL: u16 = 3;
+    /// The CAN controller reported bus-off.
+    pub const BUS_OFF: u16 = 4;
+    /// The CAN controller reported error passive.
+    pub const ERROR_PASSIVE: u16 = 5;
+    /// Any other error of the interface (the errno is in `last_errno` and the log).
+    pub const IO_ERROR: u16 = 6;
+
+    /// The name of a cause, for the log and the register map.
+    pub fn name(code: u16) -> &'static str {
+        match code {
+            NONE => "none",
+            INTERFACE_DOWN => "interface down",
+            INTERFACE_GONE => "interface gone",
+            TX_QUEUE_FULL => "transmit queue full",
+            BUS_OFF => "bus-off",
+            ERROR_PASSIVE => "error passive",
+            _ => "I/O error",
+        }
+    }
+}
+
+/// The health of one bus' interface.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BusHealth {
+    /// A [`bus_state`] value.
+    pub state: u16,
+    /// The [`bus_error`] cause of the last fault, and its errno (0 when none).
+    pub last_error: u16,
+    pub last_errno: u16,
+    /// Bus faults since the start.
+    pub faults: u64,
+    /// When the last fault happened (Unix time, seconds; 0 before the first).
+    pub fault_time_unix_s: u64,
+    /// Sends that found the transmit queue full and were tried again, since the start.
+    pub tx_retries: u64,
+    /// Frames given up after the cycle's budget for retries was spent, since the start.
+    pub tx_dropped: u64,
+    /// The controller's transmit and receive error counters, where its driver reports them.
+    pub tx_error_counter: u16,
+    pub rx_error_counter: u16,
+    /// Attempts to open the interface again after a fault, since the start.
+    pub reopen_attempts: u64,
+    /// Frames sent and received, and their bits on the wire (worst-case stuffing), since the
+    /// start.
+    pub frames_tx: u64,
+    pub frames_rx: u64,
+    pub bits: u64,
+    /// Load of the bus over the last [`crate::runner::STATS_EVERY`] cycles, measured from the
+    /// frames sent and received [fraction of the bit rate; 0 when the bit rate is unknown].
+    pub load_measured: f64,
 }
 
 /// Buckets of the coarse timing histograms of [`BusTiming`].
@@ -363,6 +450,65 @@ pub struct ProcessImage {
     commands: Mutex<CommandImage>,
     /// Bumped on every committed write; lets the cycle skip the lock when nothing changed.
     command_seq: AtomicU64,
+    /// The PLC link (see [`PlcConnection`]): the connection holding control (the last one
+    /// that committed a write; 0: none), how many times such a connection closed, and the
+    /// next connection's id.
+    controller: AtomicU64,
+    controller_lost: AtomicU64,
+    next_connection: AtomicU64,
+    /// The peers of the connection holding (or that last held) control and of the last one
+    /// lost, for the watchdog's log lines (see [`ProcessImage::plc_peers`]).
+    peers: Mutex<PlcPeers>,
+}
+
+/// The addresses of the PLC link's connections, when the server knows them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct PlcPeers {
+    /// The connection that last took control (it may have closed since).
+    pub controller: Option<SocketAddr>,
+    /// The last connection that closed while it held control.
+    pub lost: Option<SocketAddr>,
+}
+
+/// One Modbus connection as a possible PLC: the connection that last committed a write holds
+/// control; when it closes (this is dropped) while it still holds control, the PLC is lost,
+/// counted in [`ProcessImage::controller_lost`], which the PLC watchdog takes as an expiry
+/// (see [`crate::watchdog`]).
+#[derive(Debug)]
+pub struct PlcConnection {
+    image: Arc<ProcessImage>,
+    id: u64,
+    peer: Option<SocketAddr>,
+}
+
+impl PlcConnection {
+    /// This connection committed a write: it now holds control.
+    pub fn wrote(&self) {
+        let img = &self.image;
+        if img.controller.swap(self.id, Ordering::AcqRel) != self.id {
+            // Taking control: the peer is recorded by the connection still holding control
+            // once under the lock (two connections taking it at once: the later one's).
+            let mut peers = img.lock_peers();
+            if img.controller.load(Ordering::Acquire) == self.id {
+                peers.controller = self.peer;
+            }
+        }
+    }
+}
+
+impl Drop for PlcConnection {
+    fn drop(&mut self) {
+        let img = &self.image;
+        if img
+            .controller
+            .compare_exchange(self.id, 0, Ordering::AcqRel, Ordering::Acquire)
+            .is_ok()
+        {
+            // Before the count: whoever sees the count change finds this peer.
+            img.lock_peers().lost = self.peer;
+            img.controller_lost.fetch_add(1, Ordering::AcqRel);
+        }
+    }
 }
 
 impl ProcessImage {
@@ -377,6 +523,7 @@ impl ProcessImage {
             gateway: GatewayStatus {
                 bus_load: vec![0.0; buses],
                 bus_timing: vec![BusTiming::default(); buses],
+                bus_health: vec![BusHealth::default(); buses],
                 ..Default::default()
             },
             axes: vec![AxisStatus::default(); axes],
@@ -392,7 +539,35 @@ impl ProcessImage {
                 heaters: vec![HeaterCommand::default(); heaters],
             }),
             command_seq: AtomicU64::new(0),
+            controller: AtomicU64::new(0),
+            controller_lost: AtomicU64::new(0),
+            next_connection: AtomicU64::new(1),
+            peers: Mutex::new(PlcPeers::default()),
         })
+    }
+
+    /// A new connection of the Modbus server, from `peer` if known (see [`PlcConnection`]).
+    pub fn plc_connection(self: &Arc<Self>, peer: Option<SocketAddr>) -> PlcConnection {
+        PlcConnection {
+            image: self.clone(),
+            id: self.next_connection.fetch_add(1, Ordering::Relaxed),
+            peer,
+        }
+    }
+
+    /// The peers of the PLC link (never waits: all unknown if the server is updating them at
+    /// this instant). For log lines, not for every cycle.
+    pub fn plc_peers(&self) -> PlcPeers {
+        self.peers.try_lock().map(|p| *p).unwrap_or_default()
+    }
+
+    fn lock_peers(&self) -> std::sync::MutexGuard<'_, PlcPeers> {
+        self.peers.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// How many times the connection holding control closed (never waits).
+    pub fn controller_lost(&self) -> u64 {
+        self.controller_lost.load(Ordering::Acquire)
     }
 
     /// The current status snapshot (never waits).
@@ -509,6 +684,62 @@ mod tests {
         assert!(img.try_commands(&mut seq).is_none());
         drop(guard);
         assert_eq!(img.try_commands(&mut seq).unwrap().watchdog, 1);
+    }
+
+    #[test]
+    fn only_the_connection_holding_control_is_lost_when_it_closes() {
+        let img = ProcessImage::new(1, 1);
+        let (plc, hmi, reader) = (
+            img.plc_connection(None),
+            img.plc_connection(None),
+            img.plc_connection(None),
+        );
+        drop(reader); // never wrote
+        assert_eq!(img.controller_lost(), 0);
+        plc.wrote();
+        hmi.wrote(); // the HMI wrote last: it holds control
+        drop(plc);
+        assert_eq!(img.controller_lost(), 0);
+        drop(hmi);
+        assert_eq!(img.controller_lost(), 1);
+        let again = img.plc_connection(None);
+        again.wrote();
+        drop(again);
+        assert_eq!(img.controller_lost(), 2);
+    }
+
+    #[test]
+    fn the_peers_of_the_controller_and_of_the_lost_one_are_kept() {
+        let img = ProcessImage::new(1, 1);
+        let (a, b): (SocketAddr, SocketAddr) = (
+            "10.0.0.1:5000".parse().unwrap(),
+            "10.0.0.2:6000".parse().unwrap(),
+        );
+        let (plc, hmi) = (img.plc_connection(Some(a)), img.plc_connection(Some(b)));
+        assert_eq!(img.plc_peers(), PlcPeers::default());
+        plc.wrote();
+        assert_eq!(img.plc_peers().controller, Some(a));
+        hmi.wrote();
+        plc.wrote(); // back to the PLC
+        drop(hmi); // not holding control: not lost
+        assert_eq!(
+            img.plc_peers(),
+            PlcPeers {
+                controller: Some(a),
+                lost: None
+            }
+        );
+        drop(plc);
+        assert_eq!(
+            img.plc_peers(),
+            PlcPeers {
+                controller: Some(a),
+                lost: Some(a)
+            }
+        );
+        let guard = img.peers.lock().unwrap(); // the server updating them: never waits
+        assert_eq!(img.plc_peers(), PlcPeers::default());
+        drop(guard);
     }
 
     #[test]

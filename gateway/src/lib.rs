@@ -7,6 +7,7 @@
 
 pub mod axis;
 pub mod boot;
+pub mod bus_link;
 pub mod bus_load;
 pub mod check;
 pub mod cli;
@@ -14,7 +15,9 @@ pub mod eds_cmd;
 pub mod engine;
 pub mod group;
 pub mod heater;
+pub mod history;
 pub mod image;
+pub mod logging;
 pub mod modbus;
 pub mod pacer;
 pub mod plan;
@@ -26,6 +29,7 @@ pub mod simulate;
 pub mod supervision;
 pub mod trace;
 pub mod transport;
+pub mod watchdog;
 
 #[cfg(test)]
 mod boot_tests;

@@ -1,13 +1,17 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use linegate::cli::{Cli, Command, LogFormat, RegmapFormat};
+use linegate::cli::{Cli, Command, RegmapFormat};
 use linegate::modbus::RegisterMap;
 use linegate::settings::Settings;
 
 /// Exit status for bad input (a configuration or file that cannot be used); clap uses 2 for
 /// command-line usage errors.
 const EXIT_BAD_INPUT: u8 = 1;
+
+/// Largest EDS or DCF file `linegate eds` reads (the largest device descriptions are a few
+/// hundred kilobytes).
+const MAX_EDS_BYTES: u64 = 16 << 20;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -20,27 +24,26 @@ fn main() -> ExitCode {
             trace_file,
             demo,
         } => {
-            let filter = tracing_subscriber::EnvFilter::try_from_env("LINEGATE_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-            // Colour only on a terminal: a file, a pipe or journald gets plain text.
-            let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
-            let builder = tracing_subscriber::fmt()
-                .with_env_filter(filter)
-                .with_ansi(ansi)
-                .with_writer(std::io::stderr);
-            match log_format {
-                LogFormat::Human => builder.init(),
-                LogFormat::Json => builder.json().init(),
-            }
+            // Non-blocking: no thread waits for stderr (see `linegate::logging`). The guard
+            // writes out the queued lines at exit, then the error of a failed run.
+            // The gateway's name for every JSON log line; a config that does not load is
+            // reported by `run` itself, through the log.
+            let gateway = linegate::settings::Settings::load(&config)
+                .map(|s| s.gateway_name)
+                .unwrap_or_default();
+            let log = linegate::logging::init(log_format, &gateway);
             let opts = linegate::run::RunOptions {
-                duration: duration_s.map(std::time::Duration::from_secs_f64),
+                duration: duration_s,
                 trace: trace_axis.zip(trace_file),
                 demo,
             };
             match linegate::run::run(&config, opts) {
-                Ok(()) => ExitCode::SUCCESS,
+                Ok(()) => {
+                    log.finish(None);
+                    ExitCode::SUCCESS
+                }
                 Err(e) => {
-                    eprintln!("error: {e:#}");
+                    log.finish(Some(format!("error: {e:#}\n")));
                     ExitCode::from(EXIT_BAD_INPUT)
                 }
             }
@@ -53,10 +56,10 @@ fn main() -> ExitCode {
             }
         },
         Command::Eds { path } => {
-            let bytes = match std::fs::read(&path) {
+            let bytes = match linegate::settings::read_bounded(&path, MAX_EDS_BYTES) {
                 Ok(b) => b,
                 Err(e) => {
-                    eprintln!("error: cannot read {}: {e}", path.display());
+                    eprintln!("error: {}: {e}", path.display());
                     return ExitCode::from(EXIT_BAD_INPUT);
                 }
             };
@@ -75,7 +78,9 @@ fn main() -> ExitCode {
             Ok(settings) => {
                 let map = RegisterMap::new(&settings);
                 match format {
-                    RegmapFormat::Csv => print!("{}", map.to_csv()),
+                    RegmapFormat::Csv => {
+                        print!("{}", linegate::modbus::export::to_csv(&map, &settings))
+                    }
                     RegmapFormat::Md => print!("{}", map.to_markdown()),
                 }
                 ExitCode::SUCCESS

@@ -10,14 +10,17 @@ use std::time::Duration;
 
 use anyhow::Context;
 
+use crate::bus_link::{BusLink, LinkEvent, Opener};
 use crate::engine::{BusEngine, EngineEvent};
+use crate::image::bus_error;
 use crate::image::{status_bits as sb, ProcessImage};
-use crate::modbus::server::{serve, Handler, ListenerConfig};
+use crate::modbus::server::{serve, serve_tls, Handler, ListenerConfig, TlsListener};
 use crate::modbus::RegisterMap;
-use crate::runner::{run_bus, RunnerConfig, RunnerExit};
+use crate::runner::{run_bus, BusEvent, RunnerConfig, RunnerExit};
 use crate::settings::{BusKind, Settings};
-use crate::transport::socketcan::SocketCanTransport;
-use crate::transport::CanTransport;
+use crate::transport::socketcan::{interface_ready, SocketCanTransport};
+use crate::transport::{CanTransport, TransportError};
+use crate::watchdog::{ExpiryCause, WatchdogEvent};
 
 /// Nice value of the tokio runtime's threads (the Modbus/TCP server, the status log, the
 /// signals). The bus threads keep nice 0 (or SCHED_FIFO with `gateway.realtime_priority`), so
@@ -47,7 +50,114 @@ pub struct RunOptions {
     pub demo: bool,
 }
 
-fn log_event(bus: &str, ev: EngineEvent) {
+/// The log of one bus' events: what the lines name, made once at start (an event formats only
+/// its own line).
+#[derive(Debug, Clone)]
+pub struct BusLog {
+    name: String,
+    /// What a PLC watchdog expiry quick-stops ("axes a, b; groups g"), and what it leaves.
+    stopped: String,
+    heaters: String,
+    image: Arc<ProcessImage>,
+}
+
+impl BusLog {
+    pub fn new(bus: &crate::settings::BusSettings, image: Arc<ProcessImage>) -> Self {
+        let list = |what: &str, names: Vec<&str>| {
+            (!names.is_empty()).then(|| format!("{what} {}", names.join(", ")))
+        };
+        let stopped: Vec<String> = [
+            list("axes", bus.axes.iter().map(|a| a.name.as_str()).collect()),
+            list(
+                "groups",
+                bus.groups.iter().map(|g| g.name.as_str()).collect(),
+            ),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        let heaters = bus
+            .heaters
+            .iter()
+            .map(|h| h.name.as_str())
+            .collect::<Vec<_>>();
+        Self {
+            name: bus.name.clone(),
+            stopped: if stopped.is_empty() {
+                "nothing (no axis or group on this bus)".into()
+            } else {
+                stopped.join("; ")
+            },
+            heaters: if heaters.is_empty() {
+                String::new()
+            } else {
+                format!("; heaters {} left as they are", heaters.join(", "))
+            },
+            image,
+        }
+    }
+
+    /// Logs one event of the bus' runner.
+    pub fn event(&self, ev: BusEvent) {
+        log_event(self, ev)
+    }
+
+    fn watchdog(&self, ev: WatchdogEvent) {
+        let bus = self.name.as_str();
+        let peers = self.image.plc_peers();
+        let shown =
+            |p: Option<std::net::SocketAddr>| p.map_or_else(|| "?".into(), |p| p.to_string());
+        match ev {
+            WatchdogEvent::Expired {
+                cause,
+                timeout,
+                unchanged_for,
+                echo,
+            } => {
+                let timeout_ms = timeout.as_millis() as u64;
+                let (cause_name, peer, why) = match cause {
+                    ExpiryCause::Timeout => (
+                        "timeout",
+                        shown(peers.controller),
+                        format!(
+                            "gateway.watchdog unchanged ({echo}) for {:.1} ms, longer than modbus.watchdog_timeout_ms = {timeout_ms}",
+                            unchanged_for.as_secs_f64() * 1000.0
+                        ),
+                    ),
+                    ExpiryCause::ConnectionClosed => {
+                        let peer = shown(peers.lost);
+                        let why = format!("the connection holding control ({peer}) closed");
+                        ("connection_closed", peer, why)
+                    }
+                };
+                tracing::warn!(
+                    bus,
+                    cause = cause_name,
+                    peer = %peer,
+                    timeout_ms,
+                    "PLC watchdog expired: {why}; quick-stopped: {}{}; no motion resumes until the PLC feeds it again and sets a motion bit anew",
+                    self.stopped,
+                    self.heaters
+                )
+            }
+            WatchdogEvent::Recovered { expired_for, echo } => tracing::info!(
+                bus,
+                peer = %shown(peers.controller),
+                expired_ms = expired_for.as_millis() as u64,
+                "PLC watchdog fed again (gateway.watchdog = {echo}) after {} ms expired; motion bits still set from before the expiry stay inhibited until set anew",
+                expired_for.as_millis()
+            ),
+        }
+    }
+}
+
+fn log_event(log: &BusLog, ev: BusEvent) {
+    let bus = log.name.as_str();
+    let ev = match ev {
+        BusEvent::Engine(ev) => ev,
+        BusEvent::Link(ev) => return log_link_event(bus, ev),
+        BusEvent::Watchdog(ev) => return log.watchdog(ev),
+    };
     match ev {
         EngineEvent::Booted { axis, node } => {
             tracing::info!(bus, axis, node, "drive booted, configured and started")
@@ -118,6 +228,31 @@ fn log_event(bus: &str, ev: EngineEvent) {
                 )
             }
         }
+        EngineEvent::AxisFault {
+            axis,
+            node,
+            code,
+            name,
+            error_rad,
+        } => tracing::error!(
+            bus,
+            axis,
+            node,
+            fault_code = code,
+            error_rad,
+            "AXIS FAULT {code:#06x} ({}): the axis is stopped until the PLC's fault reset",
+            name.unwrap_or("manufacturer-specific")
+        ),
+        EngineEvent::PlcTakeover { kind, name, demo } => tracing::warn!(
+            bus,
+            unit = kind,
+            name,
+            "PLC takeover: the PLC commands {kind} {name:?} from now on{}; the blocks it has not written run on as they were",
+            if demo { " (its demo pattern stops)" } else { "" }
+        ),
+        EngineEvent::AxisFaultCleared { axis, node, code } => {
+            tracing::info!(bus, axis, node, "fault {code:#06x} reset by the PLC")
+        }
         EngineEvent::HeartbeatResumed { axis, node } => tracing::warn!(
             bus,
             axis,
@@ -127,15 +262,132 @@ fn log_event(bus: &str, ev: EngineEvent) {
     }
 }
 
-/// The transport of a bus.
-fn open_transport(
-    kind: &BusKind,
-    bus: &crate::settings::BusSettings,
-) -> anyhow::Result<Box<dyn CanTransport>> {
-    match kind {
-        BusKind::SocketCan { interface } => Ok(Box::new(SocketCanTransport::open(interface)?)),
-        BusKind::Sim => Ok(Box::new(crate::sim_bus::SimTransport::new(bus)?)),
+fn log_link_event(bus: &str, ev: LinkEvent) {
+    match ev {
+        LinkEvent::Faulted { code, error } => tracing::error!(
+            bus,
+            code,
+            cause = bus_error::name(code),
+            "BUS FAULT: {error}; every node on the bus is offline with fault 0xFF09 (the drives stop by themselves); reopening the interface"
+        ),
+        LinkEvent::StillDown { attempts, error } => tracing::warn!(
+            bus,
+            attempts,
+            "the interface is still unusable: {error}; trying again"
+        ),
+        LinkEvent::Reopened { attempts } => tracing::warn!(
+            bus,
+            attempts,
+            "interface open again: booting every drive again; the axes wait for a fault reset"
+        ),
+        LinkEvent::Recovered => {
+            tracing::info!(bus, "bus recovered: every drive has been through its boot")
+        }
+        LinkEvent::TxTrouble { retried, dropped } => tracing::warn!(
+            bus,
+            retried,
+            dropped,
+            "transmit queue full: sends retried, and dropped after the cycle's budget"
+        ),
     }
+}
+
+/// The link of a bus: its transport and, on SocketCAN, how to open it again after a fault.
+fn open_link(bus: &crate::settings::BusSettings) -> anyhow::Result<BusLink> {
+    match &bus.kind {
+        BusKind::SocketCan { interface } => {
+            let name = interface.clone();
+            let opener: Opener = Box::new(move || reopen_socketcan(&name));
+            Ok(match SocketCanTransport::open(interface) {
+                Ok(t) => BusLink::new(Box::new(t), Some(opener)).with_bitrate(bus.bitrate),
+                Err(e) => {
+                    // This bus' nodes stay offline (bus ok clear, bus state "not opened");
+                    // the interface is tried again with a backoff, the other buses run.
+                    tracing::error!(
+                        bus = bus.name,
+                        "cannot open the bus: {e}; its nodes stay offline until it can be opened"
+                    );
+                    BusLink::not_opened(opener, &e).with_bitrate(bus.bitrate)
+                }
+            })
+        }
+        BusKind::Sim => Ok(
+            BusLink::new(Box::new(crate::sim_bus::SimTransport::new(bus)?), None)
+                .with_bitrate(bus.bitrate),
+        ),
+    }
+}
+
+/// Opens a SocketCAN interface again after a fault, once it is up, has its carrier and its
+/// controller (where it reports one) is no longer bus-off or error passive.
+fn reopen_socketcan(interface: &str) -> Result<Box<dyn CanTransport>, TransportError> {
+    let refuse = |errno| TransportError::Io {
+        interface: interface.to_string(),
+        source: std::io::Error::from_raw_os_error(errno),
+    };
+    if !std::path::Path::new("/sys/class/net")
+        .join(interface)
+        .exists()
+    {
+        return Err(TransportError::NoSuchInterface {
+            interface: interface.to_string(),
+        });
+    }
+    if !interface_ready(interface) {
+        return Err(refuse(libc::ENETDOWN));
+    }
+    if let Ok(iface) = ::socketcan::CanInterface::open(interface) {
+        use ::socketcan::nl::CanState;
+        if matches!(
+            iface.state(),
+            Ok(Some(CanState::BusOff | CanState::ErrorPassive))
+        ) {
+            return Err(refuse(libc::ENETDOWN));
+        }
+    }
+    Ok(Box::new(SocketCanTransport::open(interface)?))
+}
+
+/// The Modbus listeners, bound before any bus starts.
+struct Listeners {
+    read_write: tokio::net::TcpListener,
+    read_only: Option<tokio::net::TcpListener>,
+    /// The Modbus/TCP Security listener and its TLS configuration.
+    tls: Option<(tokio::net::TcpListener, TlsListener)>,
+}
+
+async fn bind_listeners(
+    m: &crate::settings::validated::ModbusSettings,
+) -> anyhow::Result<Listeners> {
+    let read_write = tokio::net::TcpListener::bind(m.listen)
+        .await
+        .with_context(|| format!("modbus.listen {}", m.listen))?;
+    let read_only = match m.read_only_listen {
+        Some(ro) => Some(
+            tokio::net::TcpListener::bind(ro)
+                .await
+                .with_context(|| format!("modbus.read_only_listen {ro}"))?,
+        ),
+        None => None,
+    };
+    let tls = match &m.tls {
+        Some(t) => {
+            // Built before binding: a configuration `check` accepted builds here too.
+            let tls = TlsListener::from_settings(t)
+                .map_err(|(key, reason)| anyhow::anyhow!("{key}: {reason}"))?;
+            warn_if_key_readable(&t.key_path);
+            let l = tokio::net::TcpListener::bind(t.listen)
+                .await
+                .with_context(|| format!("modbus.tls.listen {}", t.listen))?;
+            Some((l, tls))
+        }
+        None => None,
+    };
+    Ok(Listeners {
+        read_write,
+        read_only,
+        tls,
+    })
 }
 
 /// Runs the service until a signal (or `opts.duration`).
@@ -161,6 +413,18 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     // axis never moves without a PLC or an explicit request.
     let demo_on = |b: &crate::settings::BusSettings| opts.demo || b.kind == BusKind::Sim;
     let demo = settings.buses.iter().any(demo_on);
+
+    // Everything that can fail at startup fails before any drive is touched: a busy Modbus
+    // port must not reset the line's drives for nothing.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .on_thread_start(|| set_thread_nice(MODBUS_THREAD_NICE))
+        .enable_all()
+        .build()?;
+    let listeners = match &settings.modbus {
+        Some(m) => Some(rt.block_on(bind_listeners(m))?),
+        None => None,
+    };
 
     let mut runners = Vec::new();
     let mut trace_writer = None;
@@ -200,18 +464,19 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         offset += bus.axes.len();
         group_offset += bus.groups.len();
         heater_offset += bus.heaters.len();
-        let transport = match open_transport(&bus.kind, bus) {
-            Ok(t) => t,
+        let link = match open_link(bus) {
+            Ok(l) => l,
             Err(e) => {
-                // This bus' axes stay offline (bus ok bit clear); the others run.
+                // The in-process simulator could not be built: nothing will retry that.
                 tracing::error!(
                     bus = bus.name,
-                    "cannot open the bus: {e:#}; its axes stay offline"
+                    "cannot start the bus: {e:#}; its nodes stay offline"
                 );
                 continue;
             }
         };
-        let (image, stop, name) = (image.clone(), stop.clone(), bus.name.clone());
+        let (image, stop) = (image.clone(), stop.clone());
+        let log = BusLog::new(bus, image.clone());
         let trace = match trace_target.take() {
             Some((b, axis, tx)) if b == i => Some((axis, tx)),
             other => {
@@ -223,7 +488,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             bus = bus.name,
             axes = bus.axes.len(),
             cycle_us = bus.cycle.as_micros() as u64,
-            load_pct = format!("{:.1}", bus.plan().load().load * 100.0),
+            load_pct = round1(bus.plan().load().load * 100.0),
             "bus started"
         );
         runners.push((
@@ -231,9 +496,8 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             std::thread::Builder::new()
                 .name(format!("bus-{}", bus.name))
                 .spawn(move || {
-                    let log_name = name.clone();
-                    run_bus(engine, transport, image, cfg, stop, trace, move |ev| {
-                        log_event(&log_name, ev)
+                    run_bus(engine, link, image, cfg, stop, trace, move |ev| {
+                        log.event(ev)
                     })
                 })?,
         ));
@@ -243,41 +507,70 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     } else if demo {
         tracing::info!("demo: the simulated axes run a built-in motion pattern until a PLC writes to the Modbus registers");
     }
+    if settings
+        .modbus
+        .as_ref()
+        .is_some_and(|m| m.watchdog_timeout.is_none())
+    {
+        tracing::warn!("PLC watchdog off (modbus.watchdog_timeout_ms = 0): motion a PLC commanded goes on if the PLC hangs or its connection closes");
+    }
 
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .on_thread_start(|| set_thread_nice(MODBUS_THREAD_NICE))
-        .enable_all()
-        .build()?;
     rt.block_on(async {
-        if let Some(m) = &settings.modbus {
-            let listener = tokio::net::TcpListener::bind(m.listen)
-                .await
-                .with_context(|| format!("modbus.listen {}", m.listen))?;
-            tracing::info!("modbus: listening on {}", listener.local_addr()?);
-            let cfg = ListenerConfig {
-                max_connections: m.max_connections,
-                allow: m.allow.clone(),
-                read_only: false,
+        if let (Some(m), Some(bound)) = (&settings.modbus, listeners) {
+            // serve() retries accept() errors and never returns; its task can end only by a
+            // panic, which is logged here rather than lost with the join handle.
+            let spawn_serve = |what: &'static str, l: tokio::net::TcpListener, ro: bool| {
+                let addr = l.local_addr().map(|a| a.to_string()).unwrap_or_default();
+                let handler = Handler::new(image.clone(), map.clone(), ro);
+                let task = tokio::spawn(serve(l, handler, ListenerConfig::from_settings(m, ro)));
+                tokio::spawn(async move {
+                    let Err(e) = task.await;
+                    tracing::error!(
+                        listener = addr,
+                        "modbus: the {what} listener ended: {e}; no new Modbus connection is accepted on it"
+                    );
+                });
             };
-            tokio::spawn(serve(
-                listener,
-                Handler::new(image.clone(), map.clone(), false),
-                cfg.clone(),
-            ));
-            if let Some(ro) = m.read_only_listen {
-                let l = tokio::net::TcpListener::bind(ro)
-                    .await
-                    .with_context(|| format!("modbus.read_only_listen {ro}"))?;
+            let Listeners {
+                read_write: listener,
+                read_only,
+                tls,
+            } = bound;
+            tracing::info!("modbus: listening on {}", listener.local_addr()?);
+            if !m.reserved_for.is_empty() {
+                let list: Vec<String> =
+                    m.reserved_for.iter().map(|a| format!("{}/{}", a.addr, a.prefix)).collect();
+                tracing::info!(
+                    "modbus: {} of the {} slots kept for modbus.reserved_for {}",
+                    m.reserved_connections,
+                    m.max_connections,
+                    list.join(", ")
+                );
+            }
+            spawn_serve("read-write", listener, false);
+            if let Some(l) = read_only {
                 tracing::info!("modbus: read-only listener on {}", l.local_addr()?);
-                tokio::spawn(serve(
-                    l,
-                    Handler::new(image.clone(), map.clone(), true),
-                    ListenerConfig {
-                        read_only: true,
-                        ..cfg
-                    },
-                ));
+                spawn_serve("read-only", l, true);
+            }
+            if let (Some(t), Some((l, tls))) = (&m.tls, tls) {
+                let addr = l.local_addr()?;
+                let roles: Vec<String> =
+                    t.roles.iter().map(|(r, g)| format!("{r} = {}", g.name())).collect();
+                tracing::info!(
+                    "modbus: Modbus/TCP Security (TLS 1.2/1.3, client certificates) on {addr}; roles: {}",
+                    roles.join(", ")
+                );
+                // The PLC may command over TLS: the read-write listener's slots and reservation.
+                let cfg = ListenerConfig::from_settings(m, false);
+                let handler = Handler::new(image.clone(), map.clone(), false);
+                let task = tokio::spawn(serve_tls(l, handler, cfg, tls));
+                tokio::spawn(async move {
+                    let Err(e) = task.await;
+                    tracing::error!(
+                        listener = addr.to_string(),
+                        "modbus: the TLS listener ended: {e}; no new Modbus/TCP Security connection is accepted on it"
+                    );
+                });
             }
         }
         if let Some(every) = settings.status_interval {
@@ -309,7 +602,6 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     for (name, h) in runners {
         match h.join() {
             Ok(RunnerExit::Stopped) => tracing::info!(bus = name, "bus stopped, drives disabled"),
-            Ok(RunnerExit::TransportFailed(e)) => tracing::error!(bus = name, "bus failed: {e}"),
             Err(_) => tracing::error!(bus = name, "bus thread panicked"),
         }
     }
@@ -324,6 +616,27 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A WARN if the TLS key's file may be read by its group or by others.
+fn warn_if_key_readable(path: &Path) {
+    use std::os::unix::fs::PermissionsExt as _;
+    if let Ok(meta) = std::fs::metadata(path) {
+        let mode = meta.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            tracing::warn!(
+                "modbus.tls.key {} is readable by its group or others (mode {mode:04o}): anyone who can read it can impersonate the gateway; chmod 600 it",
+                path.display()
+            );
+        }
+    }
+}
+
+/// `x` to one decimal, for a log field that is a number.
+fn round1(x: f64) -> f64 {
+    (x * 10.0).round() / 10.0
+}
+
+/// One INFO line per bus, axis, group and heater; numbers are numbers (JSON), with the unit in
+/// the field's name where it is fixed (`load_pct`, `friction_nm`, `temperature_c`).
 fn log_status(settings: &Settings, image: &ProcessImage) {
     let s = image.status();
     let (mut i, mut g, mut h) = (0, 0, 0);
@@ -333,10 +646,7 @@ fn log_status(settings: &Settings, image: &ProcessImage) {
             bus = bus.name,
             jitter_p99_us = t.lateness.p99_us,
             compute_us = t.compute.p50_us,
-            load_pct = format!(
-                "{:.1}",
-                s.gateway.bus_load.get(b).copied().unwrap_or(0.0) * 100.0
-            ),
+            load_pct = round1(s.gateway.bus_load.get(b).copied().unwrap_or(0.0) * 100.0),
             "bus status"
         );
         for a in &bus.axes {
@@ -344,12 +654,14 @@ fn log_status(settings: &Settings, image: &ProcessImage) {
             i += 1;
             tracing::info!(
                 axis = a.name,
-                position = format!("{:.3} {}", st.actual_position, a.user_unit),
-                error = format!("{:.4} {}", st.following_error, a.user_unit),
-                friction_nm = format!("{:.3}", st.torque_friction),
-                sigma0 = format!("{:.1}", st.sigma0_estimate),
+                // In the axis' user unit, named by `unit` (it differs from axis to axis).
+                position = st.actual_position,
+                following_error = st.following_error,
+                unit = a.user_unit,
+                friction_nm = st.torque_friction,
+                sigma0 = st.sigma0_estimate,
                 enabled = st.status & sb::ENABLED != 0,
-                fault = format!("{:#06x}", st.fault_code),
+                fault_code = st.fault_code,
                 "axis status"
             );
         }
@@ -359,14 +671,14 @@ fn log_status(settings: &Settings, image: &ProcessImage) {
             let unit = &bus.axes[group.joints[0]].user_unit;
             tracing::info!(
                 group = group.name,
-                error = format!(
-                    "{:.3}/{:.3} {unit}",
-                    st.tracking_error[0], st.tracking_error[1]
-                ),
-                rms = format!("{:.3}/{:.3} {unit}", st.tracking_rms[0], st.tracking_rms[1]),
-                weight_norm = format!("{:.3}", st.weight_norm),
+                error_joint1 = st.tracking_error[0],
+                error_joint2 = st.tracking_error[1],
+                rms_joint1 = st.tracking_rms[0],
+                rms_joint2 = st.tracking_rms[1],
+                unit = unit.as_str(),
+                weight_norm = st.weight_norm,
                 enabled = st.status & crate::image::group_status_bits::ENABLED != 0,
-                fault = format!("{:#06x}", st.fault_code),
+                fault_code = st.fault_code,
                 "group status"
             );
         }
@@ -375,13 +687,13 @@ fn log_status(settings: &Settings, image: &ProcessImage) {
             h += 1;
             tracing::info!(
                 heater = heater.name,
-                temperature = format!("{:.1} C", st.temperature_c),
-                setpoint = format!("{:.1} C", st.setpoint_c),
-                power = format!("{:.1} %", st.power_pct),
-                kp = format!("{:.3}", st.kp),
-                ki = format!("{:.4}", st.ki),
-                kd = format!("{:.3}", st.kd),
-                alarms = format!("{:#06x}", st.alarms),
+                temperature_c = st.temperature_c,
+                setpoint_c = st.setpoint_c,
+                power_pct = st.power_pct,
+                kp = st.kp,
+                ki = st.ki,
+                kd = st.kd,
+                alarms = st.alarms,
                 "heater status"
             );
         }

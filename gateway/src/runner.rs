@@ -1,11 +1,13 @@
 //! The thread that runs one bus: paced by absolute deadlines, it sends SYNC, collects the
 //! drives' TPDOs, steps the axes, sends the RPDOs and publishes the status. It never waits on
-//! the PLC side, on logging or on configuration: commands are taken with a `try_lock`, status is
-//! published with an atomic swap, and log lines are written by another thread from the image.
+//! the PLC side or on configuration: commands are taken with a `try_lock`, status is published
+//! with an atomic swap; its events go to the `log` callback (the service's log writer does not
+//! block). A bus fault does not end it (see [`crate::bus_link`]).
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::bus_link::{BusLink, LinkEvent};
 use crate::engine::{BusCommands, BusEngine, EngineEvent};
 use crate::image::{
     command_bits as cb, group_command_bits as gb, heater_command_bits as hb, timing_bucket,
@@ -13,7 +15,7 @@ use crate::image::{
 };
 use crate::pacer::{MonoTime, Pacer};
 use crate::trace::{TraceRow, TraceSender};
-use crate::transport::{CanTransport, TransportError};
+use crate::watchdog::{Watchdog, WatchdogEvent};
 
 /// Fraction of the period after SYNC to wait for the TPDOs before computing anyway.
 pub const TPDO_CUTOFF: f64 = 0.5;
@@ -86,13 +88,20 @@ impl Histogram {
     }
 }
 
-/// How a run of a bus ended.
-#[derive(Debug)]
+/// How a run of a bus ended: only ever on request, after the controlled stop (a bus fault is
+/// handled inside the run, see [`crate::bus_link`]).
+#[derive(Debug, PartialEq, Eq)]
 pub enum RunnerExit {
-    /// Stopped on request, after the controlled stop.
     Stopped,
-    /// The transport failed; the axes were stopped where possible.
-    TransportFailed(TransportError),
+}
+
+/// What a bus reports to the log: its engine's events and its interface's.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BusEvent {
+    Engine(EngineEvent),
+    Link(LinkEvent),
+    /// The PLC watchdog expired or recovered (once per transition).
+    Watchdog(WatchdogEvent),
 }
 
 /// Settings of a runner.
@@ -108,15 +117,16 @@ pub struct RunnerConfig {
     pub realtime_priority: Option<i32>,
 }
 
-/// Runs `engine` on `transport` until `stop` is set, then makes a controlled stop.
+/// Runs `engine` on `link` until `stop` is set, then makes a controlled stop. A bus fault never
+/// ends it: the nodes go offline, the interface is opened again, the drives are booted again.
 pub fn run_bus(
     mut engine: BusEngine,
-    mut transport: Box<dyn CanTransport>,
+    mut link: BusLink,
     image: Arc<ProcessImage>,
     cfg: RunnerConfig,
     stop: Arc<AtomicBool>,
     mut trace: Option<(usize, TraceSender)>,
-    log: impl Fn(EngineEvent) + Send,
+    log: impl Fn(BusEvent) + Send,
 ) -> RunnerExit {
     if let Some(p) = cfg.realtime_priority {
         if let Err(e) = crate::pacer::request_realtime(p) {
@@ -138,15 +148,28 @@ pub fn run_bus(
     let mut missed_deadlines = 0u64;
     let mut seen_seq = 0u64;
     let mut commands: Option<CommandImage> = None;
-    let mut watchdog = (0u16, MonoTime::now());
-    let mut watchdog_expired = false;
+    let mut watchdog = Watchdog::new(cfg.watchdog_timeout);
     let mut stopping: Option<u64> = None;
     let mut cmds = BusCommands {
         axes: vec![None; engine.statuses().len()],
         groups: vec![None; engine.group_statuses().len()],
         heaters: vec![None; engine.heater_statuses().len()],
     };
-    engine.start(MonoTime::now().to_instant());
+    if link.is_up() {
+        engine.start(MonoTime::now().to_instant());
+    } else {
+        // The interface could not be opened: the nodes stay offline until it can.
+        engine.bus_down(MonoTime::now().to_instant());
+    }
+    // The event history (crate::history): this bus' transitions, found from its statuses.
+    let mut transitions = crate::history::Transitions::default();
+    let mut events = Vec::new();
+    let history_at = crate::history::Offsets {
+        axis: cfg.axis_offset,
+        group: cfg.group_offset,
+        heater: cfg.heater_offset,
+        bus: cfg.bus_index,
+    };
     loop {
         let tick = pacer.wait();
         let t0 = MonoTime::now();
@@ -155,47 +178,52 @@ pub fn run_bus(
         lateness_hist[timing_bucket(tick.lateness.as_micros() as u64)] += 1;
         missed_deadlines += tick.missed;
         let now = t0.to_instant();
-        engine.begin_cycle(now);
-        if let Err(e) = flush(&mut engine, transport.as_mut()) {
-            return RunnerExit::TransportFailed(e);
+        if link.try_reopen(t0) {
+            engine.bus_up(now);
         }
+        engine.begin_cycle(now);
         // Collect this cycle's TPDOs, until complete or the cut-off (counted from when SYNC
         // actually went out: after a late wake-up the drives still get their half period).
+        // A full transmit queue is retried until the cut-off too.
         let cutoff = t0.plus(period.mul_f64(TPDO_CUTOFF));
+        if link.flush(&mut engine, cutoff).is_err() {
+            engine.bus_down(now);
+        }
         while !engine.inputs_complete() {
-            match transport.recv_until(cutoff) {
+            match link.recv_until(cutoff) {
                 Ok(Some(f)) => engine.handle_frame(MonoTime::now().to_instant(), &f),
                 Ok(None) => break,
-                Err(e) => return RunnerExit::TransportFailed(e),
+                Err(_) => engine.bus_down(now),
             }
         }
         // The PLC's commands, without waiting.
         if let Some(c) = image.try_commands(&mut seen_seq) {
             commands = Some(c);
         }
-        // PLC watchdog: the counter must keep changing.
-        if let (Some(timeout), Some(c)) = (cfg.watchdog_timeout, &commands) {
-            if c.watchdog != watchdog.0 {
-                watchdog = (c.watchdog, t0);
-                watchdog_expired = false;
-            } else if t0.since(watchdog.1) > timeout {
-                watchdog_expired = true;
-            }
+        // PLC watchdog: the counter must keep changing, the PLC's connection stay open.
+        let wd = watchdog.observe(commands.as_ref(), image.controller_lost(), now);
+        if let Some(ev) = watchdog.take_event() {
+            log(BusEvent::Watchdog(ev)); // a transition: not every cycle
         }
         // This bus' slice of the PLC's commands, into buffers kept across cycles.
         let c = commands.as_ref();
-        pick(&mut cmds.axes, c.map(|c| &c.axes), cfg.axis_offset);
-        pick(&mut cmds.groups, c.map(|c| &c.groups), cfg.group_offset);
-        pick(&mut cmds.heaters, c.map(|c| &c.heaters), cfg.heater_offset);
-        if watchdog_expired {
-            // Motion stops; heaters keep their temperature (see the heater module).
-            for c in cmds.axes.iter_mut().flatten() {
-                c.command = (c.command & cb::ENABLE) | cb::QUICK_STOP;
-            }
-            for c in cmds.groups.iter_mut().flatten() {
-                c.command = (c.command & gb::ENABLE) | gb::QUICK_STOP;
-            }
-        }
+        pick(&mut cmds.axes, c.map(|c| &c.axes), cfg.axis_offset, |c| {
+            c.plc
+        });
+        pick(
+            &mut cmds.groups,
+            c.map(|c| &c.groups),
+            cfg.group_offset,
+            |c| c.plc,
+        );
+        pick(
+            &mut cmds.heaters,
+            c.map(|c| &c.heaters),
+            cfg.heater_offset,
+            |c| c.plc,
+        );
+        // Motion stops; heaters keep their temperature (see the heater module).
+        watchdog.gate(&mut cmds.axes, &mut cmds.groups);
         // Controlled stop on request: quick stop for a second, then disable.
         if stop.load(Ordering::Relaxed) && stopping.is_none() {
             stopping = Some(tick.cycle);
@@ -242,14 +270,18 @@ pub fn run_bus(
                     "cycle summary over the run (wake-up lateness against the absolute deadline; compute = all axes' controllers and RPDOs)"
                 );
                 engine.stop_all();
-                let _ = flush(&mut engine, transport.as_mut());
+                let _ = link.flush(&mut engine, MonoTime::now().plus(period));
                 return RunnerExit::Stopped;
             }
         }
         let c0 = MonoTime::now();
         engine.compute_all(now, &cmds);
-        if let Err(e) = flush(&mut engine, transport.as_mut()) {
-            return RunnerExit::TransportFailed(e);
+        // The RPDOs must be out before the next SYNC: retries of a full queue stop short of it.
+        if link
+            .flush(&mut engine, t0.plus(period.mul_f64(0.9)))
+            .is_err()
+        {
+            engine.bus_down(now);
         }
         let took = MonoTime::now().since(c0);
         compute.record(took);
@@ -274,11 +306,17 @@ pub fn run_bus(
         }
         // Everything else that arrived (heartbeats, SDO answers), and protocol timeouts.
         loop {
-            match transport.try_recv() {
+            match link.try_recv() {
                 Ok(Some(f)) => engine.handle_frame(MonoTime::now().to_instant(), &f),
                 Ok(None) => break,
-                Err(e) => return RunnerExit::TransportFailed(e),
+                Err(_) => {
+                    engine.bus_down(now);
+                    break;
+                }
             }
+        }
+        if link.check(MonoTime::now()).is_err() {
+            engine.bus_down(now);
         }
         if engine
             .poll_timeout()
@@ -286,11 +324,18 @@ pub fn run_bus(
         {
             engine.handle_timeout(MonoTime::now().to_instant());
         }
-        if let Err(e) = flush(&mut engine, transport.as_mut()) {
-            return RunnerExit::TransportFailed(e);
+        if link
+            .flush(&mut engine, t0.plus(period.mul_f64(0.9)))
+            .is_err()
+        {
+            engine.bus_down(now);
+        }
+        link.note_boot_progress(engine.booting());
+        while let Some(ev) = link.poll_event() {
+            log(BusEvent::Link(ev));
         }
         while let Some(ev) = engine.poll_event() {
-            log(ev);
+            log(BusEvent::Engine(ev));
         }
         // Publish: axis status every cycle; the timing figures (a scan of the histograms)
         // every STATS_EVERY cycles, not on every cycle's hot path.
@@ -298,6 +343,10 @@ pub fn run_bus(
         let groups = engine.group_statuses();
         let heaters = engine.heater_statuses();
         let (cycles, late_tpdos) = engine.counters();
+        if tick.cycle % STATS_EVERY == STATS_EVERY - 1 {
+            link.measure_load(MonoTime::now());
+        }
+        let health = link.health();
         let timing = (tick.cycle % STATS_EVERY == STATS_EVERY - 1).then(|| BusTiming {
             cycles,
             late_tpdos,
@@ -309,7 +358,21 @@ pub fn run_bus(
             compute_hist,
         });
         let window_end = tick.cycle % STATS_WINDOW == STATS_WINDOW - 1;
+        events.clear();
+        transitions.observe(
+            crate::history::unix_now,
+            history_at,
+            &statuses,
+            &groups,
+            &heaters,
+            &health,
+            (cfg.bus_index == 0).then_some(wd.expired),
+            &mut events,
+        );
         image.update_status(|s| {
+            for e in &events {
+                s.gateway.history.push(*e);
+            }
             for (i, st) in statuses.iter().enumerate() {
                 if let Some(slot) = s.axes.get_mut(cfg.axis_offset + i) {
                     *slot = *st;
@@ -327,8 +390,11 @@ pub fn run_bus(
             }
             if cfg.bus_index == 0 {
                 s.gateway.cycle_counter = cycles as u32;
-                s.gateway.watchdog_expired = watchdog_expired;
-                s.gateway.watchdog_echo = watchdog.0;
+                s.gateway.watchdog_expired = wd.expired;
+                s.gateway.watchdog_echo = wd.echo;
+            }
+            if let Some(slot) = s.gateway.bus_health.get_mut(cfg.bus_index) {
+                *slot = health;
             }
             if let Some(t) = &timing {
                 if cfg.bus_index == 0 {
@@ -347,18 +413,16 @@ pub fn run_bus(
     }
 }
 
-/// Fills `out` with the entries of `v` from `offset` (`None` while the PLC has not written).
-fn pick<T: Copy>(out: &mut [Option<T>], v: Option<&Vec<T>>, offset: usize) {
+/// Fills `out` with this bus' slice of the PLC's commands (from `offset` in `v`): a block the
+/// PLC has not written (`taken` false) is `None`, so it runs as it did before the PLC came (the
+/// demo pattern, or disabled).
+fn pick<T: Copy>(out: &mut [Option<T>], v: Option<&Vec<T>>, offset: usize, taken: fn(&T) -> bool) {
     for (i, o) in out.iter_mut().enumerate() {
-        *o = v.and_then(|v| v.get(offset + i).copied());
+        *o = v
+            .and_then(|v| v.get(offset + i))
+            .filter(|c| taken(c))
+            .copied();
     }
-}
-
-fn flush(engine: &mut BusEngine, transport: &mut dyn CanTransport) -> Result<(), TransportError> {
-    while let Some(f) = engine.poll_transmit() {
-        transport.send(&f)?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -392,7 +456,7 @@ mod tests {
         let image = ProcessImage::new(1, 1);
         let stop = Arc::new(AtomicBool::new(false));
         let (img, st) = (image.clone(), stop.clone());
-        let transport = Box::new(SimTransport::new(bus).unwrap());
+        let transport = BusLink::new(Box::new(SimTransport::new(bus).unwrap()), None);
         let engine = BusEngine::new(bus, true);
         let runner = std::thread::spawn(move || {
             let cfg = RunnerConfig {

@@ -126,7 +126,9 @@ fn regmap_prints_csv_and_markdown() {
     ]);
     assert!(out.status.success());
     let csv = String::from_utf8(out.stdout).unwrap();
-    assert!(csv.starts_with("name,table,address,count,type,scale,unit,access,description\n"));
+    assert!(csv.starts_with(
+        "name,table,address,count,type,scale,unit,access,description,iec_type,reference,alias,bit\n"
+    ));
     for name in [
         "axis0.command,",
         "axis1.target_position,",
@@ -174,4 +176,49 @@ fn run_writes_no_colour_codes_to_a_pipe() {
         !log.contains('\u{1b}'),
         "ANSI escape codes in a piped log:\n{log}"
     );
+}
+
+/// JSON log lines a log collector can use as they are: every line a JSON object with the
+/// gateway's name and the host, and the status lines' figures numbers, not strings with units
+/// (config/demo.toml writes a status line a second).
+#[test]
+fn run_writes_json_lines_with_the_gateway_and_numbers() {
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/demo.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_linegate"))
+        .args([
+            "run",
+            "--config",
+            config,
+            "--duration-s",
+            "2.5",
+            "--log-format",
+            "json",
+        ])
+        .env("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0")
+        .output()
+        .expect("run linegate");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    let lines: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
+    assert!(!lines.is_empty());
+    for l in &lines {
+        assert_eq!(l["gateway"], "wrapper-1", "{l}");
+        assert!(l["host"].as_str().is_some_and(|h| !h.is_empty()), "{l}");
+    }
+    let axis = lines
+        .iter()
+        .find(|l| l["fields"]["message"] == "axis status")
+        .unwrap_or_else(|| panic!("no axis status line:\n{log}"));
+    for k in ["position", "following_error", "friction_nm", "fault_code"] {
+        assert!(axis["fields"][k].is_number(), "{k} is not a number: {axis}");
+    }
+    assert!(axis["fields"]["unit"].is_string(), "{axis}");
+    let bus = lines
+        .iter()
+        .find(|l| l["fields"]["message"] == "bus started")
+        .unwrap();
+    assert!(bus["fields"]["load_pct"].is_number(), "{bus}");
 }

@@ -45,6 +45,7 @@ fn open() -> ListenerConfig {
         max_connections: 8,
         allow: vec![],
         read_only: false,
+        ..ListenerConfig::default()
     }
 }
 
@@ -192,7 +193,7 @@ async fn exceptions_a_plc_programmer_can_rely_on() {
         vec![0x90, 3]
     );
     // More than 123 registers cannot be put in a legal frame (a PDU is at most 253 bytes):
-    // the frame is malformed and tokio-modbus' codec closes that connection; others go on.
+    // the MBAP length (256) is beyond 254 and that connection is closed; others go on.
     let mut other = Client::connect(gw.addr).await;
     let mut pdu = vec![16, 0, 100, 0, 124, 248];
     pdu.extend(std::iter::repeat_n(0u8, 248));

@@ -69,3 +69,162 @@ fn a_missing_interface_is_a_clear_error() {
         other => panic!("expected NoSuchInterface, got {other:?}"),
     }
 }
+
+/// Runs `ip`/`tc` with `args`; panics with its stderr when it fails.
+fn sh(cmd: &str, args: &[&str]) {
+    let out = std::process::Command::new(cmd)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("{cmd}: {e}"));
+    assert!(
+        out.status.success(),
+        "{cmd} {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A vcan interface of the test's own, deleted at the end (the shared ones stay untouched).
+struct OwnVcan(&'static str);
+
+impl OwnVcan {
+    fn new(name: &'static str) -> Self {
+        let _ = std::process::Command::new("ip")
+            .args(["link", "del", name])
+            .output();
+        sh("ip", &["link", "add", "dev", name, "type", "vcan"]);
+        sh("ip", &["link", "set", "up", name]);
+        Self(name)
+    }
+}
+
+impl Drop for OwnVcan {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("ip")
+            .args(["link", "del", self.0])
+            .output();
+    }
+}
+
+fn errno_of(e: &TransportError) -> Option<i32> {
+    e.errno()
+}
+
+/// The TPDO cut-off of a cycle is half a period after SYNC: at 1 ms, 500 us. `poll(2)` counts
+/// whole milliseconds, so the receive used to come back a millisecond late; `ppoll` keeps the
+/// deadline to the scheduler's precision. The median over many waits, so a descheduled
+/// thread under load does not decide it.
+#[test]
+fn a_sub_millisecond_deadline_is_kept() {
+    let mut a = open("vcan0");
+    let mut late: Vec<u64> = (0..200)
+        .map(|_| {
+            let deadline = MonoTime::now().plus(Duration::from_micros(300));
+            while let Some(_other_test_frame) = a.recv_until(deadline).unwrap() {}
+            MonoTime::now().since(deadline).as_micros() as u64
+        })
+        .collect();
+    late.sort_unstable();
+    let (p50, p90) = (late[100], late[180]);
+    eprintln!("recv_until 300 us ahead: returned late by p50 {p50} us, p90 {p90} us");
+    // Rounded up to whole milliseconds, a 300 us wait comes back at least 700 us late.
+    assert!(
+        p50 < 600,
+        "the deadline overshot by a median of {p50} us (p90 {p90} us): rounded to milliseconds?"
+    );
+}
+
+#[test]
+fn an_interface_taken_down_gives_enetdown_and_works_again_once_up() {
+    use linegate::image::bus_error;
+    use linegate::transport::socketcan::interface_ready;
+    let vcan = OwnVcan::new("vcanlk");
+    let mut t = open(vcan.0);
+    let f = CanFrame::new(0x080, &[]).unwrap();
+    t.send(&f).unwrap();
+    assert!(interface_ready(vcan.0));
+    sh("ip", &["link", "set", "down", vcan.0]);
+    let e = t.send(&f).unwrap_err();
+    assert_eq!(errno_of(&e), Some(libc::ENETDOWN), "{e}");
+    assert!(!e.is_transient());
+    assert_eq!(e.bus_error(), bus_error::INTERFACE_DOWN);
+    assert!(!interface_ready(vcan.0), "down is not ready");
+    sh("ip", &["link", "set", "up", vcan.0]);
+    assert!(interface_ready(vcan.0));
+    let mut again = open(vcan.0);
+    let mut peer = open(vcan.0);
+    again.send(&f).unwrap();
+    assert_eq!(peer.recv_until(soon(2000)).unwrap(), Some(f));
+    // Deleted under an open socket (a USB adapter unplugged): gone, not down.
+    sh("ip", &["link", "del", vcan.0]);
+    let e = again.send(&f).unwrap_err();
+    assert!(
+        matches!(errno_of(&e), Some(libc::ENODEV) | Some(libc::ENXIO)),
+        "{e}"
+    );
+    assert_eq!(e.bus_error(), bus_error::INTERFACE_GONE);
+    assert!(!interface_ready(vcan.0));
+    assert!(matches!(
+        SocketCanTransport::open(vcan.0),
+        Err(TransportError::NoSuchInterface { .. })
+    ));
+}
+
+/// A transmit queue nobody empties, as on a real bus where nothing acknowledges: the `plug`
+/// queueing discipline holds every frame, and once its 4 frames (64 bytes) are held a send
+/// gives ENOBUFS, which is transient (retried), never the end of the transport; released, the
+/// queue drains and sends work again.
+#[test]
+fn a_full_transmit_queue_gives_enobufs_and_drains_when_released() {
+    use linegate::image::bus_error;
+    let vcan = OwnVcan::new("vcanq");
+    // The `plug` discipline (sch_plug; scripts/can-runner loads it into User-Mode Linux).
+    let plug = ["qdisc", "add", "dev", vcan.0, "root", "plug", "limit", "64"];
+    let added = std::process::Command::new("tc")
+        .args(plug)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !added {
+        sh("modprobe", &["sch_plug"]);
+        sh("tc", &plug);
+    }
+    let mut t = open(vcan.0);
+    let mut peer = open(vcan.0);
+    let f = CanFrame::new(0x201, &[1, 2, 3, 4]).unwrap();
+    let mut sent = 0;
+    let e = loop {
+        match t.send(&f) {
+            Ok(()) => sent += 1,
+            Err(e) => break e,
+        }
+        assert!(sent < 100, "the queue never filled");
+    };
+    assert_eq!(errno_of(&e), Some(libc::ENOBUFS), "{e}");
+    assert!(e.is_transient());
+    assert_eq!(e.bus_error(), bus_error::TX_QUEUE_FULL);
+    assert_eq!(sent, 4, "64 bytes of 16-byte frames");
+    // Local sockets get a frame when it is queued (vcan loops back in the CAN core), so the
+    // peer sees the 4 held frames and none of the refused ones.
+    for _ in 0..sent {
+        assert_eq!(peer.recv_until(soon(2000)).unwrap(), Some(f));
+    }
+    assert_eq!(
+        peer.recv_until(soon(50)).unwrap(),
+        None,
+        "a refused frame went out"
+    );
+    sh(
+        "tc",
+        &[
+            "qdisc",
+            "change",
+            "dev",
+            vcan.0,
+            "root",
+            "plug",
+            "release_indefinite",
+        ],
+    );
+    t.send(&f).unwrap();
+    assert_eq!(peer.recv_until(soon(2000)).unwrap(), Some(f));
+}

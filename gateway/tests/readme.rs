@@ -82,3 +82,22 @@ fn every_shipped_configuration_loads() {
     }
     assert!(n >= 2, "config/gateway.toml and config/demo.toml at least");
 }
+
+/// The PLC watchdog is on in every shipped gateway configuration (and by default); off is an
+/// explicit `watchdog_timeout_ms = 0`.
+#[test]
+fn every_shipped_configuration_has_the_plc_watchdog_on() {
+    for name in ["demo.toml", "gateway.toml", "gateway-cell.toml"] {
+        let s =
+            Settings::load_with_env(&root().join("config").join(name), Some(Default::default()))
+                .unwrap();
+        let m = s.modbus.expect("a Modbus server");
+        assert_eq!(
+            m.watchdog_timeout,
+            Some(std::time::Duration::from_millis(
+                linegate::watchdog::DEFAULT_TIMEOUT_MS
+            )),
+            "config/{name}"
+        );
+    }
+}

@@ -138,7 +138,7 @@ pub struct FaultConfig {
     /// Seed of the fault generator (2000h sub 4).
     #[serde(default)]
     pub seed: Option<u32>,
-    /// 1: no heartbeat; 2: silent (2001h).
+    /// 1: no heartbeat; 2: silent; 3: SDO requests unanswered; 4: every SDO aborted (2001h).
     #[serde(default)]
     pub crash: u8,
     /// Encoder noise, counts standard deviation (2005h).

@@ -103,8 +103,17 @@ fn main() -> anyhow::Result<()> {
     run(sim, &iface, cli.stats)
 }
 
-/// SocketCAN in, library, SocketCAN out. Error frames and unreadable frames are skipped; a
-/// socket error ends the run with the error.
+/// Whether an I/O error means only that the wire is unusable (the interface taken down, or a
+/// transmit queue nobody empties): a drive sees silence then, it does not stop. Its frames
+/// are lost, its timers and plants run on, and it talks again when the interface is back (a
+/// raw socket stays bound across down and up).
+fn wire_down(e: &std::io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::ENETDOWN) | Some(libc::ENOBUFS))
+}
+
+/// SocketCAN in, library, SocketCAN out. Error frames and unreadable frames are skipped; an
+/// interface that goes down is silence (see [`wire_down`]); any other socket error ends the run
+/// with the error.
 fn run(mut sim: Simulator, iface: &str, stats: bool) -> anyhow::Result<()> {
     let sock = CanSocket::open(iface).with_context(|| format!("opening CAN interface {iface}"))?;
     let start = std::time::Instant::now();
@@ -122,8 +131,11 @@ fn run(mut sim: Simulator, iface: &str, stats: bool) -> anyhow::Result<()> {
         // One sendmmsg(2) for all of a SYNC's TPDOs; frame by frame if that is refused.
         if let Err(sent) = batch::send(sock.as_raw_fd(), &batch) {
             for f in &batch[sent..] {
-                sock.write_frame_insist(&to_socketcan(f))
-                    .with_context(|| format!("writing to {iface}"))?;
+                match sock.write_frame_insist(&to_socketcan(f)) {
+                    Ok(()) => {}
+                    Err(e) if wire_down(&e) => break, // lost on the wire, like a real drive's
+                    Err(e) => return Err(e).with_context(|| format!("writing to {iface}")),
+                }
             }
         }
         Ok(())
@@ -169,6 +181,8 @@ fn run(mut sim: Simulator, iface: &str, stats: bool) -> anyhow::Result<()> {
                     std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                 ) => {}
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            // Reported once when the interface goes down; the next reads wait as usual.
+            Err(e) if wire_down(&e) => {}
             Err(e) => return Err(e).with_context(|| format!("reading from {iface}")),
         }
         let t = now();

@@ -10,7 +10,7 @@
 //! [`SimNode::drive_torque_nm`] (one or more times per SYNC period) and then
 //! [`SimNode::set_feedback`] before the SYNC frame is passed to `handle_frame`.
 
-use crate::objects::{index, DriveUnits};
+use crate::objects::{crash, index, DriveUnits};
 use drives::cia402::{AbortConnectionOption, Cia402Drive, DriveState, ModeOfOperation, Statusword};
 use drives::device::{Device, DeviceEvent};
 use drives::emcy::{EmcyCode, ErrorRegister};
@@ -834,7 +834,9 @@ impl SimNode {
     fn collect(&mut self, now: Instant) {
         let hb = CanId::Standard(0x700 + u16::from(self.node_id().raw()));
         while let Some(f) = self.device.poll_transmit() {
-            if self.crash >= 2 || (self.crash == 1 && f.id() == hb && f.data() != [0]) {
+            if self.crash == crash::SILENT
+                || (self.crash == crash::NO_HEARTBEAT && f.id() == hb && f.data() != [0])
+            {
                 continue;
             }
             if self.is_tpdo(&f) {
@@ -870,7 +872,22 @@ impl SimNode {
 impl CanNode for SimNode {
     fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
         self.now = now;
-        if self.crash >= 2 {
+        if self.crash == crash::SILENT {
+            return;
+        }
+        let node = u16::from(self.node_id().raw());
+        if matches!(self.crash, crash::SDO_SILENT | crash::SDO_ABORT)
+            && frame.std_id() == Some(0x600 + node)
+        {
+            // A hung SDO server answers nothing; a broken one aborts whatever is asked (the
+            // index and sub-index echoed, CiA 301 7.2.4.3.17).
+            let d = frame.data();
+            if self.crash == crash::SDO_ABORT && d.len() == 8 {
+                let mut a = [0x80, d[1], d[2], d[3], 0, 0, 0, 0];
+                a[4..].copy_from_slice(&0x0800_0000u32.to_le_bytes());
+                self.tx
+                    .push_back(CanFrame::new(0x580 + node, &a).expect("valid SDO abort"));
+            }
             return;
         }
         self.device.handle_frame(now, frame);

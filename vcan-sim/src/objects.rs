@@ -7,7 +7,7 @@
 //! | 2000h | 2 | U16 | TPDO delay probability | per mille of TPDOs sent late |
 //! | 2000h | 3 | U32 | TPDO delay | how late (us) |
 //! | 2000h | 4 | U32 | Fault seed | seed of the fault generator (written: generator restarted) |
-//! | 2001h | 0 | U8 | Crash | 1: heartbeat stops; 2: the node falls silent altogether |
+//! | 2001h | 0 | U8 | Crash | 1: heartbeat stops; 2: the node falls silent altogether; 3: SDO requests go unanswered (a hung SDO server); 4: every SDO request is aborted (0800 0000h general error) |
 //! | 2002h | 0 | U8 | Reboot | any non-zero write: power cycle after the SDO answer |
 //! | 2003h | 0 | U16 | Raise EMCY | write an EMCY code: sent, 603Fh set, the drive enters Fault |
 //! | 2004h | 1 | REAL32 | Friction drift factor | Coulomb/static friction multiplier (1.0 = nominal) |
@@ -27,11 +27,26 @@ use drives::od::{
     AccessType, DataType, DefaultValue, Object, ObjectDictionary, ObjectType, SubObject, Value,
 };
 
+/// Values of 2001h (Crash).
+pub mod crash {
+    /// Working.
+    pub const NONE: u8 = 0;
+    /// The heartbeat stops (the boot-up message still goes out after a reset).
+    pub const NO_HEARTBEAT: u8 = 1;
+    /// The node sends and receives nothing.
+    pub const SILENT: u8 = 2;
+    /// SDO requests go unanswered; everything else works.
+    pub const SDO_SILENT: u8 = 3;
+    /// Every SDO request is answered with abort 0800 0000h (general error).
+    pub const SDO_ABORT: u8 = 4;
+}
+
 /// Manufacturer object indices (see the module table).
 pub mod index {
     /// TPDO drop/delay probabilities, delay, seed.
     pub const TPDO_FAULTS: u16 = 0x2000;
-    /// Crash: heartbeat stops (1) or the node goes silent (2).
+    /// Crash: heartbeat stops (1), the node goes silent (2), its SDO server hangs (3) or
+    /// aborts everything (4): see [`super::crash`].
     pub const CRASH: u16 = 0x2001;
     /// Reboot on write.
     pub const REBOOT: u16 = 0x2002;
@@ -250,7 +265,7 @@ pub fn fault_objects(od: &mut ObjectDictionary) {
     ));
     let u8_lim = SubObject::new("Crash", Unsigned8, Rw)
         .with_default(Value::Unsigned8(0))
-        .with_limits(Value::Unsigned8(0), Value::Unsigned8(2));
+        .with_limits(Value::Unsigned8(0), Value::Unsigned8(crash::SDO_ABORT));
     od.insert(Object::var(index::CRASH, u8_lim));
     od.insert(var(
         index::REBOOT,

@@ -125,7 +125,12 @@ fn fault_defaults(od: &mut ObjectDictionary, c: &NodeConfig) {
         4,
         Value::Unsigned32(f.seed.unwrap_or(u32::from(c.node_id))),
     );
-    set_default(od, index::CRASH, 0, Value::Unsigned8(f.crash.min(2)));
+    set_default(
+        od,
+        index::CRASH,
+        0,
+        Value::Unsigned8(f.crash.min(crate::objects::crash::SDO_ABORT)),
+    );
     set_default(
         od,
         index::ENCODER_NOISE,

@@ -544,3 +544,50 @@ fn configured_faults_hold_from_boot_and_survive_a_reboot() {
         assert!(p.sim.node(node(1)).unwrap().tpdo_counts().1 >= 50);
     }
 }
+
+/// 2001h = 4: every SDO request is aborted (0800 0000h), 2001h = 3: none is answered (the
+/// client times out); the heartbeat and the rest of the node work on in both.
+#[test]
+fn a_broken_sdo_server_aborts_everything_and_a_hung_one_answers_nothing() {
+    use drives::sdo::{AbortOrigin, SdoClientEvent};
+    for (crash, origin, code) in [
+        (4u8, AbortOrigin::Remote, 0x0800_0000u32),
+        (3, AbortOrigin::Local, 0x0504_0000),
+    ] {
+        let cfg = SimConfig::from_toml(&format!(
+            "[[node]]\nnode_id = 1\n[node.faults]\ncrash = {crash}\n"
+        ))
+        .unwrap();
+        let mut p = Pair::new(&cfg);
+        p.events.clear();
+        p.master.upload(p.now, node(1), 0x1000, 0).unwrap();
+        p.advance(ms(2000));
+        let got = p.events.iter().find_map(|e| match e {
+            MasterEvent::Sdo {
+                event:
+                    SdoClientEvent::Aborted {
+                        index,
+                        code,
+                        origin,
+                        ..
+                    },
+                ..
+            } => Some((*index, code.code(), *origin)),
+            _ => None,
+        });
+        assert_eq!(
+            got,
+            Some((0x1000, code, origin)),
+            "crash {crash}: {:?}",
+            p.events
+        );
+        // NMT still works: the node starts and its state changes.
+        p.master.nmt(NmtCommand::Start, Some(node(1)));
+        p.settle();
+        assert_eq!(
+            p.sim.node(node(1)).unwrap().nmt_state(),
+            drives::nmt::NmtState::Operational,
+            "crash {crash}"
+        );
+    }
+}

@@ -40,8 +40,17 @@ pub const MAX_REPORTED_BUSES: usize = 8;
 pub const BUS_BASE: u16 = 4000;
 /// Distance between the timing blocks of consecutive buses.
 pub const BUS_STRIDE: u16 = 100;
-/// Registers of a bus' timing block (one read of 84 registers covers it).
-pub const BUS_BLOCK_LEN: u16 = 84;
+/// Registers of a bus' block, timing and health (one read of 100 registers covers it).
+pub const BUS_BLOCK_LEN: u16 = 100;
+/// First address of the Modbus server's counters, at the end of the gateway input block: past
+/// the room of the bus loads (14 to 14 + MAX_REPORTED_BUSES - 1), so that they keep their
+/// addresses whatever the number of buses.
+pub const SERVER_COUNTERS_BASE: u16 = 14 + MAX_REPORTED_BUSES as u16;
+/// First address of the event history (input registers): `count`, `newest_time`, then
+/// [`crate::history::HISTORY_LEN`] entries of 3 registers, newest first; 100 registers, one read.
+pub const HISTORY_BASE: u16 = 7000;
+/// Address of `gateway.log_lines_dropped` (input, uint32), right after the server's counters.
+pub const LOG_LINES_DROPPED: u16 = SERVER_COUNTERS_BASE + 2 * ServerCounter::ALL.len() as u16;
 
 /// The two register tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -71,7 +80,7 @@ impl ValueType {
         }
     }
 
-    fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             ValueType::U16 => "uint16",
             ValueType::Bits16 => "bits16",
@@ -105,10 +114,23 @@ pub enum Field {
     CycleJitter,
     ComputeTime,
     BusLoad(usize),
+    Server(ServerCounter),
+    LogLinesDropped,
     Axis(usize, AxisField),
     Group(usize, GroupField),
     Heater(usize, HeaterField),
     Bus(usize, BusField),
+    History(HistoryField),
+}
+
+/// The event history's values (see [`crate::history`]); `(k)` is entry `k`, 0 the newest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HistoryField {
+    Count,
+    NewestTime,
+    Age(usize),
+    Source(usize),
+    Code(usize),
 }
 
 /// The per-group values; `[k]` is joint `k` (0: joint 1).
@@ -167,6 +189,17 @@ pub enum BusField {
     /// Coarse histogram bucket `k` (see `image::timing_bucket`).
     LatenessHist(usize),
     ComputeHist(usize),
+    State,
+    LastError,
+    LastErrno,
+    Faults,
+    FaultTime,
+    TxRetries,
+    TxDropped,
+    TxErrorCounter,
+    RxErrorCounter,
+    LoadMeasured,
+    ReopenAttempts,
 }
 
 /// The per-axis values.
@@ -248,6 +281,74 @@ pub struct RegisterMap {
     node_ids: Vec<u8>,
     /// Connected clients, kept up to date by the server.
     pub modbus_clients: std::sync::atomic::AtomicU16,
+    /// The server's counters, kept up to date by the server.
+    pub modbus_counters: ServerCounters,
+    /// Where `gateway.log_lines_dropped` is read from.
+    log_dropped: LogDropped,
+}
+
+/// The source of `gateway.log_lines_dropped`: the installed log's count
+/// ([`crate::logging::dropped_lines`]) unless [`RegisterMap::with_log_dropped`] set another.
+#[derive(Clone)]
+struct LogDropped(std::sync::Arc<dyn Fn() -> u64 + Send + Sync>);
+
+impl std::fmt::Debug for LogDropped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LogDropped(..)")
+    }
+}
+
+/// A counter of the Modbus server (`gateway.<name>`, uint32, wrapping).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServerCounter {
+    RefusedConnections,
+    RefusedWrites,
+    IdleClosed,
+    BadFrames,
+    AcceptErrors,
+    TlsRefused,
+    UnauthorizedWrites,
+}
+
+impl ServerCounter {
+    /// Every counter, in register order (two registers each from SERVER_COUNTERS_BASE).
+    pub const ALL: [ServerCounter; 7] = [
+        ServerCounter::RefusedConnections,
+        ServerCounter::RefusedWrites,
+        ServerCounter::IdleClosed,
+        ServerCounter::BadFrames,
+        ServerCounter::AcceptErrors,
+        ServerCounter::TlsRefused,
+        ServerCounter::UnauthorizedWrites,
+    ];
+
+    /// Register name (after `gateway.`) and description.
+    fn doc(self) -> (&'static str, &'static str) {
+        match self {
+            ServerCounter::RefusedConnections => ("refused_connections", "Modbus/TCP connections refused since the start (address outside modbus.allow, or no slot free for it; wraps)"),
+            ServerCounter::RefusedWrites => ("refused_writes", "write requests (functions 5, 6, 15, 16, 22, 23) answered with an exception since the start (wraps)"),
+            ServerCounter::IdleClosed => ("idle_closed", "connections the gateway closed since the start because the client went silent: no request for modbus.idle_timeout_s, a request or response not complete within modbus.frame_timeout_ms, a TLS handshake not complete within modbus.tls.handshake_timeout_ms, or no answer to TCP keepalive (wraps)"),
+            ServerCounter::BadFrames => ("bad_frames", "connections closed since the start for a frame that is not Modbus/TCP: MBAP length outside 2 to 254 or protocol identifier not 0 (wraps)"),
+            ServerCounter::AcceptErrors => ("accept_errors", "failed accept() calls of the listeners since the start (for example no file descriptor left); the listener retries (wraps)"),
+            ServerCounter::TlsRefused => ("tls_refused", "connections to the Modbus/TCP Security listener (modbus.tls) refused since the start after the TCP accept: TLS handshake failed (no client certificate, not issued by modbus.tls.client_ca, expired, no common TLS version...) or the certificate has no Modbus role or one not in modbus.tls.roles; a handshake timeout counts in gateway.idle_closed (wraps)"),
+            ServerCounter::UnauthorizedWrites => ("unauthorized_writes", "write requests of a Modbus/TCP Security client whose role has read rights only, answered with exception 01 since the start; also counted in gateway.refused_writes (wraps)"),
+        }
+    }
+}
+
+/// The Modbus server's counters.
+#[derive(Debug, Default)]
+pub struct ServerCounters([std::sync::atomic::AtomicU32; ServerCounter::ALL.len()]);
+
+impl ServerCounters {
+    /// Adds one (wrapping at 2^32).
+    pub fn bump(&self, c: ServerCounter) {
+        self.0[c as usize].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    pub fn get(&self, c: ServerCounter) -> u32 {
+        self.0[c as usize].load(std::sync::atomic::Ordering::Relaxed)
+    }
 }
 
 /// Why a request is refused: the Modbus exception to answer with.
@@ -367,7 +468,7 @@ impl RegisterMap {
             None,
             "",
             ReadOnly,
-            "bit 0: watchdog expired".into(),
+            "bit 0: watchdog expired; bit 1: the PLC commands at least one block (an axis, group or heater is the PLC's from its first accepted write; each block's own status says which, bit PLC control; the others run as before: the demo pattern, or disabled)".into(),
             Field::GatewayStatus,
         );
         add(
@@ -400,7 +501,7 @@ impl RegisterMap {
             None,
             "",
             ReadOnly,
-            "control cycles since start (wraps)".into(),
+            "control cycles of the first bus (bus0) since the start (wraps); every bus' own count is busN.cycles".into(),
             Field::CycleCounter,
         );
         add(
@@ -411,8 +512,7 @@ impl RegisterMap {
             None,
             "us",
             ReadOnly,
-            "p99 of the cycle's wake-up lateness over the last 1000 cycles (updated every 100)"
-                .into(),
+            "first bus (bus0): p99 of the cycle's wake-up lateness over the current window of up to 1000 cycles (a new window every 1000 cycles, updated every 100); every bus' own figures are in its busN block".into(),
             Field::CycleJitter,
         );
         add(
@@ -423,7 +523,7 @@ impl RegisterMap {
             None,
             "us",
             ReadOnly,
-            "computation time of the last cycle".into(),
+            "first bus (bus0): median (p50) computation time of a cycle over the current window of up to 1000 cycles (updated every 100); its p99 and max are in bus0's block".into(),
             Field::ComputeTime,
         );
         let buses = settings.buses.len().min(MAX_REPORTED_BUSES);
@@ -440,6 +540,58 @@ impl RegisterMap {
                 Field::BusLoad(b),
             );
         }
+        for (k, c) in ServerCounter::ALL.into_iter().enumerate() {
+            let (name, description) = c.doc();
+            add(
+                format!("gateway.{name}"),
+                Input,
+                SERVER_COUNTERS_BASE + 2 * k as u16,
+                U32,
+                None,
+                "",
+                ReadOnly,
+                description.into(),
+                Field::Server(c),
+            );
+        }
+        add("history.count".into(), Input, HISTORY_BASE, U32, None, "", ReadOnly,
+            "events since the start (wraps at 2^32): a change tells the PLC that new entries came; the ring holds the last 32".into(),
+            Field::History(HistoryField::Count));
+        add(
+            "history.newest_time".into(),
+            Input,
+            HISTORY_BASE + 2,
+            U32,
+            None,
+            "s",
+            ReadOnly,
+            "Unix time of entry 0, the newest (0: no event yet)".into(),
+            Field::History(HistoryField::NewestTime),
+        );
+        for k in 0..crate::history::HISTORY_LEN {
+            let base = HISTORY_BASE + 4 + 3 * k as u16;
+            let hf = |f| Field::History(f);
+            add(format!("history.{k}.age"), Input, base, U16, None, "s", ReadOnly,
+                format!("entry {k} ({}): seconds before newest_time (65535: that long or longer; all three registers 0 where no entry is held yet)", if k == 0 { "the newest" } else { "older" }),
+                hf(HistoryField::Age(k)));
+            add(format!("history.{k}.source"), Input, base + 1, Bits16, None, "", ReadOnly,
+                format!("entry {k}: bits 15..12 the event (1 fault or alarm came, 2 it was reset, 3 PLC takeover, 4 watchdog expired, 5 watchdog fed again, 6 bus fault, 7 bus recovered), bits 11..8 whose (0 gateway, 1 axis, 2 group, 3 heater, 4 bus), bits 7..0 its index (axisN, groupN, heaterN, busN)"),
+                hf(HistoryField::Source(k)));
+            add(format!("history.{k}.code"), Input, base + 2, U16, None, "", ReadOnly,
+                format!("entry {k}: the fault code (an axis' or group's fault_code), a heater's alarm bits, a bus' last_error; for a reset the code that went; 0 otherwise"),
+                hf(HistoryField::Code(k)));
+        }
+        add(
+            "gateway.log_lines_dropped".into(),
+            Input,
+            LOG_LINES_DROPPED,
+            U32,
+            None,
+            "",
+            ReadOnly,
+            "log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)".into(),
+            Field::LogLinesDropped,
+        );
         for (i, a) in axes.iter().enumerate() {
             let base = AXIS_BASE + i as u16 * AXIS_STRIDE;
             let p = format!("axis{i}");
@@ -465,17 +617,19 @@ impl RegisterMap {
                     f(AxisField::TargetPosition),
                 );
                 add(
-                format!("{p}.velocity_limit"),
-                Holding,
-                base + 4,
-                F32,
-                None,
-                &format!("{u}/s"),
-                ReadWrite,
-                "velocity limit of the next move; 0 = configured limit; 0 to the configured limit"
-                    .into(),
-                f(AxisField::VelocityLimit),
-            );
+                    format!("{p}.velocity_limit"),
+                    Holding,
+                    base + 4,
+                    F32,
+                    None,
+                    &format!("{u}/s"),
+                    ReadWrite,
+                    format!(
+                        "velocity limit of the next move; 0 = configured limit; {}",
+                        limit_range(a.velocity_limit_rad_s * a.user_units_per_rad())
+                    ),
+                    f(AxisField::VelocityLimit),
+                );
                 add(
                     format!("{p}.acceleration_limit"),
                     Holding,
@@ -484,7 +638,10 @@ impl RegisterMap {
                     None,
                     &format!("{u}/s^2"),
                     ReadWrite,
-                    "acceleration limit of the next move; 0 = configured limit".into(),
+                    format!(
+                        "acceleration limit of the next move; 0 = configured limit; {}",
+                        limit_range(a.acceleration_limit_rad_s2 * a.user_units_per_rad())
+                    ),
                     f(AxisField::AccelerationLimit),
                 );
                 add(
@@ -495,7 +652,10 @@ impl RegisterMap {
                     None,
                     &format!("{u}/s^3"),
                     ReadWrite,
-                    "jerk limit of the next move; 0 = configured limit".into(),
+                    format!(
+                        "jerk limit of the next move; 0 = configured limit; {}",
+                        limit_range(a.jerk_limit_rad_s3 * a.user_units_per_rad())
+                    ),
                     f(AxisField::JerkLimit),
                 );
                 add(
@@ -506,7 +666,10 @@ impl RegisterMap {
                     None,
                     &format!("{u}/s"),
                     ReadWrite,
-                    "jog speed; 0 to the configured velocity limit".into(),
+                    format!(
+                        "jog speed; 0 = no jog; {}",
+                        limit_range(a.velocity_limit_rad_s * a.user_units_per_rad())
+                    ),
                     f(AxisField::JogVelocity),
                 );
             }
@@ -521,7 +684,7 @@ impl RegisterMap {
                 "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
                 f(AxisField::DriveState));
             add(format!("{p}.fault_code"), Input, base + 2, U16, None, "", ReadOnly,
-                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself".into(),
+                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it), 0xFF09 bus fault (see busN.state); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself".into(),
                 f(AxisField::FaultCode));
             add(
                 format!("{p}.node_id"),
@@ -665,7 +828,13 @@ impl RegisterMap {
                     None,
                     &format!("{u}/s"),
                     ReadWrite,
-                    format!("joint {j} velocity limit of the next move; 0 = configured limit"),
+                    format!(
+                        "joint {j} velocity limit of the next move; 0 = configured limit; {}",
+                        limit_range(
+                            axes[joints[k]].velocity_limit_rad_s
+                                * axes[joints[k]].user_units_per_rad()
+                        )
+                    ),
                     f(GroupField::VelocityLimit(k)),
                 );
                 add(
@@ -676,11 +845,17 @@ impl RegisterMap {
                     None,
                     &format!("{u}/s^2"),
                     ReadWrite,
-                    format!("joint {j} acceleration limit of the next move; 0 = configured limit"),
+                    format!(
+                        "joint {j} acceleration limit of the next move; 0 = configured limit; {}",
+                        limit_range(
+                            axes[joints[k]].acceleration_limit_rad_s2
+                                * axes[joints[k]].user_units_per_rad()
+                        )
+                    ),
                     f(GroupField::AccelerationLimit(k)),
                 );
                 add(format!("{p}.jerk_limit_j{j}"), Holding, base + 14 + off, F32, None, &format!("{u}/s^3"), ReadWrite,
-                    format!("joint {j} jerk limit of the next move; 0 = configured limit (the slower joint's move sets the time, both arrive together)"), f(GroupField::JerkLimit(k)));
+                    format!("joint {j} jerk limit of the next move; 0 = configured limit; {} (the slower joint's move sets the time, both arrive together)", limit_range(axes[joints[k]].jerk_limit_rad_s3 * axes[joints[k]].user_units_per_rad())), f(GroupField::JerkLimit(k)));
                 add(
                     format!("{p}.tracking_error_j{j}"),
                     Input,
@@ -994,6 +1169,32 @@ impl RegisterMap {
                         format!("bus {n:?}: cycles whose compute time was {range}, since the start (wraps; edges as {p}.jitter_hist)"),
                         f(BusField::ComputeHist(k)));
                 }
+                let health = [
+                    (84, "state", U16, None, "", "0 ok, 1 faulted (nothing is sent; the interface is being reopened), 2 recovering (open again, drives booting), 3 not opened (at start; retried)", BusField::State),
+                    (85, "last_error", U16, None, "", "cause of the last bus fault: 0 none, 1 interface down, 2 interface gone, 3 transmit queue full (nothing acknowledges), 4 bus-off, 5 error passive, 6 other I/O error", BusField::LastError),
+                    (86, "last_errno", U16, None, "", "the Linux errno of the last interface error (e.g. 100 ENETDOWN, 19 ENODEV, 105 ENOBUFS), 0 when none", BusField::LastErrno),
+                    (87, "tx_error_counter", U16, None, "", "the CAN controller's transmit error counter, where its driver reports it (0 on vcan)", BusField::TxErrorCounter),
+                    (88, "rx_error_counter", U16, None, "", "the CAN controller's receive error counter, where its driver reports it (0 on vcan)", BusField::RxErrorCounter),
+                    (89, "load_measured", U16, Some(0.1), "%", "bus load of the frames the gateway sent and received (everything on the bus) over the last window (worst-case bit stuffing), against the planned gateway.busN_load", BusField::LoadMeasured),
+                    (90, "faults", U32, None, "", "bus faults since the start (wraps)", BusField::Faults),
+                    (92, "fault_time", U32, None, "", "when the last bus fault happened, Unix time in seconds (0 before the first)", BusField::FaultTime),
+                    (94, "tx_retries", U32, None, "", "frames that found the transmit queue full and were tried again, since the start (wraps)", BusField::TxRetries),
+                    (96, "tx_dropped", U32, None, "", "frames given up when the queue stayed full past the cycle's budget, since the start (wraps)", BusField::TxDropped),
+                    (98, "reopen_attempts", U32, None, "", "attempts to open the interface again after a fault, since the start (wraps)", BusField::ReopenAttempts),
+                ];
+                for (off, name, ty, scale, unit, desc, field) in health {
+                    add(
+                        format!("{p}.{name}"),
+                        Input,
+                        base + off,
+                        ty,
+                        scale,
+                        unit,
+                        ReadOnly,
+                        format!("bus {n:?}: {desc}"),
+                        f(field),
+                    );
+                }
             }
         }
         regs.sort_by_key(|r| (r.table as u8, r.address));
@@ -1012,7 +1213,16 @@ impl RegisterMap {
             bus_count: settings.buses.len(),
             node_ids: axes.iter().map(|a| a.node_id).collect(),
             modbus_clients: std::sync::atomic::AtomicU16::new(0),
+            modbus_counters: ServerCounters::default(),
+            log_dropped: LogDropped(std::sync::Arc::new(crate::logging::dropped_lines)),
         }
+    }
+
+    /// The map with `gateway.log_lines_dropped` read from `count` instead of the installed log
+    /// (for a log made with [`crate::logging::non_blocking`], and for tests).
+    pub fn with_log_dropped(mut self, count: impl Fn() -> u64 + Send + Sync + 'static) -> Self {
+        self.log_dropped = LogDropped(std::sync::Arc::new(count));
+        self
     }
 
     /// Every register, by table then address.
@@ -1072,7 +1282,12 @@ impl RegisterMap {
             Field::VersionPatch => env!("CARGO_PKG_VERSION_PATCH").parse().unwrap_or(0.0),
             Field::AxisCount => self.axis_limits.len() as f64,
             Field::BusCount => self.bus_count as f64,
-            Field::GatewayStatus => f64::from(u8::from(g.watchdog_expired)),
+            Field::GatewayStatus => {
+                let taken = commands.axes.iter().any(|c| c.plc)
+                    || commands.groups.iter().any(|c| c.plc)
+                    || commands.heaters.iter().any(|c| c.plc);
+                f64::from(u8::from(g.watchdog_expired) | (u8::from(taken) << 1))
+            }
             Field::WatchdogEcho => f64::from(g.watchdog_echo),
             Field::ModbusClients => f64::from(
                 self.modbus_clients
@@ -1082,6 +1297,24 @@ impl RegisterMap {
             Field::CycleJitter => g.cycle_jitter_us,
             Field::ComputeTime => g.compute_time_us,
             Field::BusLoad(b) => g.bus_load.get(b).copied().unwrap_or(0.0) * 100.0,
+            Field::Server(c) => f64::from(self.modbus_counters.get(c)),
+            Field::History(hf) => {
+                let h = &g.history;
+                let newest = h.newest(0).map_or(0, |e| e.time_s);
+                let entry = |k| h.newest(k).unwrap_or_default();
+                f64::from(match hf {
+                    HistoryField::Count => return f64::from(h.total),
+                    HistoryField::NewestTime => return f64::from(newest),
+                    HistoryField::Age(k) => match h.newest(k) {
+                        Some(e) => newest.saturating_sub(e.time_s).min(65535) as u16,
+                        None => 0,
+                    },
+                    HistoryField::Source(k) => entry(k).source,
+                    HistoryField::Code(k) => entry(k).code,
+                })
+            }
+            // The counter wraps at 2^32 on the wire, as the documentation says.
+            Field::LogLinesDropped => ((self.log_dropped.0)() & u64::from(u32::MAX)) as f64,
             Field::Axis(i, af) => {
                 let (c, s) = (
                     commands.axes.get(i).copied().unwrap_or_default(),
@@ -1170,6 +1403,7 @@ impl RegisterMap {
             }
             Field::Bus(b, bf) => {
                 let t = g.bus_timing.get(b).copied().unwrap_or_default();
+                let h = g.bus_health.get(b).copied().unwrap_or_default();
                 // Counters wrap at 2^32 on the wire, as the documentation says.
                 let wrap = |v: u64| (v & u64::from(u32::MAX)) as f64;
                 match bf {
@@ -1185,6 +1419,17 @@ impl RegisterMap {
                     BusField::WindowCycles => wrap(t.window_cycles),
                     BusField::LatenessHist(k) => wrap(t.lateness_hist[k]),
                     BusField::ComputeHist(k) => wrap(t.compute_hist[k]),
+                    BusField::State => f64::from(h.state),
+                    BusField::LastError => f64::from(h.last_error),
+                    BusField::LastErrno => f64::from(h.last_errno),
+                    BusField::Faults => wrap(h.faults),
+                    BusField::FaultTime => wrap(h.fault_time_unix_s),
+                    BusField::TxRetries => wrap(h.tx_retries),
+                    BusField::TxDropped => wrap(h.tx_dropped),
+                    BusField::TxErrorCounter => f64::from(h.tx_error_counter),
+                    BusField::RxErrorCounter => f64::from(h.rx_error_counter),
+                    BusField::ReopenAttempts => wrap(h.reopen_attempts),
+                    BusField::LoadMeasured => h.load_measured * 100.0,
                 }
             }
         }
@@ -1266,10 +1511,20 @@ impl RegisterMap {
                 return Err(ExceptionCode::IllegalDataAddress);
             }
         }
-        for r in regs {
+        for r in &regs {
             let off = usize::from(r.address - start);
             let value = self.decode(r, &words[off..off + usize::from(r.ty.count())]);
             self.apply(r.field, value, status, commands)?;
+        }
+        // Every block written is the PLC's from now on (see `AxisCommand::plc`); only once
+        // the whole request is accepted.
+        for r in regs {
+            match r.field {
+                Field::Axis(i, _) => commands.axes[i].plc = true,
+                Field::Group(g, _) => commands.groups[g].plc = true,
+                Field::Heater(h, _) => commands.heaters[h].plc = true,
+                _ => {}
+            }
         }
         Ok(())
     }
@@ -1309,14 +1564,12 @@ impl RegisterMap {
                     AxisField::TargetPosition if within(v, lim.soft_min, lim.soft_max) => {
                         c.target_position = v
                     }
-                    AxisField::VelocityLimit if within(v, 0.0, lim.velocity) => {
-                        c.velocity_limit = v
+                    AxisField::VelocityLimit => c.velocity_limit = motion_limit(v, lim.velocity)?,
+                    AxisField::AccelerationLimit => {
+                        c.acceleration_limit = motion_limit(v, lim.acceleration)?
                     }
-                    AxisField::AccelerationLimit if within(v, 0.0, lim.acceleration) => {
-                        c.acceleration_limit = v
-                    }
-                    AxisField::JerkLimit if within(v, 0.0, lim.jerk) => c.jerk_limit = v,
-                    AxisField::JogVelocity if within(v, 0.0, lim.velocity) => c.jog_velocity = v,
+                    AxisField::JerkLimit => c.jerk_limit = motion_limit(v, lim.jerk)?,
+                    AxisField::JogVelocity => c.jog_velocity = motion_limit(v, lim.velocity)?,
                     _ => return Err(bad),
                 }
                 Ok(())
@@ -1348,13 +1601,13 @@ impl RegisterMap {
                     {
                         c.target_position[k] = v
                     }
-                    GroupField::VelocityLimit(k) if within(v, 0.0, lim(k).velocity) => {
-                        c.velocity_limit[k] = v
+                    GroupField::VelocityLimit(k) => {
+                        c.velocity_limit[k] = motion_limit(v, lim(k).velocity)?
                     }
-                    GroupField::AccelerationLimit(k) if within(v, 0.0, lim(k).acceleration) => {
-                        c.acceleration_limit[k] = v
+                    GroupField::AccelerationLimit(k) => {
+                        c.acceleration_limit[k] = motion_limit(v, lim(k).acceleration)?
                     }
-                    GroupField::JerkLimit(k) if within(v, 0.0, lim(k).jerk) => c.jerk_limit[k] = v,
+                    GroupField::JerkLimit(k) => c.jerk_limit[k] = motion_limit(v, lim(k).jerk)?,
                     _ => return Err(bad),
                 }
                 Ok(())
@@ -1404,16 +1657,6 @@ impl RegisterMap {
         })
     }
 
-    /// The map as CSV: `name,table,address,count,type,scale,unit,access,description`.
-    pub fn to_csv(&self) -> String {
-        let mut out = String::from("name,table,address,count,type,scale,unit,access,description\n");
-        for row in self.rows() {
-            let fields: Vec<String> = row.iter().map(|f| csv_field(f)).collect();
-            let _ = writeln!(out, "{}", fields.join(","));
-        }
-        out
-    }
-
     /// The map as a Markdown table.
     pub fn to_markdown(&self) -> String {
         let mut out = String::from("| name | table | address | count | type | scale | unit | access | description |\n|---|---|---|---|---|---|---|---|---|\n");
@@ -1428,6 +1671,37 @@ impl RegisterMap {
 /// Whether `v` is a number in `lo..=hi`.
 fn within(v: f64, lo: f64, hi: f64) -> bool {
     v.is_finite() && v >= lo && v <= hi
+}
+
+/// The smallest motion limit (velocity, acceleration, jerk of a move; jog speed) a PLC may
+/// write other than 0, as a fraction of the configured limit. Below it a move or a ramp would
+/// take practically forever (the axis "moving" for days); such a value is what a PLC writes
+/// by mistake: an integer or a word-swapped REAL in a float register (1 as DINT bits is
+/// 1.4e-45, a subnormal float), a unit error. Refused with 03 (IllegalDataValue).
+pub const MIN_LIMIT_FRACTION: f64 = 1e-6;
+
+/// A motion limit the PLC writes, checked against the configured limit `configured`: 0 (the
+/// configured limit; for the jog speed: no jog), or a normal float from
+/// [`MIN_LIMIT_FRACTION`] of the configured limit up to it; anything else (negative, NaN,
+/// infinite, subnormal, too small or too large) is 03.
+fn motion_limit(v: f64, configured: f64) -> Result<f64, Exception> {
+    if v == 0.0 {
+        return Ok(0.0); // also -0.0
+    }
+    if (v as f32).is_normal() && within(v, configured * MIN_LIMIT_FRACTION, configured) {
+        Ok(v)
+    } else {
+        Err(ExceptionCode::IllegalDataValue)
+    }
+}
+
+/// The range of a motion limit register in words, for the register map.
+fn limit_range(configured: f64) -> String {
+    format!(
+        "otherwise {} (1e-6 of the configured limit) to {}",
+        shown(configured * MIN_LIMIT_FRACTION),
+        shown(configured)
+    )
 }
 
 /// A write of a command register: only the bits of `all` (03 otherwise), no bit set for an
@@ -1474,24 +1748,16 @@ fn bucket_range(k: usize) -> String {
     }
 }
 
-fn table_name(t: Table) -> &'static str {
+pub(crate) fn table_name(t: Table) -> &'static str {
     match t {
         Table::Holding => "holding",
         Table::Input => "input",
     }
 }
 
-fn access_name(a: Access) -> &'static str {
+pub(crate) fn access_name(a: Access) -> &'static str {
     match a {
         Access::ReadWrite => "rw",
         Access::ReadOnly => "r",
-    }
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
     }
 }

@@ -59,11 +59,13 @@ fn every_block_is_dense_and_values_do_not_overlap() {
             assert!(end <= w[1].address, "{} overlaps {}", w[0].name, w[1].name);
         }
     }
-    // The whole gateway input block and axis block read in one request each.
+    // The gateway input block (up to the last bus load; the server counters, at a fixed
+    // address past the room of the bus loads, in a second request) and the axis block read in
+    // one request each.
     let gw_len = map
         .registers()
         .iter()
-        .filter(|r| r.table == Table::Input && r.address < AXIS_BASE)
+        .filter(|r| r.table == Table::Input && r.address < SERVER_COUNTERS_BASE)
         .map(|r| r.ty.count())
         .sum();
     assert_eq!(
@@ -71,6 +73,26 @@ fn every_block_is_dense_and_values_do_not_overlap() {
             .unwrap()
             .len(),
         usize::from(gw_len)
+    );
+    let counters_len = map
+        .registers()
+        .iter()
+        .filter(|r| {
+            r.table == Table::Input && (SERVER_COUNTERS_BASE..AXIS_BASE).contains(&r.address)
+        })
+        .map(|r| r.ty.count())
+        .sum();
+    assert_eq!(
+        map.read(
+            Table::Input,
+            SERVER_COUNTERS_BASE,
+            counters_len,
+            &status,
+            &cmds
+        )
+        .unwrap()
+        .len(),
+        usize::from(counters_len)
     );
     assert_eq!(
         map.read(Table::Input, 100, 26, &status, &cmds)
@@ -239,23 +261,47 @@ fn commanding_an_offline_axis_is_0b_but_clearing_is_allowed() {
 }
 
 #[test]
-fn csv_has_the_documented_columns() {
+fn csv_has_the_documented_columns_types_references_aliases_and_bits() {
     let (map, ..) = setup("");
-    let csv = map.to_csv();
+    let settings = Settings::from_toml_str(CONFIG, "t.toml", Some(HashMap::new())).unwrap();
+    let csv = crate::modbus::export::to_csv(&map, &settings);
     let mut lines = csv.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "name,table,address,count,type,scale,unit,access,description"
+        "name,table,address,count,type,scale,unit,access,description,iec_type,reference,alias,bit"
     );
-    let target = csv
-        .lines()
-        .find(|l| l.starts_with("axis0.target_position,"))
-        .unwrap();
+    let row = |name: &str| {
+        csv.lines()
+            .find(|l| l.starts_with(&format!("{name},")))
+            .unwrap_or_else(|| panic!("no row {name}:\n{csv}"))
+            .to_string()
+    };
+    let target = row("axis0.target_position");
     assert!(
         target.starts_with("axis0.target_position,holding,102,2,int32,0.001,deg,rw,"),
         "{target}"
     );
-    assert_eq!(csv.lines().count(), map.registers().len() + 1);
+    let name = settings.buses[0].axes[0].name.clone();
+    assert!(
+        target.ends_with(&format!(",DINT,40103,{name}.target_position,")),
+        "{target}"
+    );
+    let bit = row("axis0.status.in_position");
+    assert!(
+        bit.starts_with("axis0.status.in_position,input,100,0,bool,")
+            && bit.ends_with(&format!(",BOOL,30101,{name}.status.in_position,1")),
+        "{bit}"
+    );
+    assert!(row("axis0.command.start_move").ends_with(",3"));
+    assert!(row("gateway.status.plc_commands").ends_with(",BOOL,30006,,1"));
+    // Every register once (its `bit` empty), then its bits.
+    let regs = csv.lines().skip(1).filter(|l| l.ends_with(',')).count();
+    assert_eq!(regs, map.registers().len());
+    let bits = csv.lines().filter(|l| l.contains(",bool,")).count();
+    assert!(
+        bits >= 10 + 7,
+        "the axis' status and command bits at least: {bits}"
+    );
 }
 
 #[test]
@@ -436,6 +482,17 @@ fn the_bus_timing_block_has_the_documented_layout() {
         ("bus0.jitter_hist15", 4050, ValueType::U32),
         ("bus0.compute_hist0", 4052, ValueType::U32),
         ("bus0.compute_hist15", 4082, ValueType::U32),
+        ("bus0.state", 4084, ValueType::U16),
+        ("bus0.last_error", 4085, ValueType::U16),
+        ("bus0.last_errno", 4086, ValueType::U16),
+        ("bus0.tx_error_counter", 4087, ValueType::U16),
+        ("bus0.rx_error_counter", 4088, ValueType::U16),
+        ("bus0.load_measured", 4089, ValueType::U16),
+        ("bus0.faults", 4090, ValueType::U32),
+        ("bus0.fault_time", 4092, ValueType::U32),
+        ("bus0.tx_retries", 4094, ValueType::U32),
+        ("bus0.tx_dropped", 4096, ValueType::U32),
+        ("bus0.reopen_attempts", 4098, ValueType::U32),
     ];
     for (name, addr, ty) in expect {
         let r = map
@@ -492,6 +549,33 @@ fn the_bus_timing_block_has_the_documented_layout() {
         map.write(BUS_BASE, &[0, 1], &status, &mut c),
         Err(ExceptionCode::IllegalDataAddress)
     );
+}
+
+#[test]
+fn bus_health_reads_the_published_state_and_counters() {
+    let (map, mut status, cmds) = setup("");
+    status.gateway.bus_health = vec![crate::image::BusHealth {
+        state: crate::image::bus_state::FAULTED,
+        last_error: crate::image::bus_error::INTERFACE_DOWN,
+        last_errno: 100,
+        faults: (1u64 << 32) + 2,
+        fault_time_unix_s: 1_797_000_000,
+        tx_retries: 17,
+        tx_dropped: 5,
+        tx_error_counter: 128,
+        rx_error_counter: 9,
+        reopen_attempts: 4,
+        load_measured: 0.4567,
+        ..Default::default()
+    }];
+    let w = map
+        .read(Table::Input, BUS_BASE + 84, 16, &status, &cmds)
+        .unwrap();
+    assert_eq!(w[0..6], [1, 1, 100, 128, 9, 457], "45.7 % in 0.1 %");
+    assert_eq!(u32_of(&w[6..8]), 2, "faults wrap at 2^32");
+    assert_eq!(u32_of(&w[8..10]), 1_797_000_000);
+    assert_eq!((u32_of(&w[10..12]), u32_of(&w[12..14])), (17, 5));
+    assert_eq!(u32_of(&w[14..16]), 4);
 }
 
 #[test]
@@ -625,5 +709,124 @@ fn the_most_axes_fit_below_the_bus_blocks_and_more_are_refused() {
             w[0].name,
             w[1].name
         );
+    }
+}
+
+/// Issue 16: a velocity limit of 1e-45 deg/s (a subnormal float, the bits of the integer 1)
+/// was accepted and the axis then reported "moving" for ever. Every motion limit of an axis
+/// and of a group's joints is 0 (the configured limit; the jog speed: no jog) or a normal
+/// float from 1e-6 of the configured limit up to it; anything else is 03 and changes nothing.
+#[test]
+fn subnormal_and_absurdly_small_motion_limits_are_refused() {
+    let (map, status, mut cmds) = setup("");
+    // The knife's defaults: 20 rad/s, 200 rad/s^2, 5000 rad/s^3, in deg.
+    let limits = [
+        (104, 20.0f64.to_degrees()),
+        (106, 200.0f64.to_degrees()),
+        (108, 5000.0f64.to_degrees()),
+        (110, 20.0f64.to_degrees()),
+    ];
+    for (addr, configured) in limits {
+        let min = configured * MIN_LIMIT_FRACTION;
+        for bad in [
+            f32::from_bits(1), // 1.4e-45: an integer 1 written into a REAL
+            f32::MIN_POSITIVE / 2.0,
+            1e-30,
+            (min * 0.99) as f32,
+            f32::INFINITY,
+            -f32::MIN_POSITIVE,
+        ] {
+            let before = cmds.clone();
+            assert_eq!(
+                map.write(addr, &f32_words(bad), &status, &mut cmds),
+                Err(ExceptionCode::IllegalDataValue),
+                "register {addr}: {bad:e}"
+            );
+            assert_eq!(cmds, before, "register {addr}: {bad:e} changed nothing");
+        }
+        for good in [
+            0.0,
+            -0.0,
+            (min * 1.01) as f32,
+            1.0,
+            (configured * 0.999) as f32,
+        ] {
+            assert_eq!(
+                map.write(addr, &f32_words(good), &status, &mut cmds),
+                Ok(()),
+                "register {addr}: {good:e}"
+            );
+        }
+    }
+    assert_eq!(
+        cmds.axes[0].jog_velocity,
+        (20.0f64.to_degrees() * 0.999) as f32 as f64
+    );
+    // -0.0 is stored as 0: the configured limit.
+    map.write(104, &f32_words(-0.0), &status, &mut cmds)
+        .unwrap();
+    assert!(cmds.axes[0].velocity_limit == 0.0 && cmds.axes[0].velocity_limit.is_sign_positive());
+    // The joints of a group: the same rule against each joint's configured limits.
+    let (map, status, mut cmds) = cell();
+    for name in [
+        "group0.velocity_limit_j1",
+        "group0.acceleration_limit_j2",
+        "group0.jerk_limit_j1",
+    ] {
+        let addr = map.by_name(name).unwrap().address;
+        assert_eq!(
+            map.write(addr, &f32_words(f32::from_bits(1)), &status, &mut cmds),
+            Err(ExceptionCode::IllegalDataValue),
+            "{name}"
+        );
+        assert_eq!(
+            map.write(addr, &f32_words(0.5), &status, &mut cmds),
+            Ok(()),
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn log_lines_dropped_is_the_logs_count_as_a_wrapping_uint32() {
+    use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+    use std::sync::Arc;
+    for (extra, order) in [
+        ("", [0, 1]),
+        ("[modbus]\nword_order = \"low_first\"", [1, 0]),
+    ] {
+        let count = Arc::new(AtomicU64::new(0));
+        let c = count.clone();
+        let (map, status, cmds) = setup(extra);
+        let map = map.with_log_dropped(move || c.load(Relaxed));
+        let r = map.by_name("gateway.log_lines_dropped").unwrap();
+        assert_eq!(
+            (r.table, r.address, r.ty, r.access),
+            (
+                Table::Input,
+                LOG_LINES_DROPPED,
+                ValueType::U32,
+                Access::ReadOnly
+            )
+        );
+        assert_eq!(LOG_LINES_DROPPED, 36, "after the server counters at 22..35");
+        let read = || {
+            map.read(Table::Input, LOG_LINES_DROPPED, 2, &status, &cmds)
+                .unwrap()
+        };
+        let words = |hi: u16, lo: u16| {
+            let w = [hi, lo];
+            vec![w[order[0]], w[order[1]]]
+        };
+        assert_eq!(read(), words(0, 0));
+        count.store(0x0001_0002, Relaxed);
+        assert_eq!(read(), words(1, 2), "{extra}");
+        count.store(0x0000_0001_FFFF_0005, Relaxed);
+        assert_eq!(read(), words(0xFFFF, 5), "wraps at 2^32");
+        // Read with the server counters in one request.
+        let block = map
+            .read(Table::Input, SERVER_COUNTERS_BASE, 16, &status, &cmds)
+            .unwrap();
+        assert_eq!(block[14..], words(0xFFFF, 5)[..]);
     }
 }

@@ -1,8 +1,14 @@
 //! The Modbus/TCP interface for the PLC: the register map and the server.
+pub mod export;
+pub mod framing;
+pub mod log_limit;
 pub mod map;
 pub mod server;
+pub mod tls;
 
 pub use map::RegisterMap;
 
+#[cfg(test)]
+mod avail_tests;
 #[cfg(test)]
 mod map_tests;

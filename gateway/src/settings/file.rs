@@ -68,9 +68,60 @@ pub struct ModbusFile {
     #[serde(default = "default_word_order")]
     pub word_order: String,
     /// The PLC must change `gateway.watchdog` at least this often, or every axis is stopped
-    /// (milliseconds; 0 disables the watchdog).
-    #[serde(default)]
+    /// (milliseconds; default 500; 0 turns the watchdog off, logged as a WARN at start).
+    #[serde(default = "default_watchdog_timeout_ms")]
     pub watchdog_timeout_ms: u64,
+    // Availability (issue 16): nobody can hold every slot, or the listener, away from the PLC.
+    /// Seconds a connection may go without beginning a request before it is closed (0 = never).
+    #[serde(default = "default_idle_timeout_s")]
+    pub idle_timeout_s: u64,
+    /// Milliseconds within which a request, once its first byte has arrived, must be complete
+    /// (and a response must be taken by the client); the connection is closed otherwise.
+    #[serde(default = "default_frame_timeout_ms")]
+    pub frame_timeout_ms: u64,
+    /// TCP keepalive: seconds of silence before the first probe (0 turns keepalive off).
+    #[serde(default = "default_keepalive_idle_s")]
+    pub keepalive_idle_s: u64,
+    /// TCP keepalive: seconds between probes.
+    #[serde(default = "default_keepalive_interval_s")]
+    pub keepalive_interval_s: u64,
+    /// TCP keepalive: unanswered probes after which the connection is dropped.
+    #[serde(default = "default_keepalive_count")]
+    pub keepalive_count: u32,
+    /// The PLC's addresses (IP addresses or CIDR blocks): `reserved_connections` of the
+    /// read-write listener's slots are kept for them. Empty: no slot is reserved.
+    #[serde(default)]
+    pub reserved_for: Vec<String>,
+    /// Slots of `max_connections` that only `reserved_for` addresses may take.
+    #[serde(default = "default_reserved_connections")]
+    pub reserved_connections: usize,
+    /// `[modbus.tls]`: the Modbus/TCP Security listener (off unless the table is there).
+    #[serde(default)]
+    pub tls: Option<TlsFile>,
+}
+
+/// `[modbus.tls]`: Modbus/TCP Security (MB-TCP-Security): TLS 1.2 or 1.3 with mutual
+/// authentication; the rights of a client come from the Modbus role of its certificate.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsFile {
+    /// Address and port of the TLS listener (802 is the port of MB-TCP-Security).
+    #[serde(default = "default_tls_listen")]
+    pub listen: String,
+    /// PEM file: the server's certificate, then the intermediate certificates of its chain.
+    pub cert: String,
+    /// PEM file: the server certificate's private key (PKCS#8, PKCS#1 or SEC1).
+    pub key: String,
+    /// PEM file: the CA certificates that client certificates must chain to.
+    pub client_ca: String,
+    /// Role (the certificate's Modbus role extension) to rights: "read" or "read_write". A
+    /// certificate without a role, or with a role not in this table, is refused.
+    #[serde(default)]
+    pub roles: std::collections::BTreeMap<String, String>,
+    /// Milliseconds a client has to complete the TLS handshake; its connection (and slot) is
+    /// closed otherwise.
+    #[serde(default = "default_tls_handshake_timeout_ms")]
+    pub handshake_timeout_ms: u64,
 }
 
 impl Default for ModbusFile {
@@ -82,7 +133,15 @@ impl Default for ModbusFile {
             max_connections: default_max_connections(),
             allow: Vec::new(),
             word_order: default_word_order(),
-            watchdog_timeout_ms: 0,
+            watchdog_timeout_ms: default_watchdog_timeout_ms(),
+            idle_timeout_s: default_idle_timeout_s(),
+            frame_timeout_ms: default_frame_timeout_ms(),
+            keepalive_idle_s: default_keepalive_idle_s(),
+            keepalive_interval_s: default_keepalive_interval_s(),
+            keepalive_count: default_keepalive_count(),
+            reserved_for: Vec::new(),
+            reserved_connections: default_reserved_connections(),
+            tls: None,
         }
     }
 }
@@ -598,8 +657,35 @@ pub fn default_modbus_listen() -> String {
 pub fn default_max_connections() -> usize {
     8
 }
+pub fn default_watchdog_timeout_ms() -> u64 {
+    crate::watchdog::DEFAULT_TIMEOUT_MS
+}
 pub fn default_word_order() -> String {
     "high_first".into()
+}
+pub fn default_idle_timeout_s() -> u64 {
+    60
+}
+pub fn default_frame_timeout_ms() -> u64 {
+    2000
+}
+pub fn default_keepalive_idle_s() -> u64 {
+    10
+}
+pub fn default_keepalive_interval_s() -> u64 {
+    5
+}
+pub fn default_keepalive_count() -> u32 {
+    3
+}
+pub fn default_reserved_connections() -> usize {
+    2
+}
+pub fn default_tls_listen() -> String {
+    "0.0.0.0:802".into()
+}
+pub fn default_tls_handshake_timeout_ms() -> u64 {
+    3000
 }
 pub fn default_bus_kind() -> String {
     "socketcan".into()

@@ -5,14 +5,26 @@
 //! 2. [`validated`]: the checked core structs the service runs on, built by [`Settings::load`],
 //!    which refuses values out of range with the key and the reason.
 //!
-//! Environment overrides: `LINEGATE__MODBUS__LISTEN=0.0.0.0:502` sets `modbus.listen`. The
-//! `config` crate lowercases keys and splits on the separator, hence `__` between levels.
-//! Arrays of tables (`[[bus]]`, `[[bus.axis]]`) are set in the file, not from the environment.
+//! Typing is strict ([`strict`]): no value is coerced to the type of its key, in the file or
+//! from the environment (`node_id = 1.5`, `node_id = "7"`, `enabled = "yes"` are errors that
+//! name the key). The file is read with a bound ([`MAX_CONFIG_BYTES`]), so `/dev/zero` or a
+//! FIFO neither fills the memory nor hangs the load.
+//!
+//! Environment overrides: `LINEGATE__MODBUS__LISTEN=0.0.0.0:502` sets `modbus.listen` (keys
+//! lowercased, levels separated by `__`); the text is parsed by the type of the key it sets (see
+//! [`strict`]). Arrays of tables (`[[bus]]`, `[[bus.axis]]`) are made in the file; the
+//! environment can set keys of their elements by index (`LINEGATE__BUS__0__INTERFACE=can1`).
+//!
+//! Not the `config` crate (which this module used before): it coerces every value to the type
+//! asked for (`1.5` to node 2, `true` to node 1, `"7"` to node 7, `"yes"` to true) and parses an
+//! environment text by its look rather than by its key; neither can be turned off.
 
 pub mod file;
+pub mod strict;
 pub mod validated;
 
 use std::collections::HashMap;
+use std::io::Read as _;
 use std::path::Path;
 
 pub use validated::{
@@ -35,6 +47,79 @@ pub enum SettingsError {
     },
 }
 
+/// Largest configuration file [bytes]: a configuration is a few kilobytes; anything near this
+/// is not one (or is `/dev/zero`).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Reads at most `limit` bytes of `path`; a longer file is refused, and so are a directory, a
+/// FIFO and a socket (opening a FIFO waits for a writer; a FIFO or socket can also stream for
+/// ever). A device is read up to the bound (`/dev/null` is empty, `/dev/zero` is too long).
+/// The error is the reason alone (the caller names the file).
+pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, String> {
+    use std::os::unix::fs::{FileTypeExt as _, OpenOptionsExt as _};
+    // Non-blocking, so that opening a FIFO without a writer returns at once (a regular file
+    // ignores the flag).
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|e| format!("cannot read the file: {e}"))?;
+    let meta = file
+        .metadata()
+        .map_err(|e| format!("cannot read the file: {e}"))?;
+    let kind = meta.file_type();
+    if kind.is_dir() {
+        return Err("cannot read the file: it is a directory".into());
+    }
+    if kind.is_fifo() || kind.is_socket() {
+        return Err("cannot read the file: it is a FIFO or a socket, not a regular file".into());
+    }
+    if kind.is_file() && meta.len() > limit {
+        return Err(format!(
+            "cannot read the file: it has {} bytes, more than the {limit} allowed",
+            meta.len()
+        ));
+    }
+    let mut bytes = Vec::new();
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read the file: {e}"))?;
+    if bytes.len() as u64 > limit {
+        return Err(format!(
+            "cannot read the file: it has more than the {limit} bytes allowed"
+        ));
+    }
+    Ok(bytes)
+}
+
+/// The `LINEGATE__...` variables of the process environment. A variable whose name or value is
+/// not UTF-8 is an error only if its name starts with the prefix (others are not ours).
+fn process_env(origin: &str) -> Result<Vec<(String, String)>, SettingsError> {
+    let mut vars = Vec::new();
+    for (name, value) in std::env::vars_os() {
+        let is_ours = name
+            .as_encoded_bytes()
+            .starts_with(strict::ENV_PREFIX.as_bytes());
+        if !is_ours {
+            continue;
+        }
+        match (name.into_string(), value.into_string()) {
+            (Ok(n), Ok(v)) => vars.push((n, v)),
+            (n, _) => {
+                let shown = match n {
+                    Ok(n) => n,
+                    Err(n) => n.to_string_lossy().into_owned(),
+                };
+                return Err(SettingsError::Load {
+                    path: origin.to_string(),
+                    message: format!("environment variable {shown}: not UTF-8 text"),
+                });
+            }
+        }
+    }
+    Ok(vars)
+}
+
 impl Settings {
     /// Loads `path` with overrides from the process environment.
     pub fn load(path: &Path) -> Result<Self, SettingsError> {
@@ -48,46 +133,64 @@ impl Settings {
         env: Option<HashMap<String, String>>,
     ) -> Result<Self, SettingsError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SettingsError::Load {
+        let load_err = |message: String| SettingsError::Load {
             path: shown.clone(),
-            message: format!("cannot read the file: {e}"),
+            message,
+        };
+        let bytes = read_bounded(path, MAX_CONFIG_BYTES).map_err(load_err)?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            load_err(format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ))
         })?;
         Self::from_toml_str(&text, &shown, env)
     }
 
-    /// Parses and validates TOML text; `origin` names it in errors.
+    /// Parses and validates TOML text; `origin` names it in errors. `env`: the variables to
+    /// take overrides from (`None`: the process environment).
     pub fn from_toml_str(
         text: &str,
         origin: &str,
         env: Option<HashMap<String, String>>,
     ) -> Result<Self, SettingsError> {
-        let load_err = |e: config::ConfigError| SettingsError::Load {
+        let load_err = |message: String| SettingsError::Load {
             path: origin.to_string(),
-            message: e.to_string(),
+            message,
         };
-        // Parse with the toml crate first: its errors carry the line and column.
-        toml::from_str::<toml::Value>(text).map_err(|e| SettingsError::Load {
-            path: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
+        // The toml crate's errors carry the line and column.
+        let table: toml::Table =
+            toml::from_str(text).map_err(|e| load_err(e.to_string().trim_end().to_string()))?;
+        let vars = match env {
+            Some(map) => map.into_iter().collect(),
+            None => process_env(origin)?,
+        };
+        let mut tree = strict::Node::from(table);
+        let from_env = strict::overlay_env(&mut tree, vars).map_err(|e| load_err(e.to_string()))?;
+        let raw: file::FileConfig = strict::from_node(tree).map_err(|mut e| {
+            // A table the environment made on its way to a key: name the variable.
+            if e.var.is_none() {
+                let inside = format!("{}.", e.key);
+                e.var = from_env
+                    .iter()
+                    .find(|(k, _)| k.starts_with(&inside))
+                    .map(|(_, var)| var.clone());
+            }
+            load_err(e.to_string())
         })?;
-        let mut environment = config::Environment::with_prefix("LINEGATE")
-            .prefix_separator("__")
-            .separator("__")
-            .try_parsing(true);
-        if let Some(map) = env {
-            environment = environment.source(Some(map.into_iter().collect()));
-        }
-        let raw: file::FileConfig = config::Config::builder()
-            .add_source(config::File::from_str(text, config::FileFormat::Toml))
-            .add_source(environment)
-            .build()
-            .map_err(load_err)?
-            .try_deserialize()
-            .map_err(load_err)?;
-        Settings::try_from_file(raw).map_err(|(key, reason)| SettingsError::Invalid {
-            path: origin.to_string(),
-            key,
-            reason,
+        Settings::try_from_file(raw).map_err(|(key, mut reason)| {
+            // A refused value that came from the environment: say which variable set it.
+            if let Some((_, var)) = from_env
+                .iter()
+                .find(|(k, _)| key == *k || key.starts_with(&format!("{k}.")))
+            {
+                reason.push_str(&format!(" (from the environment: {var})"));
+            }
+            SettingsError::Invalid {
+                path: origin.to_string(),
+                key,
+                reason,
+            }
         })
     }
 }

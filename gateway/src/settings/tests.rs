@@ -1,4 +1,5 @@
 use std::collections::HashMap;
+use std::path::Path;
 use std::time::Duration;
 
 use super::*;
@@ -36,7 +37,7 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(m.max_connections, 8);
     assert!(m.allow.is_empty());
     assert_eq!(m.word_order, WordOrder::HighFirst);
-    assert_eq!(m.watchdog_timeout, None);
+    assert_eq!(m.watchdog_timeout, Some(Duration::from_millis(500)));
     let b = &s.buses[0];
     assert_eq!(
         b.kind,
@@ -194,9 +195,16 @@ fn out_of_range_values_name_key_and_reason() {
             "bus[0].axis[0].settling.position_window_ms",
         ),
         (
+            // 6 N m of a 0.1 N m motor is 60000 thousandths: more than 0x6071 carries.
+            "node_id = 1",
+            "node_id = 1\n[bus.axis.scaling]\nrated_torque_nm = 0.1",
+            "bus[0].axis[0].limits.torque_nm",
+        ),
+        (
+            // Below 0x6076's resolution (1 mN m), refused at its own key.
             "node_id = 1",
             "node_id = 1\n[bus.axis.scaling]\nrated_torque_nm = 0.0001",
-            "bus[0].axis[0].limits.torque_nm",
+            "bus[0].axis[0].scaling.rated_torque_nm",
         ),
         (
             "interface = \"vcan0\"",
@@ -462,4 +470,551 @@ fn the_gateway_supervision_keys_are_checked() {
         load("[[bus]]\nname = \"s\"\nkind = \"sim\"\n[[bus.axis]]\nname = \"a\"\nnode_id = 1\n")
             .unwrap();
     assert_eq!(s.buses[0].master.rpdo_deadline, None);
+}
+
+fn load_env(text: &str, env: &[(&str, &str)]) -> Result<Settings, SettingsError> {
+    let env = env
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    Settings::from_toml_str(text, "test.toml", Some(env))
+}
+
+fn load_error(text: &str) -> String {
+    load(text).unwrap_err().to_string()
+}
+
+#[test]
+fn no_value_is_coerced_to_the_type_of_its_key() {
+    let two = format!("{MINIMAL}\n[[bus.axis]]\nname = \"infeed\"\nnode_id = 2\n");
+    for (value, found) in [
+        ("1.5", "a float (1.5)"),
+        ("true", "a boolean (true)"),
+        ("\"7\"", "a string (\"7\")"),
+        ("[2]", "an array"),
+        ("{ id = 2 }", "a table"),
+    ] {
+        let err = load_error(&two.replace("node_id = 2", &format!("node_id = {value}")));
+        assert_eq!(
+            err,
+            format!("test.toml: bus[0].axis[1].node_id: expected an integer, found {found}")
+        );
+    }
+    let err = load_error(&MINIMAL.replace("node_id = 1", "node_id = 300"));
+    assert_eq!(
+        err,
+        "test.toml: bus[0].axis[0].node_id: expected an integer from 0 to 255, found 300"
+    );
+    let err = load_error(&MINIMAL.replace("interface", "cycle_us = \"1000\"\ninterface"));
+    assert_eq!(
+        err,
+        "test.toml: bus[0].cycle_us: expected an integer, found a string (\"1000\")"
+    );
+    let err = load_error(&format!("[modbus]\nenabled = \"yes\"\n{MINIMAL}"));
+    assert_eq!(
+        err,
+        "test.toml: modbus.enabled: expected true or false, found a string (\"yes\")"
+    );
+    let err = load_error(&format!("[gateway]\nname = 7\n{MINIMAL}"));
+    assert_eq!(
+        err,
+        "test.toml: gateway.name: expected a string, found an integer (7)"
+    );
+    let err = load_error(&format!("[gateway]\nstatus_interval_s = \"1\"\n{MINIMAL}"));
+    assert_eq!(
+        err,
+        "test.toml: gateway.status_interval_s: expected a number, found a string (\"1\")"
+    );
+    let err = load_error(&MINIMAL.replace("node_id = 1", "node_id = 1\nlimits = \"fast\""));
+    assert_eq!(
+        err,
+        "test.toml: bus[0].axis[0].limits: expected a table, found a string (\"fast\")"
+    );
+    let err = load_error(&format!("[modbus]\nallow = \"127.0.0.1\"\n{MINIMAL}"));
+    assert!(
+        err.starts_with("test.toml: modbus.allow: expected an array"),
+        "{err}"
+    );
+    let err = load_error("[[bus]]\ninterface = \"vcan0\"\n");
+    assert_eq!(err, "test.toml: bus[0]: missing field `name`");
+    // An integer where a float belongs is that number.
+    let s = load(&MINIMAL.replace(
+        "node_id = 1",
+        "node_id = 1\n[bus.axis.limits]\ntorque_nm = 5",
+    ))
+    .unwrap();
+    assert_eq!(s.buses[0].axes[0].torque_limit_nm, 5.0);
+}
+
+#[test]
+fn environment_values_are_parsed_by_the_type_of_their_key() {
+    let s = load_env(
+        MINIMAL,
+        &[
+            ("LINEGATE__GATEWAY__NAME", "123"),
+            ("LINEGATE__GATEWAY__STATUS_INTERVAL_S", "2"),
+            ("LINEGATE__MODBUS__MAX_CONNECTIONS", "4"),
+            ("LINEGATE__MODBUS__ALLOW", "[\"10.0.0.0/8\"]"),
+            ("LINEGATE__MODBUS__READ_ONLY_LISTEN", "127.0.0.1:5503"),
+            ("LINEGATE__BUS__0__CYCLE_US", "2000"),
+            ("LINEGATE__BUS__0__AXIS__0__LIMITS__TORQUE_NM", "3.5"),
+            ("LINEGATE_LOG", "debug"),
+        ],
+    )
+    .unwrap();
+    assert_eq!(s.gateway_name, "123");
+    assert_eq!(s.status_interval, Some(Duration::from_secs(2)));
+    let m = s.modbus.as_ref().unwrap();
+    assert_eq!(m.max_connections, 4);
+    assert_eq!(m.allow.len(), 1);
+    assert_eq!(m.read_only_listen, Some("127.0.0.1:5503".parse().unwrap()));
+    assert_eq!(s.buses[0].cycle, Duration::from_millis(2));
+    assert_eq!(s.buses[0].axes[0].torque_limit_nm, 3.5);
+    let off = load_env(MINIMAL, &[("LINEGATE__MODBUS__ENABLED", "false")]).unwrap();
+    assert!(off.modbus.is_none());
+
+    let err = |env: &[(&str, &str)]| load_env(MINIMAL, env).unwrap_err().to_string();
+    assert_eq!(
+        err(&[("LINEGATE__MODBUS__MAX_CONNECTIONS", "4.0")]),
+        "test.toml: modbus.max_connections: expected an integer, found a float (4) (from the environment: LINEGATE__MODBUS__MAX_CONNECTIONS)"
+    );
+    assert_eq!(
+        err(&[("LINEGATE__BUS__0__AXIS__0__NODE_ID", "1.5")]),
+        "test.toml: bus[0].axis[0].node_id: expected an integer, found a float (1.5) (from the environment: LINEGATE__BUS__0__AXIS__0__NODE_ID)"
+    );
+    assert_eq!(
+        err(&[("LINEGATE__MODBUS__ENABLED", "yes")]),
+        "test.toml: modbus.enabled: expected true or false, found a string (\"yes\") (from the environment: LINEGATE__MODBUS__ENABLED)"
+    );
+    assert_eq!(
+        err(&[("LINEGATE__GATEWAY__STATUS_INTERVAL_S", "")]),
+        "test.toml: gateway.status_interval_s: expected a number, found an empty string (from the environment: LINEGATE__GATEWAY__STATUS_INTERVAL_S)"
+    );
+    // An unknown key, from the environment as from the file.
+    let e = err(&[("LINEGATE__GATEWAY__NAEM", "x")]);
+    assert!(
+        e.starts_with("test.toml: gateway.naem: unknown field `naem`")
+            && e.ends_with("(from the environment: LINEGATE__GATEWAY__NAEM)"),
+        "{e}"
+    );
+    let e = err(&[("LINEGATE__BUS__1__NAME", "x")]);
+    assert!(
+        e.starts_with("test.toml: bus: has 1 element(s) in the file"),
+        "{e}"
+    );
+    let e = err(&[("LINEGATE__GATEWAY__NAME__FIRST", "x")]);
+    assert!(
+        e.contains("gateway.name: expected a string, found a table"),
+        "{e}"
+    );
+    assert!(e.contains("LINEGATE__GATEWAY__NAME__FIRST"), "{e}");
+    let e = err(&[("LINEGATE__", "x")]);
+    assert!(e.contains("names no key"), "{e}");
+    // A refused value names the variable that set it.
+    let e = err(&[("LINEGATE__GATEWAY__STATUS_INTERVAL_S", "1e20")]);
+    assert_eq!(
+        e,
+        "test.toml: `gateway.status_interval_s` is 100000000000000000000, must be 0 (off) or 0.1 to 86400 s (from the environment: LINEGATE__GATEWAY__STATUS_INTERVAL_S)"
+    );
+}
+
+#[test]
+fn the_status_interval_is_off_or_between_a_tenth_of_a_second_and_a_day() {
+    let with = |v: &str| format!("[gateway]\nstatus_interval_s = {v}\n{MINIMAL}");
+    assert_eq!(load(&with("0")).unwrap().status_interval, None);
+    assert_eq!(
+        load(&with("0.1")).unwrap().status_interval,
+        Some(Duration::from_millis(100))
+    );
+    assert_eq!(
+        load(&with("86400")).unwrap().status_interval,
+        Some(Duration::from_secs(86_400))
+    );
+    for v in [
+        "1e20", "1e-10", "0.09", "86401", "-1", "nan", "inf", "-inf", "5e-324",
+    ] {
+        let (key, reason) = refusal(&with(v));
+        assert_eq!(key, "gateway.status_interval_s", "{v}");
+        assert!(
+            reason.contains("0 (off) or 0.1 to 86400 s"),
+            "{v}: {reason}"
+        );
+    }
+}
+
+/// Every limit of an axis that must be positive refuses zero, a negative number, a subnormal,
+/// a tiny number, infinity and NaN, naming its key.
+#[test]
+fn positive_limits_refuse_zero_subnormal_tiny_and_non_finite_values() {
+    let keys = [
+        ("scaling", "gear_ratio"),
+        ("scaling", "rated_torque_nm"),
+        ("scaling", "user_units_per_rev"),
+        ("limits", "torque_nm"),
+        ("limits", "velocity_rad_s"),
+        ("limits", "acceleration_rad_s2"),
+        ("limits", "jerk_rad_s3"),
+        ("limits", "following_error_rad"),
+        ("model", "inertia_kg_m2"),
+        ("friction", "stribeck_rad_s"),
+        ("friction", "sigma0_nm_rad"),
+        ("tuning", "bandwidth_rad_s"),
+        ("tuning", "adaptation_gamma"),
+        ("tuning", "adaptation_k1"),
+        ("settling", "position_window_rad"),
+        ("settling", "standstill_velocity_rad_s"),
+    ];
+    for (section, key) in keys {
+        for v in [
+            "0.0", "-1.0", "5e-324", "1e-45", "1e-12", "inf", "nan", "-inf",
+        ] {
+            let text = MINIMAL.replace(
+                "node_id = 1",
+                &format!("node_id = 1\n[bus.axis.{section}]\n{key} = {v}"),
+            );
+            let (k, reason) = refusal(&text);
+            assert_eq!(
+                k,
+                format!("bus[0].axis[0].{section}.{key}"),
+                "{v}: {reason}"
+            );
+        }
+    }
+    // Heater and arm model quantities too.
+    for (section, key) in [
+        ("model", "gain_k_per_pct"),
+        ("model", "time_constant_s"),
+        ("model", "dead_time_s"),
+    ] {
+        for v in ["0.0", "-1.0", "5e-324", "1e-12", "inf", "nan", "1e12"] {
+            let text = CELL.replace(
+                "node_id = 10",
+                &format!("node_id = 10\n[bus.heater.{section}]\n{key} = {v}"),
+            );
+            let (k, reason) = refusal(&text);
+            assert_eq!(
+                k,
+                format!("bus[0].heater[0].{section}.{key}"),
+                "{v}: {reason}"
+            );
+        }
+    }
+    for key in ["v_kg_m2", "q01_kg_m2"] {
+        for v in ["0.0", "5e-324", "1e-12", "inf", "nan", "1e12"] {
+            let text = CELL.replace(
+                "joints = [\"shoulder\", \"elbow\"]",
+                &format!("joints = [\"shoulder\", \"elbow\"]\n[bus.group.model]\n{key} = {v}"),
+            );
+            let (k, _) = refusal(&text);
+            assert_eq!(k, format!("bus[0].group[0].model.{key}"), "{v}");
+        }
+    }
+}
+
+#[test]
+fn limits_beyond_the_drive_objects_are_refused() {
+    let axis = |section: &str, line: &str| {
+        MINIMAL.replace(
+            "node_id = 1",
+            &format!("node_id = 1\n[bus.axis.{section}]\n{line}"),
+        )
+    };
+    // 6064h is INTEGER32 counts: with 2^17 counts per rev and a 100:1 gear, 2^31 counts are
+    // 1029 rad at the load.
+    let (k, _) = refusal(&axis(
+        "scaling",
+        "gear_ratio = 100.0\n[bus.axis.limits]\nsoft_max_rad = 2000.0",
+    ));
+    assert_eq!(k, "bus[0].axis[0].limits.soft_max_rad");
+    assert!(load(&axis(
+        "scaling",
+        "gear_ratio = 100.0\n[bus.axis.limits]\nsoft_max_rad = 1000.0\nsoft_min_rad = -1000.0"
+    ))
+    .is_ok());
+    // One encoder count is the smallest following error and position window.
+    let (k, _) = refusal(&axis("limits", "following_error_rad = 1e-5"));
+    assert_eq!(k, "bus[0].axis[0].limits.following_error_rad");
+    let (k, _) = refusal(&axis("settling", "position_window_rad = 1e-5"));
+    assert_eq!(k, "bus[0].axis[0].settling.position_window_rad");
+    // A torque limit below one thousandth of the rated torque commands nothing.
+    let (k, reason) = refusal(&axis("limits", "torque_nm = 0.001"));
+    assert_eq!(k, "bus[0].axis[0].limits.torque_nm");
+    assert!(reason.contains("0x6071"), "{reason}");
+    let (k, _) = refusal(&format!(
+        "[modbus]\nwatchdog_timeout_ms = 9223372036854775807\n{MINIMAL}"
+    ));
+    assert_eq!(k, "modbus.watchdog_timeout_ms");
+}
+
+#[test]
+fn a_sim_bus_refuses_what_the_simulator_refuses() {
+    let sim = "[[bus]]\nname = \"s\"\nkind = \"sim\"\n[[bus.axis]]\nname = \"a\"\nnode_id = 1\n[bus.axis.scaling]\n";
+    // A real drive may have a 1:10000 gear; the simulated one stops at 1000.
+    let (k, reason) = refusal(&format!("{sim}gear_ratio = 1e4\n"));
+    assert_eq!(k, "bus[0].axis[0].scaling.gear_ratio");
+    assert!(reason.contains("simulated"), "{reason}");
+    assert!(load(&format!(
+        "{MINIMAL}[bus.axis.scaling]\ngear_ratio = 1e4\n[bus.axis.limits]\ntorque_nm = 100.0\nsoft_min_rad = -10.0\nsoft_max_rad = 10.0\nvelocity_rad_s = 5.0\n"
+    ))
+    .is_ok());
+    let (k, _) = refusal(&format!("{sim}rated_torque_nm = 2000.0\n"));
+    assert_eq!(k, "bus[0].axis[0].scaling.rated_torque_nm");
+    assert!(load(&format!("{sim}gear_ratio = 1000.0\nrated_torque_nm = 1000.0\n[bus.axis.limits]\ntorque_nm = 1000.0\nsoft_min_rad = -10.0\nsoft_max_rad = 10.0\n")).is_ok());
+}
+
+#[test]
+fn every_group_that_validates_has_a_controller() {
+    for (kp, kv, q) in [
+        (0.01, 0.01, 1e-3),
+        (1e6, 0.01, 1e-3),
+        (0.01, 1e4, 1e6),
+        (1e6, 1e4, 1e6),
+        (1e6, 0.01, 1e6),
+    ] {
+        let text = CELL.replace(
+            "joints = [\"shoulder\", \"elbow\"]",
+            &format!("joints = [\"shoulder\", \"elbow\"]\n[bus.group.tuning]\nkp_per_s2 = {kp}\nkv_per_s = {kv}\nlyapunov_q = {q}"),
+        );
+        match load(&text) {
+            Ok(s) => assert!(crate::group::try_controller(&s.buses[0].groups[0]).is_ok()),
+            Err(SettingsError::Invalid { key, .. }) => assert_eq!(key, "bus[0].group[0].tuning"),
+            Err(e) => panic!("{e}"),
+        }
+    }
+}
+
+#[test]
+fn a_file_is_read_with_a_bound() {
+    let dir = std::env::temp_dir().join(format!("linegate-settings-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let big = dir.join("big.toml");
+    let mut text = String::from(MINIMAL);
+    while text.len() as u64 <= MAX_CONFIG_BYTES {
+        text.push_str("# a comment line to make the file long, long, long, long, long\n");
+    }
+    std::fs::write(&big, &text).unwrap();
+    let err = Settings::load_with_env(&big, Some(HashMap::new()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("more than the 1048576 allowed"), "{err}");
+    let err = Settings::load_with_env(Path::new("/dev/zero"), Some(HashMap::new()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("more than the 1048576 bytes allowed"), "{err}");
+    let err = Settings::load_with_env(&dir, Some(HashMap::new()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("is a directory"), "{err}");
+    let bin = dir.join("garbage.toml");
+    std::fs::write(&bin, [0xff, 0xfe, 0x00, 0x41]).unwrap();
+    let err = Settings::load_with_env(&bin, Some(HashMap::new()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("not UTF-8"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `[modbus.tls]` (Modbus/TCP Security): PEM files made here with rcgen.
+mod tls {
+    use super::*;
+
+    struct Files {
+        dir: std::path::PathBuf,
+    }
+
+    impl Drop for Files {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+
+    impl Files {
+        /// A CA, a server certificate with its key, and a second key, in a new directory.
+        fn new(tag: &str) -> Self {
+            let dir = std::env::temp_dir().join(format!(
+                "linegate-settings-tls-{tag}-{}",
+                std::process::id()
+            ));
+            std::fs::create_dir_all(&dir).unwrap();
+            let mut ca = rcgen::CertificateParams::new(Vec::<String>::new()).unwrap();
+            ca.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+            let ca = rcgen::CertifiedIssuer::self_signed(ca, rcgen::KeyPair::generate().unwrap())
+                .unwrap();
+            let key = rcgen::KeyPair::generate().unwrap();
+            let cert = rcgen::CertificateParams::new(vec!["localhost".to_string()])
+                .unwrap()
+                .signed_by(&key, &ca)
+                .unwrap();
+            let write = |name: &str, text: String| std::fs::write(dir.join(name), text).unwrap();
+            write("ca.pem", ca.pem());
+            write("server.pem", cert.pem());
+            write("server.key", key.serialize_pem());
+            write(
+                "other.key",
+                rcgen::KeyPair::generate().unwrap().serialize_pem(),
+            );
+            write("garbage.pem", "not PEM at all\n".to_string());
+            Self { dir }
+        }
+
+        fn path(&self, name: &str) -> String {
+            self.dir.join(name).display().to_string()
+        }
+
+        /// A configuration whose `[modbus.tls]` has `cert`, `key`, `client_ca` (file names in
+        /// the directory) and `extra`, with the roles after it.
+        fn config(&self, cert: &str, key: &str, ca: &str, extra: &str, roles: &str) -> String {
+            format!(
+                "[modbus.tls]\ncert = {:?}\nkey = {:?}\nclient_ca = {:?}\n{extra}\n[modbus.tls.roles]\n{roles}\n{MINIMAL}",
+                self.path(cert),
+                self.path(key),
+                self.path(ca)
+            )
+        }
+
+        fn good(&self, extra: &str) -> String {
+            self.config(
+                "server.pem",
+                "server.key",
+                "ca.pem",
+                extra,
+                "operator = \"read_write\"\nmonitor = \"read\"",
+            )
+        }
+    }
+
+    #[test]
+    fn the_tls_listener_is_off_unless_configured() {
+        assert!(load(MINIMAL).unwrap().modbus.unwrap().tls.is_none());
+    }
+
+    #[test]
+    fn defaults_and_roles() {
+        let f = Files::new("defaults");
+        let s = load(&f.good("")).unwrap();
+        let t = s.modbus.unwrap().tls.unwrap();
+        assert_eq!(t.listen, "0.0.0.0:802".parse().unwrap());
+        assert_eq!(t.handshake_timeout, Duration::from_millis(3000));
+        assert_eq!(t.cert_chain.len(), 1);
+        assert_eq!(t.client_ca.len(), 1);
+        assert_eq!(t.roles["operator"], validated::Rights::ReadWrite);
+        assert_eq!(t.roles["monitor"], validated::Rights::Read);
+        assert_eq!(t.roles.len(), 2);
+        assert_eq!(
+            format!("{:?}", t.key),
+            "TlsKey(..)",
+            "no key material in logs"
+        );
+    }
+
+    #[test]
+    fn every_file_and_value_is_checked_with_its_key_named() {
+        let f = Files::new("refusals");
+        let both = "operator = \"read_write\"";
+        let cases = [
+            (
+                f.config("missing.pem", "server.key", "ca.pem", "", both),
+                "modbus.tls.cert",
+                "No such file",
+            ),
+            (
+                f.config("garbage.pem", "server.key", "ca.pem", "", both),
+                "modbus.tls.cert",
+                "no certificate",
+            ),
+            (
+                f.config("server.pem", "garbage.pem", "ca.pem", "", both),
+                "modbus.tls.key",
+                "no private key",
+            ),
+            (
+                f.config("server.pem", "server.pem", "ca.pem", "", both),
+                "modbus.tls.key",
+                "no private key",
+            ),
+            (
+                f.config("server.pem", "other.key", "ca.pem", "", both),
+                "modbus.tls.key",
+                "cannot serve the certificate",
+            ),
+            (
+                f.config("server.pem", "server.key", "server.key", "", both),
+                "modbus.tls.client_ca",
+                "no certificate",
+            ),
+            (
+                f.config("server.pem", "server.key", "missing.pem", "", both),
+                "modbus.tls.client_ca",
+                "No such file",
+            ),
+            (
+                f.config(
+                    "server.pem",
+                    "server.key",
+                    "ca.pem",
+                    "",
+                    "operator = \"write\"",
+                ),
+                "modbus.tls.roles.operator",
+                "must be \"read\" or \"read_write\"",
+            ),
+            (
+                f.config("server.pem", "server.key", "ca.pem", "", ""),
+                "modbus.tls.roles",
+                "is empty",
+            ),
+            (
+                f.config(
+                    "server.pem",
+                    "server.key",
+                    "ca.pem",
+                    "",
+                    "\" x\" = \"read\"",
+                ),
+                "modbus.tls.roles. x",
+                "must not be empty",
+            ),
+            (
+                f.good("handshake_timeout_ms = 0"),
+                "modbus.tls.handshake_timeout_ms",
+                "must be 100 to 60000 ms",
+            ),
+            (
+                f.good("listen = \"127.0.0.1:5502\""),
+                "modbus.tls.listen",
+                "must differ",
+            ),
+            (
+                f.good("listen = \"0.0.0.0:5502\""),
+                "modbus.tls.listen",
+                "must differ",
+            ),
+            (
+                f.good("listen = \"port 802\""),
+                "modbus.tls.listen",
+                "is not an address:port",
+            ),
+        ];
+        for (text, key, reason) in cases {
+            let (k, r) = refusal(&text);
+            assert_eq!(k, key, "{r}");
+            assert!(r.contains(reason), "{key}: {r:?} lacks {reason:?}");
+        }
+    }
+
+    #[test]
+    fn tls_keys_are_strictly_typed() {
+        let f = Files::new("typed");
+        let err = load_error(&f.good("handshake_timeout_ms = \"3000\""));
+        assert!(
+            err.contains("modbus.tls.handshake_timeout_ms: expected an integer"),
+            "{err}"
+        );
+        let err = load_error(&f.good("ciphers = \"ALL\""));
+        assert!(err.contains("ciphers"), "unknown keys are refused: {err}");
+        let err = load_error(&format!(
+            "[modbus.tls]\nkey = \"k\"\nclient_ca = \"c\"\n{MINIMAL}"
+        ));
+        assert!(err.contains("cert"), "cert is required: {err}");
+    }
 }

@@ -9,7 +9,7 @@ use control::process::heater::HeaterParams;
 
 use super::file::{
     AxisFile, BusFile, FileConfig, FrictionFile, GroupFile, HeaterFile, IdentityFile, MasterFile,
-    ModbusFile,
+    ModbusFile, TlsFile,
 };
 use crate::plan::CyclePlan;
 use crate::supervision::{CommErrorReaction, MasterSettings};
@@ -80,6 +80,88 @@ pub struct ModbusSettings {
     pub allow: Vec<AllowEntry>,
     pub word_order: WordOrder,
     pub watchdog_timeout: Option<Duration>,
+    // Availability (issue 16).
+    /// A connection that begins no request for this long is closed (`None`: never).
+    pub idle_timeout: Option<Duration>,
+    /// A request, once begun, must be complete within this long, and a response taken by the
+    /// client; the connection is closed otherwise.
+    pub frame_timeout: Duration,
+    /// TCP keepalive of every connection (`None`: off).
+    pub keepalive: Option<TcpKeepalive>,
+    /// The addresses that `reserved_connections` slots of the read-write listener are kept
+    /// for (empty: no slot is reserved).
+    pub reserved_for: Vec<AllowEntry>,
+    /// Slots of `max_connections` only `reserved_for` may take (0 when it is empty).
+    pub reserved_connections: usize,
+    /// The Modbus/TCP Security listener, if configured.
+    pub tls: Option<TlsSettings>,
+}
+
+/// What a Modbus role may do (`modbus.tls.roles`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rights {
+    /// Read functions only; a write is answered with exception 01 (MB-TCP-Security's answer to
+    /// a request the role is not authorized for).
+    Read,
+    /// Reads and writes (commands).
+    ReadWrite,
+}
+
+impl Rights {
+    pub fn name(self) -> &'static str {
+        match self {
+            Rights::Read => "read",
+            Rights::ReadWrite => "read_write",
+        }
+    }
+}
+
+/// `[modbus.tls]`, validated: the files read and parsed, the key checked against the
+/// certificate (by building the TLS configuration once).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TlsSettings {
+    pub listen: SocketAddr,
+    /// The server's chain, end-entity certificate first.
+    pub cert_chain: Vec<rustls_pki_types::CertificateDer<'static>>,
+    pub key: TlsKey,
+    /// The key's file, as configured (`run` warns if others than its owner may read it).
+    pub key_path: std::path::PathBuf,
+    /// The CA certificates client certificates must chain to.
+    pub client_ca: Vec<rustls_pki_types::CertificateDer<'static>>,
+    pub roles: std::collections::BTreeMap<String, Rights>,
+    pub handshake_timeout: Duration,
+}
+
+/// The server's private key; its Debug shows no key material.
+#[derive(PartialEq)]
+pub struct TlsKey(pub rustls_pki_types::PrivateKeyDer<'static>);
+
+impl Clone for TlsKey {
+    fn clone(&self) -> Self {
+        Self(self.0.clone_key())
+    }
+}
+
+impl std::fmt::Debug for TlsKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TlsKey(..)")
+    }
+}
+
+/// TCP keepalive of a Modbus connection: after `idle` of silence a probe every `interval`;
+/// a peer that answers none of `count` probes is dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TcpKeepalive {
+    pub idle: Duration,
+    pub interval: Duration,
+    pub count: u32,
+}
+
+impl TcpKeepalive {
+    /// How long after it last answered a dead peer is dropped.
+    pub fn dead_after(&self) -> Duration {
+        self.idle + self.interval * self.count
+    }
 }
 
 /// How a bus reaches its drives.
@@ -289,22 +371,46 @@ fn check_range(key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, R
     Ok(v)
 }
 
-fn check_positive(key: &str, v: f64, unit: &str) -> Result<f64, Refusal> {
-    if !v.is_finite() || v <= 0.0 {
-        return refuse(key, format!("is {v}, must be a positive number of {unit}"));
-    }
-    Ok(v)
-}
-
-fn check_nonnegative(key: &str, v: f64, unit: &str) -> Result<f64, Refusal> {
-    if !v.is_finite() || v < 0.0 {
+/// A positive quantity from `lo` (above zero: a documented smallest value, so that zero, a
+/// subnormal or an absurdly small number is refused) to `hi`.
+fn check_positive(key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, Refusal> {
+    debug_assert!(lo > 0.0);
+    if !v.is_finite() || v < lo || v > hi {
         return refuse(
             key,
-            format!("is {v}, must be zero or a positive number of {unit}"),
+            format!("is {v}, must be a positive number of {unit}, from {lo} to {hi}"),
         );
     }
     Ok(v)
 }
+
+/// A quantity from 0 to `hi`.
+fn check_nonnegative(key: &str, v: f64, hi: f64, unit: &str) -> Result<f64, Refusal> {
+    if !v.is_finite() || !(0.0..=hi).contains(&v) {
+        return refuse(
+            key,
+            format!("is {v}, must be zero or a positive number of {unit}, at most {hi}"),
+        );
+    }
+    Ok(v)
+}
+
+/// `gateway.status_interval_s`: 0 (off) or this range [s]. Below 0.1 s the status lines are a
+/// flood (and below 1 ns the interval is zero, which the timer refuses); above a day they tell
+/// nothing.
+pub const STATUS_INTERVAL_S: (f64, f64) = (0.1, 86_400.0);
+
+/// `modbus.watchdog_timeout_ms`: 0 (off) or this range [ms].
+pub const WATCHDOG_TIMEOUT_MS: (u64, u64) = (10, 3_600_000);
+
+/// The simulator's ranges of gear ratio and rated torque (`vcan_sim`'s node configuration): a
+/// `sim` bus refuses a drive outside them.
+pub const SIM_GEAR_RATIO: (f64, f64) = (0.001, 1000.0);
+pub const SIM_RATED_TORQUE_NM: (f64, f64) = (0.001, 1000.0);
+
+/// Longest heater dead time, in loop periods (the self-tuning PID's delay line holds one sample
+/// per period).
+pub const MAX_DEAD_TIME_PERIODS: f64 = 10_000.0;
 
 fn parse_allow(key: &str, s: &str) -> Result<AllowEntry, Refusal> {
     let (addr, prefix) = match s.split_once('/') {
@@ -340,14 +446,21 @@ fn parse_addr(key: &str, s: &str) -> Result<SocketAddr, Refusal> {
 impl Settings {
     /// Validates a file configuration.
     pub fn try_from_file(f: FileConfig) -> Result<Self, Refusal> {
-        if !f.gateway.status_interval_s.is_finite() || f.gateway.status_interval_s < 0.0 {
-            return refuse(
-                "gateway.status_interval_s",
-                "must be zero (off) or a positive number of seconds",
-            );
-        }
-        let status_interval = (f.gateway.status_interval_s > 0.0)
-            .then(|| Duration::from_secs_f64(f.gateway.status_interval_s));
+        let status_interval = match f.gateway.status_interval_s {
+            0.0 => None,
+            s if s.is_finite() && (STATUS_INTERVAL_S.0..=STATUS_INTERVAL_S.1).contains(&s) => {
+                Some(Duration::from_secs_f64(s))
+            }
+            s => {
+                return refuse(
+                    "gateway.status_interval_s",
+                    format!(
+                        "is {s}, must be 0 (off) or {} to {} s",
+                        STATUS_INTERVAL_S.0, STATUS_INTERVAL_S.1
+                    ),
+                )
+            }
+        };
         let modbus = validate_modbus(&f.modbus)?;
         if f.bus.is_empty() {
             return refuse("bus", "no bus configured: add at least one [[bus]] table");
@@ -435,13 +548,82 @@ fn validate_modbus(m: &ModbusFile) -> Result<Option<ModbusSettings>, Refusal> {
     };
     let watchdog_timeout = match m.watchdog_timeout_ms {
         0 => None,
-        ms if ms < 10 => {
+        ms if !(WATCHDOG_TIMEOUT_MS.0..=WATCHDOG_TIMEOUT_MS.1).contains(&ms) => {
             return refuse(
                 "modbus.watchdog_timeout_ms",
-                format!("is {ms}, must be 0 (off) or at least 10 ms"),
+                format!(
+                    "is {ms}, must be 0 (off) or {} to {} ms",
+                    WATCHDOG_TIMEOUT_MS.0, WATCHDOG_TIMEOUT_MS.1
+                ),
             )
         }
         ms => Some(Duration::from_millis(ms)),
+    };
+    // Availability (issue 16).
+    let idle_timeout = match m.idle_timeout_s {
+        0 => None,
+        s if s > 86_400 => {
+            return refuse(
+                "modbus.idle_timeout_s",
+                format!("is {s}, must be 0 (never) or 1 to 86400 s"),
+            )
+        }
+        s => Some(Duration::from_secs(s)),
+    };
+    if !(100..=60_000).contains(&m.frame_timeout_ms) {
+        return refuse(
+            "modbus.frame_timeout_ms",
+            format!("is {}, must be 100 to 60000 ms", m.frame_timeout_ms),
+        );
+    }
+    let keepalive = match m.keepalive_idle_s {
+        0 => None,
+        idle => {
+            for (key, v, max) in [
+                ("modbus.keepalive_idle_s", idle, 7200),
+                ("modbus.keepalive_interval_s", m.keepalive_interval_s, 600),
+                ("modbus.keepalive_count", u64::from(m.keepalive_count), 100),
+            ] {
+                if v == 0 || v > max {
+                    return refuse(key, format!("is {v}, must be 1 to {max}"));
+                }
+            }
+            Some(TcpKeepalive {
+                idle: Duration::from_secs(idle),
+                interval: Duration::from_secs(m.keepalive_interval_s),
+                count: m.keepalive_count,
+            })
+        }
+    };
+    let mut reserved_for = Vec::new();
+    for (i, s) in m.reserved_for.iter().enumerate() {
+        let key = format!("modbus.reserved_for[{i}]");
+        let e = parse_allow(&key, s)?;
+        let allowed = allow.is_empty()
+            || allow
+                .iter()
+                .any(|a| a.prefix <= e.prefix && a.contains(e.addr));
+        if !allowed {
+            return refuse(key, format!("{s:?} is not inside modbus.allow"));
+        }
+        reserved_for.push(e);
+    }
+    let reserved_connections = if reserved_for.is_empty() {
+        0
+    } else if (1..=m.max_connections).contains(&m.reserved_connections) {
+        m.reserved_connections
+    } else {
+        return refuse(
+            "modbus.reserved_connections",
+            format!(
+                "is {}, must be 1 to modbus.max_connections ({})",
+                m.reserved_connections, m.max_connections
+            ),
+        );
+    };
+    let tls = match &m.tls {
+        None => None,
+        Some(t) => Some(validate_tls(t, &[Some(listen), read_only_listen])?),
     };
     Ok(Some(ModbusSettings {
         listen,
@@ -450,7 +632,139 @@ fn validate_modbus(m: &ModbusFile) -> Result<Option<ModbusSettings>, Refusal> {
         allow,
         word_order,
         watchdog_timeout,
+        idle_timeout,
+        frame_timeout: Duration::from_millis(m.frame_timeout_ms),
+        keepalive,
+        reserved_for,
+        reserved_connections,
+        tls,
     }))
+}
+
+/// `modbus.tls.handshake_timeout_ms`: this range [ms].
+pub const TLS_HANDSHAKE_TIMEOUT_MS: (u64, u64) = (100, 60_000);
+/// Largest PEM file [bytes] (a chain or a CA bundle is a few kilobytes).
+pub const MAX_PEM_BYTES: u64 = 1 << 20;
+
+/// The text of a PEM file named by `key`.
+fn read_pem(key: &str, path: &str) -> Result<Vec<u8>, Refusal> {
+    if path.trim().is_empty() {
+        return refuse(key, "must name a PEM file");
+    }
+    super::read_bounded(std::path::Path::new(path), MAX_PEM_BYTES)
+        .map_err(|e| (key.to_string(), format!("{path:?}: {e}")))
+}
+
+/// The certificates of a PEM file; at least one.
+fn read_certs(
+    key: &str,
+    path: &str,
+) -> Result<Vec<rustls_pki_types::CertificateDer<'static>>, Refusal> {
+    use rustls_pki_types::pem::PemObject as _;
+    let pem = read_pem(key, path)?;
+    let certs = rustls_pki_types::CertificateDer::pem_slice_iter(&pem)
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| {
+            (
+                key.to_string(),
+                format!("{path:?}: not PEM certificates: {e}"),
+            )
+        })?;
+    if certs.is_empty() {
+        return refuse(
+            key,
+            format!("{path:?}: no certificate (BEGIN CERTIFICATE) in it"),
+        );
+    }
+    for (i, c) in certs.iter().enumerate() {
+        if let Err(e) = x509_parser::parse_x509_certificate(c) {
+            return refuse(
+                key,
+                format!("{path:?}: certificate {i} does not parse: {e}"),
+            );
+        }
+    }
+    Ok(certs)
+}
+
+fn validate_tls(t: &TlsFile, others: &[Option<SocketAddr>]) -> Result<TlsSettings, Refusal> {
+    use rustls_pki_types::pem::PemObject as _;
+    let listen = parse_addr("modbus.tls.listen", &t.listen)?;
+    // The same port on the same address, or on the wildcard address, could not be bound
+    // twice (port 0 is an ephemeral port of each).
+    let clash = |o: &SocketAddr| {
+        o.port() == listen.port()
+            && listen.port() != 0
+            && (o.ip() == listen.ip() || o.ip().is_unspecified() || listen.ip().is_unspecified())
+    };
+    if others.iter().flatten().any(clash) {
+        return refuse(
+            "modbus.tls.listen",
+            "must differ from modbus.listen and modbus.read_only_listen (the same port on the same or the wildcard address)",
+        );
+    }
+    let cert_chain = read_certs("modbus.tls.cert", &t.cert)?;
+    let pem = read_pem("modbus.tls.key", &t.key)?;
+    let key = rustls_pki_types::PrivateKeyDer::from_pem_slice(&pem).map_err(|e| {
+        (
+            "modbus.tls.key".to_string(),
+            format!(
+                "{:?}: no private key (PKCS#8, PKCS#1 or SEC1 PEM) in it: {e}",
+                t.key
+            ),
+        )
+    })?;
+    let client_ca = read_certs("modbus.tls.client_ca", &t.client_ca)?;
+    if t.roles.is_empty() {
+        return refuse(
+            "modbus.tls.roles",
+            "is empty: name at least one role, for example operator = \"read_write\"",
+        );
+    }
+    let mut roles = std::collections::BTreeMap::new();
+    for (name, rights) in &t.roles {
+        let key = format!("modbus.tls.roles.{name}");
+        if name.trim().is_empty() || name.trim() != name {
+            return refuse(
+                key,
+                "a role name must not be empty nor begin or end with a space",
+            );
+        }
+        let rights = match rights.as_str() {
+            "read" => Rights::Read,
+            "read_write" => Rights::ReadWrite,
+            other => {
+                return refuse(
+                    key,
+                    format!("is {other:?}, must be \"read\" or \"read_write\""),
+                )
+            }
+        };
+        roles.insert(name.clone(), rights);
+    }
+    let ms = t.handshake_timeout_ms;
+    if !(TLS_HANDSHAKE_TIMEOUT_MS.0..=TLS_HANDSHAKE_TIMEOUT_MS.1).contains(&ms) {
+        return refuse(
+            "modbus.tls.handshake_timeout_ms",
+            format!(
+                "is {ms}, must be {} to {} ms",
+                TLS_HANDSHAKE_TIMEOUT_MS.0, TLS_HANDSHAKE_TIMEOUT_MS.1
+            ),
+        );
+    }
+    let tls = TlsSettings {
+        listen,
+        cert_chain,
+        key: TlsKey(key),
+        key_path: std::path::PathBuf::from(&t.key),
+        client_ca,
+        roles,
+        handshake_timeout: Duration::from_millis(ms),
+    };
+    // The key must match the certificate, and the CAs must be usable as trust anchors: the
+    // configuration `run` will build, built once here so `check` refuses what `run` would.
+    crate::modbus::tls::server_config(&tls)?;
+    Ok(tls)
 }
 
 fn validate_bus(
@@ -558,7 +872,7 @@ fn validate_bus(
     let mut node_ids = HashSet::new();
     for (i, a) in b.axis.iter().enumerate() {
         let akey = format!("{key}.axis[{i}]");
-        let axis = validate_axis(&akey, a, cycle)?;
+        let axis = validate_axis(&akey, a, cycle, &kind)?;
         if !node_ids.insert(axis.node_id) {
             return refuse(
                 format!("{akey}.node_id"),
@@ -661,6 +975,16 @@ fn validate_bus(
                 load.load * 100.0, load.frames, load.bits, b.cycle_us, b.bitrate
             ),
         );
+    }
+    if bus.kind == BusKind::Sim {
+        // The simulator checks its nodes when the bus starts: refuse here what it would refuse
+        // then (the explicit checks above name the key; this is the backstop).
+        if let Err(e) = vcan_sim::Simulator::from_config(&crate::sim_bus::sim_config(&bus)) {
+            return refuse(
+                key.to_string(),
+                format!("the simulated bus cannot be built: {e}"),
+            );
+        }
     }
     Ok(bus)
 }
@@ -784,11 +1108,11 @@ fn validate_group(
     let m = &g.model;
     let mk = |f: &str| format!("{key}.model.{f}");
     let model = ArmParams {
-        v_kgm2: check_positive(&mk("v_kg_m2"), m.v_kg_m2, "kg m^2")?,
-        q01_kgm2: check_positive(&mk("q01_kg_m2"), m.q01_kg_m2, "kg m^2")?,
-        q02_kgm2: check_nonnegative(&mk("q02_kg_m2"), m.q02_kg_m2, "kg m^2")?,
-        g1_kgm: check_nonnegative(&mk("g1_kg_m"), m.g1_kg_m, "kg m")?,
-        g2_kgm: check_nonnegative(&mk("g2_kg_m"), m.g2_kg_m, "kg m")?,
+        v_kgm2: check_positive(&mk("v_kg_m2"), m.v_kg_m2, 1e-6, 1e6, "kg m^2")?,
+        q01_kgm2: check_positive(&mk("q01_kg_m2"), m.q01_kg_m2, 1e-6, 1e6, "kg m^2")?,
+        q02_kgm2: check_nonnegative(&mk("q02_kg_m2"), m.q02_kg_m2, 1e6, "kg m^2")?,
+        g1_kgm: check_nonnegative(&mk("g1_kg_m"), m.g1_kg_m, 1e6, "kg m")?,
+        g2_kgm: check_nonnegative(&mk("g2_kg_m"), m.g2_kg_m, 1e6, "kg m")?,
         g_m_s2: check_range(&mk("gravity_m_s2"), m.gravity_m_s2, 0.0, 20.0, "m/s^2")?,
     };
     // M0 must be positive definite everywhere: v + q01 + 2 q02 cos q2 - (q01 + q02 cos q2)^2 / q01
@@ -801,7 +1125,7 @@ fn validate_group(
     }
     let t = &g.tuning;
     let tk = |f: &str| format!("{key}.tuning.{f}");
-    Ok(GroupSettings {
+    let group = GroupSettings {
         name: g.name.clone(),
         joints,
         controller,
@@ -817,7 +1141,16 @@ fn validate_group(
             100.0,
             "1/s",
         )?,
-    })
+    };
+    // The run builds the controller from these (solving a Lyapunov equation); one that cannot
+    // be built is refused here, not when the bus starts.
+    if let Err(e) = crate::group::try_controller(&group) {
+        return refuse(
+            format!("{key}.tuning"),
+            format!("kp, kv and lyapunov_q give no controller: {e:?}"),
+        );
+    }
+    Ok(group)
 }
 
 fn validate_heater(key: &str, h: &HeaterFile, cycle: Duration) -> Result<HeaterSettings, Refusal> {
@@ -852,12 +1185,29 @@ fn validate_heater(key: &str, h: &HeaterFile, cycle: Duration) -> Result<HeaterS
         );
     }
     let time_scale = check_range(&format!("{key}.time_scale"), h.time_scale, 1.0, 1000.0, "")?;
+    let plant_period_s = period_us as f64 * 1e-6 * time_scale;
     let m = &h.model;
     let mk = |f: &str| format!("{key}.model.{f}");
+    // The self-tuning PID models the dead time as a delay line of one sample per loop period:
+    // at most MAX_DEAD_TIME_PERIODS of them. Below 1 ms SIMC's gain tau / (K 2 theta) runs away
+    // (it is infinite at 0).
+    let dead_time_max_s = period_us as f64 * MAX_DEAD_TIME_PERIODS * time_scale / 1e6;
     let model = HeaterParams {
-        gain_k_per_pct: check_positive(&mk("gain_k_per_pct"), m.gain_k_per_pct, "K per %")?,
-        tau_s: check_positive(&mk("time_constant_s"), m.time_constant_s, "s")?,
-        dead_time_s: check_nonnegative(&mk("dead_time_s"), m.dead_time_s, "s")?,
+        gain_k_per_pct: check_positive(
+            &mk("gain_k_per_pct"),
+            m.gain_k_per_pct,
+            1e-6,
+            1e3,
+            "K per %",
+        )?,
+        tau_s: check_positive(&mk("time_constant_s"), m.time_constant_s, 1e-3, 1e6, "s")?,
+        dead_time_s: check_positive(
+            &mk("dead_time_s"),
+            m.dead_time_s,
+            1e-3,
+            dead_time_max_s,
+            "s (at most 10000 loop periods of plant time)",
+        )?,
         ambient_c: check_range(&mk("ambient_c"), m.ambient_c, -40.0, 80.0, "degC")?,
         power_min_pct: 0.0,
         power_max_pct: 100.0,
@@ -905,7 +1255,7 @@ fn validate_heater(key: &str, h: &HeaterFile, cycle: Duration) -> Result<HeaterS
         node_id: h.node_id,
         controller,
         period_cycles,
-        plant_period_s: period_us as f64 * 1e-6 * time_scale,
+        plant_period_s,
         time_scale,
         identity: validate_identity(&h.identity),
         setpoint_max_c: h.setpoint_max_c,
@@ -918,8 +1268,8 @@ fn validate_heater(key: &str, h: &HeaterFile, cycle: Duration) -> Result<HeaterS
 }
 
 fn validate_friction(key: &str, f: &FrictionFile) -> Result<Friction, Refusal> {
-    let coulomb_nm = check_nonnegative(&format!("{key}.coulomb_nm"), f.coulomb_nm, "N m")?;
-    let static_nm = check_nonnegative(&format!("{key}.static_nm"), f.static_nm, "N m")?;
+    let coulomb_nm = check_nonnegative(&format!("{key}.coulomb_nm"), f.coulomb_nm, 1e6, "N m")?;
+    let static_nm = check_nonnegative(&format!("{key}.static_nm"), f.static_nm, 1e6, "N m")?;
     if static_nm < coulomb_nm {
         return refuse(
             format!("{key}.static_nm"),
@@ -932,23 +1282,38 @@ fn validate_friction(key: &str, f: &FrictionFile) -> Result<Friction, Refusal> {
         stribeck_rad_s: check_positive(
             &format!("{key}.stribeck_rad_s"),
             f.stribeck_rad_s,
+            1e-6,
+            1e3,
             "rad/s",
         )?,
-        sigma0_nm_rad: check_positive(&format!("{key}.sigma0_nm_rad"), f.sigma0_nm_rad, "N m/rad")?,
+        sigma0_nm_rad: check_positive(
+            &format!("{key}.sigma0_nm_rad"),
+            f.sigma0_nm_rad,
+            1e-3,
+            1e9,
+            "N m/rad",
+        )?,
         sigma1_nm_s_rad: check_nonnegative(
             &format!("{key}.sigma1_nm_s_rad"),
             f.sigma1_nm_s_rad,
+            1e6,
             "N m s/rad",
         )?,
         sigma2_nm_s_rad: check_nonnegative(
             &format!("{key}.sigma2_nm_s_rad"),
             f.sigma2_nm_s_rad,
+            1e6,
             "N m s/rad",
         )?,
     })
 }
 
-fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSettings, Refusal> {
+fn validate_axis(
+    key: &str,
+    a: &AxisFile,
+    cycle: Duration,
+    kind: &BusKind,
+) -> Result<AxisSettings, Refusal> {
     if a.name.trim().is_empty() {
         return refuse(format!("{key}.name"), "must not be empty");
     }
@@ -969,56 +1334,93 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
             )
         }
     };
+    let k = |f: &str| format!("{key}.{f}");
     let s = &a.scaling;
     if s.encoder_counts_per_rev < 4 {
         return refuse(
-            format!("{key}.scaling.encoder_counts_per_rev"),
+            k("scaling.encoder_counts_per_rev"),
             format!("is {}, must be at least 4", s.encoder_counts_per_rev),
         );
     }
+    // A simulated drive (vcan-sim) takes a narrower range than a real one: the same values are
+    // refused here as when the bus starts.
+    let sim = *kind == BusKind::Sim;
+    let (gear_max, gear_why) = if sim {
+        (SIM_GEAR_RATIO.1, "(the simulated drive's range)")
+    } else {
+        (1e4, "")
+    };
     let gear_ratio = check_range(
-        &format!("{key}.scaling.gear_ratio"),
+        &k("scaling.gear_ratio"),
         s.gear_ratio,
         1e-3,
-        1e4,
-        "",
+        gear_max,
+        gear_why,
     )?;
+    // 0x6076 is an UNSIGNED32 in thousandths of a N m.
+    let (rated_max, rated_why) = if sim {
+        (SIM_RATED_TORQUE_NM.1, "N m (the simulated drive's range)")
+    } else {
+        (
+            f64::from(u32::MAX) / 1000.0,
+            "N m (0x6076, UNSIGNED32 mN m)",
+        )
+    };
     let rated_torque_nm = check_positive(
-        &format!("{key}.scaling.rated_torque_nm"),
+        &k("scaling.rated_torque_nm"),
         s.rated_torque_nm,
-        "N m",
+        1e-3,
+        rated_max,
+        rated_why,
     )?;
     let user_units_per_rev = check_positive(
-        &format!("{key}.scaling.user_units_per_rev"),
+        &k("scaling.user_units_per_rev"),
         s.user_units_per_rev,
+        1e-6,
+        1e9,
         "units",
     )?;
+    // Load-side radians of one encoder count (6064h's resolution).
+    let rad_per_count = std::f64::consts::TAU / (f64::from(s.encoder_counts_per_rev) * gear_ratio);
+    // Positions (6064h) and velocities (606Ch) are INTEGER32 counts: a limit beyond them cannot
+    // be reported by the drive.
+    let counts_max = f64::from(i32::MAX) * rad_per_count;
     let l = &a.limits;
-    let torque_limit_nm = check_positive(&format!("{key}.limits.torque_nm"), l.torque_nm, "N m")?;
-    let permille = torque_limit_nm / gear_ratio / rated_torque_nm * 1000.0;
+    // Target torque 0x6071 is an INTEGER16 of thousandths of the rated motor torque: a limit
+    // below one thousandth commands nothing, above 32767 cannot be sent.
+    let torque_unit = gear_ratio * rated_torque_nm / 1000.0;
+    let torque_limit_nm = l.torque_nm;
+    if !torque_limit_nm.is_finite() || torque_limit_nm < torque_unit {
+        return refuse(
+            k("limits.torque_nm"),
+            format!("is {torque_limit_nm}, must be a positive number of N m, at least {torque_unit} (1 thousandth of the rated motor torque at the load, the resolution of 0x6071)"),
+        );
+    }
+    let permille = torque_limit_nm / torque_unit;
     if permille > 32767.0 {
         return refuse(
-            format!("{key}.limits.torque_nm"),
+            k("limits.torque_nm"),
             format!("is {torque_limit_nm} N m, {permille:.0} thousandths of the rated motor torque: more than target torque 0x6071 can carry (32767)"),
         );
     }
+    let soft_max = 1e6_f64.min(counts_max);
     let soft_min_rad = check_range(
-        &format!("{key}.limits.soft_min_rad"),
+        &k("limits.soft_min_rad"),
         l.soft_min_rad,
-        -1e6,
-        1e6,
-        "rad",
+        -soft_max,
+        soft_max,
+        "rad (within 1e6 rad and the INTEGER32 counts of 6064h)",
     )?;
     let soft_max_rad = check_range(
-        &format!("{key}.limits.soft_max_rad"),
+        &k("limits.soft_max_rad"),
         l.soft_max_rad,
-        -1e6,
-        1e6,
-        "rad",
+        -soft_max,
+        soft_max,
+        "rad (within 1e6 rad and the INTEGER32 counts of 6064h)",
     )?;
     if soft_min_rad >= soft_max_rad {
         return refuse(
-            format!("{key}.limits.soft_max_rad"),
+            k("limits.soft_max_rad"),
             format!("is {soft_max_rad}, must be above soft_min_rad ({soft_min_rad})"),
         );
     }
@@ -1026,7 +1428,7 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
     // The loop runs with one cycle of bus delay; keep wn well below the cycle rate.
     let wn_max = 0.2 / cycle.as_secs_f64();
     let bandwidth_rad_s = check_range(
-        &format!("{key}.tuning.bandwidth_rad_s"),
+        &k("tuning.bandwidth_rad_s"),
         t.bandwidth_rad_s,
         1.0,
         wn_max,
@@ -1034,7 +1436,7 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
     )?;
     let Some(comm_error_reaction) = CommErrorReaction::parse(&a.comm_error_reaction) else {
         return refuse(
-            format!("{key}.comm_error_reaction"),
+            k("comm_error_reaction"),
             format!(
                 "is {:?}, must be \"quick_stop\", \"fault\" or \"disable_voltage\" (6007h 3, 1, 2)",
                 a.comm_error_reaction
@@ -1052,70 +1454,71 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
         user_units_per_rev,
         user_unit: s.user_unit.clone(),
         torque_limit_nm,
+        // A move at less than 1 mrad/s never ends in practice (the axis reports moving for
+        // ever); the counts must fit 606Ch's INTEGER32.
         velocity_limit_rad_s: check_positive(
-            &format!("{key}.limits.velocity_rad_s"),
+            &k("limits.velocity_rad_s"),
             l.velocity_rad_s,
-            "rad/s",
+            1e-3,
+            1e4_f64.min(counts_max),
+            "rad/s (within 606Ch's INTEGER32 counts/s)",
         )?,
         acceleration_limit_rad_s2: check_positive(
-            &format!("{key}.limits.acceleration_rad_s2"),
+            &k("limits.acceleration_rad_s2"),
             l.acceleration_rad_s2,
+            1e-3,
+            1e7,
             "rad/s^2",
         )?,
         jerk_limit_rad_s3: check_positive(
-            &format!("{key}.limits.jerk_rad_s3"),
+            &k("limits.jerk_rad_s3"),
             l.jerk_rad_s3,
+            1e-3,
+            1e9,
             "rad/s^3",
         )?,
         soft_min_rad,
         soft_max_rad,
+        // Below one encoder count the quantisation of 6064h alone trips it.
         following_error_rad: check_positive(
-            &format!("{key}.limits.following_error_rad"),
+            &k("limits.following_error_rad"),
             l.following_error_rad,
-            "rad",
+            rad_per_count,
+            1e6,
+            "rad (at least one encoder count)",
         )?,
         inertia_kg_m2: check_positive(
-            &format!("{key}.model.inertia_kg_m2"),
+            &k("model.inertia_kg_m2"),
             a.model.inertia_kg_m2,
+            1e-7,
+            1e6,
             "kg m^2",
         )?,
         damping_nm_s_rad: check_nonnegative(
-            &format!("{key}.model.damping_nm_s_rad"),
+            &k("model.damping_nm_s_rad"),
             a.model.damping_nm_s_rad,
+            1e6,
             "N m s/rad",
         )?,
-        friction: validate_friction(&format!("{key}.friction"), &a.friction)?,
+        friction: validate_friction(&k("friction"), &a.friction)?,
         bandwidth_rad_s,
-        adaptation_gamma: check_range(
-            &format!("{key}.tuning.adaptation_gamma"),
+        adaptation_gamma: check_positive(
+            &k("tuning.adaptation_gamma"),
             t.adaptation_gamma,
-            0.0,
+            1e-9,
             1e3,
             "",
-        )
-        .and_then(|g| {
-            if g > 0.0 {
-                Ok(g)
-            } else {
-                refuse(format!("{key}.tuning.adaptation_gamma"), "must be positive")
-            }
-        })?,
-        adaptation_k1: check_range(
-            &format!("{key}.tuning.adaptation_k1"),
-            t.adaptation_k1,
-            1.0,
-            1e9,
-            "",
         )?,
+        adaptation_k1: check_range(&k("tuning.adaptation_k1"), t.adaptation_k1, 1.0, 1e9, "")?,
         integral_rate_per_s: check_range(
-            &format!("{key}.tuning.integral_rate_per_s"),
+            &k("tuning.integral_rate_per_s"),
             t.integral_rate_per_s,
             0.0,
             1000.0,
             "1/s",
         )?,
         ii_integral_rate_per_s: check_range(
-            &format!("{key}.tuning.ii_integral_rate_per_s"),
+            &k("tuning.ii_integral_rate_per_s"),
             t.ii_integral_rate_per_s,
             0.0,
             1000.0,
@@ -1123,21 +1526,26 @@ fn validate_axis(key: &str, a: &AxisFile, cycle: Duration) -> Result<AxisSetting
         )?,
         comm_error_reaction,
         allow_unsupervised: a.allow_unsupervised,
+        // Below one encoder count the axis is never in position (6064h cannot show it).
         position_window_rad: check_positive(
-            &format!("{key}.settling.position_window_rad"),
+            &k("settling.position_window_rad"),
             a.settling.position_window_rad,
-            "rad",
+            rad_per_count,
+            1e6,
+            "rad (at least one encoder count)",
         )?,
         position_window_time: Duration::from_millis(check_range(
-            &format!("{key}.settling.position_window_ms"),
+            &k("settling.position_window_ms"),
             f64::from(a.settling.position_window_ms),
             0.0,
             10_000.0,
             "ms",
         )? as u64),
         standstill_velocity_rad_s: check_positive(
-            &format!("{key}.settling.standstill_velocity_rad_s"),
+            &k("settling.standstill_velocity_rad_s"),
             a.settling.standstill_velocity_rad_s,
+            1e-6,
+            1e4,
             "rad/s",
         )?,
     })

@@ -19,8 +19,9 @@ use drives::CanFrame;
 
 use crate::pacer::MonoTime;
 
-/// Why a transport failed. A failed send or receive is an event for the bus supervisor (the
-/// bus is marked faulted and its axes stopped), never a panic.
+/// Why a transport failed. A failed send or receive is an event for the bus' link (see
+/// [`crate::bus_link`]: retried, or the bus marked faulted and its nodes taken offline), never a
+/// panic.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
     #[error("CAN interface {interface}: {source}")]
@@ -32,6 +33,105 @@ pub enum TransportError {
     NoSuchInterface { interface: String },
     #[error("the bus is disconnected")]
     Disconnected,
+}
+
+impl TransportError {
+    /// The OS error number, where the failure came from a system call.
+    pub fn errno(&self) -> Option<i32> {
+        match self {
+            TransportError::Io { source, .. } => source.raw_os_error(),
+            _ => None,
+        }
+    }
+
+    /// A send that may well work a moment later: the interface's transmit queue is full
+    /// (ENOBUFS, what a real bus gives while nobody acknowledges: a pulled cable, the drives
+    /// unpowered) or the socket's buffer is (EAGAIN). Everything else means the interface is
+    /// unusable until it is opened again (ENETDOWN, ENODEV, ENXIO, ...).
+    pub fn is_transient(&self) -> bool {
+        matches!(
+            self.errno(),
+            Some(libc::ENOBUFS) | Some(libc::EAGAIN) | Some(libc::EINTR)
+        )
+    }
+
+    /// The bus error code of the process image ([`crate::image::bus_error`]) for this failure.
+    pub fn bus_error(&self) -> u16 {
+        use crate::image::bus_error as be;
+        match self {
+            TransportError::NoSuchInterface { .. } => be::INTERFACE_GONE,
+            TransportError::Disconnected => be::INTERFACE_GONE,
+            TransportError::Io { .. } => match self.errno() {
+                Some(libc::ENETDOWN) => be::INTERFACE_DOWN,
+                Some(libc::ENODEV) | Some(libc::ENXIO) => be::INTERFACE_GONE,
+                Some(libc::ENOBUFS) | Some(libc::EAGAIN) => be::TX_QUEUE_FULL,
+                _ => be::IO_ERROR,
+            },
+        }
+    }
+}
+
+/// What the CAN controller reports of its own state, in error frames (SocketCAN's
+/// `CAN_ERR_CRTL`, `CAN_ERR_BUSOFF`, `CAN_ERR_RESTARTED`, `CAN_ERR_CNT`). Virtual interfaces
+/// have no controller and report nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ControllerReport {
+    pub state: ControllerState,
+    /// The transmit and receive error counters, when the driver reports them.
+    pub tx_errors: Option<u8>,
+    pub rx_errors: Option<u8>,
+    /// Error frames received since the interface was opened.
+    pub error_frames: u64,
+}
+
+/// The fault confinement state of a CAN controller (ISO 11898-1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ControllerState {
+    /// Normal operation (error counters below 96), or nothing reported.
+    #[default]
+    ErrorActive,
+    /// An error counter reached 96: still communicating.
+    ErrorWarning,
+    /// An error counter reached 128: the controller may no longer signal errors actively;
+    /// with the transmit counter there, frames are not being acknowledged.
+    ErrorPassive,
+    /// The transmit error counter passed 255: the controller has left the bus.
+    BusOff,
+}
+
+impl ControllerReport {
+    /// Updates the report from a SocketCAN error frame (`can_id` with `CAN_ERR_FLAG`, its 8
+    /// data bytes), after linux/can/error.h.
+    pub fn note_error_frame(&mut self, can_id: u32, data: &[u8; 8]) {
+        const CRTL: u32 = 0x0004;
+        const BUSOFF: u32 = 0x0040;
+        const RESTARTED: u32 = 0x0100;
+        const CNT: u32 = 0x0200;
+        const RX_WARNING: u8 = 0x04;
+        const TX_WARNING: u8 = 0x08;
+        const RX_PASSIVE: u8 = 0x10;
+        const TX_PASSIVE: u8 = 0x20;
+        const ACTIVE: u8 = 0x40;
+        self.error_frames += 1;
+        if can_id & BUSOFF != 0 {
+            self.state = ControllerState::BusOff;
+        } else if can_id & RESTARTED != 0 {
+            self.state = ControllerState::ErrorActive;
+        } else if can_id & CRTL != 0 {
+            let d = data[1];
+            if d & (RX_PASSIVE | TX_PASSIVE) != 0 {
+                self.state = ControllerState::ErrorPassive;
+            } else if d & (RX_WARNING | TX_WARNING) != 0 {
+                self.state = ControllerState::ErrorWarning;
+            } else if d & ACTIVE != 0 {
+                self.state = ControllerState::ErrorActive;
+            }
+        }
+        if can_id & CNT != 0 {
+            self.tx_errors = Some(data[6]);
+            self.rx_errors = Some(data[7]);
+        }
+    }
 }
 
 /// A CAN bus endpoint.
@@ -50,6 +150,11 @@ pub trait CanTransport: Send {
 
     /// A short name for logs, for example `vcan0` or `memory`.
     fn name(&self) -> &str;
+
+    /// What the CAN controller last reported (nothing, for transports without one).
+    fn controller(&self) -> ControllerReport {
+        ControllerReport::default()
+    }
 }
 
 impl<T: CanTransport + ?Sized> CanTransport for Box<T> {
@@ -64,5 +169,8 @@ impl<T: CanTransport + ?Sized> CanTransport for Box<T> {
     }
     fn name(&self) -> &str {
         (**self).name()
+    }
+    fn controller(&self) -> ControllerReport {
+        (**self).controller()
     }
 }

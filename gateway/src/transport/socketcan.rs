@@ -1,18 +1,33 @@
 //! A Linux SocketCAN interface as a [`CanTransport`].
+//!
+//! The socket is non-blocking from the start: a receive tries a read and, when nothing is
+//! waiting, sleeps in `ppoll(2)` with a nanosecond timeout until the deadline (plain `poll`
+//! counts whole milliseconds, which made the half-period TPDO cut-off of a 1 ms cycle a full
+//! millisecond late: every RPDO of the bus a cycle late whenever one TPDO was missing). A send
+//! is one `write(2)`; a full transmit queue comes back as an error (ENOBUFS or EAGAIN) for the
+//! runner to retry within the cycle, never as a thread blocked in the kernel.
+//!
+//! The controller's error frames are subscribed (bus-off, controller state, restarts, error
+//! counters) and folded into [`ControllerReport`]; they never reach the protocol layer.
+use std::os::fd::AsRawFd;
 use std::time::Duration;
 
-use ::socketcan::Socket;
+use ::socketcan::{CanFrame as SockFrame, Socket, SocketOptions};
 use drives::CanFrame;
 
-use super::{CanTransport, TransportError};
+use super::{CanTransport, ControllerReport, TransportError};
 use crate::pacer::MonoTime;
 
-/// A raw CAN socket bound to one interface. Error frames are not requested and remote frames
-/// are passed through.
+/// The error classes asked for: controller state changes (with their error counters),
+/// bus-off and restarts (linux/can/error.h).
+const ERROR_CLASSES: u32 = 0x0004 | 0x0040 | 0x0100 | 0x0200;
+
+/// A raw CAN socket bound to one interface.
 #[derive(Debug)]
 pub struct SocketCanTransport {
     socket: ::socketcan::CanSocket,
     interface: String,
+    controller: ControllerReport,
 }
 
 impl SocketCanTransport {
@@ -26,14 +41,17 @@ impl SocketCanTransport {
                 interface: interface.to_string(),
             });
         }
-        let socket =
-            ::socketcan::CanSocket::open(interface).map_err(|source| TransportError::Io {
-                interface: interface.to_string(),
-                source,
-            })?;
+        let io = |source| TransportError::Io {
+            interface: interface.to_string(),
+            source,
+        };
+        let socket = ::socketcan::CanSocket::open(interface).map_err(io)?;
+        socket.set_nonblocking(true).map_err(io)?;
+        socket.set_error_filter(ERROR_CLASSES).map_err(io)?;
         Ok(Self {
             socket,
             interface: interface.to_string(),
+            controller: ControllerReport::default(),
         })
     }
 
@@ -43,6 +61,40 @@ impl SocketCanTransport {
             source,
         }
     }
+
+    /// Waits until the socket is readable or `left` has passed.
+    #[allow(unsafe_code)]
+    fn wait_readable(&self, left: Duration) -> std::io::Result<()> {
+        let mut fd = libc::pollfd {
+            fd: self.socket.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: left.as_secs() as libc::time_t,
+            tv_nsec: libc::c_long::from(left.subsec_nanos() as i32),
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        let r = unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
+        if r < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(())
+    }
+}
+
+/// Whether `interface` exists, is administratively up and has its carrier (a CAN interface
+/// in bus-off without automatic restart has none): whether opening it is worth a try.
+pub fn interface_ready(interface: &str) -> bool {
+    let dir = std::path::Path::new("/sys/class/net").join(interface);
+    let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+    let flags = u32::from_str_radix(read("flags").trim().trim_start_matches("0x"), 16).unwrap_or(0);
+    let oper = read("operstate");
+    flags & libc::IFF_UP as u32 != 0
+        && !matches!(
+            oper.trim(),
+            "down" | "lowerlayerdown" | "notpresent" | "dormant"
+        )
 }
 
 pub use drives::socketcan::{from_socketcan, to_socketcan};
@@ -50,39 +102,33 @@ pub use drives::socketcan::{from_socketcan, to_socketcan};
 impl CanTransport for SocketCanTransport {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         self.socket
-            .write_frame_insist(&to_socketcan(frame))
+            .write_frame(&to_socketcan(frame))
             .map_err(|e| self.io(e))
     }
 
     fn recv_until(&mut self, deadline: MonoTime) -> Result<Option<CanFrame>, TransportError> {
         loop {
-            let left = deadline.since(MonoTime::now());
-            let got = if left.is_zero() {
-                self.socket.set_nonblocking(true).map_err(|e| self.io(e))?;
-                let r = self.socket.read_frame();
-                self.socket.set_nonblocking(false).map_err(|e| self.io(e))?;
-                r
-            } else {
-                // poll(2) counts whole milliseconds: round up so it never returns early.
-                let ms = (left.as_micros() as u64).div_ceil(1000);
-                self.socket.read_frame_timeout(Duration::from_millis(ms))
-            };
-            match got {
-                Ok(f) => match from_socketcan(&f) {
-                    Some(frame) => return Ok(Some(frame)),
-                    None => continue, // an error frame: not a protocol frame
-                },
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
-                    ) =>
-                {
-                    if MonoTime::now() >= deadline {
-                        return Ok(None);
+            match self.socket.read_raw_frame() {
+                Ok(raw) if raw.can_id & libc::CAN_ERR_FLAG != 0 => {
+                    self.controller.note_error_frame(raw.can_id, &raw.data);
+                }
+                Ok(raw) => {
+                    if let Some(frame) = from_socketcan(&SockFrame::from(raw)) {
+                        return Ok(Some(frame));
                     }
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    let left = deadline.since(MonoTime::now());
+                    if left.is_zero() {
+                        return Ok(None);
+                    }
+                    match self.wait_readable(left) {
+                        Ok(()) => {}
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                        Err(e) => return Err(self.io(e)),
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) => return Err(self.io(e)),
             }
         }
@@ -90,5 +136,9 @@ impl CanTransport for SocketCanTransport {
 
     fn name(&self) -> &str {
         &self.interface
+    }
+
+    fn controller(&self) -> ControllerReport {
+        self.controller
     }
 }
