@@ -27,9 +27,10 @@ pub const ST_STANDSTILL: u16 = 256;
 /// int32 rounding of a position on the wire (0.001 deg).
 pub const POSITION_WINDOW_DEG: f64 = 0.05 + 0.0005;
 
-/// vcan-sim with `config/sim.toml` (the two drives of `config/gateway.toml`) on `iface`.
+/// vcan-sim with `config/sim.toml` (the two drives of `config/gateway.toml`) on `iface`, at
+/// real-time priority where allowed (see [`vcan_sim_command`]).
 pub fn start_sim(iface: &str) -> Proc {
-    let mut cmd = Command::new(workspace_bin("vcan-sim"));
+    let mut cmd = vcan_sim_command();
     cmd.arg("--config")
         .arg(root().join("config/sim.toml"))
         .arg("--iface")
@@ -37,34 +38,41 @@ pub fn start_sim(iface: &str) -> Proc {
     Proc::spawn("vcan-sim", cmd)
 }
 
-/// vcan-sim with `n` default axes (node ids 1..=n) on `iface`.
+/// vcan-sim with `n` default axes (node ids 1..=n) on `iface`, at real-time priority where
+/// allowed.
 pub fn start_sim_axes(iface: &str, n: usize) -> Proc {
-    let mut cmd = Command::new(workspace_bin("vcan-sim"));
+    let mut cmd = vcan_sim_command();
     cmd.args(["--axes", &n.to_string(), "--iface", iface]);
     Proc::spawn(&format!("vcan-sim {iface}"), cmd)
 }
 
-/// vcan-sim with `n` default axes on `iface`, at real-time priority (SCHED_FIFO 20, with
-/// `chrt`) where that is allowed, as root (the UML guest is); at normal priority otherwise.
-/// A drive answers SYNC within microseconds; a simulator that waits for the guest's one CPU
-/// behind linegate's threads makes TPDOs miss their cycle, which costs the controllers what
-/// neither the offline model nor a drive has. It only runs when a frame or its own timer wakes
-/// it, so it cannot starve linegate the way a real-time bus thread starved the simulator.
+/// The same as [`start_sim_axes`] (kept for the tests that name the promptness they need).
 pub fn start_prompt_sim(iface: &str, n: usize) -> Proc {
+    start_sim_axes(iface, n)
+}
+
+/// The vcan-sim command, at real-time priority (SCHED_FIFO 20, with `chrt`) where that is
+/// allowed, as root (the UML guest is); at normal priority otherwise. A drive answers SYNC
+/// within microseconds; a simulator that waits for the guest's one CPU behind linegate's
+/// threads makes TPDOs miss their cycle, which costs the controllers what neither the offline
+/// model nor a drive has. Measured: on a loaded host, the arm's simulator at normal priority
+/// once sent no TPDO for 224 ms while linegate cycled 50 times (0xFF05 on both joints), and
+/// with two simulators and two bus threads an axis arrived 0.15 deg off. The simulator only
+/// runs when a frame or its own timer wakes it, so it cannot starve linegate the way a
+/// real-time bus thread starved the simulator.
+pub fn vcan_sim_command() -> Command {
     let sim = workspace_bin("vcan-sim");
     let rt = Command::new("chrt")
         .args(["-f", "20", "true"])
         .status()
         .is_ok_and(|s| s.success());
-    let mut cmd = if rt {
+    if rt {
         let mut c = Command::new("chrt");
         c.args(["-f", "20"]).arg(sim);
         c
     } else {
         Command::new(sim)
-    };
-    cmd.args(["--axes", &n.to_string(), "--iface", iface]);
-    Proc::spawn(&format!("vcan-sim {iface}"), cmd)
+    }
 }
 
 /// The shipped configurations' PLC watchdog, and what these tests make of it: off. Their PLC
@@ -105,7 +113,7 @@ pub fn start_vcan_sim(text: &str, iface: &str, tag: &str) -> Proc {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("sim.toml");
     std::fs::write(&path, text).unwrap();
-    let mut cmd = Command::new(workspace_bin("vcan-sim"));
+    let mut cmd = vcan_sim_command();
     cmd.arg("--config").arg(&path).arg("--iface").arg(iface);
     Proc::spawn("vcan-sim", cmd)
 }
@@ -352,8 +360,10 @@ impl Line {
         wait_status(&mut self.plc, &self.gateway, axis, what, timeout, pred)
     }
 
-    /// Waits until both drives of config/gateway.toml booted.
-    pub fn booted(&self) {
+    /// Waits until both drives of config/gateway.toml booted and the PLC's image shows them
+    /// on the bus (bus ok): the log line can reach the test before the cycle that publishes
+    /// the axis online, and a command bit written in between is refused (exception 0B).
+    pub fn booted(&mut self) {
         for axis in ["\"infeed\"", "\"knife\""] {
             let t0 = Instant::now();
             while !self
@@ -369,6 +379,11 @@ impl Line {
                 );
                 std::thread::sleep(Duration::from_millis(20));
             }
+        }
+        for axis in [AXIS0, AXIS1] {
+            self.wait_status(axis, "bus ok", Duration::from_secs(5), |s| {
+                s & ST_BUS_OK != 0
+            });
         }
     }
 }

@@ -19,11 +19,13 @@ const G_FAULT_RESET: u16 = 2;
 const G_PATTERN: u16 = 32;
 const GS_ENABLED: u16 = 1;
 const GS_FAULT: u16 = 8;
+const GS_BUS_OK: u16 = 32;
 const GS_PATTERN: u16 = 128;
 const H_ENABLE: u16 = 1;
 const H_ALARM_RESET: u16 = 2;
 const HS_REGULATING: u16 = 1;
 const HS_ALARM: u16 = 4;
+const HS_BUS_OK: u16 = 8;
 const HA_OVER_TEMPERATURE: u16 = 1;
 const HA_SENSOR_FAULT: u16 = 2;
 const HA_OPEN_CIRCUIT: u16 = 4;
@@ -81,11 +83,20 @@ impl Cell {
                 std::thread::sleep(Duration::from_millis(20));
             }
         }
-        Self {
+        let mut cell = Self {
             _sim: sim,
             gateway,
             plc: Plc::connect(addr),
-        }
+        };
+        // The log line can come before the cycle that publishes the units online; a command
+        // written in between is refused (exception 0B). Wait for the image's bus ok.
+        cell.wait(GROUP0, "group bus ok", Duration::from_secs(5), |s| {
+            s & GS_BUS_OK != 0
+        });
+        cell.wait(HEATER0, "heater bus ok", Duration::from_secs(5), |s| {
+            s & HS_BUS_OK != 0
+        });
+        cell
     }
 
     fn wait(&mut self, addr: u16, what: &str, timeout: Duration, pred: impl Fn(u16) -> bool) {
@@ -339,7 +350,9 @@ fn a_sensor_fault_an_open_circuit_and_a_welded_relay_end_in_power_0_and_their_al
     while cell.plc.input_f32(HEATER0 + 4) < 100.0 {
         assert!(
             t0.elapsed() < Duration::from_secs(30),
-            "the jaw does not heat"
+            "the jaw does not heat: heater block {:04x?}\nlinegate printed:\n{}",
+            cell.plc.input(HEATER0, 8),
+            cell.gateway.output().join("\n")
         );
         std::thread::sleep(Duration::from_millis(10));
     }
