@@ -225,6 +225,32 @@ fn the_arm_tracks_the_papers_reference_on_the_bus_like_offline_and_better_than_c
     });
     assert_eq!(cell.plc.input_u16(GROUP0 + 2), 2, "joint 2 faulted first");
     assert_eq!(cell.plc.input_u16(GROUP0 + 1), 0x2310, "its EMCY code");
+    // The drive's own error history (1003h), read by SDO after its EMCY: axis 1 (the elbow),
+    // the fault newest. Read with the event history, in one request (7000..7121).
+    let t0 = Instant::now();
+    let record = loop {
+        let all = cell.plc.input(7000, 122);
+        let d = all[100..].to_vec();
+        if d[0] != 0 {
+            break d;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(3),
+            "no drive error record\n{}",
+            cell.gateway.output().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert_eq!(record[0], 1 << 8 | 1, "axis 1's record: {record:04x?}");
+    assert!(record[3] >= 1, "errors reported: {record:04x?}");
+    assert_eq!(record[7], 0x2310, "the newest entry's code: {record:04x?}");
+    assert!(
+        cell.gateway
+            .output()
+            .iter()
+            .any(|l| l.contains("drive error history (1003h)") && l.contains("0x00002310")),
+        "the log names it"
+    );
     cell.wait(
         GROUP0 + 3,
         "both joints disabled",

@@ -118,6 +118,19 @@ impl Master {
         }
     }
 
+    /// Aborts `node`'s SDO transfer in progress, if any (the abort goes on the bus), and
+    /// forgets its outcome: for a transfer nobody waits for any more, such as a read the
+    /// node's reboot overtook, so that the next sequence finds the client idle.
+    pub fn cancel_sdo(&mut self, node: NodeId) {
+        if let Some(c) = self.sdo.get_mut(&node) {
+            c.abort(crate::sdo::SdoAbortCode::GeneralError);
+            while let Some(f) = c.poll_transmit() {
+                self.tx.push_back(f);
+            }
+            while c.poll_event().is_some() {}
+        }
+    }
+
     /// Reads an entry of `node` (expedited or segmented).
     pub fn upload(
         &mut self,

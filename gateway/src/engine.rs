@@ -21,6 +21,7 @@ use std::time::Duration;
 
 use drives::master::{Master, MasterEvent};
 use drives::nmt::{HeartbeatEvent, NmtCommand, NmtState};
+use drives::sdo::SdoClientEvent;
 use drives::time::earliest;
 use drives::{CanFrame, CanNode, Instant, NodeId};
 
@@ -119,6 +120,18 @@ pub enum EngineEvent {
         name: String,
         demo: bool,
     },
+    /// A drive's own error history (1003h), read by SDO after its EMCY: `reported` the
+    /// number of errors sub 0 gave, `entries` the newest first (at most
+    /// [`DRIVE_ERRORS_READ`]); `aborted` the SDO abort code if the read stopped short.
+    DriveErrorHistory {
+        axis: String,
+        /// The axis' index on this bus.
+        index: usize,
+        node: u8,
+        reported: u8,
+        entries: Vec<u32>,
+        aborted: Option<u32>,
+    },
     /// An axis' fault bit fell (the PLC's reset was taken).
     AxisFaultCleared {
         axis: String,
@@ -205,6 +218,21 @@ struct Slot {
     reported_fault: Option<u16>,
     /// The PLC has commanded this unit (see [`EngineEvent::PlcTakeover`]).
     taken: bool,
+    /// The read of the drive's error history (1003h) after an EMCY, if one runs.
+    errors: Option<ErrorHistoryRead>,
+    /// Another EMCY came during that read: read again when it ends.
+    errors_again: bool,
+}
+
+/// Entries of a drive's error history (1003h) the gateway reads: CiA 301 allows up to 254,
+/// drives keep 4 to 16; the newest come first.
+pub const DRIVE_ERRORS_READ: u8 = 8;
+
+/// A read of 1003h in progress: sub 0 first (how many), then sub 1 (the newest) on.
+#[derive(Debug, Clone, Default)]
+struct ErrorHistoryRead {
+    reported: u8,
+    entries: Vec<u32>,
 }
 
 impl Slot {
@@ -283,6 +311,8 @@ impl BusEngine {
             compute_us: 0.0,
             reported_fault: None,
             taken: false,
+            errors: None,
+            errors_again: false,
         };
         let mut slots: Vec<Slot> = bus
             .axes
@@ -668,9 +698,20 @@ impl BusEngine {
             ) => Some(*n),
             MasterEvent::Frame(_) => None,
         };
-        let Some(slot) = node.and_then(|n| self.slots.iter_mut().find(|s| s.node == n)) else {
+        let Some(index) = node.and_then(|n| self.slots.iter().position(|s| s.node == n)) else {
             return;
         };
+        let slot = &mut self.slots[index];
+        // A read of 1003h that a reboot, a lost heartbeat or a state change overtakes is
+        // dropped, so the boot finds the node's SDO client idle.
+        let leaves_online = matches!(
+            ev,
+            MasterEvent::Heartbeat(HeartbeatEvent::BootUp(_) | HeartbeatEvent::Timeout(_))
+        );
+        if leaves_online && slot.errors.take().is_some() {
+            slot.errors_again = false;
+            self.master.cancel_sdo(slot.node);
+        }
         let name = slot.unit.name().to_string();
         match ev {
             MasterEvent::Heartbeat(HeartbeatEvent::BootUp(_))
@@ -720,6 +761,16 @@ impl BusEngine {
             }
             MasterEvent::Emcy { emcy, .. } => {
                 slot.unit.emcy(emcy.code.0);
+                // A drive records an error in 1003h as it sends its EMCY: read it (an axis, on
+                // line, the boot's SDO done); an EMCY during the read asks for another one.
+                let axis = matches!(slot.unit, Unit::Axis(_));
+                if emcy.code.0 != 0 && axis && slot.link == DriveLink::Online {
+                    if slot.errors.is_some() {
+                        slot.errors_again = true;
+                    } else if self.master.upload(now, slot.node, 0x1003, 0).is_ok() {
+                        slot.errors = Some(ErrorHistoryRead::default());
+                    }
+                }
                 if is_master_loss_emcy(emcy.code.0) {
                     // The node lost the gateway (a stall, or a lost frame burst) and reacted
                     // (6007h, or its output's error value): it comes back on the PLC's reset only.
@@ -732,7 +783,81 @@ impl BusEngine {
                     name: emcy.code.name(),
                 });
             }
+            MasterEvent::Sdo { event, .. }
+                if slot.errors.is_some() && slot.link == DriveLink::Online =>
+            {
+                Self::error_history_step(
+                    now,
+                    &mut self.master,
+                    &mut self.events,
+                    index,
+                    slot,
+                    event,
+                );
+            }
             _ => slot.boot.handle_event(now, &mut self.master, ev),
+        }
+    }
+
+    /// The next step of a slot's 1003h read, on the answer `event`.
+    fn error_history_step(
+        now: Instant,
+        master: &mut Master,
+        events: &mut VecDeque<EngineEvent>,
+        index: usize,
+        slot: &mut Slot,
+        event: &SdoClientEvent,
+    ) {
+        let Some(read) = slot.errors.as_mut() else {
+            return;
+        };
+        let next_sub = match event {
+            SdoClientEvent::Uploaded {
+                index: 0x1003,
+                sub: 0,
+                data,
+            } => {
+                read.reported = data.first().copied().unwrap_or(0);
+                (read.reported > 0).then_some(1)
+            }
+            SdoClientEvent::Uploaded {
+                index: 0x1003,
+                sub,
+                data,
+            } => {
+                let mut w = [0u8; 4];
+                for (d, b) in w.iter_mut().zip(data) {
+                    *d = *b;
+                }
+                read.entries.push(u32::from_le_bytes(w));
+                let last = read.reported.min(DRIVE_ERRORS_READ);
+                (*sub < last).then_some(sub + 1)
+            }
+            SdoClientEvent::Aborted { .. } => None,
+            _ => return,
+        };
+        let aborted = match event {
+            SdoClientEvent::Aborted { code, .. } => Some(code.code()),
+            _ => None,
+        };
+        if let Some(sub) = next_sub {
+            if master.upload(now, slot.node, 0x1003, sub).is_ok() {
+                return;
+            }
+        }
+        let read = slot.errors.take().unwrap_or_default();
+        events.push_back(EngineEvent::DriveErrorHistory {
+            axis: slot.unit.name().to_string(),
+            index,
+            node: slot.node.raw(),
+            reported: read.reported,
+            entries: read.entries,
+            aborted,
+        });
+        if std::mem::take(&mut slot.errors_again)
+            && master.upload(now, slot.node, 0x1003, 0).is_ok()
+        {
+            slot.errors = Some(ErrorHistoryRead::default());
         }
     }
 
@@ -827,6 +952,8 @@ impl BusEngine {
             s.link = DriveLink::BusDown;
             s.retry_at = None;
             s.fresh = false;
+            s.errors = None;
+            s.errors_again = false;
         }
         self.master = Master::new(self.sdo_timeout);
         self.tx.clear();

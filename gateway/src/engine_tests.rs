@@ -490,3 +490,117 @@ fn a_bus_down_takes_every_node_offline_and_bus_up_boots_them_again_until_a_reset
     reset_and_expect_running(&mut b, 0);
     reset_and_expect_running(&mut b, 1);
 }
+
+/// 1003h with `n` entries on drive `d` (the standard drive has none).
+fn with_error_history(d: &mut SimDrive, n: u8) {
+    let od = d.node.device_mut().od_mut();
+    od.insert(Object::compound(
+        0x1003,
+        "Pre-defined error field",
+        drives::od::ObjectType::Array,
+        (1..=n).map(|s| {
+            (
+                s,
+                SubObject::new(format!("Error {s}"), DataType::Unsigned32, AccessType::Ro),
+            )
+        }),
+    ));
+    if let Ok(s) = od.sub_mut(0x1003, 0) {
+        // Empty after every reset (the boot resets the node).
+        s.access = AccessType::Rw;
+        s.value = Value::Unsigned8(0);
+        s.default = Some(drives::od::DefaultValue::fixed(Value::Unsigned8(0)));
+    }
+}
+
+fn error_histories(b: &Bench) -> Vec<(String, u8, Vec<u32>, Option<u32>)> {
+    b.events
+        .iter()
+        .filter_map(|e| match e {
+            EngineEvent::DriveErrorHistory {
+                axis,
+                reported,
+                entries,
+                aborted,
+                ..
+            } => Some((axis.clone(), *reported, entries.clone(), *aborted)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// On a drive fault the drive's own error history (1003h) is read by SDO, newest first, up to
+/// [`DRIVE_ERRORS_READ`] entries, without disturbing the other axis; a drive without 1003h
+/// gives the abort, once.
+#[test]
+fn a_drive_fault_reads_the_drives_error_history() {
+    let mut drives = vec![SimDrive::new(1), SimDrive::new(2)];
+    with_error_history(&mut drives[1], 10);
+    let mut b = Bench::with(CONFIG, drives);
+    b.run(300, &[enable(), enable()]);
+    assert!(error_histories(&b).is_empty());
+    // Two earlier errors the drive recorded while it ran, then the fault.
+    for code in [0x4210u16, 0x3210] {
+        let dev = b.drives[1].node.device_mut();
+        dev.signal_emcy(
+            b.now,
+            drives::emcy::EmcyCode(code),
+            drives::emcy::ErrorRegister(0),
+            [0; 5],
+        );
+        b.run(20, &[enable(), enable()]);
+    }
+    let before = error_histories(&b).len();
+    assert_eq!(before, 2, "one read per EMCY: {:?}", error_histories(&b));
+    let now = b.now;
+    b.drives[1].node.fault(now, drives::emcy::EmcyCode(0x2310));
+    b.run(50, &[enable(), enable()]);
+    let reads = error_histories(&b);
+    let (axis, reported, entries, aborted) = reads.last().unwrap().clone();
+    assert_eq!(axis, "infeed");
+    assert_eq!(aborted, None);
+    assert_eq!(reported, 3);
+    let codes: Vec<u16> = entries.iter().map(|e| (*e & 0xFFFF) as u16).collect();
+    assert_eq!(codes, [0x2310, 0x3210, 0x4210], "newest first");
+    assert_eq!(b.engine.statuses()[1].fault_code, 0x2310);
+    assert_ne!(
+        b.engine.statuses()[0].status & sb::ENABLED,
+        0,
+        "the other axis runs on"
+    );
+    // Ten more: only the newest DRIVE_ERRORS_READ are read, the count says all.
+    for k in 0..10u16 {
+        let dev = b.drives[1].node.device_mut();
+        dev.signal_emcy(
+            b.now,
+            drives::emcy::EmcyCode(0x5000 + k),
+            drives::emcy::ErrorRegister(0),
+            [0; 5],
+        );
+        b.cycle(&[enable(), enable()]);
+    }
+    b.run(100, &[enable(), enable()]);
+    let (_, reported, entries, _) = error_histories(&b).last().unwrap().clone();
+    assert_eq!(reported, 10, "the drive keeps 10");
+    assert_eq!(entries.len(), usize::from(DRIVE_ERRORS_READ));
+    assert_eq!(
+        entries[0] & 0xFFFF,
+        0x5009,
+        "the last one read is the newest"
+    );
+    // Drive 1 has no 1003h: its EMCY gives one read, stopped by the abort.
+    let dev = b.drives[0].node.device_mut();
+    dev.signal_emcy(
+        b.now,
+        drives::emcy::EmcyCode(0x4210),
+        drives::emcy::ErrorRegister(0),
+        [0; 5],
+    );
+    b.run(50, &[enable(), enable()]);
+    let knife: Vec<_> = error_histories(&b)
+        .into_iter()
+        .filter(|r| r.0 == "knife")
+        .collect();
+    assert_eq!(knife.len(), 1, "{knife:?}");
+    assert_eq!(knife[0].3, Some(0x0602_0000), "object does not exist");
+}

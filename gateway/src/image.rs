@@ -303,6 +303,24 @@ pub struct GatewayStatus {
     pub bus_health: Vec<BusHealth>,
     /// The last events (faults, resets, alarms, takeovers, watchdog, bus faults).
     pub history: crate::history::History,
+    /// The error history (1003h) of the drive that sent the last EMCY, as read by SDO.
+    pub drive_errors: DriveErrors,
+}
+
+/// A drive's own error history (1003h), read after its EMCY: the record the PLC reads beside
+/// the event history.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DriveErrors {
+    /// Unix time of the read [s] (0: none yet).
+    pub time_s: u32,
+    /// Whose: `kind << 8 | index` as in an event's source (kind 1, an axis).
+    pub source: u16,
+    /// The number of errors the drive reported (1003h sub 0).
+    pub reported: u16,
+    /// Entries read, newest first (the rest 0).
+    pub entries: [u32; crate::engine::DRIVE_ERRORS_READ as usize],
+    /// The SDO abort code that stopped the read short (0: complete).
+    pub abort_code: u32,
 }
 
 /// Values of the per-bus `state` register.

@@ -193,6 +193,43 @@ fn log_event(log: &BusLog, ev: BusEvent) {
                 name.unwrap_or("manufacturer-specific")
             )
         }
+        EngineEvent::DriveErrorHistory {
+            axis,
+            node,
+            reported,
+            entries,
+            aborted,
+            ..
+        } => {
+            // Each entry: the error code (low word) and the manufacturer's information.
+            let list: Vec<String> = entries
+                .iter()
+                .map(|e| {
+                    let code = (*e & 0xFFFF) as u16;
+                    let name = crate::engine::fault_name(code).unwrap_or("manufacturer-specific");
+                    format!("{e:#010x} ({name})")
+                })
+                .collect();
+            match aborted {
+                None => tracing::warn!(
+                    bus,
+                    axis,
+                    node,
+                    reported,
+                    "drive error history (1003h), newest first: {}",
+                    if list.is_empty() { "empty".to_string() } else { list.join(", ") }
+                ),
+                Some(code) => tracing::warn!(
+                    bus,
+                    axis,
+                    node,
+                    reported,
+                    "drive error history (1003h) read stopped by SDO abort {code:#010x} ({}); read so far: {}",
+                    drives::sdo::SdoAbortCode::from_code(code).map_or("unknown abort code", |c| c.description()),
+                    list.join(", ")
+                ),
+            }
+        }
         EngineEvent::Supervision {
             axis,
             node,

@@ -334,7 +334,29 @@ pub fn run_bus(
         while let Some(ev) = link.poll_event() {
             log(BusEvent::Link(ev));
         }
+        let mut drive_errors = None;
         while let Some(ev) = engine.poll_event() {
+            if let EngineEvent::DriveErrorHistory {
+                index,
+                reported,
+                entries,
+                aborted,
+                ..
+            } = &ev
+            {
+                let mut d = crate::image::DriveErrors {
+                    time_s: crate::history::unix_now(),
+                    source: crate::history::kind::AXIS << 8
+                        | (cfg.axis_offset + index).min(255) as u16,
+                    reported: u16::from(*reported),
+                    abort_code: aborted.unwrap_or(0),
+                    ..Default::default()
+                };
+                for (slot, e) in d.entries.iter_mut().zip(entries) {
+                    *slot = *e;
+                }
+                drive_errors = Some(d);
+            }
             log(BusEvent::Engine(ev));
         }
         // Publish: axis status every cycle; the timing figures (a scan of the histograms)
@@ -372,6 +394,9 @@ pub fn run_bus(
         image.update_status(|s| {
             for e in &events {
                 s.gateway.history.push(*e);
+            }
+            if let Some(d) = drive_errors {
+                s.gateway.drive_errors = d;
             }
             for (i, st) in statuses.iter().enumerate() {
                 if let Some(slot) = s.axes.get_mut(cfg.axis_offset + i) {

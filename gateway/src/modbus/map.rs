@@ -49,6 +49,9 @@ pub const SERVER_COUNTERS_BASE: u16 = 14 + MAX_REPORTED_BUSES as u16;
 /// First address of the event history (input registers): `count`, `newest_time`, then
 /// [`crate::history::HISTORY_LEN`] entries of 3 registers, newest first; 100 registers, one read.
 pub const HISTORY_BASE: u16 = 7000;
+/// First address of the drive error record (input registers), right after the event history,
+/// so that one read of 122 registers from [`HISTORY_BASE`] takes both.
+pub const DRIVE_ERRORS_BASE: u16 = HISTORY_BASE + 100;
 /// Address of `gateway.log_lines_dropped` (input, uint32), right after the server's counters.
 pub const LOG_LINES_DROPPED: u16 = SERVER_COUNTERS_BASE + 2 * ServerCounter::ALL.len() as u16;
 
@@ -121,6 +124,18 @@ pub enum Field {
     Heater(usize, HeaterField),
     Bus(usize, BusField),
     History(HistoryField),
+    DriveErrors(DriveErrorsField),
+}
+
+/// The error history (1003h) of the drive that sent the last EMCY (see
+/// [`crate::image::DriveErrors`]); `Entry(k)` is sub k + 1, 0 the newest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveErrorsField {
+    Source,
+    Time,
+    Reported,
+    AbortCode,
+    Entry(usize),
 }
 
 /// The event history's values (see [`crate::history`]); `(k)` is entry `k`, 0 the newest.
@@ -580,6 +595,38 @@ impl RegisterMap {
             add(format!("history.{k}.code"), Input, base + 2, U16, None, "", ReadOnly,
                 format!("entry {k}: the fault code (an axis' or group's fault_code), a heater's alarm bits, a bus' last_error; for a reset the code that went; 0 otherwise"),
                 hf(HistoryField::Code(k)));
+        }
+        {
+            let df = |f| Field::DriveErrors(f);
+            let b = DRIVE_ERRORS_BASE;
+            add("drive_errors.source".into(), Input, b, Bits16, None, "", ReadOnly,
+                "whose error history this is: bits 11..8 kind 1 (an axis), bits 7..0 its index (axisN), as an event's source; 0 with time 0 until a drive sent an EMCY. Read after each EMCY (code other than 0000h) of an axis' drive".into(),
+                df(DriveErrorsField::Source));
+            add("drive_errors.time".into(), Input, b + 1, U32, None, "s", ReadOnly,
+                "Unix time the record was read (compare with the event history's times; 0: none yet)".into(),
+                df(DriveErrorsField::Time));
+            add(
+                "drive_errors.reported".into(),
+                Input,
+                b + 3,
+                U16,
+                None,
+                "",
+                ReadOnly,
+                format!(
+                    "errors the drive reported in 1003h sub 0 (the first {} are read)",
+                    crate::engine::DRIVE_ERRORS_READ
+                ),
+                df(DriveErrorsField::Reported),
+            );
+            add("drive_errors.abort_code".into(), Input, b + 4, U32, None, "", ReadOnly,
+                "the SDO abort code that stopped the read short (06020000h: the drive has no 1003h), 0 when complete".into(),
+                df(DriveErrorsField::AbortCode));
+            for k in 0..usize::from(crate::engine::DRIVE_ERRORS_READ) {
+                add(format!("drive_errors.{k}"), Input, b + 6 + 2 * k as u16, U32, None, "", ReadOnly,
+                    format!("1003h sub {}{}: bits 15..0 the error code (as an EMCY's), bits 31..16 manufacturer-specific; 0 past the errors reported", k + 1, if k == 0 { " (the newest)" } else { "" }),
+                    df(DriveErrorsField::Entry(k)));
+            }
         }
         add(
             "gateway.log_lines_dropped".into(),
@@ -1312,6 +1359,16 @@ impl RegisterMap {
                     HistoryField::Source(k) => entry(k).source,
                     HistoryField::Code(k) => entry(k).code,
                 })
+            }
+            Field::DriveErrors(df) => {
+                let d = &g.drive_errors;
+                match df {
+                    DriveErrorsField::Source => f64::from(d.source),
+                    DriveErrorsField::Time => f64::from(d.time_s),
+                    DriveErrorsField::Reported => f64::from(d.reported),
+                    DriveErrorsField::AbortCode => f64::from(d.abort_code),
+                    DriveErrorsField::Entry(k) => f64::from(d.entries.get(k).copied().unwrap_or(0)),
+                }
             }
             // The counter wraps at 2^32 on the wire, as the documentation says.
             Field::LogLinesDropped => ((self.log_dropped.0)() & u64::from(u32::MAX)) as f64,
