@@ -80,6 +80,9 @@ pub enum RegmapFormat {
     Csv,
     /// A Markdown table
     Md,
+    /// PLCopen XML for CODESYS (Project > Import PLCopenXML): a global variable list
+    /// LINEGATE_MAP with each register's address and each named bit's mask
+    Codesys,
 }
 
 /// Longest `run --duration-s`: ten years [s].

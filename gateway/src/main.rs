@@ -82,6 +82,15 @@ fn main() -> ExitCode {
                         print!("{}", linegate::modbus::export::to_csv(&map, &settings))
                     }
                     RegmapFormat::Md => print!("{}", map.to_markdown()),
+                    RegmapFormat::Codesys => {
+                        let now = std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .map_or(0, |d| d.as_secs());
+                        print!(
+                            "{}",
+                            linegate::modbus::plcopen::to_plcopen(&map, &settings, now)
+                        )
+                    }
                 }
                 ExitCode::SUCCESS
             }

@@ -128,7 +128,7 @@ pub fn reference(table: Table, address: u16) -> String {
 }
 
 /// `axisN` -> the axis' name, and the same for groups, heaters and buses, in the map's order.
-fn aliases(settings: &Settings) -> Vec<(String, String)> {
+pub(crate) fn aliases(settings: &Settings) -> Vec<(String, String)> {
     let mut out = Vec::new();
     let axes = settings.buses.iter().flat_map(|b| b.axes.iter());
     out.extend(
@@ -157,7 +157,7 @@ fn aliases(settings: &Settings) -> Vec<(String, String)> {
 }
 
 /// `name` with its unit prefix (`axis0.`) replaced by the unit's own name, if it has one.
-fn alias_of(name: &str, aliases: &[(String, String)]) -> String {
+pub(crate) fn alias_of(name: &str, aliases: &[(String, String)]) -> String {
     let (prefix, rest) = name.split_once('.').unwrap_or((name, ""));
     aliases
         .iter()

@@ -3,6 +3,7 @@ pub mod export;
 pub mod framing;
 pub mod log_limit;
 pub mod map;
+pub mod plcopen;
 pub mod server;
 pub mod tls;
 
