@@ -15,6 +15,16 @@ const MAX_EDS_BYTES: u64 = 16 << 20;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Run { .. }) {
+        // The commands that print (regmap, check, eds, simulate) end quietly when the reader
+        // of their output goes (`linegate regmap ... | head`), as Unix tools do, instead of
+        // panicking on the write. The service keeps Rust's default (SIGPIPE ignored), so that a
+        // PLC's closed socket is an EPIPE to handle, never a signal that kills it.
+        // SAFETY: called before any other thread exists; SIG_DFL is a valid disposition.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     match cli.command {
         Command::Run {
             config,

@@ -222,3 +222,31 @@ fn run_writes_json_lines_with_the_gateway_and_numbers() {
         .unwrap();
     assert!(bus["fields"]["load_pct"].is_number(), "{bus}");
 }
+
+/// `linegate regmap ... | head`: the reader goes before the output is written; the command
+/// ends quietly (by SIGPIPE, as Unix tools do), not with a panic (exit 101 and a backtrace).
+#[test]
+fn regmap_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/gateway.toml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_linegate"))
+        .args(["regmap", "--config", config, "--format", "md"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run linegate");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc_sigpipe()),
+        "{:?}",
+        out.status
+    );
+}
+
+fn libc_sigpipe() -> i32 {
+    13 // SIGPIPE on Linux
+}
