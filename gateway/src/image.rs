@@ -296,6 +296,9 @@ pub struct GatewayStatus {
     /// The last watchdog value the gateway saw, and whether it has expired.
     pub watchdog_echo: u16,
     pub watchdog_expired: bool,
+    /// Expiries of the PLC watchdog (of bus 0's runner, like `watchdog_expired`) since the
+    /// start.
+    pub watchdog_expiries: u64,
     /// Timing of each bus' cycle, in configuration order (published every
     /// [`crate::runner::STATS_EVERY`] cycles by that bus' runner).
     pub bus_timing: Vec<BusTiming>,
@@ -394,6 +397,22 @@ pub fn timing_bucket(us: u64) -> usize {
     }
 }
 
+/// Buckets above the coarse histograms' open top bucket (which counts 16384 us and more), for
+/// the metrics endpoint: `[16384, 32768)`, `[32768, 65536)` and `[65536, 131072)` us, so a
+/// scrape resolves lateness up to 131 ms (past the 100 ms the metrics promise).
+pub const TIMING_TAIL_BUCKETS: usize = 3;
+
+/// The tail bucket of a duration of `us` microseconds, if it is one (see
+/// [`TIMING_TAIL_BUCKETS`]); `None` below 16384 us and from 131072 us on.
+pub fn timing_tail_bucket(us: u64) -> Option<usize> {
+    match us {
+        16_384..=32_767 => Some(0),
+        32_768..=65_535 => Some(1),
+        65_536..=131_071 => Some(2),
+        _ => None,
+    }
+}
+
 /// The lower edge of coarse bucket `k` in microseconds (0 for bucket 0).
 pub fn timing_bucket_low_us(k: usize) -> u64 {
     if k == 0 {
@@ -432,6 +451,14 @@ pub struct BusTiming {
     /// subtracting two readings.
     pub lateness_hist: [u64; TIMING_BUCKETS],
     pub compute_hist: [u64; TIMING_BUCKETS],
+    /// The part of the top coarse bucket in each of the [`TIMING_TAIL_BUCKETS`] (not in the
+    /// register map; for the metrics endpoint), since the start.
+    pub lateness_tail: [u64; TIMING_TAIL_BUCKETS],
+    pub compute_tail: [u64; TIMING_TAIL_BUCKETS],
+    /// Sums of the durations the histograms counted, in whole microseconds as they were
+    /// bucketed, since the start (the `_sum` of the metrics' histograms).
+    pub lateness_sum_us: u64,
+    pub compute_sum_us: u64,
 }
 
 /// A consistent snapshot of all status, published by the cycle.
@@ -772,6 +799,24 @@ mod tests {
             let low = timing_bucket_low_us(k);
             assert_eq!(timing_bucket(low), k, "lower edge of {k} is in {k}");
             assert_eq!(timing_bucket(low - 1), k - 1, "below it is {}", k - 1);
+        }
+    }
+
+    #[test]
+    fn tail_buckets_split_the_top_coarse_bucket() {
+        assert_eq!(timing_tail_bucket(16_383), None);
+        assert_eq!(timing_tail_bucket(16_384), Some(0));
+        assert_eq!(timing_tail_bucket(32_767), Some(0));
+        assert_eq!(timing_tail_bucket(32_768), Some(1));
+        assert_eq!(timing_tail_bucket(65_536), Some(2));
+        assert_eq!(timing_tail_bucket(131_071), Some(2));
+        assert_eq!(timing_tail_bucket(131_072), None);
+        for us in [16_384, 50_000, 131_071, 131_072, u64::MAX] {
+            assert_eq!(
+                timing_bucket(us),
+                TIMING_BUCKETS - 1,
+                "a tail value is in the top bucket"
+            );
         }
     }
 }

@@ -18,6 +18,7 @@ pub mod heater;
 pub mod history;
 pub mod image;
 pub mod logging;
+pub mod metrics;
 pub mod modbus;
 pub mod pacer;
 pub mod plan;

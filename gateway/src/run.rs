@@ -425,6 +425,13 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         Some(m) => Some(rt.block_on(bind_listeners(m))?),
         None => None,
     };
+    let metrics_listener = match settings.metrics_listen {
+        Some(a) => Some(
+            rt.block_on(tokio::net::TcpListener::bind(a))
+                .with_context(|| format!("metrics.listen {a}"))?,
+        ),
+        None => None,
+    };
 
     let mut runners = Vec::new();
     let mut trace_writer = None;
@@ -572,6 +579,21 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
                     );
                 });
             }
+        }
+        if let Some(l) = metrics_listener {
+            let addr = l.local_addr()?;
+            tracing::info!("metrics: Prometheus endpoint on http://{addr}/metrics");
+            let exporter = Arc::new(crate::metrics::Exporter {
+                layout: crate::metrics::Layout::new(&settings),
+                image: image.clone(),
+                map: map.clone(),
+            });
+            let task = tokio::spawn(crate::metrics::serve(l, exporter));
+            tokio::spawn(async move {
+                if let Err(e) = task.await {
+                    tracing::error!("metrics: the endpoint ended: {e}; no scrape is answered");
+                }
+            });
         }
         if let Some(every) = settings.status_interval {
             let (image, settings) = (image.clone(), settings.clone());

@@ -11,7 +11,8 @@ use crate::bus_link::{BusLink, LinkEvent};
 use crate::engine::{BusCommands, BusEngine, EngineEvent};
 use crate::image::{
     command_bits as cb, group_command_bits as gb, heater_command_bits as hb, timing_bucket,
-    BusTiming, CommandImage, ProcessImage, TimingFigures, TIMING_BUCKETS,
+    timing_tail_bucket, BusTiming, CommandImage, ProcessImage, TimingFigures, TIMING_BUCKETS,
+    TIMING_TAIL_BUCKETS,
 };
 use crate::pacer::{MonoTime, Pacer};
 use crate::trace::{TraceRow, TraceSender};
@@ -145,6 +146,10 @@ pub fn run_bus(
     // The coarse histograms and counters of the process image, since the start.
     let mut lateness_hist = [0u64; TIMING_BUCKETS];
     let mut compute_hist = [0u64; TIMING_BUCKETS];
+    let (mut lateness_tail, mut compute_tail) =
+        ([0u64; TIMING_TAIL_BUCKETS], [0u64; TIMING_TAIL_BUCKETS]);
+    let (mut lateness_sum_us, mut compute_sum_us) = (0u64, 0u64);
+    let mut watchdog_expiries = 0u64;
     let mut missed_deadlines = 0u64;
     let mut seen_seq = 0u64;
     let mut commands: Option<CommandImage> = None;
@@ -175,7 +180,12 @@ pub fn run_bus(
         let t0 = MonoTime::now();
         jitter.record(tick.lateness);
         jitter_run.record(tick.lateness);
-        lateness_hist[timing_bucket(tick.lateness.as_micros() as u64)] += 1;
+        let late_us = tick.lateness.as_micros() as u64;
+        lateness_hist[timing_bucket(late_us)] += 1;
+        if let Some(k) = timing_tail_bucket(late_us) {
+            lateness_tail[k] += 1;
+        }
+        lateness_sum_us = lateness_sum_us.wrapping_add(late_us);
         missed_deadlines += tick.missed;
         let now = t0.to_instant();
         if link.try_reopen(t0) {
@@ -203,6 +213,9 @@ pub fn run_bus(
         // PLC watchdog: the counter must keep changing, the PLC's connection stay open.
         let wd = watchdog.observe(commands.as_ref(), image.controller_lost(), now);
         if let Some(ev) = watchdog.take_event() {
+            if matches!(ev, WatchdogEvent::Expired { .. }) {
+                watchdog_expiries += 1;
+            }
             log(BusEvent::Watchdog(ev)); // a transition: not every cycle
         }
         // This bus' slice of the PLC's commands, into buffers kept across cycles.
@@ -286,7 +299,12 @@ pub fn run_bus(
         let took = MonoTime::now().since(c0);
         compute.record(took);
         compute_run.record(took);
-        compute_hist[timing_bucket(took.as_micros() as u64)] += 1;
+        let took_us = took.as_micros() as u64;
+        compute_hist[timing_bucket(took_us)] += 1;
+        if let Some(k) = timing_tail_bucket(took_us) {
+            compute_tail[k] += 1;
+        }
+        compute_sum_us = compute_sum_us.wrapping_add(took_us);
         if let Some((axis, tx)) = trace.as_mut() {
             if let Some(rt) = engine.runtime(*axis) {
                 let (r, out, actual) = rt.last();
@@ -356,6 +374,10 @@ pub fn run_bus(
             compute: compute.figures(),
             lateness_hist,
             compute_hist,
+            lateness_tail,
+            compute_tail,
+            lateness_sum_us,
+            compute_sum_us,
         });
         let window_end = tick.cycle % STATS_WINDOW == STATS_WINDOW - 1;
         events.clear();
@@ -392,6 +414,7 @@ pub fn run_bus(
                 s.gateway.cycle_counter = cycles as u32;
                 s.gateway.watchdog_expired = wd.expired;
                 s.gateway.watchdog_echo = wd.echo;
+                s.gateway.watchdog_expiries = watchdog_expiries;
             }
             if let Some(slot) = s.gateway.bus_health.get_mut(cfg.bus_index) {
                 *slot = health;
@@ -486,6 +509,19 @@ mod tests {
         assert_eq!(t.cycles % STATS_EVERY, 0, "{t:?}");
         assert_eq!(t.lateness_hist.iter().sum::<u64>(), t.cycles, "{t:?}");
         assert_eq!(t.compute_hist.iter().sum::<u64>(), t.cycles, "{t:?}");
+        // The tail buckets are part of the top coarse bucket; the sums cover every cycle.
+        assert!(
+            t.lateness_tail.iter().sum::<u64>() <= t.lateness_hist[15],
+            "{t:?}"
+        );
+        assert!(
+            t.compute_tail.iter().sum::<u64>() <= t.compute_hist[15],
+            "{t:?}"
+        );
+        assert!(
+            t.compute_sum_us >= t.compute_hist[1..].iter().sum::<u64>(),
+            "{t:?}"
+        );
         assert!(
             t.window_cycles >= 1 && t.window_cycles <= STATS_WINDOW,
             "{t:?}"

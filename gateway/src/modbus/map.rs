@@ -323,7 +323,7 @@ impl ServerCounter {
     ];
 
     /// Register name (after `gateway.`) and description.
-    fn doc(self) -> (&'static str, &'static str) {
+    pub fn doc(self) -> (&'static str, &'static str) {
         match self {
             ServerCounter::RefusedConnections => ("refused_connections", "Modbus/TCP connections refused since the start (address outside modbus.allow, or no slot free for it; wraps)"),
             ServerCounter::RefusedWrites => ("refused_writes", "write requests (functions 5, 6, 15, 16, 22, 23) answered with an exception since the start (wraps)"),
@@ -1223,6 +1223,11 @@ impl RegisterMap {
     pub fn with_log_dropped(mut self, count: impl Fn() -> u64 + Send + Sync + 'static) -> Self {
         self.log_dropped = LogDropped(std::sync::Arc::new(count));
         self
+    }
+
+    /// Log lines dropped since the start, unwrapped (`gateway.log_lines_dropped` wraps at 2^32).
+    pub fn log_lines_dropped(&self) -> u64 {
+        (self.log_dropped.0)()
     }
 
     /// Every register, by table then address.

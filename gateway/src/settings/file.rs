@@ -13,6 +13,9 @@ pub struct FileConfig {
     pub gateway: GatewayFile,
     #[serde(default)]
     pub modbus: ModbusFile,
+    /// `[metrics]`: the Prometheus endpoint (off unless `listen` is set).
+    #[serde(default)]
+    pub metrics: MetricsFile,
     /// The CAN buses, `[[bus]]`.
     #[serde(default)]
     pub bus: Vec<BusFile>,
@@ -43,6 +46,15 @@ impl Default for GatewayFile {
             realtime_priority: 0,
         }
     }
+}
+
+/// `[metrics]`
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricsFile {
+    /// Address and port of the Prometheus text-format endpoint (`GET /metrics`); none: off.
+    #[serde(default)]
+    pub listen: Option<String>,
 }
 
 /// `[modbus]`

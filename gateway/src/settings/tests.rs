@@ -274,6 +274,51 @@ fn modbus_settings_are_checked() {
 }
 
 #[test]
+fn the_metrics_endpoint_is_off_unless_listen_is_set_and_is_checked() {
+    assert_eq!(load(MINIMAL).unwrap().metrics_listen, None);
+    assert_eq!(
+        load(&format!("[metrics]\n{MINIMAL}"))
+            .unwrap()
+            .metrics_listen,
+        None
+    );
+    let with = |extra: &str| format!("[metrics]\n{extra}\n{MINIMAL}");
+    let s = load(&with("listen = \"127.0.0.1:9464\"")).unwrap();
+    assert_eq!(s.metrics_listen, Some("127.0.0.1:9464".parse().unwrap()));
+    let (key, reason) = refusal(&with("listen = \"localhost:9464\""));
+    assert_eq!(key, "metrics.listen");
+    assert!(reason.contains("not an address:port"), "{reason}");
+    // The Modbus listener's port (default 127.0.0.1:5502), also through the wildcard address.
+    for clash in ["127.0.0.1:5502", "0.0.0.0:5502"] {
+        let (key, reason) = refusal(&with(&format!("listen = \"{clash}\"")));
+        assert_eq!(key, "metrics.listen", "{clash}");
+        assert!(reason.contains("Modbus"), "{reason}");
+    }
+    // Ephemeral ports never clash; nor does Modbus' port once Modbus is off.
+    assert!(load(&with("listen = \"127.0.0.1:0\"")).is_ok());
+    let off =
+        format!("[modbus]\nenabled = false\n[metrics]\nlisten = \"127.0.0.1:5502\"\n{MINIMAL}");
+    assert!(load(&off).unwrap().metrics_listen.is_some());
+    // Strict typing, unknown keys refused by name, and the environment override.
+    match load(&with("listen = 9464")) {
+        Err(SettingsError::Load { message, .. }) => {
+            assert!(message.contains("metrics.listen"), "{message}")
+        }
+        other => panic!("{other:?}"),
+    }
+    match load(&with("port = 9464")) {
+        Err(SettingsError::Load { message, .. }) => assert!(message.contains("port"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+    let env = HashMap::from([(
+        "LINEGATE__METRICS__LISTEN".to_string(),
+        "0.0.0.0:9464".to_string(),
+    )]);
+    let s = Settings::from_toml_str(MINIMAL, "test.toml", Some(env)).unwrap();
+    assert_eq!(s.metrics_listen, Some("0.0.0.0:9464".parse().unwrap()));
+}
+
+#[test]
 fn a_bus_plan_over_capacity_is_refused() {
     // 12 axes at 1 ms on a 1 Mbit/s bus need about 3 times what the bus has.
     let mut text = String::from("[[bus]]\nname = \"big\"\ninterface = \"vcan0\"\n");

@@ -9,7 +9,7 @@ use control::process::heater::HeaterParams;
 
 use super::file::{
     AxisFile, BusFile, FileConfig, FrictionFile, GroupFile, HeaterFile, IdentityFile, MasterFile,
-    ModbusFile, TlsFile,
+    MetricsFile, ModbusFile, TlsFile,
 };
 use crate::plan::CyclePlan;
 use crate::supervision::{CommErrorReaction, MasterSettings};
@@ -32,6 +32,8 @@ pub struct Settings {
     /// SCHED_FIFO priority of the bus threads, if any.
     pub realtime_priority: Option<i32>,
     pub modbus: Option<ModbusSettings>,
+    /// `metrics.listen`: where the Prometheus endpoint listens (none: off).
+    pub metrics_listen: Option<SocketAddr>,
     pub buses: Vec<BusSettings>,
 }
 
@@ -462,6 +464,7 @@ impl Settings {
             }
         };
         let modbus = validate_modbus(&f.modbus)?;
+        let metrics_listen = validate_metrics(&f.metrics, modbus.as_ref())?;
         if f.bus.is_empty() {
             return refuse("bus", "no bus configured: add at least one [[bus]] table");
         }
@@ -507,9 +510,45 @@ impl Settings {
             realtime_priority: (f.gateway.realtime_priority > 0)
                 .then_some(i32::from(f.gateway.realtime_priority)),
             modbus,
+            metrics_listen,
             buses,
         })
     }
+}
+
+/// Whether two listen addresses could not both be bound: the same port on the same address, or
+/// on the wildcard address (port 0 is an ephemeral port of each).
+fn clashes(a: &SocketAddr, b: &SocketAddr) -> bool {
+    a.port() == b.port()
+        && a.port() != 0
+        && (a.ip() == b.ip() || a.ip().is_unspecified() || b.ip().is_unspecified())
+}
+
+fn validate_metrics(
+    m: &MetricsFile,
+    modbus: Option<&ModbusSettings>,
+) -> Result<Option<SocketAddr>, Refusal> {
+    let Some(text) = &m.listen else {
+        return Ok(None);
+    };
+    let listen = parse_addr("metrics.listen", text)?;
+    let others = modbus.map_or(Vec::new(), |m| {
+        [
+            Some(m.listen),
+            m.read_only_listen,
+            m.tls.as_ref().map(|t| t.listen),
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
+    });
+    if others.iter().any(|o| clashes(o, &listen)) {
+        return refuse(
+            "metrics.listen",
+            "must differ from the Modbus listeners (the same port on the same or the wildcard address)",
+        );
+    }
+    Ok(Some(listen))
 }
 
 fn validate_modbus(m: &ModbusFile) -> Result<Option<ModbusSettings>, Refusal> {
