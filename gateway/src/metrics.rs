@@ -265,13 +265,16 @@ pub fn cumulative(
     (out, total)
 }
 
+/// A bus' histogram: its coarse buckets, its tail buckets and its sum [us].
+type PickTiming = fn(&BusTiming) -> (&[u64; TIMING_BUCKETS], &[u64; TIMING_TAIL_BUCKETS], u64);
+
 fn histogram(
     o: &mut Out,
     name: &str,
     help: &str,
     buses: &[String],
     timing: &[BusTiming],
-    pick: fn(&BusTiming) -> (&[u64; TIMING_BUCKETS], &[u64; TIMING_TAIL_BUCKETS], u64),
+    pick: PickTiming,
 ) {
     o.family(name, "histogram", help);
     let edges = timing_edges_us();

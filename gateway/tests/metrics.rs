@@ -536,3 +536,54 @@ fn metrics_are_off_unless_configured() {
         gw.output()
     );
 }
+
+/// The README's alert queries are valid PromQL (promtool parses them as alerting rules).
+#[test]
+fn the_readme_alert_queries_parse() {
+    let promtool = tool("LINEGATE_PROMTOOL", "scripts/metrics-deps");
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let section = readme
+        .split("## Metrics (Prometheus)")
+        .nth(1)
+        .expect("a Metrics (Prometheus) section");
+    let block = section
+        .split("```promql\n")
+        .nth(1)
+        .and_then(|b| b.split("```").next())
+        .expect("a promql block");
+    let queries: Vec<&str> = block
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .collect();
+    assert!(queries.len() >= 3, "{queries:?}");
+    let mut rules = String::from("groups:\n  - name: readme\n    rules:\n");
+    for (i, q) in queries.iter().enumerate() {
+        assert!(q.contains("linegate_"), "{q}");
+        rules += &format!(
+            "      - alert: Readme{i}\n        expr: '{}'\n",
+            q.replace('\'', "''")
+        );
+    }
+    let dir = std::env::temp_dir().join(format!("linegate-metrics-rules-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("rules.yml");
+    std::fs::write(&file, &rules).unwrap();
+    let out = Command::new(&promtool)
+        .args(["check", "rules"])
+        .arg(&file)
+        .output()
+        .unwrap_or_else(|e| panic!("run {promtool} (LINEGATE_PROMTOOL): {e}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        out.status.success(),
+        "promtool check rules:\n{rules}\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains(&format!("SUCCESS: {} rules found", queries.len())),
+        "{said}"
+    );
+}
