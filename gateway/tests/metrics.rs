@@ -1,5 +1,6 @@
 //! The Prometheus endpoint of a real `linegate run` (the shipped demo configuration, two
-//! simulated buses, with `[metrics] listen` on an ephemeral loopback port), scraped over TCP:
+//! simulated buses, with `metrics.listen` set to an ephemeral loopback port by the
+//! environment), scraped over TCP:
 //! the output passes `promtool check metrics` (Debian's prometheus package) and parses with
 //! prometheus_client's parser (PyPI), and its figures are the running gateway's: the buses
 //! cycle, the histograms' counts are their +Inf buckets, the labels are the configuration's
@@ -192,12 +193,15 @@ fn a_running_gateway_serves_metrics_that_promtool_and_prometheus_client_accept()
     let promtool = tool("LINEGATE_PROMTOOL", "scripts/metrics-deps");
     let python = tool("LINEGATE_PYTHON", "scripts/python-deps");
 
+    // The shipped demo as it is, the endpoint (and Modbus) on ephemeral ports by environment.
     let demo = std::fs::read_to_string(root().join("config/demo.toml")).unwrap();
-    let config = format!("{demo}\n[metrics]\nlisten = \"127.0.0.1:0\"\n");
     let gw = Linegate::start(
         "run",
-        &config,
-        &[("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0")],
+        &demo,
+        &[
+            ("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0"),
+            ("LINEGATE__METRICS__LISTEN", "127.0.0.1:0"),
+        ],
     );
     let addr = gw.address("metrics: Prometheus endpoint on http://");
     let plc_addr = gw.address("modbus: listening on ");
