@@ -591,3 +591,37 @@ fn the_readme_alert_queries_parse() {
         "{said}"
     );
 }
+
+/// A faulted axis shows as faulted with its fault code; the other axis of the bus does not.
+/// The knife's following-error limit (0.1 mrad) is far below what the demo pattern's motion
+/// leaves (about 5 mrad), so it trips with 0xFF03 (following error) once it moves.
+#[test]
+fn a_faulted_axis_shows_its_fault_code() {
+    let config = "[gateway]\nname = \"wrapper-2\"\nstatus_interval_s = 0\n\
+         [modbus]\nlisten = \"127.0.0.1:0\"\n[metrics]\nlisten = \"127.0.0.1:0\"\n\
+         [[bus]]\nname = \"line\"\nkind = \"sim\"\n\
+         [[bus.axis]]\nname = \"infeed\"\nnode_id = 1\n\
+         [[bus.axis]]\nname = \"knife\"\nnode_id = 2\n[bus.axis.limits]\nfollowing_error_rad = 0.0001\n";
+    let gw = Linegate::start("fault", config, &[]);
+    let addr = gw.address("metrics: Prometheus endpoint on http://");
+    let gw2 = r#"gateway="wrapper-2""#;
+    let knife = format!(r#"{{{gw2},bus="line",axis="knife"}}"#);
+    let infeed = format!(r#"{{{gw2},bus="line",axis="infeed"}}"#);
+    let text = scrape_until(
+        addr,
+        &format!("linegate_axis_faulted{knife}"),
+        |v| v == 1.0,
+        Duration::from_secs(30),
+    );
+    assert_eq!(
+        value(&text, &format!("linegate_axis_fault_code{knife}")),
+        f64::from(0xFF03u16)
+    );
+    assert_eq!(value(&text, &format!("linegate_axis_faulted{infeed}")), 0.0);
+    assert_eq!(
+        value(&text, &format!("linegate_axis_fault_code{infeed}")),
+        0.0
+    );
+    // The log says the same fault.
+    gw.wait_for("AXIS FAULT 0xff03", Duration::from_secs(5));
+}
