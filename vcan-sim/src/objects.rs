@@ -18,6 +18,7 @@
 //! | 2007h | 2 | U8 | Heater open circuit | 1: the plant gets 0 % whatever 6411h:1 says; EMCY 2300h once while open and 6411h:1 > 0 (again only after a clear), EMCY 0000h when cleared after it was sent |
 //! | 2007h | 3 | U8 | Heater output stuck on | 1: welded SSR, the plant gets 100 % whatever 6411h:1 says (over-temperature on demand); no EMCY (the device cannot know) |
 //! | 2008h | 0 | REAL32 | Heater time scale | read-only: the `time_scale` of the configuration, plant seconds per SYNC-period second |
+//! | 200Bh | 0 | DOMAIN | Scratch domain | any bytes (up to the SDO server's 1 MiB), read back as written: a writable object of no fixed size for segmented and block SDO transfers (bench tools, `linegate sdo`); no effect on the drive |
 //!
 //! 2007h subs are 0 = off, 1 = on. Open circuit wins over stuck on (no current flows through
 //! an open heater, relay or not).
@@ -69,6 +70,9 @@ pub mod index {
     /// (INTEGER16, rw: a write sets it, e.g. -32768 to start again). A test's record of the
     /// jaw's peak that does not depend on a poller being scheduled at the right moment.
     pub const PEAK_TEMPERATURE: u16 = 0x200A;
+    /// Scratch domain (DOMAIN, rw, every node): bytes kept as written, for transfers of any
+    /// length (no effect on the drive).
+    pub const SCRATCH_DOMAIN: u16 = 0x200B;
     /// Communication cycle period (us), CiA 301 §7.5.2.8.
     pub const CYCLE_PERIOD: u16 = 0x1006;
     /// Consumer heartbeat time, CiA 301 §7.5.2.21 (one entry).
@@ -236,8 +240,8 @@ fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
     ));
 }
 
-/// The fault-injection objects 2000h..2006h (module table). Axis-only entries are harmless on
-/// a heater.
+/// The fault-injection objects 2000h..2006h and the scratch domain 200Bh (module table).
+/// Axis-only entries are harmless on a heater.
 pub fn fault_objects(od: &mut ObjectDictionary) {
     use AccessType::Rw;
     use DataType::*;
@@ -309,6 +313,10 @@ pub fn fault_objects(od: &mut ObjectDictionary) {
         Unsigned16,
         Rw,
         Value::Unsigned16(0),
+    ));
+    od.insert(Object::var(
+        index::SCRATCH_DOMAIN,
+        SubObject::new("Scratch domain", Domain, Rw),
     ));
 }
 
