@@ -5,6 +5,7 @@
 //! sockets, timers, the async runtime, configuration loading and logging.
 #![deny(unsafe_code)]
 
+pub mod ascii309;
 pub mod axis;
 pub mod boot;
 pub mod bus_link;
