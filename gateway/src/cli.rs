@@ -52,6 +52,12 @@ pub enum Command {
         /// The EDS or DCF file.
         path: PathBuf,
     },
+    /// SDO access to any object of a node, directly on a CAN interface (bench work, while no
+    /// gateway runs on it). Exit status: 0 done, 1 the node refused (the SDO abort code and
+    /// its meaning on stderr) or the interface failed, 2 a usage or syntax error, 3 no answer.
+    Sdo(SdoArgs),
+    /// NMT commands, directly on a CAN interface (bench work, while no gateway runs on it).
+    Nmt(NmtArgs),
     /// Print the Modbus register map of a configuration.
     Regmap {
         /// The configuration file (TOML).
@@ -61,6 +67,118 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = RegmapFormat::Md)]
         format: RegmapFormat,
     },
+}
+
+/// `linegate sdo`.
+#[derive(clap::Args, Debug)]
+pub struct SdoArgs {
+    /// The CAN interface (can0, vcan0).
+    #[arg(long, short)]
+    pub interface: String,
+    /// How long a node may stay silent within a transfer [ms].
+    #[arg(long, default_value_t = crate::drive_access::DEFAULT_TIMEOUT_MS, value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    pub timeout_ms: u64,
+    /// The operation.
+    #[command(subcommand)]
+    pub op: SdoOp,
+}
+
+/// The operations of `linegate sdo`. Numbers are decimal or 0x hexadecimal.
+#[derive(Subcommand, Debug)]
+pub enum SdoOp {
+    /// Read (SDO upload) an object and print its value.
+    Read {
+        /// Node-ID, 1 to 127.
+        #[arg(value_parser = crate::ascii309::parse_node)]
+        node: u8,
+        /// Index (0x1008).
+        #[arg(value_parser = crate::ascii309::parse_index)]
+        index: u16,
+        /// Sub-index.
+        #[arg(value_parser = crate::ascii309::parse_sub)]
+        sub: u8,
+        /// CiA 309-3 data type: b i8 i16 i32 i64 u8 u16 u32 u64 x8 x16 x32 x64 r32 r64 vs os d
+        /// hex; without one, the raw bytes in hexadecimal.
+        #[arg(value_name = "TYPE")]
+        ty: Option<crate::ascii309::AsciiType>,
+    },
+    /// Write (SDO download) a value to an object; prints OK.
+    Write {
+        /// Node-ID, 1 to 127.
+        #[arg(value_parser = crate::ascii309::parse_node)]
+        node: u8,
+        /// Index (0x1017).
+        #[arg(value_parser = crate::ascii309::parse_index)]
+        index: u16,
+        /// Sub-index.
+        #[arg(value_parser = crate::ascii309::parse_sub)]
+        sub: u8,
+        /// CiA 309-3 data type (see `read`).
+        #[arg(value_name = "TYPE")]
+        ty: crate::ascii309::AsciiType,
+        /// The value: a number (decimal or 0x), a string for vs (as is, no quotes needed), hex
+        /// bytes for os, d and hex (`01 02 0A` or `01020A`).
+        #[arg(allow_hyphen_values = true)]
+        value: String,
+    },
+    /// Run one CiA 309-3 command line (`[1] 4 r 0x1017 0 u16`, `[2] 4 w 0x1017 0 u16 100`,
+    /// `4 start`) and print its answer (`[1] 100`, `[2] OK`, `ERROR:0x06020000 #...`).
+    Exec {
+        /// The command line (one argument: quote it).
+        #[arg(allow_hyphen_values = true)]
+        line: String,
+    },
+}
+
+/// `linegate nmt`.
+#[derive(clap::Args, Debug)]
+pub struct NmtArgs {
+    /// The CAN interface (can0, vcan0).
+    #[arg(long, short)]
+    pub interface: String,
+    /// The command.
+    #[arg(value_enum)]
+    pub command: NmtCmd,
+    /// Node-ID 1 to 127, or `all` (0).
+    #[arg(value_parser = parse_nmt_node)]
+    pub node: u8,
+}
+
+/// NMT commands of `linegate nmt`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NmtCmd {
+    /// Start remote node: operational
+    Start,
+    /// Stop remote node: stopped
+    Stop,
+    /// Enter pre-operational
+    Preop,
+    /// Reset node (application)
+    Reset,
+    /// Reset communication
+    ResetComm,
+}
+
+impl NmtCmd {
+    /// The NMT command specifier.
+    pub fn command(self) -> drives::nmt::NmtCommand {
+        use drives::nmt::NmtCommand as C;
+        match self {
+            NmtCmd::Start => C::Start,
+            NmtCmd::Stop => C::Stop,
+            NmtCmd::Preop => C::EnterPreOperational,
+            NmtCmd::Reset => C::ResetNode,
+            NmtCmd::ResetComm => C::ResetCommunication,
+        }
+    }
+}
+
+/// A node of `linegate nmt`: 1 to 127, or `all` / 0 for every node.
+pub fn parse_nmt_node(text: &str) -> Result<u8, String> {
+    if text.eq_ignore_ascii_case("all") || crate::ascii309::parse_uint(text) == Some(0) {
+        return Ok(0);
+    }
+    crate::ascii309::parse_node(text).map_err(|e| format!("{e}, or all"))
 }
 
 /// Log output formats.

@@ -90,6 +90,8 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
+        Command::Sdo(args) => drive_access_cmd::sdo(&args),
+        Command::Nmt(args) => drive_access_cmd::nmt(&args),
         Command::Simulate(args) => match linegate::simulate::run(&args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
@@ -97,5 +99,149 @@ fn main() -> ExitCode {
                 ExitCode::from(1)
             }
         },
+    }
+}
+
+/// `linegate sdo` and `linegate nmt`: answers on stdout, errors on stderr.
+mod drive_access_cmd {
+    use std::process::ExitCode;
+    use std::time::Duration;
+
+    use drives::NodeId;
+    use linegate::ascii309::{format_response, parse_line, AsciiType, Response};
+    use linegate::cli::{NmtArgs, SdoArgs, SdoOp};
+    use linegate::drive_access::{AccessError, DirectAccess};
+    use linegate::transport::socketcan::SocketCanTransport;
+
+    /// The node refused, or the interface failed.
+    const EXIT_FAILED: u8 = 1;
+    /// A command line or value that does not parse (as clap's usage errors).
+    const EXIT_SYNTAX: u8 = 2;
+    /// No answer from the node.
+    const EXIT_NO_ANSWER: u8 = 3;
+
+    fn exit_for(e: &AccessError) -> ExitCode {
+        ExitCode::from(match e {
+            AccessError::NoAnswer { .. } => EXIT_NO_ANSWER,
+            AccessError::Request(_) => EXIT_SYNTAX,
+            _ => EXIT_FAILED,
+        })
+    }
+
+    fn open(
+        interface: &str,
+        timeout: Duration,
+    ) -> Result<DirectAccess<SocketCanTransport>, ExitCode> {
+        SocketCanTransport::open(interface)
+            .map(|bus| DirectAccess::new(bus, timeout))
+            .map_err(|e| {
+                eprintln!("error: {e}");
+                ExitCode::from(EXIT_FAILED)
+            })
+    }
+
+    fn node(n: u8) -> NodeId {
+        // clap's parser has checked 1..=127.
+        NodeId::new(n).unwrap_or_else(|_| unreachable!("node {n} passed parse_node"))
+    }
+
+    pub fn sdo(args: &SdoArgs) -> ExitCode {
+        let timeout = Duration::from_millis(args.timeout_ms);
+        match &args.op {
+            SdoOp::Exec { line } => {
+                let req = match parse_line(line) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        println!("{}", format_response(e.seq, &e.response()));
+                        eprintln!("error: {e}");
+                        return ExitCode::from(EXIT_SYNTAX);
+                    }
+                };
+                let mut access = match open(&args.interface, timeout) {
+                    Ok(a) => a,
+                    Err(code) => return code,
+                };
+                match access.execute(&req) {
+                    Ok(v) => {
+                        let r = v.map_or(Response::Ok, Response::Value);
+                        println!("{}", format_response(req.seq, &r));
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        println!("{}", format_response(req.seq, &e.response()));
+                        eprintln!("error: {e}");
+                        exit_for(&e)
+                    }
+                }
+            }
+            SdoOp::Read {
+                node: n,
+                index,
+                sub,
+                ty,
+            } => {
+                let mut access = match open(&args.interface, timeout) {
+                    Ok(a) => a,
+                    Err(code) => return code,
+                };
+                match access.read_formatted(node(*n), *index, *sub, *ty) {
+                    Ok(v) => {
+                        println!("{v}");
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        exit_for(&e)
+                    }
+                }
+            }
+            SdoOp::Write {
+                node: n,
+                index,
+                sub,
+                ty,
+                value,
+            } => {
+                let data = match AsciiType::encode(*ty, value) {
+                    Ok(d) => d,
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(EXIT_SYNTAX);
+                    }
+                };
+                let mut access = match open(&args.interface, timeout) {
+                    Ok(a) => a,
+                    Err(code) => return code,
+                };
+                match access.download(node(*n), *index, *sub, data) {
+                    Ok(()) => {
+                        println!("OK");
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        exit_for(&e)
+                    }
+                }
+            }
+        }
+    }
+
+    pub fn nmt(args: &NmtArgs) -> ExitCode {
+        let mut access = match open(&args.interface, Duration::from_millis(1000)) {
+            Ok(a) => a,
+            Err(code) => return code,
+        };
+        let target = (args.node != 0).then(|| node(args.node));
+        match access.nmt(args.command.command(), target) {
+            Ok(()) => {
+                println!("OK");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                exit_for(&e)
+            }
+        }
     }
 }
