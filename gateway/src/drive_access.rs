@@ -69,7 +69,7 @@ pub enum AccessError {
         ty: AsciiType,
     },
     /// A CiA 309-3 error of the request itself (no node, node 0, another net).
-    #[error("{}", .0.text())]
+    #[error("{}", request_error_text(*.0))]
     Request(GatewayError),
     /// The data does not fit an SDO transfer.
     #[error("{0}")]
@@ -77,6 +77,16 @@ pub enum AccessError {
     /// The interface failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+}
+
+fn request_error_text(e: GatewayError) -> String {
+    let hint = match e {
+        GatewayError::NoDefaultNode => ": name the node before the command (`4 r 0x1000 0`)",
+        GatewayError::UnsupportedNet => ": an interface is net 1 (or name no net)",
+        GatewayError::UnsupportedNode => ": an SDO goes to one node, 1 to 127",
+        _ => "",
+    };
+    format!("{}{hint}", e.text())
 }
 
 impl AccessError {
