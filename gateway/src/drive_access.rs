@@ -31,7 +31,7 @@ pub enum AccessError {
     /// The node refused (its abort code), or this side aborted a broken transfer.
     #[error(
         "{} {index:04X}h sub {sub}: SDO abort 0x{code:08X}: {}",
-        match origin { AbortOrigin::Remote => format!("node {node} aborted the transfer of"), AbortOrigin::Local => format!("linegate aborted the transfer from node {node} of") },
+        who_aborted(*origin, *node),
         abort_text(*code)
     )]
     Aborted {
@@ -77,6 +77,13 @@ pub enum AccessError {
     /// The interface failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+}
+
+fn who_aborted(origin: AbortOrigin, node: u8) -> String {
+    match origin {
+        AbortOrigin::Remote => format!("node {node} aborted the transfer of"),
+        AbortOrigin::Local => format!("linegate aborted the transfer from node {node} of"),
+    }
 }
 
 fn request_error_text(e: GatewayError) -> String {
