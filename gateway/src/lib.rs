@@ -5,12 +5,14 @@
 //! sockets, timers, the async runtime, configuration loading and logging.
 #![deny(unsafe_code)]
 
+pub mod ascii309;
 pub mod axis;
 pub mod boot;
 pub mod bus_link;
 pub mod bus_load;
 pub mod check;
 pub mod cli;
+pub mod drive_access;
 pub mod eds_cmd;
 pub mod engine;
 pub mod group;
