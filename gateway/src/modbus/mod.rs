@@ -1,9 +1,12 @@
 //! The Modbus/TCP interface for the PLC: the register map and the server.
+mod codec;
 pub mod export;
 pub mod framing;
+pub mod layout;
 pub mod log_limit;
 pub mod map;
 pub mod plcopen;
+mod render;
 pub mod server;
 pub mod tls;
 

@@ -1,0 +1,509 @@
+//! The value codec of the register map and the checks a write must pass: how a value of the
+//! process image becomes words on the wire (scale, type, word order), reads, and writes
+//! decoded, validated against the configured limits and applied to the command image.
+use tokio_modbus::ExceptionCode;
+
+use super::layout::{
+    Access, AxisField, BusField, DriveErrorsField, Field, GroupField, HeaterField, HistoryField,
+    Register, Table, ValueType,
+};
+use super::map::{Exception, RegisterMap};
+use crate::image::{
+    command_bits, group_command_bits, heater_command_bits, heater_status_bits, status_bits,
+    AxisCommand, CommandImage, GroupCommand, HeaterCommand, StatusSnapshot,
+};
+use crate::settings::{AxisSettings, WordOrder};
+
+/// Limits a write to an axis is checked against, in the axis' user units.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct AxisLimits {
+    soft_min: f64,
+    soft_max: f64,
+    velocity: f64,
+    acceleration: f64,
+    jerk: f64,
+}
+
+impl AxisLimits {
+    pub(super) fn from_settings(a: &AxisSettings) -> Self {
+        let k = a.user_units_per_rad();
+        Self {
+            soft_min: a.soft_min_rad * k,
+            soft_max: a.soft_max_rad * k,
+            velocity: a.velocity_limit_rad_s * k,
+            acceleration: a.acceleration_limit_rad_s2 * k,
+            jerk: a.jerk_limit_rad_s3 * k,
+        }
+    }
+}
+
+impl RegisterMap {
+    /// The registers covering `[start, start + count)` of `table`, or exception 02 if any
+    /// address in the range is unmapped.
+    fn covering(&self, table: Table, start: u16, count: u16) -> Result<Vec<&Register>, Exception> {
+        let end = u32::from(start) + u32::from(count);
+        let mut out: Vec<&Register> = Vec::new();
+        let mut next = u32::from(start);
+        for r in self.registers().iter().filter(|r| r.table == table) {
+            let (a, b) = (
+                u32::from(r.address),
+                u32::from(r.address) + u32::from(r.ty.count()),
+            );
+            if b <= next || a >= end {
+                continue;
+            }
+            if a > next {
+                return Err(ExceptionCode::IllegalDataAddress);
+            }
+            out.push(r);
+            next = b;
+            if next >= end {
+                break;
+            }
+        }
+        if next < end {
+            return Err(ExceptionCode::IllegalDataAddress);
+        }
+        Ok(out)
+    }
+
+    fn words(&self, ty: ValueType, bits: u32) -> [u16; 2] {
+        let (hi, lo) = ((bits >> 16) as u16, bits as u16);
+        match (ty.count(), self.word_order) {
+            (1, _) => [bits as u16, 0],
+            (_, WordOrder::HighFirst) => [hi, lo],
+            (_, WordOrder::LowFirst) => [lo, hi],
+        }
+    }
+
+    fn value_of(&self, field: Field, status: &StatusSnapshot, commands: &CommandImage) -> f64 {
+        let g = &status.gateway;
+        match field {
+            Field::Watchdog => f64::from(commands.watchdog),
+            Field::VersionMajor => env!("CARGO_PKG_VERSION_MAJOR").parse().unwrap_or(0.0),
+            Field::VersionMinor => env!("CARGO_PKG_VERSION_MINOR").parse().unwrap_or(0.0),
+            Field::VersionPatch => env!("CARGO_PKG_VERSION_PATCH").parse().unwrap_or(0.0),
+            Field::AxisCount => self.axis_limits.len() as f64,
+            Field::BusCount => self.bus_count as f64,
+            Field::GatewayStatus => {
+                let taken = commands.axes.iter().any(|c| c.plc)
+                    || commands.groups.iter().any(|c| c.plc)
+                    || commands.heaters.iter().any(|c| c.plc);
+                f64::from(u8::from(g.watchdog_expired) | (u8::from(taken) << 1))
+            }
+            Field::WatchdogEcho => f64::from(g.watchdog_echo),
+            Field::ModbusClients => f64::from(
+                self.modbus_clients
+                    .load(std::sync::atomic::Ordering::Relaxed),
+            ),
+            Field::CycleCounter => f64::from(g.cycle_counter),
+            Field::CycleJitter => g.cycle_jitter_us,
+            Field::ComputeTime => g.compute_time_us,
+            Field::BusLoad(b) => g.bus_load.get(b).copied().unwrap_or(0.0) * 100.0,
+            Field::Server(c) => f64::from(self.modbus_counters.get(c)),
+            Field::History(hf) => {
+                let h = &g.history;
+                let newest = h.newest(0).map_or(0, |e| e.time_s);
+                let entry = |k| h.newest(k).unwrap_or_default();
+                f64::from(match hf {
+                    HistoryField::Count => return f64::from(h.total),
+                    HistoryField::NewestTime => return f64::from(newest),
+                    HistoryField::Age(k) => match h.newest(k) {
+                        Some(e) => newest.saturating_sub(e.time_s).min(65535) as u16,
+                        None => 0,
+                    },
+                    HistoryField::Source(k) => entry(k).source,
+                    HistoryField::Code(k) => entry(k).code,
+                })
+            }
+            Field::DriveErrors(df) => {
+                let d = &g.drive_errors;
+                match df {
+                    DriveErrorsField::Source => f64::from(d.source),
+                    DriveErrorsField::Time => f64::from(d.time_s),
+                    DriveErrorsField::Reported => f64::from(d.reported),
+                    DriveErrorsField::AbortCode => f64::from(d.abort_code),
+                    DriveErrorsField::Entry(k) => f64::from(d.entries.get(k).copied().unwrap_or(0)),
+                }
+            }
+            // The counter wraps at 2^32 on the wire, as the documentation says.
+            Field::LogLinesDropped => ((self.log_dropped.0)() & u64::from(u32::MAX)) as f64,
+            Field::Axis(i, af) => {
+                let (c, s) = (
+                    commands.axes.get(i).copied().unwrap_or_default(),
+                    status.axes.get(i).copied().unwrap_or_default(),
+                );
+                match af {
+                    AxisField::Command => f64::from(c.command),
+                    AxisField::Controller => f64::from(c.controller),
+                    AxisField::TargetPosition => c.target_position,
+                    AxisField::VelocityLimit => c.velocity_limit,
+                    AxisField::AccelerationLimit => c.acceleration_limit,
+                    AxisField::JerkLimit => c.jerk_limit,
+                    AxisField::JogVelocity => c.jog_velocity,
+                    AxisField::Status => f64::from(s.status),
+                    AxisField::DriveState => f64::from(s.drive_state),
+                    AxisField::FaultCode => f64::from(s.fault_code),
+                    AxisField::NodeId => f64::from(self.node_ids[i]),
+                    AxisField::ActualPosition => s.actual_position,
+                    AxisField::ActualVelocity => s.actual_velocity,
+                    AxisField::FollowingError => s.following_error,
+                    AxisField::TorqueCommand => s.torque_command,
+                    AxisField::TorqueFeedback => s.torque_feedback,
+                    AxisField::TorqueFeedforward => s.torque_feedforward,
+                    AxisField::TorqueFriction => s.torque_friction,
+                    AxisField::Sigma0 => s.sigma0_estimate,
+                    AxisField::Sigma1 => s.sigma1_estimate,
+                    AxisField::Sigma2 => s.sigma2_estimate,
+                    AxisField::ComputeTime => s.compute_time_us,
+                }
+            }
+            Field::Group(g, gf) => {
+                let (c, s) = (
+                    commands.groups.get(g).copied().unwrap_or_default(),
+                    status.groups.get(g).copied().unwrap_or_default(),
+                );
+                match gf {
+                    GroupField::Command => f64::from(c.command),
+                    GroupField::Controller => f64::from(c.controller),
+                    GroupField::TargetPosition(k) => c.target_position[k],
+                    GroupField::VelocityLimit(k) => c.velocity_limit[k],
+                    GroupField::AccelerationLimit(k) => c.acceleration_limit[k],
+                    GroupField::JerkLimit(k) => c.jerk_limit[k],
+                    GroupField::Status => f64::from(s.status),
+                    GroupField::FaultCode => f64::from(s.fault_code),
+                    GroupField::FaultJoint => f64::from(s.fault_joint),
+                    GroupField::JointsEnabled => self.group_joints[g]
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, j)| {
+                            status
+                                .axes
+                                .get(**j)
+                                .is_some_and(|a| a.status & status_bits::ENABLED != 0)
+                        })
+                        .map(|(k, _)| f64::from(1u8 << k))
+                        .sum(),
+                    GroupField::TrackingError(k) => s.tracking_error[k],
+                    GroupField::TrackingRms(k) => s.tracking_rms[k],
+                    GroupField::WeightNorm => s.weight_norm,
+                    GroupField::Torque(k) => s.torque[k],
+                    GroupField::TorqueRbf(k) => s.torque_rbf[k],
+                    GroupField::MotionTime => s.motion_time_s,
+                    GroupField::ComputeTime => s.compute_time_us,
+                }
+            }
+            Field::Heater(h, hf) => {
+                let (c, s) = (
+                    commands.heaters.get(h).copied().unwrap_or_default(),
+                    status.heaters.get(h).copied().unwrap_or_default(),
+                );
+                match hf {
+                    HeaterField::Command => f64::from(c.command),
+                    HeaterField::Controller => f64::from(c.controller),
+                    HeaterField::Setpoint => c.setpoint_c,
+                    HeaterField::Status => f64::from(s.status),
+                    HeaterField::Alarms => f64::from(s.alarms),
+                    HeaterField::NodeId => f64::from(self.heaters[h].0),
+                    HeaterField::EmcyCode => f64::from(s.emcy_code),
+                    HeaterField::Temperature => s.temperature_c,
+                    HeaterField::Power => s.power_pct,
+                    HeaterField::Kp => s.kp,
+                    HeaterField::Ki => s.ki,
+                    HeaterField::Kd => s.kd,
+                    HeaterField::SetpointInUse => s.setpoint_c,
+                }
+            }
+            Field::Bus(b, bf) => {
+                let t = g.bus_timing.get(b).copied().unwrap_or_default();
+                let h = g.bus_health.get(b).copied().unwrap_or_default();
+                // Counters wrap at 2^32 on the wire, as the documentation says.
+                let wrap = |v: u64| (v & u64::from(u32::MAX)) as f64;
+                match bf {
+                    BusField::Cycles => wrap(t.cycles),
+                    BusField::LateTpdos => wrap(t.late_tpdos),
+                    BusField::MissedDeadlines => wrap(t.missed_deadlines),
+                    BusField::LatenessP50 => t.lateness.p50_us,
+                    BusField::LatenessP99 => t.lateness.p99_us,
+                    BusField::LatenessMax => t.lateness.max_us,
+                    BusField::ComputeP50 => t.compute.p50_us,
+                    BusField::ComputeP99 => t.compute.p99_us,
+                    BusField::ComputeMax => t.compute.max_us,
+                    BusField::WindowCycles => wrap(t.window_cycles),
+                    BusField::LatenessHist(k) => wrap(t.lateness_hist[k]),
+                    BusField::ComputeHist(k) => wrap(t.compute_hist[k]),
+                    BusField::State => f64::from(h.state),
+                    BusField::LastError => f64::from(h.last_error),
+                    BusField::LastErrno => f64::from(h.last_errno),
+                    BusField::Faults => wrap(h.faults),
+                    BusField::FaultTime => wrap(h.fault_time_unix_s),
+                    BusField::TxRetries => wrap(h.tx_retries),
+                    BusField::TxDropped => wrap(h.tx_dropped),
+                    BusField::TxErrorCounter => f64::from(h.tx_error_counter),
+                    BusField::RxErrorCounter => f64::from(h.rx_error_counter),
+                    BusField::ReopenAttempts => wrap(h.reopen_attempts),
+                    BusField::LoadMeasured => h.load_measured * 100.0,
+                }
+            }
+        }
+    }
+
+    fn encode(&self, r: &Register, value: f64) -> [u16; 2] {
+        let scaled = r.scale.map_or(value, |s| value / s);
+        let bits = match r.ty {
+            ValueType::U16 | ValueType::Bits16 => scaled.round().clamp(0.0, 65535.0) as u32,
+            ValueType::U32 => scaled.round().clamp(0.0, u32::MAX as f64) as u32,
+            ValueType::I32 => scaled.round().clamp(i32::MIN as f64, i32::MAX as f64) as i32 as u32,
+            ValueType::F32 => (value as f32).to_bits(),
+        };
+        self.words(r.ty, bits)
+    }
+
+    fn decode(&self, r: &Register, w: &[u16]) -> f64 {
+        let bits = match (r.ty.count(), self.word_order) {
+            (1, _) => u32::from(w[0]),
+            (_, WordOrder::HighFirst) => (u32::from(w[0]) << 16) | u32::from(w[1]),
+            (_, WordOrder::LowFirst) => (u32::from(w[1]) << 16) | u32::from(w[0]),
+        };
+        let raw = match r.ty {
+            ValueType::U16 | ValueType::Bits16 | ValueType::U32 => f64::from(bits),
+            ValueType::I32 => f64::from(bits as i32),
+            ValueType::F32 => f64::from(f32::from_bits(bits)),
+        };
+        r.scale.map_or(raw, |s| raw * s)
+    }
+
+    /// Reads `count` registers of `table` from `start`. Part of a 32-bit value may be read.
+    pub fn read(
+        &self,
+        table: Table,
+        start: u16,
+        count: u16,
+        status: &StatusSnapshot,
+        commands: &CommandImage,
+    ) -> Result<Vec<u16>, Exception> {
+        if count == 0 || count > 125 {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        let regs = self.covering(table, start, count)?;
+        let mut out = Vec::with_capacity(usize::from(count));
+        for r in regs {
+            let words = self.encode(r, self.value_of(r.field, status, commands));
+            for k in 0..r.ty.count() {
+                let addr = r.address + k;
+                if addr >= start && u32::from(addr) < u32::from(start) + u32::from(count) {
+                    out.push(words[usize::from(k)]);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Applies a write of `words` from `start` to the holding registers of `commands`.
+    /// The write must cover whole values (02 otherwise), only writable registers (02), with
+    /// values in range (03), and must not command an offline axis (0B). On any error nothing
+    /// is changed; the caller commits `commands` only on success.
+    pub fn write(
+        &self,
+        start: u16,
+        words: &[u16],
+        status: &StatusSnapshot,
+        commands: &mut CommandImage,
+    ) -> Result<(), Exception> {
+        let count = u16::try_from(words.len()).map_err(|_| ExceptionCode::IllegalDataValue)?;
+        if count == 0 || count > 123 {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        let regs = self.covering(Table::Holding, start, count)?;
+        let end = u32::from(start) + u32::from(count);
+        for r in &regs {
+            if r.address < start || u32::from(r.address) + u32::from(r.ty.count()) > end {
+                return Err(ExceptionCode::IllegalDataAddress);
+            }
+            if r.access == Access::ReadOnly {
+                return Err(ExceptionCode::IllegalDataAddress);
+            }
+        }
+        for r in &regs {
+            let off = usize::from(r.address - start);
+            let value = self.decode(r, &words[off..off + usize::from(r.ty.count())]);
+            self.apply(r.field, value, status, commands)?;
+        }
+        // Every block written is the PLC's from now on (see `AxisCommand::plc`); only once
+        // the whole request is accepted.
+        for r in regs {
+            match r.field {
+                Field::Axis(i, _) => commands.axes[i].plc = true,
+                Field::Group(g, _) => commands.groups[g].plc = true,
+                Field::Heater(h, _) => commands.heaters[h].plc = true,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    fn apply(
+        &self,
+        field: Field,
+        v: f64,
+        status: &StatusSnapshot,
+        commands: &mut CommandImage,
+    ) -> Result<(), Exception> {
+        let bad = ExceptionCode::IllegalDataValue;
+        match field {
+            Field::Watchdog => {
+                commands.watchdog = v as u16;
+                Ok(())
+            }
+            Field::Axis(i, af) => {
+                let lim = &self.axis_limits[i];
+                let online = status
+                    .axes
+                    .get(i)
+                    .is_some_and(|s| s.status & status_bits::BUS_OK != 0);
+                let c: &mut AxisCommand = &mut commands.axes[i];
+                match af {
+                    AxisField::Command => command_write(
+                        v,
+                        command_bits::ALL,
+                        online,
+                        &mut c.command,
+                        &mut [
+                            (command_bits::START_MOVE, &mut c.start_edges),
+                            (command_bits::FAULT_RESET, &mut c.reset_edges),
+                        ],
+                    )?,
+                    AxisField::Controller if v <= 2.0 => c.controller = v as u16,
+                    AxisField::TargetPosition if within(v, lim.soft_min, lim.soft_max) => {
+                        c.target_position = v
+                    }
+                    AxisField::VelocityLimit => c.velocity_limit = motion_limit(v, lim.velocity)?,
+                    AxisField::AccelerationLimit => {
+                        c.acceleration_limit = motion_limit(v, lim.acceleration)?
+                    }
+                    AxisField::JerkLimit => c.jerk_limit = motion_limit(v, lim.jerk)?,
+                    AxisField::JogVelocity => c.jog_velocity = motion_limit(v, lim.velocity)?,
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            Field::Group(g, gf) => {
+                let joints = self.group_joints[g];
+                let online = joints.iter().all(|j| {
+                    status
+                        .axes
+                        .get(*j)
+                        .is_some_and(|s| s.status & status_bits::BUS_OK != 0)
+                });
+                let c: &mut GroupCommand = &mut commands.groups[g];
+                let lim = |k: usize| &self.axis_limits[joints[k]];
+                match gf {
+                    GroupField::Command => command_write(
+                        v,
+                        group_command_bits::ALL,
+                        online,
+                        &mut c.command,
+                        &mut [
+                            (group_command_bits::START_MOVE, &mut c.start_edges),
+                            (group_command_bits::FAULT_RESET, &mut c.reset_edges),
+                        ],
+                    )?,
+                    GroupField::Controller if v <= 1.0 => c.controller = v as u16,
+                    GroupField::TargetPosition(k)
+                        if within(v, lim(k).soft_min, lim(k).soft_max) =>
+                    {
+                        c.target_position[k] = v
+                    }
+                    GroupField::VelocityLimit(k) => {
+                        c.velocity_limit[k] = motion_limit(v, lim(k).velocity)?
+                    }
+                    GroupField::AccelerationLimit(k) => {
+                        c.acceleration_limit[k] = motion_limit(v, lim(k).acceleration)?
+                    }
+                    GroupField::JerkLimit(k) => c.jerk_limit[k] = motion_limit(v, lim(k).jerk)?,
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            Field::Heater(h, hf) => {
+                let online = status
+                    .heaters
+                    .get(h)
+                    .is_some_and(|s| s.status & heater_status_bits::BUS_OK != 0);
+                let c: &mut HeaterCommand = &mut commands.heaters[h];
+                match hf {
+                    HeaterField::Command => command_write(
+                        v,
+                        heater_command_bits::ALL,
+                        online,
+                        &mut c.command,
+                        &mut [(heater_command_bits::ALARM_RESET, &mut c.reset_edges)],
+                    )?,
+                    HeaterField::Controller if v <= 1.0 => c.controller = v as u16,
+                    HeaterField::Setpoint
+                        if v.is_finite() && (0.0..=self.heaters[h].1).contains(&v) =>
+                    {
+                        c.setpoint_c = v
+                    }
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            _ => Err(ExceptionCode::IllegalDataAddress),
+        }
+    }
+}
+
+/// Whether `v` is a number in `lo..=hi`.
+fn within(v: f64, lo: f64, hi: f64) -> bool {
+    v.is_finite() && v >= lo && v <= hi
+}
+
+/// The smallest motion limit (velocity, acceleration, jerk of a move; jog speed) a PLC may
+/// write other than 0, as a fraction of the configured limit. Below it a move or a ramp would
+/// take practically forever (the axis "moving" for days); such a value is what a PLC writes
+/// by mistake: an integer or a word-swapped REAL in a float register (1 as DINT bits is
+/// 1.4e-45, a subnormal float), a unit error. Refused with 03 (IllegalDataValue).
+pub const MIN_LIMIT_FRACTION: f64 = 1e-6;
+
+/// A motion limit the PLC writes, checked against the configured limit `configured`: 0 (the
+/// configured limit; for the jog speed: no jog), or a normal float from
+/// [`MIN_LIMIT_FRACTION`] of the configured limit up to it; anything else (negative, NaN,
+/// infinite, subnormal, too small or too large) is 03.
+fn motion_limit(v: f64, configured: f64) -> Result<f64, Exception> {
+    if v == 0.0 {
+        return Ok(0.0); // also -0.0
+    }
+    if (v as f32).is_normal() && within(v, configured * MIN_LIMIT_FRACTION, configured) {
+        Ok(v)
+    } else {
+        Err(ExceptionCode::IllegalDataValue)
+    }
+}
+
+/// A write of a command register: only the bits of `all` (03 otherwise), no bit set for an
+/// offline unit (0B), and each rising edge of a bit of `counted` counted in its counter (so a
+/// PLC that sets and clears a bit between two cycles is not lost).
+fn command_write(
+    v: f64,
+    all: u16,
+    online: bool,
+    command: &mut u16,
+    counted: &mut [(u16, &mut u32)],
+) -> Result<(), Exception> {
+    let bits = v as u16;
+    if bits & !all != 0 {
+        return Err(ExceptionCode::IllegalDataValue);
+    }
+    if bits != 0 && !online {
+        return Err(ExceptionCode::GatewayTargetDevice);
+    }
+    let rising = bits & !*command;
+    for (bit, edges) in counted.iter_mut() {
+        if rising & *bit != 0 {
+            **edges = edges.wrapping_add(1);
+        }
+    }
+    *command = bits;
+    Ok(())
+}

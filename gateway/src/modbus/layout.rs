@@ -1,0 +1,1215 @@
+//! The layout of the register map: the tables, the value types, which value of the process
+//! image each register holds, the blocks' base addresses, and the construction of the register
+//! list of a configuration (see [`super::map`] for the map as a whole).
+use super::codec::MIN_LIMIT_FRACTION;
+use crate::settings::{AxisSettings, GroupSettings, HeaterSettings, Settings};
+
+/// First address of axis 0's block.
+pub const AXIS_BASE: u16 = 100;
+/// Distance between the blocks of consecutive axes.
+pub const AXIS_STRIDE: u16 = 100;
+/// Scale of position registers: one count is this many user units.
+pub const POSITION_SCALE: f64 = 0.001;
+/// First address of arm group 0's block, and the distance between groups' blocks.
+pub const GROUP_BASE: u16 = 5000;
+pub const GROUP_STRIDE: u16 = 100;
+/// First address of heater 0's block, and the distance between heaters' blocks.
+pub const HEATER_BASE: u16 = 6000;
+pub const HEATER_STRIDE: u16 = 100;
+/// Most buses whose load is reported.
+pub const MAX_REPORTED_BUSES: usize = 8;
+/// First address of bus 0's timing block (input registers).
+pub const BUS_BASE: u16 = 4000;
+/// Distance between the timing blocks of consecutive buses.
+pub const BUS_STRIDE: u16 = 100;
+/// Registers of a bus' block, timing and health (one read of 100 registers covers it).
+pub const BUS_BLOCK_LEN: u16 = 100;
+/// First address of the Modbus server's counters, at the end of the gateway input block: past
+/// the room of the bus loads (14 to 14 + MAX_REPORTED_BUSES - 1), so that they keep their
+/// addresses whatever the number of buses.
+pub const SERVER_COUNTERS_BASE: u16 = 14 + MAX_REPORTED_BUSES as u16;
+/// First address of the event history (input registers): `count`, `newest_time`, then
+/// [`crate::history::HISTORY_LEN`] entries of 3 registers, newest first; 100 registers, one read.
+pub const HISTORY_BASE: u16 = 7000;
+/// First address of the drive error record (input registers), right after the event history,
+/// so that one read of 122 registers from [`HISTORY_BASE`] takes both.
+pub const DRIVE_ERRORS_BASE: u16 = HISTORY_BASE + 100;
+/// Address of `gateway.log_lines_dropped` (input, uint32), right after the server's counters.
+pub const LOG_LINES_DROPPED: u16 = SERVER_COUNTERS_BASE + 2 * ServerCounter::ALL.len() as u16;
+
+/// The two register tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Table {
+    /// Read with function 3, written with 6, 16 and 23.
+    Holding,
+    /// Read with function 4.
+    Input,
+}
+
+/// Type of a value on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ValueType {
+    U16,
+    Bits16,
+    I32,
+    U32,
+    F32,
+}
+
+impl ValueType {
+    /// Registers the value takes.
+    pub fn count(self) -> u16 {
+        match self {
+            ValueType::U16 | ValueType::Bits16 => 1,
+            ValueType::I32 | ValueType::U32 | ValueType::F32 => 2,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ValueType::U16 => "uint16",
+            ValueType::Bits16 => "bits16",
+            ValueType::I32 => "int32",
+            ValueType::U32 => "uint32",
+            ValueType::F32 => "float32",
+        }
+    }
+}
+
+/// Whether the PLC may write a register.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    ReadWrite,
+    ReadOnly,
+}
+
+/// Which value of the process image a register holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Field {
+    Watchdog,
+    VersionMajor,
+    VersionMinor,
+    VersionPatch,
+    AxisCount,
+    BusCount,
+    GatewayStatus,
+    WatchdogEcho,
+    ModbusClients,
+    CycleCounter,
+    CycleJitter,
+    ComputeTime,
+    BusLoad(usize),
+    Server(ServerCounter),
+    LogLinesDropped,
+    Axis(usize, AxisField),
+    Group(usize, GroupField),
+    Heater(usize, HeaterField),
+    Bus(usize, BusField),
+    History(HistoryField),
+    DriveErrors(DriveErrorsField),
+}
+
+/// The error history (1003h) of the drive that sent the last EMCY (see
+/// [`crate::image::DriveErrors`]); `Entry(k)` is sub k + 1, 0 the newest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveErrorsField {
+    Source,
+    Time,
+    Reported,
+    AbortCode,
+    Entry(usize),
+}
+
+/// The event history's values (see [`crate::history`]); `(k)` is entry `k`, 0 the newest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HistoryField {
+    Count,
+    NewestTime,
+    Age(usize),
+    Source(usize),
+    Code(usize),
+}
+
+/// The per-group values; `[k]` is joint `k` (0: joint 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroupField {
+    Command,
+    Controller,
+    TargetPosition(usize),
+    VelocityLimit(usize),
+    AccelerationLimit(usize),
+    JerkLimit(usize),
+    Status,
+    FaultCode,
+    FaultJoint,
+    JointsEnabled,
+    TrackingError(usize),
+    TrackingRms(usize),
+    WeightNorm,
+    Torque(usize),
+    TorqueRbf(usize),
+    MotionTime,
+    ComputeTime,
+}
+
+/// The per-heater values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeaterField {
+    Command,
+    Controller,
+    Setpoint,
+    Status,
+    Alarms,
+    NodeId,
+    EmcyCode,
+    Temperature,
+    Power,
+    Kp,
+    Ki,
+    Kd,
+    SetpointInUse,
+}
+
+/// The per-bus timing values (input registers of the bus block).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BusField {
+    Cycles,
+    LateTpdos,
+    MissedDeadlines,
+    LatenessP50,
+    LatenessP99,
+    LatenessMax,
+    ComputeP50,
+    ComputeP99,
+    ComputeMax,
+    WindowCycles,
+    /// Coarse histogram bucket `k` (see `image::timing_bucket`).
+    LatenessHist(usize),
+    ComputeHist(usize),
+    State,
+    LastError,
+    LastErrno,
+    Faults,
+    FaultTime,
+    TxRetries,
+    TxDropped,
+    TxErrorCounter,
+    RxErrorCounter,
+    LoadMeasured,
+    ReopenAttempts,
+}
+
+/// The per-axis values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AxisField {
+    Command,
+    Controller,
+    TargetPosition,
+    VelocityLimit,
+    AccelerationLimit,
+    JerkLimit,
+    JogVelocity,
+    Status,
+    DriveState,
+    FaultCode,
+    NodeId,
+    ActualPosition,
+    ActualVelocity,
+    FollowingError,
+    TorqueCommand,
+    TorqueFeedback,
+    TorqueFeedforward,
+    TorqueFriction,
+    Sigma0,
+    Sigma1,
+    Sigma2,
+    ComputeTime,
+}
+
+/// One entry of the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Register {
+    pub name: String,
+    pub table: Table,
+    pub address: u16,
+    pub ty: ValueType,
+    /// For integers standing for a physical value: one count is `scale` units.
+    pub scale: Option<f64>,
+    pub unit: String,
+    pub access: Access,
+    pub description: String,
+    pub field: Field,
+}
+
+/// A counter of the Modbus server (`gateway.<name>`, uint32, wrapping).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServerCounter {
+    RefusedConnections,
+    RefusedWrites,
+    IdleClosed,
+    BadFrames,
+    AcceptErrors,
+    TlsRefused,
+    UnauthorizedWrites,
+}
+
+impl ServerCounter {
+    /// Every counter, in register order (two registers each from SERVER_COUNTERS_BASE).
+    pub const ALL: [ServerCounter; 7] = [
+        ServerCounter::RefusedConnections,
+        ServerCounter::RefusedWrites,
+        ServerCounter::IdleClosed,
+        ServerCounter::BadFrames,
+        ServerCounter::AcceptErrors,
+        ServerCounter::TlsRefused,
+        ServerCounter::UnauthorizedWrites,
+    ];
+
+    /// Register name (after `gateway.`) and description.
+    pub fn doc(self) -> (&'static str, &'static str) {
+        match self {
+            ServerCounter::RefusedConnections => ("refused_connections", "Modbus/TCP connections refused since the start (address outside modbus.allow, or no slot free for it; wraps)"),
+            ServerCounter::RefusedWrites => ("refused_writes", "write requests (functions 5, 6, 15, 16, 22, 23) answered with an exception since the start (wraps)"),
+            ServerCounter::IdleClosed => ("idle_closed", "connections the gateway closed since the start because the client went silent: no request for modbus.idle_timeout_s, a request or response not complete within modbus.frame_timeout_ms, a TLS handshake not complete within modbus.tls.handshake_timeout_ms, or no answer to TCP keepalive (wraps)"),
+            ServerCounter::BadFrames => ("bad_frames", "connections closed since the start for a frame that is not Modbus/TCP: MBAP length outside 2 to 254 or protocol identifier not 0 (wraps)"),
+            ServerCounter::AcceptErrors => ("accept_errors", "failed accept() calls of the listeners since the start (for example no file descriptor left); the listener retries (wraps)"),
+            ServerCounter::TlsRefused => ("tls_refused", "connections to the Modbus/TCP Security listener (modbus.tls) refused since the start after the TCP accept: TLS handshake failed (no client certificate, not issued by modbus.tls.client_ca, expired, no common TLS version...) or the certificate has no Modbus role or one not in modbus.tls.roles; a handshake timeout counts in gateway.idle_closed (wraps)"),
+            ServerCounter::UnauthorizedWrites => ("unauthorized_writes", "write requests of a Modbus/TCP Security client whose role has read rights only, answered with exception 01 since the start; also counted in gateway.refused_writes (wraps)"),
+        }
+    }
+}
+
+/// The units of a configuration that have a block: every axis, every group with its joints'
+/// global axis indices, and every heater, in configuration order.
+pub(super) struct Units<'a> {
+    pub axes: Vec<&'a AxisSettings>,
+    pub groups: Vec<(&'a GroupSettings, [usize; 2])>,
+    pub heaters: Vec<&'a HeaterSettings>,
+}
+
+impl<'a> Units<'a> {
+    pub fn of(settings: &'a Settings) -> Self {
+        let axes: Vec<&AxisSettings> = settings.buses.iter().flat_map(|b| b.axes.iter()).collect();
+        // Groups with their joints' global axis indices, and heaters, in configuration order.
+        let mut groups = Vec::new();
+        let mut first_axis = 0;
+        for b in &settings.buses {
+            for g in &b.groups {
+                groups.push((g, g.joints.map(|j| first_axis + j)));
+            }
+            first_axis += b.axes.len();
+        }
+        let heaters: Vec<_> = settings
+            .buses
+            .iter()
+            .flat_map(|b| b.heaters.iter())
+            .collect();
+        Self {
+            axes,
+            groups,
+            heaters,
+        }
+    }
+}
+
+/// Every register of a configuration, by table then address.
+pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
+    let Units {
+        axes,
+        groups,
+        heaters,
+    } = units;
+    let is_joint = |i: usize| groups.iter().any(|(_, j)| j.contains(&i));
+    let mut regs = Vec::new();
+    let mut add = |name: String,
+                   table,
+                   address,
+                   ty,
+                   scale,
+                   unit: &str,
+                   access,
+                   description: String,
+                   field| {
+        regs.push(Register {
+            name,
+            table,
+            address,
+            ty,
+            scale,
+            unit: unit.to_string(),
+            access,
+            description,
+            field,
+        });
+    };
+    use Access::*;
+    use Table::*;
+    use ValueType::*;
+    add("gateway.watchdog".into(), Holding, 0, U16, None, "", ReadWrite,
+            "PLC watchdog: change it at least every modbus.watchdog_timeout_ms or every axis is quick-stopped".into(), Field::Watchdog);
+    add(
+        "gateway.version_major".into(),
+        Input,
+        0,
+        U16,
+        None,
+        "",
+        ReadOnly,
+        "linegate version, major".into(),
+        Field::VersionMajor,
+    );
+    add(
+        "gateway.version_minor".into(),
+        Input,
+        1,
+        U16,
+        None,
+        "",
+        ReadOnly,
+        "linegate version, minor".into(),
+        Field::VersionMinor,
+    );
+    add(
+        "gateway.version_patch".into(),
+        Input,
+        2,
+        U16,
+        None,
+        "",
+        ReadOnly,
+        "linegate version, patch".into(),
+        Field::VersionPatch,
+    );
+    add(
+        "gateway.axis_count".into(),
+        Input,
+        3,
+        U16,
+        None,
+        "",
+        ReadOnly,
+        "number of axes (blocks at 100, 200, ...)".into(),
+        Field::AxisCount,
+    );
+    add(
+        "gateway.bus_count".into(),
+        Input,
+        4,
+        U16,
+        None,
+        "",
+        ReadOnly,
+        "number of CAN buses".into(),
+        Field::BusCount,
+    );
+    add(
+            "gateway.status".into(),
+            Input,
+            5,
+            Bits16,
+            None,
+            "",
+            ReadOnly,
+            "bit 0: watchdog expired; bit 1: the PLC commands at least one block (an axis, group or heater is the PLC's from its first accepted write; each block's own status says which, bit PLC control; the others run as before: the demo pattern, or disabled)".into(),
+            Field::GatewayStatus,
+        );
+    add(
+        "gateway.watchdog_echo".into(),
+        Input,
+        6,
+        U16,
+        None,
+        "",
+        ReadOnly,
+        "last watchdog value the gateway saw".into(),
+        Field::WatchdogEcho,
+    );
+    add(
+        "gateway.modbus_clients".into(),
+        Input,
+        7,
+        U16,
+        None,
+        "",
+        ReadOnly,
+        "Modbus/TCP clients connected now".into(),
+        Field::ModbusClients,
+    );
+    add(
+            "gateway.cycle_counter".into(),
+            Input,
+            8,
+            U32,
+            None,
+            "",
+            ReadOnly,
+            "control cycles of the first bus (bus0) since the start (wraps); every bus' own count is busN.cycles".into(),
+            Field::CycleCounter,
+        );
+    add(
+            "gateway.cycle_jitter".into(),
+            Input,
+            10,
+            F32,
+            None,
+            "us",
+            ReadOnly,
+            "first bus (bus0): p99 of the cycle's wake-up lateness over the current window of up to 1000 cycles (a new window every 1000 cycles, updated every 100); every bus' own figures are in its busN block".into(),
+            Field::CycleJitter,
+        );
+    add(
+            "gateway.compute_time".into(),
+            Input,
+            12,
+            F32,
+            None,
+            "us",
+            ReadOnly,
+            "first bus (bus0): median (p50) computation time of a cycle over the current window of up to 1000 cycles (updated every 100); its p99 and max are in bus0's block".into(),
+            Field::ComputeTime,
+        );
+    let buses = settings.buses.len().min(MAX_REPORTED_BUSES);
+    for (b, bus) in settings.buses.iter().take(buses).enumerate() {
+        add(
+            format!("gateway.bus{b}_load"),
+            Input,
+            14 + b as u16,
+            U16,
+            Some(0.1),
+            "%",
+            ReadOnly,
+            format!("planned worst-case load of bus {:?}", bus.name),
+            Field::BusLoad(b),
+        );
+    }
+    for (k, c) in ServerCounter::ALL.into_iter().enumerate() {
+        let (name, description) = c.doc();
+        add(
+            format!("gateway.{name}"),
+            Input,
+            SERVER_COUNTERS_BASE + 2 * k as u16,
+            U32,
+            None,
+            "",
+            ReadOnly,
+            description.into(),
+            Field::Server(c),
+        );
+    }
+    add("history.count".into(), Input, HISTORY_BASE, U32, None, "", ReadOnly,
+            "events since the start (wraps at 2^32): a change tells the PLC that new entries came; the ring holds the last 32".into(),
+            Field::History(HistoryField::Count));
+    add(
+        "history.newest_time".into(),
+        Input,
+        HISTORY_BASE + 2,
+        U32,
+        None,
+        "s",
+        ReadOnly,
+        "Unix time of entry 0, the newest (0: no event yet)".into(),
+        Field::History(HistoryField::NewestTime),
+    );
+    for k in 0..crate::history::HISTORY_LEN {
+        let base = HISTORY_BASE + 4 + 3 * k as u16;
+        let hf = |f| Field::History(f);
+        add(format!("history.{k}.age"), Input, base, U16, None, "s", ReadOnly,
+                format!("entry {k} ({}): seconds before newest_time (65535: that long or longer; all three registers 0 where no entry is held yet)", if k == 0 { "the newest" } else { "older" }),
+                hf(HistoryField::Age(k)));
+        add(format!("history.{k}.source"), Input, base + 1, Bits16, None, "", ReadOnly,
+                format!("entry {k}: bits 15..12 the event (1 fault or alarm came, 2 it was reset, 3 PLC takeover, 4 watchdog expired, 5 watchdog fed again, 6 bus fault, 7 bus recovered), bits 11..8 whose (0 gateway, 1 axis, 2 group, 3 heater, 4 bus), bits 7..0 its index (axisN, groupN, heaterN, busN)"),
+                hf(HistoryField::Source(k)));
+        add(format!("history.{k}.code"), Input, base + 2, U16, None, "", ReadOnly,
+                format!("entry {k}: the fault code (an axis' or group's fault_code), a heater's alarm bits, a bus' last_error; for a reset the code that went; 0 otherwise"),
+                hf(HistoryField::Code(k)));
+    }
+    {
+        let df = |f| Field::DriveErrors(f);
+        let b = DRIVE_ERRORS_BASE;
+        add("drive_errors.source".into(), Input, b, Bits16, None, "", ReadOnly,
+                "whose error history this is: bits 11..8 kind 1 (an axis), bits 7..0 its index (axisN), as an event's source; 0 with time 0 until a drive sent an EMCY. Read after each EMCY (code other than 0000h) of an axis' drive".into(),
+                df(DriveErrorsField::Source));
+        add(
+            "drive_errors.time".into(),
+            Input,
+            b + 1,
+            U32,
+            None,
+            "s",
+            ReadOnly,
+            "Unix time the record was read (compare with the event history's times; 0: none yet)"
+                .into(),
+            df(DriveErrorsField::Time),
+        );
+        add(
+            "drive_errors.reported".into(),
+            Input,
+            b + 3,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            format!(
+                "errors the drive reported in 1003h sub 0 (the first {} are read)",
+                crate::engine::DRIVE_ERRORS_READ
+            ),
+            df(DriveErrorsField::Reported),
+        );
+        add("drive_errors.abort_code".into(), Input, b + 4, U32, None, "", ReadOnly,
+                "the SDO abort code that stopped the read short (06020000h: the drive has no 1003h), 0 when complete".into(),
+                df(DriveErrorsField::AbortCode));
+        for k in 0..usize::from(crate::engine::DRIVE_ERRORS_READ) {
+            add(format!("drive_errors.{k}"), Input, b + 6 + 2 * k as u16, U32, None, "", ReadOnly,
+                    format!("1003h sub {}{}: bits 15..0 the error code (as an EMCY's), bits 31..16 manufacturer-specific; 0 past the errors reported", k + 1, if k == 0 { " (the newest)" } else { "" }),
+                    df(DriveErrorsField::Entry(k)));
+        }
+    }
+    add(
+            "gateway.log_lines_dropped".into(),
+            Input,
+            LOG_LINES_DROPPED,
+            U32,
+            None,
+            "",
+            ReadOnly,
+            "log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)".into(),
+            Field::LogLinesDropped,
+        );
+    for (i, a) in axes.iter().enumerate() {
+        let base = AXIS_BASE + i as u16 * AXIS_STRIDE;
+        let p = format!("axis{i}");
+        let u = a.user_unit.as_str();
+        let f = |af| Field::Axis(i, af);
+        let joint = is_joint(i);
+        if !joint {
+            add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
+                format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name),
+                f(AxisField::Command));
+            add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
+                "position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled".into(),
+                f(AxisField::Controller));
+            add(
+                format!("{p}.target_position"),
+                Holding,
+                base + 2,
+                I32,
+                Some(POSITION_SCALE),
+                u,
+                ReadWrite,
+                "target of the next move; must be within the soft limits".into(),
+                f(AxisField::TargetPosition),
+            );
+            add(
+                format!("{p}.velocity_limit"),
+                Holding,
+                base + 4,
+                F32,
+                None,
+                &format!("{u}/s"),
+                ReadWrite,
+                format!(
+                    "velocity limit of the next move; 0 = configured limit; {}",
+                    limit_range(a.velocity_limit_rad_s * a.user_units_per_rad())
+                ),
+                f(AxisField::VelocityLimit),
+            );
+            add(
+                format!("{p}.acceleration_limit"),
+                Holding,
+                base + 6,
+                F32,
+                None,
+                &format!("{u}/s^2"),
+                ReadWrite,
+                format!(
+                    "acceleration limit of the next move; 0 = configured limit; {}",
+                    limit_range(a.acceleration_limit_rad_s2 * a.user_units_per_rad())
+                ),
+                f(AxisField::AccelerationLimit),
+            );
+            add(
+                format!("{p}.jerk_limit"),
+                Holding,
+                base + 8,
+                F32,
+                None,
+                &format!("{u}/s^3"),
+                ReadWrite,
+                format!(
+                    "jerk limit of the next move; 0 = configured limit; {}",
+                    limit_range(a.jerk_limit_rad_s3 * a.user_units_per_rad())
+                ),
+                f(AxisField::JerkLimit),
+            );
+            add(
+                format!("{p}.jog_velocity"),
+                Holding,
+                base + 10,
+                F32,
+                None,
+                &format!("{u}/s"),
+                ReadWrite,
+                format!(
+                    "jog speed; 0 = no jog; {}",
+                    limit_range(a.velocity_limit_rad_s * a.user_units_per_rad())
+                ),
+                f(AxisField::JogVelocity),
+            );
+        }
+        add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
+                format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active",
+                    shown(a.position_window_rad * a.user_units_per_rad()),
+                    a.position_window_time.as_millis(),
+                    shown(a.standstill_velocity_rad_s * a.user_units_per_rad()),
+                    a.position_window_time.as_millis()),
+                f(AxisField::Status));
+        add(format!("{p}.drive_state"), Input, base + 1, U16, None, "", ReadOnly,
+                "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
+                f(AxisField::DriveState));
+        add(format!("{p}.fault_code"), Input, base + 2, U16, None, "", ReadOnly,
+                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it), 0xFF09 bus fault (see busN.state); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself".into(),
+                f(AxisField::FaultCode));
+        add(
+            format!("{p}.node_id"),
+            Input,
+            base + 3,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "CANopen node id of the drive".into(),
+            f(AxisField::NodeId),
+        );
+        add(
+            format!("{p}.actual_position"),
+            Input,
+            base + 4,
+            I32,
+            Some(POSITION_SCALE),
+            u,
+            ReadOnly,
+            "actual position".into(),
+            f(AxisField::ActualPosition),
+        );
+        let floats = [
+            (
+                6,
+                "actual_velocity",
+                format!("{u}/s"),
+                "actual velocity",
+                AxisField::ActualVelocity,
+            ),
+            (
+                8,
+                "following_error",
+                u.to_string(),
+                "reference minus actual position",
+                AxisField::FollowingError,
+            ),
+            (
+                10,
+                "torque_command",
+                "N m".into(),
+                "torque commanded (load side, after limits)",
+                AxisField::TorqueCommand,
+            ),
+            (
+                12,
+                "torque_feedback",
+                "N m".into(),
+                "part of the command from feedback",
+                AxisField::TorqueFeedback,
+            ),
+            (
+                14,
+                "torque_feedforward",
+                "N m".into(),
+                "part of the command from the reference feedforward",
+                AxisField::TorqueFeedforward,
+            ),
+            (
+                16,
+                "torque_friction",
+                "N m".into(),
+                "part of the command compensating friction",
+                AxisField::TorqueFriction,
+            ),
+            (
+                18,
+                "sigma0_estimate",
+                "N m/rad".into(),
+                "estimated LuGre bristle stiffness",
+                AxisField::Sigma0,
+            ),
+            (
+                20,
+                "sigma1_estimate",
+                "N m s/rad".into(),
+                "estimated LuGre bristle damping",
+                AxisField::Sigma1,
+            ),
+            (
+                22,
+                "sigma2_estimate",
+                "N m s/rad".into(),
+                "estimated viscous friction",
+                AxisField::Sigma2,
+            ),
+            (
+                24,
+                "compute_time",
+                "us".into(),
+                "time the axis' step (motion, controller, checks) took in the last cycle",
+                AxisField::ComputeTime,
+            ),
+        ];
+        for (off, name, unit, desc, field) in floats {
+            add(
+                format!("{p}.{name}"),
+                Input,
+                base + off,
+                F32,
+                None,
+                &unit,
+                ReadOnly,
+                desc.into(),
+                f(field),
+            );
+        }
+    }
+    for (g, (group, joints)) in groups.iter().enumerate() {
+        let base = GROUP_BASE + g as u16 * GROUP_STRIDE;
+        let p = format!("group{g}");
+        let f = |gf| Field::Group(g, gf);
+        let names = joints.map(|j| axes[j].name.as_str());
+        let units = joints.map(|j| axes[j].user_unit.as_str());
+        add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
+                format!("{} (joints axis {} {:?} and axis {} {:?}; their own command blocks are not mapped): bit 0 enable, 1 fault reset (rising edge; only of a faulted group, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 reference pattern (while set)", group.name, joints[0], names[0], joints[1], names[1]),
+                f(GroupField::Command));
+        add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
+                "group controller: 0 ct_rbf (computed torque + RBF network), 1 ct; taken when the group is disabled".into(),
+                f(GroupField::Controller));
+        for (k, u) in units.into_iter().enumerate() {
+            let j = k + 1;
+            let off = 2 * k as u16;
+            add(
+                format!("{p}.target_position_j{j}"),
+                Holding,
+                base + 2 + off,
+                I32,
+                Some(POSITION_SCALE),
+                u,
+                ReadWrite,
+                format!("joint {j} target of the next move; within the joint's soft limits"),
+                f(GroupField::TargetPosition(k)),
+            );
+            add(
+                format!("{p}.velocity_limit_j{j}"),
+                Holding,
+                base + 6 + off,
+                F32,
+                None,
+                &format!("{u}/s"),
+                ReadWrite,
+                format!(
+                    "joint {j} velocity limit of the next move; 0 = configured limit; {}",
+                    limit_range(
+                        axes[joints[k]].velocity_limit_rad_s * axes[joints[k]].user_units_per_rad()
+                    )
+                ),
+                f(GroupField::VelocityLimit(k)),
+            );
+            add(
+                format!("{p}.acceleration_limit_j{j}"),
+                Holding,
+                base + 10 + off,
+                F32,
+                None,
+                &format!("{u}/s^2"),
+                ReadWrite,
+                format!(
+                    "joint {j} acceleration limit of the next move; 0 = configured limit; {}",
+                    limit_range(
+                        axes[joints[k]].acceleration_limit_rad_s2
+                            * axes[joints[k]].user_units_per_rad()
+                    )
+                ),
+                f(GroupField::AccelerationLimit(k)),
+            );
+            add(format!("{p}.jerk_limit_j{j}"), Holding, base + 14 + off, F32, None, &format!("{u}/s^3"), ReadWrite,
+                    format!("joint {j} jerk limit of the next move; 0 = configured limit; {} (the slower joint's move sets the time, both arrive together)", limit_range(axes[joints[k]].jerk_limit_rad_s3 * axes[joints[k]].user_units_per_rad())), f(GroupField::JerkLimit(k)));
+            add(
+                format!("{p}.tracking_error_j{j}"),
+                Input,
+                base + 4 + off,
+                F32,
+                None,
+                u,
+                ReadOnly,
+                format!("joint {j} reference minus actual"),
+                f(GroupField::TrackingError(k)),
+            );
+            add(
+                format!("{p}.tracking_rms_j{j}"),
+                Input,
+                base + 8 + off,
+                F32,
+                None,
+                u,
+                ReadOnly,
+                format!("joint {j} RMS tracking error since the current motion started"),
+                f(GroupField::TrackingRms(k)),
+            );
+            add(
+                format!("{p}.torque_j{j}"),
+                Input,
+                base + 14 + off,
+                F32,
+                None,
+                "N m",
+                ReadOnly,
+                format!("joint {j} torque commanded"),
+                f(GroupField::Torque(k)),
+            );
+            add(
+                format!("{p}.torque_rbf_j{j}"),
+                Input,
+                base + 18 + off,
+                F32,
+                None,
+                "N m",
+                ReadOnly,
+                format!("joint {j} part of the torque from the RBF network"),
+                f(GroupField::TorqueRbf(k)),
+            );
+        }
+        add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
+                "bit 0 enabled, 1 in position (no motion running and both joints in position by the axis rule at the group's target; never after a stop or disable that cut a move or the pattern short, until the next move), 2 moving, 3 fault (both joints stopped), 4 warning, 5 bus ok (both joints), 6 PLC in control, 7 reference pattern running, 8 standstill (both joints), 9 halt active, 10 quick stop active".into(),
+                f(GroupField::Status));
+        add(
+            format!("{p}.fault_code"),
+            Input,
+            base + 1,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "first joint fault since the last reset (the joint's fault_code)".into(),
+            f(GroupField::FaultCode),
+        );
+        add(
+            format!("{p}.fault_joint"),
+            Input,
+            base + 2,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "joint that faulted first: 0 none, 1, 2".into(),
+            f(GroupField::FaultJoint),
+        );
+        add(
+            format!("{p}.joints_enabled"),
+            Input,
+            base + 3,
+            Bits16,
+            None,
+            "",
+            ReadOnly,
+            "bit 0 joint 1, bit 1 joint 2 in Operation enabled".into(),
+            f(GroupField::JointsEnabled),
+        );
+        add(
+            format!("{p}.weight_norm"),
+            Input,
+            base + 12,
+            F32,
+            None,
+            "",
+            ReadOnly,
+            "Frobenius norm of the RBF network's weights (0 for ct)".into(),
+            f(GroupField::WeightNorm),
+        );
+        add(
+            format!("{p}.motion_time"),
+            Input,
+            base + 22,
+            F32,
+            None,
+            "s",
+            ReadOnly,
+            "time since the current motion (move, pattern, hold) started".into(),
+            f(GroupField::MotionTime),
+        );
+        add(
+            format!("{p}.compute_time"),
+            Input,
+            base + 24,
+            F32,
+            None,
+            "us",
+            ReadOnly,
+            "time the group controller took in the last cycle".into(),
+            f(GroupField::ComputeTime),
+        );
+    }
+    for (h, heater) in heaters.iter().enumerate() {
+        let base = HEATER_BASE + h as u16 * HEATER_STRIDE;
+        let p = format!("heater{h}");
+        let f = |hf| Field::Heater(h, hf);
+        add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
+                format!("{}: bit 0 enable (regulate; power 0 when clear), 1 alarm reset (rising edge; clears the alarms whose cause is gone)", heater.name),
+                f(HeaterField::Command));
+        add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
+                "temperature controller: 0 fuzzy_nn_pid (self-tuning), 1 pid (fixed SIMC PI); taken when disabled".into(),
+                f(HeaterField::Controller));
+        add(
+            format!("{p}.setpoint"),
+            Holding,
+            base + 2,
+            F32,
+            None,
+            "degC",
+            ReadWrite,
+            format!("temperature setpoint; 0 to {} degC", heater.setpoint_max_c),
+            f(HeaterField::Setpoint),
+        );
+        add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
+                "bit 0 regulating, 1 at setpoint (within 2 % of the span from ambient), 2 alarm (the power is 0 in the same read), 3 bus ok, 4 PLC in control".into(),
+                f(HeaterField::Status));
+        add(format!("{p}.alarms"), Input, base + 1, Bits16, None, "", ReadOnly,
+                format!("latched until reset: bit 0 over-temperature (above {} degC), 1 sensor fault (reading outside {} to {} degC, or EMCY 73xxh), 2 heater open circuit (EMCY 23xxh), 3 communication lost (also EMCY 8130h/8250h: the node lost the gateway), 4 boot failed, 5 node rebooted, 6 unsupervised: the node cannot switch its output off when the gateway stops (no reset clears it)", heater.over_temperature_c, heater.sensor_min_c, heater.sensor_max_c),
+                f(HeaterField::Alarms));
+        add(
+            format!("{p}.node_id"),
+            Input,
+            base + 2,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "CANopen node id of the heater's I/O node".into(),
+            f(HeaterField::NodeId),
+        );
+        add(
+            format!("{p}.emcy_code"),
+            Input,
+            base + 3,
+            U16,
+            None,
+            "",
+            ReadOnly,
+            "last EMCY error code of the node (0 after its error reset)".into(),
+            f(HeaterField::EmcyCode),
+        );
+        let floats = [
+            (
+                4,
+                "temperature",
+                "degC",
+                "jaw temperature",
+                HeaterField::Temperature,
+            ),
+            (
+                6,
+                "power",
+                "%",
+                "heater power commanded",
+                HeaterField::Power,
+            ),
+            (8, "kp", "%/K", "proportional gain in use", HeaterField::Kp),
+            (10, "ki", "%/(K s)", "integral gain in use", HeaterField::Ki),
+            (12, "kd", "% s/K", "derivative gain in use", HeaterField::Kd),
+            (
+                14,
+                "setpoint_in_use",
+                "degC",
+                "setpoint regulated to (0 when not regulating)",
+                HeaterField::SetpointInUse,
+            ),
+        ];
+        for (off, name, unit, desc, field) in floats {
+            add(
+                format!("{p}.{name}"),
+                Input,
+                base + off,
+                F32,
+                None,
+                unit,
+                ReadOnly,
+                desc.into(),
+                f(field),
+            );
+        }
+    }
+    // The per-bus timing blocks; the configuration allows no more axes than fit below them
+    // (39), the check keeps a hand-made `Settings` from overlapping blocks.
+    let axis_end = u32::from(AXIS_BASE) + axes.len() as u32 * u32::from(AXIS_STRIDE);
+    if axis_end <= u32::from(BUS_BASE) {
+        for (b, bus) in settings.buses.iter().take(buses).enumerate() {
+            let base = BUS_BASE + b as u16 * BUS_STRIDE;
+            let p = format!("bus{b}");
+            let n = &bus.name;
+            let f = |bf| Field::Bus(b, bf);
+            let window = format!(
+                    "over the current window of bus {n:?} (restarted every {} cycles, figures updated every {}; see bus{b}.window_cycles)",
+                    crate::runner::STATS_WINDOW,
+                    crate::runner::STATS_EVERY
+                );
+            let counters = [
+                    (0, "cycles", "cycles run since the start (wraps)", BusField::Cycles),
+                    (2, "late_tpdos", "position TPDOs that missed their cycle since the start (wraps)", BusField::LateTpdos),
+                    (4, "missed_deadlines", "cycle deadlines skipped because a wake-up was more than a period late, since the start (wraps)", BusField::MissedDeadlines),
+                ];
+            for (off, name, desc, field) in counters {
+                add(
+                    format!("{p}.{name}"),
+                    Input,
+                    base + off,
+                    U32,
+                    None,
+                    "",
+                    ReadOnly,
+                    format!("bus {n:?}: {desc}"),
+                    f(field),
+                );
+            }
+            let figures = [
+                (
+                    6,
+                    "jitter_p50",
+                    "median wake-up lateness of the cycle against its absolute deadline",
+                    BusField::LatenessP50,
+                ),
+                (
+                    8,
+                    "jitter_p99",
+                    "p99 of the wake-up lateness",
+                    BusField::LatenessP99,
+                ),
+                (
+                    10,
+                    "jitter_max",
+                    "largest wake-up lateness",
+                    BusField::LatenessMax,
+                ),
+                (
+                    12,
+                    "compute_p50",
+                    "median compute time of a cycle (every axis' controller and the RPDOs)",
+                    BusField::ComputeP50,
+                ),
+                (
+                    14,
+                    "compute_p99",
+                    "p99 of the compute time",
+                    BusField::ComputeP99,
+                ),
+                (
+                    16,
+                    "compute_max",
+                    "largest compute time",
+                    BusField::ComputeMax,
+                ),
+            ];
+            for (off, name, desc, field) in figures {
+                add(
+                    format!("{p}.{name}"),
+                    Input,
+                    base + off,
+                    F32,
+                    None,
+                    "us",
+                    ReadOnly,
+                    format!("{desc}, {window}; the upper edge of its 1 us bucket"),
+                    f(field),
+                );
+            }
+            add(
+                format!("{p}.window_cycles"),
+                Input,
+                base + 18,
+                U32,
+                None,
+                "",
+                ReadOnly,
+                format!(
+                    "cycles the figures {p}.jitter_* and {p}.compute_* cover (1 to {})",
+                    crate::runner::STATS_WINDOW
+                ),
+                f(BusField::WindowCycles),
+            );
+            for k in 0..crate::image::TIMING_BUCKETS {
+                let range = bucket_range(k);
+                add(format!("{p}.jitter_hist{k}"), Input, base + 20 + 2 * k as u16, U32, None, "", ReadOnly,
+                        format!("bus {n:?}: cycles whose wake-up lateness was {range}, since the start (wraps; log-spaced buckets 0..15 with edges 1, 2, 4, ..., 16384 us)"),
+                        f(BusField::LatenessHist(k)));
+            }
+            for k in 0..crate::image::TIMING_BUCKETS {
+                let range = bucket_range(k);
+                add(format!("{p}.compute_hist{k}"), Input, base + 52 + 2 * k as u16, U32, None, "", ReadOnly,
+                        format!("bus {n:?}: cycles whose compute time was {range}, since the start (wraps; edges as {p}.jitter_hist)"),
+                        f(BusField::ComputeHist(k)));
+            }
+            let health = [
+                    (84, "state", U16, None, "", "0 ok, 1 faulted (nothing is sent; the interface is being reopened), 2 recovering (open again, drives booting), 3 not opened (at start; retried)", BusField::State),
+                    (85, "last_error", U16, None, "", "cause of the last bus fault: 0 none, 1 interface down, 2 interface gone, 3 transmit queue full (nothing acknowledges), 4 bus-off, 5 error passive, 6 other I/O error", BusField::LastError),
+                    (86, "last_errno", U16, None, "", "the Linux errno of the last interface error (e.g. 100 ENETDOWN, 19 ENODEV, 105 ENOBUFS), 0 when none", BusField::LastErrno),
+                    (87, "tx_error_counter", U16, None, "", "the CAN controller's transmit error counter, where its driver reports it (0 on vcan)", BusField::TxErrorCounter),
+                    (88, "rx_error_counter", U16, None, "", "the CAN controller's receive error counter, where its driver reports it (0 on vcan)", BusField::RxErrorCounter),
+                    (89, "load_measured", U16, Some(0.1), "%", "bus load of the frames the gateway sent and received (everything on the bus) over the last window (worst-case bit stuffing), against the planned gateway.busN_load", BusField::LoadMeasured),
+                    (90, "faults", U32, None, "", "bus faults since the start (wraps)", BusField::Faults),
+                    (92, "fault_time", U32, None, "", "when the last bus fault happened, Unix time in seconds (0 before the first)", BusField::FaultTime),
+                    (94, "tx_retries", U32, None, "", "frames that found the transmit queue full and were tried again, since the start (wraps)", BusField::TxRetries),
+                    (96, "tx_dropped", U32, None, "", "frames given up when the queue stayed full past the cycle's budget, since the start (wraps)", BusField::TxDropped),
+                    (98, "reopen_attempts", U32, None, "", "attempts to open the interface again after a fault, since the start (wraps)", BusField::ReopenAttempts),
+                ];
+            for (off, name, ty, scale, unit, desc, field) in health {
+                add(
+                    format!("{p}.{name}"),
+                    Input,
+                    base + off,
+                    ty,
+                    scale,
+                    unit,
+                    ReadOnly,
+                    format!("bus {n:?}: {desc}"),
+                    f(field),
+                );
+            }
+        }
+    }
+    regs.sort_by_key(|r| (r.table as u8, r.address));
+    regs
+}
+
+/// A configured value in a description: six significant digits at most, no float noise.
+fn shown(v: f64) -> String {
+    format!("{}", format!("{v:.6e}").parse::<f64>().unwrap_or(v))
+}
+
+/// The range of a motion limit register in words, for the register map.
+fn limit_range(configured: f64) -> String {
+    format!(
+        "otherwise {} (1e-6 of the configured limit) to {}",
+        shown(configured * MIN_LIMIT_FRACTION),
+        shown(configured)
+    )
+}
+
+/// The range of coarse timing bucket `k` in words.
+fn bucket_range(k: usize) -> String {
+    use crate::image::{timing_bucket_low_us, TIMING_BUCKETS};
+    if k == 0 {
+        "below 1 us".into()
+    } else if k == TIMING_BUCKETS - 1 {
+        format!("{} us or more", timing_bucket_low_us(k))
+    } else {
+        let (lo, hi) = (timing_bucket_low_us(k), timing_bucket_low_us(k + 1) - 1);
+        if lo == hi {
+            format!("{lo} us")
+        } else {
+            format!("{lo} to {hi} us")
+        }
+    }
+}
