@@ -575,208 +575,6 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             "log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)".into(),
             Field::LogLinesDropped,
         );
-    for (i, a) in axes.iter().enumerate() {
-        let base = AXIS_BASE + i as u16 * AXIS_STRIDE;
-        let p = format!("axis{i}");
-        let u = a.user_unit.as_str();
-        let f = |af| Field::Axis(i, af);
-        let joint = is_joint(i);
-        if !joint {
-            add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
-                format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name),
-                f(AxisField::Command));
-            add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
-                "position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled".into(),
-                f(AxisField::Controller));
-            add(
-                format!("{p}.target_position"),
-                Holding,
-                base + 2,
-                I32,
-                Some(POSITION_SCALE),
-                u,
-                ReadWrite,
-                "target of the next move; must be within the soft limits".into(),
-                f(AxisField::TargetPosition),
-            );
-            add(
-                format!("{p}.velocity_limit"),
-                Holding,
-                base + 4,
-                F32,
-                None,
-                &format!("{u}/s"),
-                ReadWrite,
-                format!(
-                    "velocity limit of the next move; 0 = configured limit; {}",
-                    limit_range(a.velocity_limit_rad_s * a.user_units_per_rad())
-                ),
-                f(AxisField::VelocityLimit),
-            );
-            add(
-                format!("{p}.acceleration_limit"),
-                Holding,
-                base + 6,
-                F32,
-                None,
-                &format!("{u}/s^2"),
-                ReadWrite,
-                format!(
-                    "acceleration limit of the next move; 0 = configured limit; {}",
-                    limit_range(a.acceleration_limit_rad_s2 * a.user_units_per_rad())
-                ),
-                f(AxisField::AccelerationLimit),
-            );
-            add(
-                format!("{p}.jerk_limit"),
-                Holding,
-                base + 8,
-                F32,
-                None,
-                &format!("{u}/s^3"),
-                ReadWrite,
-                format!(
-                    "jerk limit of the next move; 0 = configured limit; {}",
-                    limit_range(a.jerk_limit_rad_s3 * a.user_units_per_rad())
-                ),
-                f(AxisField::JerkLimit),
-            );
-            add(
-                format!("{p}.jog_velocity"),
-                Holding,
-                base + 10,
-                F32,
-                None,
-                &format!("{u}/s"),
-                ReadWrite,
-                format!(
-                    "jog speed; 0 = no jog; {}",
-                    limit_range(a.velocity_limit_rad_s * a.user_units_per_rad())
-                ),
-                f(AxisField::JogVelocity),
-            );
-        }
-        add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active",
-                    shown(a.position_window_rad * a.user_units_per_rad()),
-                    a.position_window_time.as_millis(),
-                    shown(a.standstill_velocity_rad_s * a.user_units_per_rad()),
-                    a.position_window_time.as_millis()),
-                f(AxisField::Status));
-        add(format!("{p}.drive_state"), Input, base + 1, U16, None, "", ReadOnly,
-                "CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline".into(),
-                f(AxisField::DriveState));
-        add(format!("{p}.fault_code"), Input, base + 2, U16, None, "", ReadOnly,
-                "last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it), 0xFF09 bus fault (see busN.state); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself".into(),
-                f(AxisField::FaultCode));
-        add(
-            format!("{p}.node_id"),
-            Input,
-            base + 3,
-            U16,
-            None,
-            "",
-            ReadOnly,
-            "CANopen node id of the drive".into(),
-            f(AxisField::NodeId),
-        );
-        add(
-            format!("{p}.actual_position"),
-            Input,
-            base + 4,
-            I32,
-            Some(POSITION_SCALE),
-            u,
-            ReadOnly,
-            "actual position".into(),
-            f(AxisField::ActualPosition),
-        );
-        let floats = [
-            (
-                6,
-                "actual_velocity",
-                format!("{u}/s"),
-                "actual velocity",
-                AxisField::ActualVelocity,
-            ),
-            (
-                8,
-                "following_error",
-                u.to_string(),
-                "reference minus actual position",
-                AxisField::FollowingError,
-            ),
-            (
-                10,
-                "torque_command",
-                "N m".into(),
-                "torque commanded (load side, after limits)",
-                AxisField::TorqueCommand,
-            ),
-            (
-                12,
-                "torque_feedback",
-                "N m".into(),
-                "part of the command from feedback",
-                AxisField::TorqueFeedback,
-            ),
-            (
-                14,
-                "torque_feedforward",
-                "N m".into(),
-                "part of the command from the reference feedforward",
-                AxisField::TorqueFeedforward,
-            ),
-            (
-                16,
-                "torque_friction",
-                "N m".into(),
-                "part of the command compensating friction",
-                AxisField::TorqueFriction,
-            ),
-            (
-                18,
-                "sigma0_estimate",
-                "N m/rad".into(),
-                "estimated LuGre bristle stiffness",
-                AxisField::Sigma0,
-            ),
-            (
-                20,
-                "sigma1_estimate",
-                "N m s/rad".into(),
-                "estimated LuGre bristle damping",
-                AxisField::Sigma1,
-            ),
-            (
-                22,
-                "sigma2_estimate",
-                "N m s/rad".into(),
-                "estimated viscous friction",
-                AxisField::Sigma2,
-            ),
-            (
-                24,
-                "compute_time",
-                "us".into(),
-                "time the axis' step (motion, controller, checks) took in the last cycle",
-                AxisField::ComputeTime,
-            ),
-        ];
-        for (off, name, unit, desc, field) in floats {
-            add(
-                format!("{p}.{name}"),
-                Input,
-                base + off,
-                F32,
-                None,
-                &unit,
-                ReadOnly,
-                desc.into(),
-                f(field),
-            );
-        }
-    }
     for (g, (group, joints)) in groups.iter().enumerate() {
         let base = GROUP_BASE + g as u16 * GROUP_STRIDE;
         let p = format!("group{g}");
@@ -1179,9 +977,258 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             }
         }
     }
+    // The blocks whose layout is a table of rows.
+    for (i, a) in axes.iter().enumerate() {
+        let at = At {
+            prefix: &format!("axis{i}"),
+            suffix: "",
+            base: AXIS_BASE + i as u16 * AXIS_STRIDE,
+            k: 0,
+        };
+        let field = |af| Field::Axis(i, af);
+        if !is_joint(i) {
+            instantiate(&mut regs, AXIS_COMMANDS, &at, *a, field);
+        }
+        instantiate(&mut regs, AXIS_STATUS, &at, *a, field);
+    }
     regs.sort_by_key(|r| (r.table as u8, r.address));
     regs
 }
+
+/// A unit or description of a block's row: fixed, or made from the block's context (the
+/// settings it depends on) and the instance `k` of a repeated row (a group's joint, a
+/// histogram bucket, a history entry; 0 otherwise).
+pub(super) enum Text<C: 'static> {
+    Fixed(&'static str),
+    Of(fn(&C, usize) -> String),
+}
+
+impl<C> Text<C> {
+    fn of(&self, ctx: &C, k: usize) -> String {
+        match self {
+            Text::Fixed(s) => s.to_string(),
+            Text::Of(f) => f(ctx, k),
+        }
+    }
+}
+
+/// One register of a block kind's layout: a block of that kind is its rows instantiated at
+/// the block's base address (see [`instantiate`]).
+pub(super) struct Row<C: 'static, F> {
+    pub table: Table,
+    /// Address from the block's base.
+    pub offset: u16,
+    /// The register's name after the block's prefix (`axis3.`).
+    pub name: &'static str,
+    pub ty: ValueType,
+    pub scale: Option<f64>,
+    pub unit: Text<C>,
+    pub access: Access,
+    pub description: Text<C>,
+    /// The value the register holds, within its block (an [`AxisField`]...).
+    pub field: F,
+}
+
+/// Where an instance of a block's rows goes: names `{prefix}.{row name}{suffix}`, addresses
+/// from `base`, `k` the instance passed to the rows' texts.
+pub(super) struct At<'a> {
+    pub prefix: &'a str,
+    pub suffix: &'a str,
+    pub base: u16,
+    pub k: usize,
+}
+
+/// Adds the registers of `rows` at `at`, their texts made from `ctx`, their fields made
+/// whole by `field` (which says whose block it is).
+pub(super) fn instantiate<C, F: Copy>(
+    regs: &mut Vec<Register>,
+    rows: &[Row<C, F>],
+    at: &At,
+    ctx: &C,
+    field: impl Fn(F) -> Field,
+) {
+    for r in rows {
+        regs.push(Register {
+            name: format!("{}.{}{}", at.prefix, r.name, at.suffix),
+            table: r.table,
+            address: at.base + r.offset,
+            ty: r.ty,
+            scale: r.scale,
+            unit: r.unit.of(ctx, at.k),
+            access: r.access,
+            description: r.description.of(ctx, at.k),
+            field: field(r.field),
+        });
+    }
+}
+
+/// A row of the input table: read-only, no scale.
+const fn input<C, F>(
+    offset: u16,
+    name: &'static str,
+    ty: ValueType,
+    unit: Text<C>,
+    description: Text<C>,
+    field: F,
+) -> Row<C, F> {
+    Row {
+        table: Table::Input,
+        offset,
+        name,
+        ty,
+        scale: None,
+        unit,
+        access: Access::ReadOnly,
+        description,
+        field,
+    }
+}
+
+/// A row of the holding table: writable, no scale.
+const fn holding<C, F>(
+    offset: u16,
+    name: &'static str,
+    ty: ValueType,
+    unit: Text<C>,
+    description: Text<C>,
+    field: F,
+) -> Row<C, F> {
+    Row {
+        table: Table::Holding,
+        offset,
+        name,
+        ty,
+        scale: None,
+        unit,
+        access: Access::ReadWrite,
+        description,
+        field,
+    }
+}
+
+/// Units made of an axis' user unit (for an axis' rows and a group's joint rows).
+fn user_unit(a: &AxisSettings, _: usize) -> String {
+    a.user_unit.clone()
+}
+fn user_unit_s(a: &AxisSettings, _: usize) -> String {
+    format!("{}/s", a.user_unit)
+}
+fn user_unit_s2(a: &AxisSettings, _: usize) -> String {
+    format!("{}/s^2", a.user_unit)
+}
+fn user_unit_s3(a: &AxisSettings, _: usize) -> String {
+    format!("{}/s^3", a.user_unit)
+}
+
+/// An axis' holding registers: its commands (not mapped for a group's joint, whose commands
+/// are its group's).
+const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
+    holding(0, "command", ValueType::Bits16, Text::Fixed(""),
+        Text::Of(|a, _| format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name)),
+        AxisField::Command),
+    holding(1, "controller", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled"),
+        AxisField::Controller),
+    Row {
+        table: Table::Holding,
+        offset: 2,
+        name: "target_position",
+        ty: ValueType::I32,
+        scale: Some(POSITION_SCALE),
+        unit: Text::Of(user_unit),
+        access: Access::ReadWrite,
+        description: Text::Fixed("target of the next move; must be within the soft limits"),
+        field: AxisField::TargetPosition,
+    },
+    holding(4, "velocity_limit", ValueType::F32, Text::Of(user_unit_s),
+        Text::Of(|a, _| format!("velocity limit of the next move; 0 = configured limit; {}", limit_range(a.velocity_limit_rad_s * a.user_units_per_rad()))),
+        AxisField::VelocityLimit),
+    holding(6, "acceleration_limit", ValueType::F32, Text::Of(user_unit_s2),
+        Text::Of(|a, _| format!("acceleration limit of the next move; 0 = configured limit; {}", limit_range(a.acceleration_limit_rad_s2 * a.user_units_per_rad()))),
+        AxisField::AccelerationLimit),
+    holding(8, "jerk_limit", ValueType::F32, Text::Of(user_unit_s3),
+        Text::Of(|a, _| format!("jerk limit of the next move; 0 = configured limit; {}", limit_range(a.jerk_limit_rad_s3 * a.user_units_per_rad()))),
+        AxisField::JerkLimit),
+    holding(10, "jog_velocity", ValueType::F32, Text::Of(user_unit_s),
+        Text::Of(|a, _| format!("jog speed; 0 = no jog; {}", limit_range(a.velocity_limit_rad_s * a.user_units_per_rad()))),
+        AxisField::JogVelocity),
+];
+
+/// An axis' input registers: its status.
+const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
+    Row {
+        table: Table::Input,
+        offset: 0,
+        name: "status",
+        ty: ValueType::Bits16,
+        scale: None,
+        unit: Text::Fixed(""),
+        access: Access::ReadOnly,
+        description: Text::Of(|a, _| {
+            let u = &a.user_unit;
+            format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active",
+                shown(a.position_window_rad * a.user_units_per_rad()),
+                a.position_window_time.as_millis(),
+                shown(a.standstill_velocity_rad_s * a.user_units_per_rad()),
+                a.position_window_time.as_millis())
+        }),
+        field: AxisField::Status,
+    },
+    Row {
+        table: Table::Input,
+        offset: 1,
+        name: "drive_state",
+        ty: ValueType::U16,
+        scale: None,
+        unit: Text::Fixed(""),
+        access: Access::ReadOnly,
+        description: Text::Fixed("CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline"),
+        field: AxisField::DriveState,
+    },
+    Row {
+        table: Table::Input,
+        offset: 2,
+        name: "fault_code",
+        ty: ValueType::U16,
+        scale: None,
+        unit: Text::Fixed(""),
+        access: Access::ReadOnly,
+        description: Text::Fixed("last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it), 0xFF09 bus fault (see busN.state); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself"),
+        field: AxisField::FaultCode,
+    },
+    Row {
+        table: Table::Input,
+        offset: 3,
+        name: "node_id",
+        ty: ValueType::U16,
+        scale: None,
+        unit: Text::Fixed(""),
+        access: Access::ReadOnly,
+        description: Text::Fixed("CANopen node id of the drive"),
+        field: AxisField::NodeId,
+    },
+    Row {
+        table: Table::Input,
+        offset: 4,
+        name: "actual_position",
+        ty: ValueType::I32,
+        scale: Some(POSITION_SCALE),
+        unit: Text::Of(user_unit),
+        access: Access::ReadOnly,
+        description: Text::Fixed("actual position"),
+        field: AxisField::ActualPosition,
+    },
+    input(6, "actual_velocity", ValueType::F32, Text::Of(user_unit_s), Text::Fixed("actual velocity"), AxisField::ActualVelocity),
+    input(8, "following_error", ValueType::F32, Text::Of(user_unit), Text::Fixed("reference minus actual position"), AxisField::FollowingError),
+    input(10, "torque_command", ValueType::F32, Text::Fixed("N m"), Text::Fixed("torque commanded (load side, after limits)"), AxisField::TorqueCommand),
+    input(12, "torque_feedback", ValueType::F32, Text::Fixed("N m"), Text::Fixed("part of the command from feedback"), AxisField::TorqueFeedback),
+    input(14, "torque_feedforward", ValueType::F32, Text::Fixed("N m"), Text::Fixed("part of the command from the reference feedforward"), AxisField::TorqueFeedforward),
+    input(16, "torque_friction", ValueType::F32, Text::Fixed("N m"), Text::Fixed("part of the command compensating friction"), AxisField::TorqueFriction),
+    input(18, "sigma0_estimate", ValueType::F32, Text::Fixed("N m/rad"), Text::Fixed("estimated LuGre bristle stiffness"), AxisField::Sigma0),
+    input(20, "sigma1_estimate", ValueType::F32, Text::Fixed("N m s/rad"), Text::Fixed("estimated LuGre bristle damping"), AxisField::Sigma1),
+    input(22, "sigma2_estimate", ValueType::F32, Text::Fixed("N m s/rad"), Text::Fixed("estimated viscous friction"), AxisField::Sigma2),
+    input(24, "compute_time", ValueType::F32, Text::Fixed("us"), Text::Fixed("time the axis' step (motion, controller, checks) took in the last cycle"), AxisField::ComputeTime),
+];
 
 /// A configured value in a description: six significant digits at most, no float noise.
 fn shown(v: f64) -> String {
