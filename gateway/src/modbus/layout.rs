@@ -575,182 +575,6 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             "log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)".into(),
             Field::LogLinesDropped,
         );
-    for (g, (group, joints)) in groups.iter().enumerate() {
-        let base = GROUP_BASE + g as u16 * GROUP_STRIDE;
-        let p = format!("group{g}");
-        let f = |gf| Field::Group(g, gf);
-        let names = joints.map(|j| axes[j].name.as_str());
-        let units = joints.map(|j| axes[j].user_unit.as_str());
-        add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
-                format!("{} (joints axis {} {:?} and axis {} {:?}; their own command blocks are not mapped): bit 0 enable, 1 fault reset (rising edge; only of a faulted group, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 reference pattern (while set)", group.name, joints[0], names[0], joints[1], names[1]),
-                f(GroupField::Command));
-        add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
-                "group controller: 0 ct_rbf (computed torque + RBF network), 1 ct; taken when the group is disabled".into(),
-                f(GroupField::Controller));
-        for (k, u) in units.into_iter().enumerate() {
-            let j = k + 1;
-            let off = 2 * k as u16;
-            add(
-                format!("{p}.target_position_j{j}"),
-                Holding,
-                base + 2 + off,
-                I32,
-                Some(POSITION_SCALE),
-                u,
-                ReadWrite,
-                format!("joint {j} target of the next move; within the joint's soft limits"),
-                f(GroupField::TargetPosition(k)),
-            );
-            add(
-                format!("{p}.velocity_limit_j{j}"),
-                Holding,
-                base + 6 + off,
-                F32,
-                None,
-                &format!("{u}/s"),
-                ReadWrite,
-                format!(
-                    "joint {j} velocity limit of the next move; 0 = configured limit; {}",
-                    limit_range(
-                        axes[joints[k]].velocity_limit_rad_s * axes[joints[k]].user_units_per_rad()
-                    )
-                ),
-                f(GroupField::VelocityLimit(k)),
-            );
-            add(
-                format!("{p}.acceleration_limit_j{j}"),
-                Holding,
-                base + 10 + off,
-                F32,
-                None,
-                &format!("{u}/s^2"),
-                ReadWrite,
-                format!(
-                    "joint {j} acceleration limit of the next move; 0 = configured limit; {}",
-                    limit_range(
-                        axes[joints[k]].acceleration_limit_rad_s2
-                            * axes[joints[k]].user_units_per_rad()
-                    )
-                ),
-                f(GroupField::AccelerationLimit(k)),
-            );
-            add(format!("{p}.jerk_limit_j{j}"), Holding, base + 14 + off, F32, None, &format!("{u}/s^3"), ReadWrite,
-                    format!("joint {j} jerk limit of the next move; 0 = configured limit; {} (the slower joint's move sets the time, both arrive together)", limit_range(axes[joints[k]].jerk_limit_rad_s3 * axes[joints[k]].user_units_per_rad())), f(GroupField::JerkLimit(k)));
-            add(
-                format!("{p}.tracking_error_j{j}"),
-                Input,
-                base + 4 + off,
-                F32,
-                None,
-                u,
-                ReadOnly,
-                format!("joint {j} reference minus actual"),
-                f(GroupField::TrackingError(k)),
-            );
-            add(
-                format!("{p}.tracking_rms_j{j}"),
-                Input,
-                base + 8 + off,
-                F32,
-                None,
-                u,
-                ReadOnly,
-                format!("joint {j} RMS tracking error since the current motion started"),
-                f(GroupField::TrackingRms(k)),
-            );
-            add(
-                format!("{p}.torque_j{j}"),
-                Input,
-                base + 14 + off,
-                F32,
-                None,
-                "N m",
-                ReadOnly,
-                format!("joint {j} torque commanded"),
-                f(GroupField::Torque(k)),
-            );
-            add(
-                format!("{p}.torque_rbf_j{j}"),
-                Input,
-                base + 18 + off,
-                F32,
-                None,
-                "N m",
-                ReadOnly,
-                format!("joint {j} part of the torque from the RBF network"),
-                f(GroupField::TorqueRbf(k)),
-            );
-        }
-        add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                "bit 0 enabled, 1 in position (no motion running and both joints in position by the axis rule at the group's target; never after a stop or disable that cut a move or the pattern short, until the next move), 2 moving, 3 fault (both joints stopped), 4 warning, 5 bus ok (both joints), 6 PLC in control, 7 reference pattern running, 8 standstill (both joints), 9 halt active, 10 quick stop active".into(),
-                f(GroupField::Status));
-        add(
-            format!("{p}.fault_code"),
-            Input,
-            base + 1,
-            U16,
-            None,
-            "",
-            ReadOnly,
-            "first joint fault since the last reset (the joint's fault_code)".into(),
-            f(GroupField::FaultCode),
-        );
-        add(
-            format!("{p}.fault_joint"),
-            Input,
-            base + 2,
-            U16,
-            None,
-            "",
-            ReadOnly,
-            "joint that faulted first: 0 none, 1, 2".into(),
-            f(GroupField::FaultJoint),
-        );
-        add(
-            format!("{p}.joints_enabled"),
-            Input,
-            base + 3,
-            Bits16,
-            None,
-            "",
-            ReadOnly,
-            "bit 0 joint 1, bit 1 joint 2 in Operation enabled".into(),
-            f(GroupField::JointsEnabled),
-        );
-        add(
-            format!("{p}.weight_norm"),
-            Input,
-            base + 12,
-            F32,
-            None,
-            "",
-            ReadOnly,
-            "Frobenius norm of the RBF network's weights (0 for ct)".into(),
-            f(GroupField::WeightNorm),
-        );
-        add(
-            format!("{p}.motion_time"),
-            Input,
-            base + 22,
-            F32,
-            None,
-            "s",
-            ReadOnly,
-            "time since the current motion (move, pattern, hold) started".into(),
-            f(GroupField::MotionTime),
-        );
-        add(
-            format!("{p}.compute_time"),
-            Input,
-            base + 24,
-            F32,
-            None,
-            "us",
-            ReadOnly,
-            "time the group controller took in the last cycle".into(),
-            f(GroupField::ComputeTime),
-        );
-    }
     for (h, heater) in heaters.iter().enumerate() {
         let base = HEATER_BASE + h as u16 * HEATER_STRIDE;
         let p = format!("heater{h}");
@@ -991,6 +815,32 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
         }
         instantiate(&mut regs, AXIS_STATUS, &at, *a, field);
     }
+    for (g, (group, joints)) in groups.iter().enumerate() {
+        let prefix = format!("group{g}");
+        let base = GROUP_BASE + g as u16 * GROUP_STRIDE;
+        let ctx = GroupCtx {
+            name: group.name.clone(),
+            joints: *joints,
+            names: joints.map(|j| axes[j].name.clone()),
+        };
+        let at = At {
+            prefix: &prefix,
+            suffix: "",
+            base,
+            k: 0,
+        };
+        instantiate(&mut regs, GROUP_ROWS, &at, &ctx, |gf| Field::Group(g, gf));
+        for (k, j) in joints.iter().enumerate() {
+            let at = At {
+                prefix: &prefix,
+                suffix: &format!("_j{}", k + 1),
+                base: base + 2 * k as u16,
+                k,
+            };
+            let field = |jf: Indexed<GroupField>| Field::Group(g, jf(k));
+            instantiate(&mut regs, GROUP_JOINT_ROWS, &at, axes[*j], field);
+        }
+    }
     regs.sort_by_key(|r| (r.table as u8, r.address));
     regs
 }
@@ -1028,6 +878,9 @@ pub(super) struct Row<C: 'static, F> {
     /// The value the register holds, within its block (an [`AxisField`]...).
     pub field: F,
 }
+
+/// The field of a repeated row: of its instance `k` (a joint, a histogram bucket).
+pub(super) type Indexed<F> = fn(usize) -> F;
 
 /// Where an instance of a block's rows goes: names `{prefix}.{row name}{suffix}`, addresses
 /// from `base`, `k` the instance passed to the rows' texts.
@@ -1228,6 +1081,141 @@ const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
     input(20, "sigma1_estimate", ValueType::F32, Text::Fixed("N m s/rad"), Text::Fixed("estimated LuGre bristle damping"), AxisField::Sigma1),
     input(22, "sigma2_estimate", ValueType::F32, Text::Fixed("N m s/rad"), Text::Fixed("estimated viscous friction"), AxisField::Sigma2),
     input(24, "compute_time", ValueType::F32, Text::Fixed("us"), Text::Fixed("time the axis' step (motion, controller, checks) took in the last cycle"), AxisField::ComputeTime),
+];
+
+/// What a group's own rows say of its settings.
+pub(super) struct GroupCtx {
+    name: String,
+    /// Global indices and names of its joints' axes.
+    joints: [usize; 2],
+    names: [String; 2],
+}
+
+/// A group's own registers (not per joint).
+const GROUP_ROWS: &[Row<GroupCtx, GroupField>] = &[
+    holding(0, "command", ValueType::Bits16, Text::Fixed(""),
+        Text::Of(|g, _| format!("{} (joints axis {} {:?} and axis {} {:?}; their own command blocks are not mapped): bit 0 enable, 1 fault reset (rising edge; only of a faulted group, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 reference pattern (while set)", g.name, g.joints[0], g.names[0], g.joints[1], g.names[1])),
+        GroupField::Command),
+    holding(1, "controller", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("group controller: 0 ct_rbf (computed torque + RBF network), 1 ct; taken when the group is disabled"),
+        GroupField::Controller),
+    input(0, "status", ValueType::Bits16, Text::Fixed(""),
+        Text::Fixed("bit 0 enabled, 1 in position (no motion running and both joints in position by the axis rule at the group's target; never after a stop or disable that cut a move or the pattern short, until the next move), 2 moving, 3 fault (both joints stopped), 4 warning, 5 bus ok (both joints), 6 PLC in control, 7 reference pattern running, 8 standstill (both joints), 9 halt active, 10 quick stop active"),
+        GroupField::Status),
+    input(1, "fault_code", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("first joint fault since the last reset (the joint's fault_code)"),
+        GroupField::FaultCode),
+    input(2, "fault_joint", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("joint that faulted first: 0 none, 1, 2"),
+        GroupField::FaultJoint),
+    input(3, "joints_enabled", ValueType::Bits16, Text::Fixed(""),
+        Text::Fixed("bit 0 joint 1, bit 1 joint 2 in Operation enabled"),
+        GroupField::JointsEnabled),
+    input(12, "weight_norm", ValueType::F32, Text::Fixed(""),
+        Text::Fixed("Frobenius norm of the RBF network's weights (0 for ct)"),
+        GroupField::WeightNorm),
+    input(22, "motion_time", ValueType::F32, Text::Fixed("s"),
+        Text::Fixed("time since the current motion (move, pattern, hold) started"),
+        GroupField::MotionTime),
+    input(24, "compute_time", ValueType::F32, Text::Fixed("us"),
+        Text::Fixed("time the group controller took in the last cycle"),
+        GroupField::ComputeTime),
+];
+
+/// A group's registers of one joint: instance `k` (joint `k + 1`, of the axis that is the
+/// context) is at `2 k` from these offsets, named with the suffix `_j{k + 1}`.
+const GROUP_JOINT_ROWS: &[Row<AxisSettings, Indexed<GroupField>>] = &[
+    Row {
+        table: Table::Holding,
+        offset: 2,
+        name: "target_position",
+        ty: ValueType::I32,
+        scale: Some(POSITION_SCALE),
+        unit: Text::Of(user_unit),
+        access: Access::ReadWrite,
+        description: Text::Of(|_, k| {
+            format!(
+                "joint {} target of the next move; within the joint's soft limits",
+                k + 1
+            )
+        }),
+        field: GroupField::TargetPosition,
+    },
+    holding(
+        6,
+        "velocity_limit",
+        ValueType::F32,
+        Text::Of(user_unit_s),
+        Text::Of(|a, k| {
+            format!(
+                "joint {} velocity limit of the next move; 0 = configured limit; {}",
+                k + 1,
+                limit_range(a.velocity_limit_rad_s * a.user_units_per_rad())
+            )
+        }),
+        GroupField::VelocityLimit,
+    ),
+    holding(
+        10,
+        "acceleration_limit",
+        ValueType::F32,
+        Text::Of(user_unit_s2),
+        Text::Of(|a, k| {
+            format!(
+                "joint {} acceleration limit of the next move; 0 = configured limit; {}",
+                k + 1,
+                limit_range(a.acceleration_limit_rad_s2 * a.user_units_per_rad())
+            )
+        }),
+        GroupField::AccelerationLimit,
+    ),
+    holding(
+        14,
+        "jerk_limit",
+        ValueType::F32,
+        Text::Of(user_unit_s3),
+        Text::Of(|a, k| {
+            format!("joint {} jerk limit of the next move; 0 = configured limit; {} (the slower joint's move sets the time, both arrive together)", k + 1, limit_range(a.jerk_limit_rad_s3 * a.user_units_per_rad()))
+        }),
+        GroupField::JerkLimit,
+    ),
+    input(
+        4,
+        "tracking_error",
+        ValueType::F32,
+        Text::Of(user_unit),
+        Text::Of(|_, k| format!("joint {} reference minus actual", k + 1)),
+        GroupField::TrackingError,
+    ),
+    input(
+        8,
+        "tracking_rms",
+        ValueType::F32,
+        Text::Of(user_unit),
+        Text::Of(|_, k| {
+            format!(
+                "joint {} RMS tracking error since the current motion started",
+                k + 1
+            )
+        }),
+        GroupField::TrackingRms,
+    ),
+    input(
+        14,
+        "torque",
+        ValueType::F32,
+        Text::Fixed("N m"),
+        Text::Of(|_, k| format!("joint {} torque commanded", k + 1)),
+        GroupField::Torque,
+    ),
+    input(
+        18,
+        "torque_rbf",
+        ValueType::F32,
+        Text::Fixed("N m"),
+        Text::Of(|_, k| format!("joint {} part of the torque from the RBF network", k + 1)),
+        GroupField::TorqueRbf,
+    ),
 ];
 
 /// A configured value in a description: six significant digits at most, no float noise.
