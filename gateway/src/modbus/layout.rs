@@ -575,95 +575,6 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             "log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)".into(),
             Field::LogLinesDropped,
         );
-    for (h, heater) in heaters.iter().enumerate() {
-        let base = HEATER_BASE + h as u16 * HEATER_STRIDE;
-        let p = format!("heater{h}");
-        let f = |hf| Field::Heater(h, hf);
-        add(format!("{p}.command"), Holding, base, Bits16, None, "", ReadWrite,
-                format!("{}: bit 0 enable (regulate; power 0 when clear), 1 alarm reset (rising edge; clears the alarms whose cause is gone)", heater.name),
-                f(HeaterField::Command));
-        add(format!("{p}.controller"), Holding, base + 1, U16, None, "", ReadWrite,
-                "temperature controller: 0 fuzzy_nn_pid (self-tuning), 1 pid (fixed SIMC PI); taken when disabled".into(),
-                f(HeaterField::Controller));
-        add(
-            format!("{p}.setpoint"),
-            Holding,
-            base + 2,
-            F32,
-            None,
-            "degC",
-            ReadWrite,
-            format!("temperature setpoint; 0 to {} degC", heater.setpoint_max_c),
-            f(HeaterField::Setpoint),
-        );
-        add(format!("{p}.status"), Input, base, Bits16, None, "", ReadOnly,
-                "bit 0 regulating, 1 at setpoint (within 2 % of the span from ambient), 2 alarm (the power is 0 in the same read), 3 bus ok, 4 PLC in control".into(),
-                f(HeaterField::Status));
-        add(format!("{p}.alarms"), Input, base + 1, Bits16, None, "", ReadOnly,
-                format!("latched until reset: bit 0 over-temperature (above {} degC), 1 sensor fault (reading outside {} to {} degC, or EMCY 73xxh), 2 heater open circuit (EMCY 23xxh), 3 communication lost (also EMCY 8130h/8250h: the node lost the gateway), 4 boot failed, 5 node rebooted, 6 unsupervised: the node cannot switch its output off when the gateway stops (no reset clears it)", heater.over_temperature_c, heater.sensor_min_c, heater.sensor_max_c),
-                f(HeaterField::Alarms));
-        add(
-            format!("{p}.node_id"),
-            Input,
-            base + 2,
-            U16,
-            None,
-            "",
-            ReadOnly,
-            "CANopen node id of the heater's I/O node".into(),
-            f(HeaterField::NodeId),
-        );
-        add(
-            format!("{p}.emcy_code"),
-            Input,
-            base + 3,
-            U16,
-            None,
-            "",
-            ReadOnly,
-            "last EMCY error code of the node (0 after its error reset)".into(),
-            f(HeaterField::EmcyCode),
-        );
-        let floats = [
-            (
-                4,
-                "temperature",
-                "degC",
-                "jaw temperature",
-                HeaterField::Temperature,
-            ),
-            (
-                6,
-                "power",
-                "%",
-                "heater power commanded",
-                HeaterField::Power,
-            ),
-            (8, "kp", "%/K", "proportional gain in use", HeaterField::Kp),
-            (10, "ki", "%/(K s)", "integral gain in use", HeaterField::Ki),
-            (12, "kd", "% s/K", "derivative gain in use", HeaterField::Kd),
-            (
-                14,
-                "setpoint_in_use",
-                "degC",
-                "setpoint regulated to (0 when not regulating)",
-                HeaterField::SetpointInUse,
-            ),
-        ];
-        for (off, name, unit, desc, field) in floats {
-            add(
-                format!("{p}.{name}"),
-                Input,
-                base + off,
-                F32,
-                None,
-                unit,
-                ReadOnly,
-                desc.into(),
-                f(field),
-            );
-        }
-    }
     // The per-bus timing blocks; the configuration allows no more axes than fit below them
     // (39), the check keeps a hand-made `Settings` from overlapping blocks.
     let axis_end = u32::from(AXIS_BASE) + axes.len() as u32 * u32::from(AXIS_STRIDE);
@@ -840,6 +751,17 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             let field = |jf: Indexed<GroupField>| Field::Group(g, jf(k));
             instantiate(&mut regs, GROUP_JOINT_ROWS, &at, axes[*j], field);
         }
+    }
+    for (h, heater) in heaters.iter().enumerate() {
+        let at = At {
+            prefix: &format!("heater{h}"),
+            suffix: "",
+            base: HEATER_BASE + h as u16 * HEATER_STRIDE,
+            k: 0,
+        };
+        instantiate(&mut regs, HEATER_ROWS, &at, *heater, |hf| {
+            Field::Heater(h, hf)
+        });
     }
     regs.sort_by_key(|r| (r.table as u8, r.address));
     regs
@@ -1216,6 +1138,39 @@ const GROUP_JOINT_ROWS: &[Row<AxisSettings, Indexed<GroupField>>] = &[
         Text::Of(|_, k| format!("joint {} part of the torque from the RBF network", k + 1)),
         GroupField::TorqueRbf,
     ),
+];
+
+/// A heater's registers.
+const HEATER_ROWS: &[Row<HeaterSettings, HeaterField>] = &[
+    holding(0, "command", ValueType::Bits16, Text::Fixed(""),
+        Text::Of(|h, _| format!("{}: bit 0 enable (regulate; power 0 when clear), 1 alarm reset (rising edge; clears the alarms whose cause is gone)", h.name)),
+        HeaterField::Command),
+    holding(1, "controller", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("temperature controller: 0 fuzzy_nn_pid (self-tuning), 1 pid (fixed SIMC PI); taken when disabled"),
+        HeaterField::Controller),
+    holding(2, "setpoint", ValueType::F32, Text::Fixed("degC"),
+        Text::Of(|h, _| format!("temperature setpoint; 0 to {} degC", h.setpoint_max_c)),
+        HeaterField::Setpoint),
+    input(0, "status", ValueType::Bits16, Text::Fixed(""),
+        Text::Fixed("bit 0 regulating, 1 at setpoint (within 2 % of the span from ambient), 2 alarm (the power is 0 in the same read), 3 bus ok, 4 PLC in control"),
+        HeaterField::Status),
+    input(1, "alarms", ValueType::Bits16, Text::Fixed(""),
+        Text::Of(|h, _| format!("latched until reset: bit 0 over-temperature (above {} degC), 1 sensor fault (reading outside {} to {} degC, or EMCY 73xxh), 2 heater open circuit (EMCY 23xxh), 3 communication lost (also EMCY 8130h/8250h: the node lost the gateway), 4 boot failed, 5 node rebooted, 6 unsupervised: the node cannot switch its output off when the gateway stops (no reset clears it)", h.over_temperature_c, h.sensor_min_c, h.sensor_max_c)),
+        HeaterField::Alarms),
+    input(2, "node_id", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("CANopen node id of the heater's I/O node"),
+        HeaterField::NodeId),
+    input(3, "emcy_code", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("last EMCY error code of the node (0 after its error reset)"),
+        HeaterField::EmcyCode),
+    input(4, "temperature", ValueType::F32, Text::Fixed("degC"), Text::Fixed("jaw temperature"), HeaterField::Temperature),
+    input(6, "power", ValueType::F32, Text::Fixed("%"), Text::Fixed("heater power commanded"), HeaterField::Power),
+    input(8, "kp", ValueType::F32, Text::Fixed("%/K"), Text::Fixed("proportional gain in use"), HeaterField::Kp),
+    input(10, "ki", ValueType::F32, Text::Fixed("%/(K s)"), Text::Fixed("integral gain in use"), HeaterField::Ki),
+    input(12, "kd", ValueType::F32, Text::Fixed("% s/K"), Text::Fixed("derivative gain in use"), HeaterField::Kd),
+    input(14, "setpoint_in_use", ValueType::F32, Text::Fixed("degC"),
+        Text::Fixed("setpoint regulated to (0 when not regulating)"),
+        HeaterField::SetpointInUse),
 ];
 
 /// A configured value in a description: six significant digits at most, no float noise.
