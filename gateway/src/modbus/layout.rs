@@ -575,143 +575,6 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             "log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)".into(),
             Field::LogLinesDropped,
         );
-    // The per-bus timing blocks; the configuration allows no more axes than fit below them
-    // (39), the check keeps a hand-made `Settings` from overlapping blocks.
-    let axis_end = u32::from(AXIS_BASE) + axes.len() as u32 * u32::from(AXIS_STRIDE);
-    if axis_end <= u32::from(BUS_BASE) {
-        for (b, bus) in settings.buses.iter().take(buses).enumerate() {
-            let base = BUS_BASE + b as u16 * BUS_STRIDE;
-            let p = format!("bus{b}");
-            let n = &bus.name;
-            let f = |bf| Field::Bus(b, bf);
-            let window = format!(
-                    "over the current window of bus {n:?} (restarted every {} cycles, figures updated every {}; see bus{b}.window_cycles)",
-                    crate::runner::STATS_WINDOW,
-                    crate::runner::STATS_EVERY
-                );
-            let counters = [
-                    (0, "cycles", "cycles run since the start (wraps)", BusField::Cycles),
-                    (2, "late_tpdos", "position TPDOs that missed their cycle since the start (wraps)", BusField::LateTpdos),
-                    (4, "missed_deadlines", "cycle deadlines skipped because a wake-up was more than a period late, since the start (wraps)", BusField::MissedDeadlines),
-                ];
-            for (off, name, desc, field) in counters {
-                add(
-                    format!("{p}.{name}"),
-                    Input,
-                    base + off,
-                    U32,
-                    None,
-                    "",
-                    ReadOnly,
-                    format!("bus {n:?}: {desc}"),
-                    f(field),
-                );
-            }
-            let figures = [
-                (
-                    6,
-                    "jitter_p50",
-                    "median wake-up lateness of the cycle against its absolute deadline",
-                    BusField::LatenessP50,
-                ),
-                (
-                    8,
-                    "jitter_p99",
-                    "p99 of the wake-up lateness",
-                    BusField::LatenessP99,
-                ),
-                (
-                    10,
-                    "jitter_max",
-                    "largest wake-up lateness",
-                    BusField::LatenessMax,
-                ),
-                (
-                    12,
-                    "compute_p50",
-                    "median compute time of a cycle (every axis' controller and the RPDOs)",
-                    BusField::ComputeP50,
-                ),
-                (
-                    14,
-                    "compute_p99",
-                    "p99 of the compute time",
-                    BusField::ComputeP99,
-                ),
-                (
-                    16,
-                    "compute_max",
-                    "largest compute time",
-                    BusField::ComputeMax,
-                ),
-            ];
-            for (off, name, desc, field) in figures {
-                add(
-                    format!("{p}.{name}"),
-                    Input,
-                    base + off,
-                    F32,
-                    None,
-                    "us",
-                    ReadOnly,
-                    format!("{desc}, {window}; the upper edge of its 1 us bucket"),
-                    f(field),
-                );
-            }
-            add(
-                format!("{p}.window_cycles"),
-                Input,
-                base + 18,
-                U32,
-                None,
-                "",
-                ReadOnly,
-                format!(
-                    "cycles the figures {p}.jitter_* and {p}.compute_* cover (1 to {})",
-                    crate::runner::STATS_WINDOW
-                ),
-                f(BusField::WindowCycles),
-            );
-            for k in 0..crate::image::TIMING_BUCKETS {
-                let range = bucket_range(k);
-                add(format!("{p}.jitter_hist{k}"), Input, base + 20 + 2 * k as u16, U32, None, "", ReadOnly,
-                        format!("bus {n:?}: cycles whose wake-up lateness was {range}, since the start (wraps; log-spaced buckets 0..15 with edges 1, 2, 4, ..., 16384 us)"),
-                        f(BusField::LatenessHist(k)));
-            }
-            for k in 0..crate::image::TIMING_BUCKETS {
-                let range = bucket_range(k);
-                add(format!("{p}.compute_hist{k}"), Input, base + 52 + 2 * k as u16, U32, None, "", ReadOnly,
-                        format!("bus {n:?}: cycles whose compute time was {range}, since the start (wraps; edges as {p}.jitter_hist)"),
-                        f(BusField::ComputeHist(k)));
-            }
-            let health = [
-                    (84, "state", U16, None, "", "0 ok, 1 faulted (nothing is sent; the interface is being reopened), 2 recovering (open again, drives booting), 3 not opened (at start; retried)", BusField::State),
-                    (85, "last_error", U16, None, "", "cause of the last bus fault: 0 none, 1 interface down, 2 interface gone, 3 transmit queue full (nothing acknowledges), 4 bus-off, 5 error passive, 6 other I/O error", BusField::LastError),
-                    (86, "last_errno", U16, None, "", "the Linux errno of the last interface error (e.g. 100 ENETDOWN, 19 ENODEV, 105 ENOBUFS), 0 when none", BusField::LastErrno),
-                    (87, "tx_error_counter", U16, None, "", "the CAN controller's transmit error counter, where its driver reports it (0 on vcan)", BusField::TxErrorCounter),
-                    (88, "rx_error_counter", U16, None, "", "the CAN controller's receive error counter, where its driver reports it (0 on vcan)", BusField::RxErrorCounter),
-                    (89, "load_measured", U16, Some(0.1), "%", "bus load of the frames the gateway sent and received (everything on the bus) over the last window (worst-case bit stuffing), against the planned gateway.busN_load", BusField::LoadMeasured),
-                    (90, "faults", U32, None, "", "bus faults since the start (wraps)", BusField::Faults),
-                    (92, "fault_time", U32, None, "", "when the last bus fault happened, Unix time in seconds (0 before the first)", BusField::FaultTime),
-                    (94, "tx_retries", U32, None, "", "frames that found the transmit queue full and were tried again, since the start (wraps)", BusField::TxRetries),
-                    (96, "tx_dropped", U32, None, "", "frames given up when the queue stayed full past the cycle's budget, since the start (wraps)", BusField::TxDropped),
-                    (98, "reopen_attempts", U32, None, "", "attempts to open the interface again after a fault, since the start (wraps)", BusField::ReopenAttempts),
-                ];
-            for (off, name, ty, scale, unit, desc, field) in health {
-                add(
-                    format!("{p}.{name}"),
-                    Input,
-                    base + off,
-                    ty,
-                    scale,
-                    unit,
-                    ReadOnly,
-                    format!("bus {n:?}: {desc}"),
-                    f(field),
-                );
-            }
-        }
-    }
     // The blocks whose layout is a table of rows.
     for (i, a) in axes.iter().enumerate() {
         let at = At {
@@ -762,6 +625,36 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
         instantiate(&mut regs, HEATER_ROWS, &at, *heater, |hf| {
             Field::Heater(h, hf)
         });
+    }
+    // The per-bus timing blocks; the configuration allows no more axes than fit below them
+    // (39), the check keeps a hand-made `Settings` from overlapping blocks.
+    let axis_end = u32::from(AXIS_BASE) + axes.len() as u32 * u32::from(AXIS_STRIDE);
+    if axis_end <= u32::from(BUS_BASE) {
+        for (b, bus) in settings.buses.iter().take(buses).enumerate() {
+            let prefix = format!("bus{b}");
+            let base = BUS_BASE + b as u16 * BUS_STRIDE;
+            let ctx = BusCtx {
+                b,
+                name: bus.name.clone(),
+            };
+            let at = At {
+                prefix: &prefix,
+                suffix: "",
+                base,
+                k: 0,
+            };
+            instantiate(&mut regs, BUS_ROWS, &at, &ctx, |bf| Field::Bus(b, bf));
+            for k in 0..crate::image::TIMING_BUCKETS {
+                let at = At {
+                    prefix: &prefix,
+                    suffix: &k.to_string(),
+                    base: base + 2 * k as u16,
+                    k,
+                };
+                let field = |hf: Indexed<BusField>| Field::Bus(b, hf(k));
+                instantiate(&mut regs, BUS_HIST_ROWS, &at, &ctx, field);
+            }
+        }
     }
     regs.sort_by_key(|r| (r.table as u8, r.address));
     regs
@@ -1171,6 +1064,265 @@ const HEATER_ROWS: &[Row<HeaterSettings, HeaterField>] = &[
     input(14, "setpoint_in_use", ValueType::F32, Text::Fixed("degC"),
         Text::Fixed("setpoint regulated to (0 when not regulating)"),
         HeaterField::SetpointInUse),
+];
+
+/// What a bus' rows say of its settings.
+pub(super) struct BusCtx {
+    /// Its index (`busN`).
+    b: usize,
+    name: String,
+}
+
+impl BusCtx {
+    /// A description that starts with the bus' name.
+    fn on(&self, what: &str) -> String {
+        format!("bus {:?}: {what}", self.name)
+    }
+
+    /// The description of a timing figure over the current window.
+    fn figure(&self, what: &str) -> String {
+        format!(
+            "{what}, over the current window of bus {:?} (restarted every {} cycles, figures updated every {}; see bus{}.window_cycles); the upper edge of its 1 us bucket",
+            self.name,
+            crate::runner::STATS_WINDOW,
+            crate::runner::STATS_EVERY,
+            self.b
+        )
+    }
+}
+
+/// A row of a bus' block with no unit and a description naming the bus.
+const fn bus_row(
+    offset: u16,
+    name: &'static str,
+    ty: ValueType,
+    description: fn(&BusCtx, usize) -> String,
+    field: BusField,
+) -> Row<BusCtx, BusField> {
+    input(
+        offset,
+        name,
+        ty,
+        Text::Fixed(""),
+        Text::Of(description),
+        field,
+    )
+}
+
+/// A timing figure of a bus' block (float, us).
+const fn bus_figure(
+    offset: u16,
+    name: &'static str,
+    description: fn(&BusCtx, usize) -> String,
+    field: BusField,
+) -> Row<BusCtx, BusField> {
+    input(
+        offset,
+        name,
+        ValueType::F32,
+        Text::Fixed("us"),
+        Text::Of(description),
+        field,
+    )
+}
+
+/// A bus' block (input registers): timing, then health.
+const BUS_ROWS: &[Row<BusCtx, BusField>] = &[
+    bus_row(
+        0,
+        "cycles",
+        ValueType::U32,
+        |c, _| c.on("cycles run since the start (wraps)"),
+        BusField::Cycles,
+    ),
+    bus_row(
+        2,
+        "late_tpdos",
+        ValueType::U32,
+        |c, _| c.on("position TPDOs that missed their cycle since the start (wraps)"),
+        BusField::LateTpdos,
+    ),
+    bus_row(
+        4,
+        "missed_deadlines",
+        ValueType::U32,
+        |c, _| {
+            c.on("cycle deadlines skipped because a wake-up was more than a period late, since the start (wraps)")
+        },
+        BusField::MissedDeadlines,
+    ),
+    bus_figure(
+        6,
+        "jitter_p50",
+        |c, _| c.figure("median wake-up lateness of the cycle against its absolute deadline"),
+        BusField::LatenessP50,
+    ),
+    bus_figure(
+        8,
+        "jitter_p99",
+        |c, _| c.figure("p99 of the wake-up lateness"),
+        BusField::LatenessP99,
+    ),
+    bus_figure(
+        10,
+        "jitter_max",
+        |c, _| c.figure("largest wake-up lateness"),
+        BusField::LatenessMax,
+    ),
+    bus_figure(
+        12,
+        "compute_p50",
+        |c, _| c.figure("median compute time of a cycle (every axis' controller and the RPDOs)"),
+        BusField::ComputeP50,
+    ),
+    bus_figure(
+        14,
+        "compute_p99",
+        |c, _| c.figure("p99 of the compute time"),
+        BusField::ComputeP99,
+    ),
+    bus_figure(
+        16,
+        "compute_max",
+        |c, _| c.figure("largest compute time"),
+        BusField::ComputeMax,
+    ),
+    input(
+        18,
+        "window_cycles",
+        ValueType::U32,
+        Text::Fixed(""),
+        Text::Of(|c, _| {
+            format!(
+                "cycles the figures bus{b}.jitter_* and bus{b}.compute_* cover (1 to {})",
+                crate::runner::STATS_WINDOW,
+                b = c.b
+            )
+        }),
+        BusField::WindowCycles,
+    ),
+    bus_row(
+        84,
+        "state",
+        ValueType::U16,
+        |c, _| {
+            c.on("0 ok, 1 faulted (nothing is sent; the interface is being reopened), 2 recovering (open again, drives booting), 3 not opened (at start; retried)")
+        },
+        BusField::State,
+    ),
+    bus_row(
+        85,
+        "last_error",
+        ValueType::U16,
+        |c, _| {
+            c.on("cause of the last bus fault: 0 none, 1 interface down, 2 interface gone, 3 transmit queue full (nothing acknowledges), 4 bus-off, 5 error passive, 6 other I/O error")
+        },
+        BusField::LastError,
+    ),
+    bus_row(
+        86,
+        "last_errno",
+        ValueType::U16,
+        |c, _| {
+            c.on("the Linux errno of the last interface error (e.g. 100 ENETDOWN, 19 ENODEV, 105 ENOBUFS), 0 when none")
+        },
+        BusField::LastErrno,
+    ),
+    bus_row(
+        87,
+        "tx_error_counter",
+        ValueType::U16,
+        |c, _| {
+            c.on("the CAN controller's transmit error counter, where its driver reports it (0 on vcan)")
+        },
+        BusField::TxErrorCounter,
+    ),
+    bus_row(
+        88,
+        "rx_error_counter",
+        ValueType::U16,
+        |c, _| {
+            c.on("the CAN controller's receive error counter, where its driver reports it (0 on vcan)")
+        },
+        BusField::RxErrorCounter,
+    ),
+    Row {
+        table: Table::Input,
+        offset: 89,
+        name: "load_measured",
+        ty: ValueType::U16,
+        scale: Some(0.1),
+        unit: Text::Fixed("%"),
+        access: Access::ReadOnly,
+        description: Text::Of(|c, _| {
+            c.on("bus load of the frames the gateway sent and received (everything on the bus) over the last window (worst-case bit stuffing), against the planned gateway.busN_load")
+        }),
+        field: BusField::LoadMeasured,
+    },
+    bus_row(
+        90,
+        "faults",
+        ValueType::U32,
+        |c, _| c.on("bus faults since the start (wraps)"),
+        BusField::Faults,
+    ),
+    bus_row(
+        92,
+        "fault_time",
+        ValueType::U32,
+        |c, _| c.on("when the last bus fault happened, Unix time in seconds (0 before the first)"),
+        BusField::FaultTime,
+    ),
+    bus_row(
+        94,
+        "tx_retries",
+        ValueType::U32,
+        |c, _| {
+            c.on("frames that found the transmit queue full and were tried again, since the start (wraps)")
+        },
+        BusField::TxRetries,
+    ),
+    bus_row(
+        96,
+        "tx_dropped",
+        ValueType::U32,
+        |c, _| {
+            c.on("frames given up when the queue stayed full past the cycle's budget, since the start (wraps)")
+        },
+        BusField::TxDropped,
+    ),
+    bus_row(
+        98,
+        "reopen_attempts",
+        ValueType::U32,
+        |c, _| c.on("attempts to open the interface again after a fault, since the start (wraps)"),
+        BusField::ReopenAttempts,
+    ),
+];
+
+/// A bus' histogram buckets: instance `k` (bucket `k`) is at `2 k` from these offsets, named
+/// with the suffix `k`.
+const BUS_HIST_ROWS: &[Row<BusCtx, Indexed<BusField>>] = &[
+    input(
+        20,
+        "jitter_hist",
+        ValueType::U32,
+        Text::Fixed(""),
+        Text::Of(|c, k| {
+            c.on(&format!("cycles whose wake-up lateness was {}, since the start (wraps; log-spaced buckets 0..15 with edges 1, 2, 4, ..., 16384 us)", bucket_range(k)))
+        }),
+        BusField::LatenessHist,
+    ),
+    input(
+        52,
+        "compute_hist",
+        ValueType::U32,
+        Text::Fixed(""),
+        Text::Of(|c, k| {
+            c.on(&format!("cycles whose compute time was {}, since the start (wraps; edges as bus{}.jitter_hist)", bucket_range(k), c.b))
+        }),
+        BusField::ComputeHist,
+    ),
 ];
 
 /// A configured value in a description: six significant digits at most, no float noise.
