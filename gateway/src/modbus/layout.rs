@@ -496,74 +496,6 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             Field::Server(c),
         );
     }
-    add("history.count".into(), Input, HISTORY_BASE, U32, None, "", ReadOnly,
-            "events since the start (wraps at 2^32): a change tells the PLC that new entries came; the ring holds the last 32".into(),
-            Field::History(HistoryField::Count));
-    add(
-        "history.newest_time".into(),
-        Input,
-        HISTORY_BASE + 2,
-        U32,
-        None,
-        "s",
-        ReadOnly,
-        "Unix time of entry 0, the newest (0: no event yet)".into(),
-        Field::History(HistoryField::NewestTime),
-    );
-    for k in 0..crate::history::HISTORY_LEN {
-        let base = HISTORY_BASE + 4 + 3 * k as u16;
-        let hf = |f| Field::History(f);
-        add(format!("history.{k}.age"), Input, base, U16, None, "s", ReadOnly,
-                format!("entry {k} ({}): seconds before newest_time (65535: that long or longer; all three registers 0 where no entry is held yet)", if k == 0 { "the newest" } else { "older" }),
-                hf(HistoryField::Age(k)));
-        add(format!("history.{k}.source"), Input, base + 1, Bits16, None, "", ReadOnly,
-                format!("entry {k}: bits 15..12 the event (1 fault or alarm came, 2 it was reset, 3 PLC takeover, 4 watchdog expired, 5 watchdog fed again, 6 bus fault, 7 bus recovered), bits 11..8 whose (0 gateway, 1 axis, 2 group, 3 heater, 4 bus), bits 7..0 its index (axisN, groupN, heaterN, busN)"),
-                hf(HistoryField::Source(k)));
-        add(format!("history.{k}.code"), Input, base + 2, U16, None, "", ReadOnly,
-                format!("entry {k}: the fault code (an axis' or group's fault_code), a heater's alarm bits, a bus' last_error; for a reset the code that went; 0 otherwise"),
-                hf(HistoryField::Code(k)));
-    }
-    {
-        let df = |f| Field::DriveErrors(f);
-        let b = DRIVE_ERRORS_BASE;
-        add("drive_errors.source".into(), Input, b, Bits16, None, "", ReadOnly,
-                "whose error history this is: bits 11..8 kind 1 (an axis), bits 7..0 its index (axisN), as an event's source; 0 with time 0 until a drive sent an EMCY. Read after each EMCY (code other than 0000h) of an axis' drive".into(),
-                df(DriveErrorsField::Source));
-        add(
-            "drive_errors.time".into(),
-            Input,
-            b + 1,
-            U32,
-            None,
-            "s",
-            ReadOnly,
-            "Unix time the record was read (compare with the event history's times; 0: none yet)"
-                .into(),
-            df(DriveErrorsField::Time),
-        );
-        add(
-            "drive_errors.reported".into(),
-            Input,
-            b + 3,
-            U16,
-            None,
-            "",
-            ReadOnly,
-            format!(
-                "errors the drive reported in 1003h sub 0 (the first {} are read)",
-                crate::engine::DRIVE_ERRORS_READ
-            ),
-            df(DriveErrorsField::Reported),
-        );
-        add("drive_errors.abort_code".into(), Input, b + 4, U32, None, "", ReadOnly,
-                "the SDO abort code that stopped the read short (06020000h: the drive has no 1003h), 0 when complete".into(),
-                df(DriveErrorsField::AbortCode));
-        for k in 0..usize::from(crate::engine::DRIVE_ERRORS_READ) {
-            add(format!("drive_errors.{k}"), Input, b + 6 + 2 * k as u16, U32, None, "", ReadOnly,
-                    format!("1003h sub {}{}: bits 15..0 the error code (as an EMCY's), bits 31..16 manufacturer-specific; 0 past the errors reported", k + 1, if k == 0 { " (the newest)" } else { "" }),
-                    df(DriveErrorsField::Entry(k)));
-        }
-    }
     add(
             "gateway.log_lines_dropped".into(),
             Input,
@@ -576,6 +508,42 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
             Field::LogLinesDropped,
         );
     // The blocks whose layout is a table of rows.
+    let at = At {
+        prefix: "history",
+        suffix: "",
+        base: HISTORY_BASE,
+        k: 0,
+    };
+    instantiate(&mut regs, HISTORY_ROWS, &at, &(), Field::History);
+    for k in 0..crate::history::HISTORY_LEN {
+        let at = At {
+            prefix: &format!("history.{k}"),
+            suffix: "",
+            base: HISTORY_BASE + 4 + 3 * k as u16,
+            k,
+        };
+        instantiate(&mut regs, HISTORY_ENTRY_ROWS, &at, &(), |hf| {
+            Field::History(hf(k))
+        });
+    }
+    let at = At {
+        prefix: "drive_errors",
+        suffix: "",
+        base: DRIVE_ERRORS_BASE,
+        k: 0,
+    };
+    instantiate(&mut regs, DRIVE_ERRORS_ROWS, &at, &(), Field::DriveErrors);
+    for k in 0..usize::from(crate::engine::DRIVE_ERRORS_READ) {
+        let at = At {
+            prefix: "drive_errors",
+            suffix: &k.to_string(),
+            base: DRIVE_ERRORS_BASE + 2 * k as u16,
+            k,
+        };
+        instantiate(&mut regs, DRIVE_ERRORS_ENTRY_ROWS, &at, &(), |df| {
+            Field::DriveErrors(df(k))
+        });
+    }
     for (i, a) in axes.iter().enumerate() {
         let at = At {
             prefix: &format!("axis{i}"),
@@ -1324,6 +1292,80 @@ const BUS_HIST_ROWS: &[Row<BusCtx, Indexed<BusField>>] = &[
         BusField::ComputeHist,
     ),
 ];
+
+/// The event history's head (input registers from [`HISTORY_BASE`]).
+const HISTORY_ROWS: &[Row<(), HistoryField>] = &[
+    input(0, "count", ValueType::U32, Text::Fixed(""),
+        Text::Fixed("events since the start (wraps at 2^32): a change tells the PLC that new entries came; the ring holds the last 32"),
+        HistoryField::Count),
+    input(2, "newest_time", ValueType::U32, Text::Fixed("s"),
+        Text::Fixed("Unix time of entry 0, the newest (0: no event yet)"),
+        HistoryField::NewestTime),
+];
+
+/// An entry of the event history: instance `k` (entry `k`, `history.{k}.`) at `3 k` from
+/// `HISTORY_BASE + 4`.
+const HISTORY_ENTRY_ROWS: &[Row<(), Indexed<HistoryField>>] = &[
+    input(
+        0,
+        "age",
+        ValueType::U16,
+        Text::Fixed("s"),
+        Text::Of(|_, k| {
+            format!("entry {k} ({}): seconds before newest_time (65535: that long or longer; all three registers 0 where no entry is held yet)", if k == 0 { "the newest" } else { "older" })
+        }),
+        HistoryField::Age,
+    ),
+    input(
+        1,
+        "source",
+        ValueType::Bits16,
+        Text::Fixed(""),
+        Text::Of(|_, k| {
+            format!("entry {k}: bits 15..12 the event (1 fault or alarm came, 2 it was reset, 3 PLC takeover, 4 watchdog expired, 5 watchdog fed again, 6 bus fault, 7 bus recovered), bits 11..8 whose (0 gateway, 1 axis, 2 group, 3 heater, 4 bus), bits 7..0 its index (axisN, groupN, heaterN, busN)")
+        }),
+        HistoryField::Source,
+    ),
+    input(
+        2,
+        "code",
+        ValueType::U16,
+        Text::Fixed(""),
+        Text::Of(|_, k| {
+            format!("entry {k}: the fault code (an axis' or group's fault_code), a heater's alarm bits, a bus' last_error; for a reset the code that went; 0 otherwise")
+        }),
+        HistoryField::Code,
+    ),
+];
+
+/// The drive error record's head (input registers from [`DRIVE_ERRORS_BASE`]).
+const DRIVE_ERRORS_ROWS: &[Row<(), DriveErrorsField>] = &[
+    input(0, "source", ValueType::Bits16, Text::Fixed(""),
+        Text::Fixed("whose error history this is: bits 11..8 kind 1 (an axis), bits 7..0 its index (axisN), as an event's source; 0 with time 0 until a drive sent an EMCY. Read after each EMCY (code other than 0000h) of an axis' drive"),
+        DriveErrorsField::Source),
+    input(1, "time", ValueType::U32, Text::Fixed("s"),
+        Text::Fixed("Unix time the record was read (compare with the event history's times; 0: none yet)"),
+        DriveErrorsField::Time),
+    input(3, "reported", ValueType::U16, Text::Fixed(""),
+        Text::Of(|_, _| format!("errors the drive reported in 1003h sub 0 (the first {} are read)", crate::engine::DRIVE_ERRORS_READ)),
+        DriveErrorsField::Reported),
+    input(4, "abort_code", ValueType::U32, Text::Fixed(""),
+        Text::Fixed("the SDO abort code that stopped the read short (06020000h: the drive has no 1003h), 0 when complete"),
+        DriveErrorsField::AbortCode),
+];
+
+/// An entry of the drive error record: instance `k` (`drive_errors.{k}`, 1003h sub `k + 1`)
+/// at `2 k` from these offsets.
+const DRIVE_ERRORS_ENTRY_ROWS: &[Row<(), Indexed<DriveErrorsField>>] = &[input(
+    6,
+    "",
+    ValueType::U32,
+    Text::Fixed(""),
+    Text::Of(|_, k| {
+        format!("1003h sub {}{}: bits 15..0 the error code (as an EMCY's), bits 31..16 manufacturer-specific; 0 past the errors reported", k + 1, if k == 0 { " (the newest)" } else { "" })
+    }),
+    DriveErrorsField::Entry,
+)];
 
 /// A configured value in a description: six significant digits at most, no float noise.
 fn shown(v: f64) -> String {
