@@ -321,193 +321,42 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
     } = units;
     let is_joint = |i: usize| groups.iter().any(|(_, j)| j.contains(&i));
     let mut regs = Vec::new();
-    let mut add = |name: String,
-                   table,
-                   address,
-                   ty,
-                   scale,
-                   unit: &str,
-                   access,
-                   description: String,
-                   field| {
-        regs.push(Register {
-            name,
-            table,
-            address,
-            ty,
-            scale,
-            unit: unit.to_string(),
-            access,
-            description,
-            field,
-        });
+    let at = At {
+        prefix: "gateway",
+        suffix: "",
+        base: 0,
+        k: 0,
     };
-    use Access::*;
-    use Table::*;
-    use ValueType::*;
-    add("gateway.watchdog".into(), Holding, 0, U16, None, "", ReadWrite,
-            "PLC watchdog: change it at least every modbus.watchdog_timeout_ms or every axis is quick-stopped".into(), Field::Watchdog);
-    add(
-        "gateway.version_major".into(),
-        Input,
-        0,
-        U16,
-        None,
-        "",
-        ReadOnly,
-        "linegate version, major".into(),
-        Field::VersionMajor,
-    );
-    add(
-        "gateway.version_minor".into(),
-        Input,
-        1,
-        U16,
-        None,
-        "",
-        ReadOnly,
-        "linegate version, minor".into(),
-        Field::VersionMinor,
-    );
-    add(
-        "gateway.version_patch".into(),
-        Input,
-        2,
-        U16,
-        None,
-        "",
-        ReadOnly,
-        "linegate version, patch".into(),
-        Field::VersionPatch,
-    );
-    add(
-        "gateway.axis_count".into(),
-        Input,
-        3,
-        U16,
-        None,
-        "",
-        ReadOnly,
-        "number of axes (blocks at 100, 200, ...)".into(),
-        Field::AxisCount,
-    );
-    add(
-        "gateway.bus_count".into(),
-        Input,
-        4,
-        U16,
-        None,
-        "",
-        ReadOnly,
-        "number of CAN buses".into(),
-        Field::BusCount,
-    );
-    add(
-            "gateway.status".into(),
-            Input,
-            5,
-            Bits16,
-            None,
-            "",
-            ReadOnly,
-            "bit 0: watchdog expired; bit 1: the PLC commands at least one block (an axis, group or heater is the PLC's from its first accepted write; each block's own status says which, bit PLC control; the others run as before: the demo pattern, or disabled)".into(),
-            Field::GatewayStatus,
-        );
-    add(
-        "gateway.watchdog_echo".into(),
-        Input,
-        6,
-        U16,
-        None,
-        "",
-        ReadOnly,
-        "last watchdog value the gateway saw".into(),
-        Field::WatchdogEcho,
-    );
-    add(
-        "gateway.modbus_clients".into(),
-        Input,
-        7,
-        U16,
-        None,
-        "",
-        ReadOnly,
-        "Modbus/TCP clients connected now".into(),
-        Field::ModbusClients,
-    );
-    add(
-            "gateway.cycle_counter".into(),
-            Input,
-            8,
-            U32,
-            None,
-            "",
-            ReadOnly,
-            "control cycles of the first bus (bus0) since the start (wraps); every bus' own count is busN.cycles".into(),
-            Field::CycleCounter,
-        );
-    add(
-            "gateway.cycle_jitter".into(),
-            Input,
-            10,
-            F32,
-            None,
-            "us",
-            ReadOnly,
-            "first bus (bus0): p99 of the cycle's wake-up lateness over the current window of up to 1000 cycles (a new window every 1000 cycles, updated every 100); every bus' own figures are in its busN block".into(),
-            Field::CycleJitter,
-        );
-    add(
-            "gateway.compute_time".into(),
-            Input,
-            12,
-            F32,
-            None,
-            "us",
-            ReadOnly,
-            "first bus (bus0): median (p50) computation time of a cycle over the current window of up to 1000 cycles (updated every 100); its p99 and max are in bus0's block".into(),
-            Field::ComputeTime,
-        );
+    instantiate(&mut regs, GATEWAY_ROWS, &at, &(), |f| f);
     let buses = settings.buses.len().min(MAX_REPORTED_BUSES);
     for (b, bus) in settings.buses.iter().take(buses).enumerate() {
-        add(
-            format!("gateway.bus{b}_load"),
-            Input,
-            14 + b as u16,
-            U16,
-            Some(0.1),
-            "%",
-            ReadOnly,
-            format!("planned worst-case load of bus {:?}", bus.name),
-            Field::BusLoad(b),
-        );
+        regs.push(Register {
+            name: format!("gateway.bus{b}_load"),
+            table: Table::Input,
+            address: 14 + b as u16,
+            ty: ValueType::U16,
+            scale: Some(0.1),
+            unit: "%".into(),
+            access: Access::ReadOnly,
+            description: format!("planned worst-case load of bus {:?}", bus.name),
+            field: Field::BusLoad(b),
+        });
     }
     for (k, c) in ServerCounter::ALL.into_iter().enumerate() {
         let (name, description) = c.doc();
-        add(
-            format!("gateway.{name}"),
-            Input,
-            SERVER_COUNTERS_BASE + 2 * k as u16,
-            U32,
-            None,
-            "",
-            ReadOnly,
-            description.into(),
-            Field::Server(c),
-        );
+        regs.push(Register {
+            name: format!("gateway.{name}"),
+            table: Table::Input,
+            address: SERVER_COUNTERS_BASE + 2 * k as u16,
+            ty: ValueType::U32,
+            scale: None,
+            unit: String::new(),
+            access: Access::ReadOnly,
+            description: description.into(),
+            field: Field::Server(c),
+        });
     }
-    add(
-            "gateway.log_lines_dropped".into(),
-            Input,
-            LOG_LINES_DROPPED,
-            U32,
-            None,
-            "",
-            ReadOnly,
-            "log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)".into(),
-            Field::LogLinesDropped,
-        );
-    // The blocks whose layout is a table of rows.
+    // The event history and the drive error record, each a head and its entries.
     let at = At {
         prefix: "history",
         suffix: "",
@@ -1366,6 +1215,37 @@ const DRIVE_ERRORS_ENTRY_ROWS: &[Row<(), Indexed<DriveErrorsField>>] = &[input(
     }),
     DriveErrorsField::Entry,
 )];
+
+/// The gateway's own registers at address 0 of both tables (a [`Field`] each: the block is
+/// the only one of its kind); the bus loads and the server's counters follow from
+/// `registers`, one per bus and per [`ServerCounter`].
+const GATEWAY_ROWS: &[Row<(), Field>] = &[
+    holding(0, "watchdog", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("PLC watchdog: change it at least every modbus.watchdog_timeout_ms or every axis is quick-stopped"),
+        Field::Watchdog),
+    input(0, "version_major", ValueType::U16, Text::Fixed(""), Text::Fixed("linegate version, major"), Field::VersionMajor),
+    input(1, "version_minor", ValueType::U16, Text::Fixed(""), Text::Fixed("linegate version, minor"), Field::VersionMinor),
+    input(2, "version_patch", ValueType::U16, Text::Fixed(""), Text::Fixed("linegate version, patch"), Field::VersionPatch),
+    input(3, "axis_count", ValueType::U16, Text::Fixed(""), Text::Fixed("number of axes (blocks at 100, 200, ...)"), Field::AxisCount),
+    input(4, "bus_count", ValueType::U16, Text::Fixed(""), Text::Fixed("number of CAN buses"), Field::BusCount),
+    input(5, "status", ValueType::Bits16, Text::Fixed(""),
+        Text::Fixed("bit 0: watchdog expired; bit 1: the PLC commands at least one block (an axis, group or heater is the PLC's from its first accepted write; each block's own status says which, bit PLC control; the others run as before: the demo pattern, or disabled)"),
+        Field::GatewayStatus),
+    input(6, "watchdog_echo", ValueType::U16, Text::Fixed(""), Text::Fixed("last watchdog value the gateway saw"), Field::WatchdogEcho),
+    input(7, "modbus_clients", ValueType::U16, Text::Fixed(""), Text::Fixed("Modbus/TCP clients connected now"), Field::ModbusClients),
+    input(8, "cycle_counter", ValueType::U32, Text::Fixed(""),
+        Text::Fixed("control cycles of the first bus (bus0) since the start (wraps); every bus' own count is busN.cycles"),
+        Field::CycleCounter),
+    input(10, "cycle_jitter", ValueType::F32, Text::Fixed("us"),
+        Text::Fixed("first bus (bus0): p99 of the cycle's wake-up lateness over the current window of up to 1000 cycles (a new window every 1000 cycles, updated every 100); every bus' own figures are in its busN block"),
+        Field::CycleJitter),
+    input(12, "compute_time", ValueType::F32, Text::Fixed("us"),
+        Text::Fixed("first bus (bus0): median (p50) computation time of a cycle over the current window of up to 1000 cycles (updated every 100); its p99 and max are in bus0's block"),
+        Field::ComputeTime),
+    input(LOG_LINES_DROPPED, "log_lines_dropped", ValueType::U32, Text::Fixed(""),
+        Text::Fixed("log lines dropped since the start because stderr was not read fast enough (the log's queue was full) or failed; the log says how many when it catches up (wraps)"),
+        Field::LogLinesDropped),
+];
 
 /// A configured value in a description: six significant digits at most, no float noise.
 fn shown(v: f64) -> String {
