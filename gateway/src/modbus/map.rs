@@ -14,7 +14,7 @@
 //! single floats (REAL).
 //!
 //! The map is split along its concepts: [`super::layout`] (tables, types, fields, addresses
-//! and the register list), [`super::codec`] (words on the wire, reads, writes and their
+//! and the register list; the blocks' rows as data in [`super::blocks`]), [`super::codec`] (words on the wire, reads, writes and their
 //! checks) and [`super::render`] (the Markdown table; CSV and CODESYS in [`super::export`] and
 //! [`super::plcopen`]). Their public items are re-exported here, where they always were.
 use tokio_modbus::ExceptionCode;

@@ -1,4 +1,5 @@
 //! The Modbus/TCP interface for the PLC: the register map and the server.
+mod blocks;
 mod codec;
 pub mod export;
 pub mod framing;
