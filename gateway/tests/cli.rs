@@ -225,12 +225,14 @@ fn run_writes_json_lines_with_the_gateway_and_numbers() {
 
 /// `linegate regmap ... | head`: the reader goes before the output is written; the command
 /// ends quietly (by SIGPIPE, as Unix tools do), not with a panic (exit 101 and a backtrace).
+/// The CODESYS export (173 kB) is longer than a pipe's buffer (64 kB), so the command cannot
+/// have written it all before the reader went, however it is scheduled.
 #[test]
 fn regmap_into_a_closed_pipe_ends_quietly() {
     use std::os::unix::process::ExitStatusExt;
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/gateway.toml");
     let mut child = Command::new(env!("CARGO_BIN_EXE_linegate"))
-        .args(["regmap", "--config", config, "--format", "md"])
+        .args(["regmap", "--config", config, "--format", "codesys"])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
