@@ -702,7 +702,7 @@ impl BusEngine {
             return;
         };
         let slot = &mut self.slots[index];
-        // A read of 1003h that a reboot, a lost heartbeat or a state change overtakes is
+        // A read of 1003h that a reboot or a lost heartbeat overtakes is
         // dropped, so the boot finds the node's SDO client idle.
         let leaves_online = matches!(
             ev,
