@@ -101,6 +101,24 @@ pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {
         "heartbeat_timeout_ms = 300",
         "heartbeat_timeout_ms = 300\nmax_missing_tpdos = 50\nmaster = { rpdo_deadline_ms = 200 }",
     );
+    // And a following-error limit of 1 rad on both axes (the default is 0.2): a guest
+    // descheduled for over 100 ms lets the simulated plant run on with the last torque (the
+    // multibus and busfault tests saw 0.34 and 0.37 rad mid-move, with 0xFF03, under a parallel
+    // build); the limit itself is tested in-process.
+    let mut text = text;
+    for (from, to) in [
+        (
+            "[bus.axis.limits]\ntorque_nm = 6.0\n",
+            "[bus.axis.limits]\ntorque_nm = 6.0\nfollowing_error_rad = 1.0\n",
+        ),
+        (
+            "name = \"knife\"\nnode_id = 2\ncontroller = \"ii\"\n",
+            "name = \"knife\"\nnode_id = 2\ncontroller = \"ii\"\nlimits = { following_error_rad = 1.0 }\n",
+        ),
+    ] {
+        assert!(text.contains(from), "config/gateway.toml has no {from:?}");
+        text = text.replace(from, to);
+    }
     edits.iter().fold(text, |t, (from, to)| {
         assert!(t.contains(from), "config/gateway.toml has no {from:?}");
         t.replace(from, to)

@@ -19,7 +19,9 @@ listen = "127.0.0.1:5502"
 watchdog_timeout_ms = 0
 
 # UML's coarse timing (one CPU for linegate's two bus threads and both simulators): tolerate
-# late TPDOs and slow SDO answers; the faults themselves are tested in-process.
+# late TPDOs, slow SDO answers and a following error of 1 rad (a guest descheduled for over
+# 100 ms lets the simulated plant run on with the last torque: 0.37 rad and 0xFF03 mid-move,
+# seen once with a parallel build on both cores); the faults themselves are tested in-process.
 [[bus]]
 name = "left"
 interface = "vcan0"
@@ -30,6 +32,7 @@ master = { rpdo_deadline_ms = 200 }
 [[bus.axis]]
 name = "feeder"
 node_id = 1
+limits = { following_error_rad = 1.0 }
 
 [[bus]]
 name = "right"
@@ -41,6 +44,7 @@ master = { rpdo_deadline_ms = 200 }
 [[bus.axis]]
 name = "sealer"
 node_id = 1
+limits = { following_error_rad = 1.0 }
 "#;
 
 /// u32 at input register `addr` (high word first).
