@@ -7,6 +7,8 @@
 //! RLIMIT_NOFILE lowered with prlimit) must not end the listener, and refused connections and
 //! writes are logged with the peer, rate-limited. `LINEGATE_BIN=PATH` runs them against another
 //! build (how they were shown to fail on the code before issue 16).
+mod common;
+use common::pdu;
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -119,34 +121,14 @@ impl Client {
     }
 
     async fn read(&mut self, fc: u8, addr: u16, qty: u16) -> Result<Vec<u16>, u8> {
-        let mut pdu = vec![fc];
-        pdu.extend_from_slice(&addr.to_be_bytes());
-        pdu.extend_from_slice(&qty.to_be_bytes());
-        let resp = self.request(&pdu).await.expect("connection open");
-        if resp[0] == fc | 0x80 {
-            return Err(resp[1]);
-        }
-        assert_eq!(resp[0], fc);
-        Ok(resp[2..]
-            .chunks(2)
-            .map(|c| u16::from_be_bytes([c[0], c[1]]))
-            .collect())
+        let resp = self.request(&pdu::read(fc, addr, qty)).await;
+        pdu::read_response(fc, &resp.expect("connection open"))
     }
 
     async fn write(&mut self, addr: u16, words: &[u16]) -> Result<(), u8> {
-        let mut pdu = vec![16];
-        pdu.extend_from_slice(&addr.to_be_bytes());
-        pdu.extend_from_slice(&(words.len() as u16).to_be_bytes());
-        pdu.push((words.len() * 2) as u8);
-        for w in words {
-            pdu.extend_from_slice(&w.to_be_bytes());
-        }
-        let resp = self.request(&pdu).await.expect("connection open");
-        if resp[0] == 0x90 {
-            return Err(resp[1]);
-        }
-        assert_eq!(&resp[..5], &pdu[..5]);
-        Ok(())
+        let req = pdu::write(addr, words);
+        let resp = self.request(&req).await;
+        pdu::write_response(&req, &resp.expect("connection open"))
     }
 
     /// How long until the server closes the connection (None: still open after `limit`).
