@@ -34,6 +34,10 @@ pub mod fault {
     /// The bus' interface failed (down, gone, bus-off, nothing acknowledging: see the bus'
     /// `state` and `last_error` registers); the drive reacts to the silence by itself.
     pub const BUS_FAULT: u16 = 0xFF09;
+    /// The drive left Operation enabled by itself, neither faulted nor asked to: its own
+    /// reaction to a lost heartbeat or RPDO whose EMCY did not arrive, a local stop input, STO.
+    /// It is not enabled again behind the PLC's back: the PLC resets the fault.
+    pub const DRIVE_STOPPED: u16 = 0xFF0A;
 
     /// What a gateway fault code means, for the log; drive codes are named by their EMCY
     /// class (`drives::emcy::EmcyCode::name`).
@@ -48,6 +52,7 @@ pub mod fault {
             REBOOTED => "drive rebooted",
             UNSUPERVISED => "drive refused: it cannot stop itself",
             BUS_FAULT => "bus fault",
+            DRIVE_STOPPED => "the drive stopped by itself",
             _ => return None,
         })
     }
@@ -676,15 +681,21 @@ impl AxisRuntime {
             self.raise(code);
         }
         let drive_faulted = self.drive_faulted();
-        // Enable / disable.
-        let want_enabled =
-            cmd_bits & cb::ENABLE != 0 && self.fault.is_none() && !drive_faulted && self.online;
         let goal = self.sequencer.goal();
         let state = self.sequencer.state();
         let in_op = state == Some(drives::cia402::DriveState::OperationEnabled);
         if !in_op {
+            // Enabled by the gateway, out of Operation enabled with nothing asked of it and no
+            // fault shown: the drive stopped itself. Enabling it again at once would be a
+            // restart nobody commanded (EN 60204-1: no unexpected start-up).
+            if self.enabled_by_gateway && goal.is_none() && !drive_faulted && self.online {
+                self.raise(fault::DRIVE_STOPPED);
+            }
             self.enabled_by_gateway = false;
         }
+        // Enable / disable.
+        let want_enabled =
+            cmd_bits & cb::ENABLE != 0 && self.fault.is_none() && !drive_faulted && self.online;
         if want_enabled {
             // A drive found enabled (not by us) finishes the pending disable first; found
             // enabled with nothing pending, it is taken over by an enable request.

@@ -365,12 +365,24 @@ fn a_move_cut_short_by_a_disable_is_not_reported_in_position() {
     c.start_edges += 1;
     r.run(200, Some(&c));
     assert_ne!(r.axis.status().status & sb::MOVING, 0);
-    // The drive leaves Operation enabled for a moment (a statusword "switch on disabled"),
-    // then the axis is enabled again: the move is gone.
+    // The drive leaves Operation enabled by itself (a statusword "switch on disabled", no
+    // fault): the axis is not enabled again behind the PLC's back, it shows 0xFF0A.
     r.axis.statusword(r.now, 0x0040);
+    r.run(500, Some(&c));
+    let s = r.axis.status();
+    assert_eq!(s.status & sb::ENABLED, 0, "not restarted by itself: {s:?}");
+    assert_ne!(s.status & sb::FAULT, 0, "{s:?}");
+    assert_eq!(s.fault_code, fault::DRIVE_STOPPED, "{s:?}");
+    // The PLC's reset: enabled again, and the move is gone.
+    c.reset_edges += 1;
     r.run(3000, Some(&c));
     let s = r.axis.status();
-    assert_ne!(s.status & sb::ENABLED, 0, "enabled again: {s:?}");
+    assert_ne!(
+        s.status & sb::ENABLED,
+        0,
+        "enabled again after the reset: {s:?}"
+    );
+    assert_eq!(s.fault_code, 0, "{s:?}");
     assert!(
         s.actual_position < 89.0,
         "stopped short at {}",

@@ -96,7 +96,7 @@ pub(super) const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
         scale: None,
         unit: Text::Fixed(""),
         access: Access::ReadOnly,
-        description: Text::Fixed("last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it), 0xFF09 bus fault (see busN.state); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself"),
+        description: Text::Fixed("last fault: the drive's EMCY error code (CiA 301/402), or 0xFF01 heartbeat lost, 0xFF02 boot failed, 0xFF03 following error, 0xFF04 PLC watchdog, 0xFF05 TPDOs missing, 0xFF06 CiA 402 sequence timeout, 0xFF07 drive rebooted (reset to run), 0xFF08 drive refused: it cannot stop itself when the gateway stops (no reset clears it), 0xFF09 bus fault (see busN.state), 0xFF0A the drive stopped by itself (left operation enabled unasked, no fault shown); 0x8130/0x8250: the drive lost the gateway's heartbeat/RPDOs and stopped itself"),
         field: AxisField::FaultCode,
     },
     Row {
