@@ -125,6 +125,40 @@ pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {
     })
 }
 
+/// `text` with `sync_producer = "gateway"` on every SocketCAN bus that does not name its SYNC
+/// producer: the bus thread sends SYNC at its own deadlines, as before the kernel's timer was
+/// the default.
+///
+/// Why: User-Mode Linux on a loaded host cannot hold a fixed 1 kHz. Measured (2026-12-15, one
+/// host core busy with a benchmark, debug builds, `--demo` and a Modbus poller every 5 ms):
+/// with the kernel's SYNC the guest answered 236 polls in 8 s instead of ~1600, the simulated
+/// drives kept getting SYNC at 1 kHz while linegate's thread fell behind, and linegate sent
+/// nothing for 2.9 s (RPDO timeout and heartbeat loss on both drives); with the gateway's own
+/// SYNC the whole guest slowed down together (SYNC median 2.44 ms) and no node faulted. These
+/// tests are about the PLC contract and fault handling, not the SYNC's timing; the kernel's SYNC
+/// has its own tests (on_vcan_sync), with a period the guest holds.
+pub fn sync_from_the_gateway(text: &str) -> String {
+    let mut out = String::with_capacity(text.len() + 64);
+    let buses: Vec<&str> = text.split("[[bus]]").collect();
+    for (i, part) in buses.iter().enumerate() {
+        if i > 0 {
+            out.push_str("[[bus]]");
+        }
+        let head = part.split("\n[").next().unwrap_or("");
+        if i > 0 && !head.contains("sync_producer") {
+            if let Some(at) = head.find("\ninterface = ") {
+                let end = part[at + 1..].find('\n').map_or(part.len(), |e| at + 1 + e);
+                out.push_str(&part[..end]);
+                out.push_str("\nsync_producer = \"gateway\"");
+                out.push_str(&part[end..]);
+                continue;
+            }
+        }
+        out.push_str(part);
+    }
+    out
+}
+
 /// vcan-sim as a process with the configuration `text` on `iface`.
 pub fn start_vcan_sim(text: &str, iface: &str, tag: &str) -> Proc {
     let dir = std::env::temp_dir().join(format!("linegate-{tag}-{}", std::process::id()));
@@ -295,11 +329,13 @@ pub struct Gateway {
 impl Gateway {
     /// `linegate run --log-format json --config <config> <args>` with the Modbus server on a
     /// free loopback port; returns once it listens. `tag` names the temporary directory.
+    /// Every bus without a `sync_producer` gets the gateway's own SYNC (see
+    /// [`sync_from_the_gateway`]).
     pub fn start(tag: &str, config: &str, args: &[&str]) -> Self {
         let dir = std::env::temp_dir().join(format!("linegate-e2e-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("gateway.toml");
-        std::fs::write(&path, config).unwrap();
+        std::fs::write(&path, sync_from_the_gateway(config)).unwrap();
         let mut cmd = Command::new(workspace_bin("linegate"));
         cmd.args(["run", "--log-format", "json", "--config"])
             .arg(&path)
@@ -602,4 +638,23 @@ pub fn python() -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sync_from_the_gateway;
+
+    #[test]
+    fn every_socketcan_bus_without_a_producer_gets_the_gateways_sync() {
+        let text = "[gateway]\nname = \"g\"\n[[bus]]\nname = \"a\"\ninterface = \"vcan0\"\n[[bus.axis]]\nname = \"x\"\n[[bus]]\nname = \"b\"\ninterface = \"vcan1\"\nsync_producer = \"kernel\"\n[[bus]]\nname = \"c\"\nkind = \"sim\"\n";
+        let out = sync_from_the_gateway(text);
+        assert_eq!(
+            out,
+            text.replacen(
+                "interface = \"vcan0\"\n",
+                "interface = \"vcan0\"\nsync_producer = \"gateway\"\n",
+                1
+            )
+        );
+    }
 }

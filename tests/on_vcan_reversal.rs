@@ -53,7 +53,7 @@ fn reversal_through_linegate_and_vcan_sim_processes_matches_the_offline_figure()
     let dir = std::env::temp_dir().join(format!("linegate-reversal-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("gateway.toml");
-    std::fs::write(&cfg, CONFIG).unwrap();
+    std::fs::write(&cfg, system_tests::line::sync_from_the_gateway(CONFIG)).unwrap();
     let trace = dir.join("knife.csv");
     // Process ids repeat from one UML boot to the next: never read an earlier run's trace.
     let _ = std::fs::remove_file(&trace);

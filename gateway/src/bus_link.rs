@@ -53,6 +53,10 @@ pub enum LinkEvent {
     Recovered,
     /// Sends that found the transmit queue full, over the last [`TX_TROUBLE_LOG`] or more.
     TxTrouble { retried: u64, dropped: u64 },
+    /// The interface's own timer could not be set up to send the SYNC: the bus thread sends it.
+    NoKernelSync { error: String },
+    /// No SYNC seen for `cycles` cycles though the kernel should be sending it: set up again.
+    SyncSilent { cycles: u64 },
 }
 
 /// The bus went down in this call (the runner takes the bus' nodes offline).
@@ -78,6 +82,10 @@ pub struct BusLink {
     /// measurement, and when.
     bitrate: u32,
     measured: (u64, MonoTime),
+    /// The SYNC frames (in turn) and period to have the interface send by itself, and whether
+    /// the open interface does.
+    kernel_sync: Option<(Vec<CanFrame>, Duration)>,
+    kernel_sync_on: bool,
 }
 
 impl std::fmt::Debug for BusLink {
@@ -124,6 +132,51 @@ impl BusLink {
             events: VecDeque::new(),
             bitrate: 0,
             measured: (0, now),
+            kernel_sync: None,
+            kernel_sync_on: false,
+        }
+    }
+
+    /// Has the interface send the SYNC `frames` (in turn) every `period` by itself, now and
+    /// every time it is opened again (SocketCAN: the kernel's broadcast manager). Where it
+    /// cannot, a [`LinkEvent::NoKernelSync`] says so and [`BusLink::kernel_sync`] stays false.
+    pub fn with_kernel_sync(mut self, frames: Vec<CanFrame>, period: Duration) -> Self {
+        self.kernel_sync = Some((frames, period));
+        self.start_kernel_sync();
+        self
+    }
+
+    /// Whether the interface is open and sending the SYNC by itself: the cycle then follows the
+    /// SYNC it sees, and the engine sends none.
+    pub fn kernel_sync(&self) -> bool {
+        self.kernel_sync_on && self.transport.is_some()
+    }
+
+    /// The kernel's arrival time of the frame last received, where the transport knows it.
+    pub fn received_at(&self) -> Option<MonoTime> {
+        self.transport.as_ref().and_then(|t| t.received_at())
+    }
+
+    /// The kernel's SYNC has not been seen for `silent` cycles: sets it up again (and says so
+    /// in the log the first time).
+    pub fn restart_kernel_sync(&mut self, silent: u64) {
+        if silent == crate::runner::SILENT_RESTART {
+            self.events
+                .push_back(LinkEvent::SyncSilent { cycles: silent });
+        }
+        self.start_kernel_sync();
+    }
+
+    fn start_kernel_sync(&mut self) {
+        self.kernel_sync_on = false;
+        let (Some((frames, period)), Some(t)) = (&self.kernel_sync, self.transport.as_mut()) else {
+            return;
+        };
+        match t.start_cyclic(frames, *period) {
+            Ok(on) => self.kernel_sync_on = on,
+            Err(e) => self.events.push_back(LinkEvent::NoKernelSync {
+                error: e.to_string(),
+            }),
         }
     }
 
@@ -294,6 +347,7 @@ impl BusLink {
                 self.attempts = 0;
                 self.last_down_log = None;
                 self.backoff = REOPEN_FIRST;
+                self.start_kernel_sync();
                 true
             }
             Err(e) => {

@@ -399,9 +399,6 @@ impl BusEngine {
     /// cycle deadline: the cycle is the SYNC time base, so no second timer can drift against
     /// it, and a cycle that stalls stops the heartbeat the drives watch.
     pub fn begin_cycle(&mut self, now: Instant) {
-        for s in &mut self.slots {
-            s.fresh = false;
-        }
         let frame = match self.sync_overflow {
             Some(max) => {
                 self.sync_counter = if self.sync_counter >= max {
@@ -414,10 +411,25 @@ impl BusEngine {
             None => CanFrame::new(0x080, &[]),
         };
         self.tx.push_back(frame.expect("valid SYNC frame"));
+        self.begin_cycle_on_sync(now);
+    }
+
+    /// Starts a cycle on a SYNC that somebody else sent (the kernel's timer, see
+    /// [`BusEngine::sync_frames`]): the same as [`BusEngine::begin_cycle`] without sending one.
+    /// The heartbeat stays the bus thread's, so a thread that stalls still goes silent.
+    pub fn begin_cycle_on_sync(&mut self, now: Instant) {
+        for s in &mut self.slots {
+            s.fresh = false;
+        }
         if let Some(hb) = self.master_heartbeat.as_mut().and_then(|h| h.poll(now)) {
             self.tx.push_back(hb);
         }
         self.cycles += 1;
+    }
+
+    /// The SYNC frames of this bus, in the order they are sent (see [`sync_frames`]).
+    pub fn sync_frames(&self) -> Vec<CanFrame> {
+        sync_frames(self.sync_overflow)
     }
 
     /// Whether every online axis has its TPDO1 of this cycle (heaters send theirs every
@@ -995,5 +1007,16 @@ impl BusEngine {
         while let Some(f) = self.master.poll_transmit() {
             self.tx.push_back(f);
         }
+    }
+}
+
+/// The SYNC frames of a bus with counter overflow `sync_counter` (1019h), in the order they
+/// are sent: one without data, or one per counter value 1..=overflow. For a producer that
+/// repeats them by itself (the kernel's, see [`crate::transport::bcm`]).
+pub fn sync_frames(sync_counter: Option<u8>) -> Vec<CanFrame> {
+    let frame = |data: &[u8]| CanFrame::new(0x080, data).expect("valid SYNC frame");
+    match sync_counter {
+        Some(max) => (1..=max).map(|c| frame(&[c])).collect(),
+        None => vec![frame(&[])],
     }
 }

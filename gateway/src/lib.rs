@@ -12,6 +12,7 @@ pub mod bus_link;
 pub mod bus_load;
 pub mod check;
 pub mod cli;
+pub mod cycle_clock;
 pub mod drive_access;
 pub mod eds_cmd;
 pub mod engine;

@@ -326,6 +326,15 @@ fn log_link_event(bus: &str, ev: LinkEvent) {
             dropped,
             "transmit queue full: sends retried, and dropped after the cycle's budget"
         ),
+        LinkEvent::NoKernelSync { error } => tracing::warn!(
+            bus,
+            "the kernel cannot send this bus' SYNC ({error}): the bus thread sends it, timed by its own clock"
+        ),
+        LinkEvent::SyncSilent { cycles } => tracing::warn!(
+            bus,
+            cycles,
+            "no SYNC seen on the bus though the kernel sends it: the cycles run on the thread's clock; setting the kernel's SYNC up again"
+        ),
     }
 }
 
@@ -335,8 +344,8 @@ fn open_link(bus: &crate::settings::BusSettings) -> anyhow::Result<BusLink> {
         BusKind::SocketCan { interface } => {
             let name = interface.clone();
             let opener: Opener = Box::new(move || reopen_socketcan(&name));
-            Ok(match SocketCanTransport::open(interface) {
-                Ok(t) => BusLink::new(Box::new(t), Some(opener)).with_bitrate(bus.bitrate),
+            let link = match SocketCanTransport::open(interface) {
+                Ok(t) => BusLink::new(Box::new(t), Some(opener)),
                 Err(e) => {
                     // This bus' nodes stay offline (bus ok clear, bus state "not opened");
                     // the interface is tried again with a backoff, the other buses run.
@@ -344,8 +353,14 @@ fn open_link(bus: &crate::settings::BusSettings) -> anyhow::Result<BusLink> {
                         bus = bus.name,
                         "cannot open the bus: {e}; its nodes stay offline until it can be opened"
                     );
-                    BusLink::not_opened(opener, &e).with_bitrate(bus.bitrate)
+                    BusLink::not_opened(opener, &e)
                 }
+            }
+            .with_bitrate(bus.bitrate);
+            Ok(if bus.sync_by_kernel {
+                link.with_kernel_sync(crate::engine::sync_frames(bus.sync_counter), bus.cycle)
+            } else {
+                link
             })
         }
         BusKind::Sim => Ok(

@@ -8,13 +8,14 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::bus_link::{BusLink, LinkEvent};
+use crate::cycle_clock::CycleClock;
 use crate::engine::{BusCommands, BusEngine, EngineEvent};
 use crate::image::{
     command_bits as cb, group_command_bits as gb, heater_command_bits as hb, timing_bucket,
     timing_tail_bucket, BusTiming, CommandImage, ProcessImage, TimingFigures, TIMING_BUCKETS,
     TIMING_TAIL_BUCKETS,
 };
-use crate::pacer::{MonoTime, Pacer};
+use crate::pacer::MonoTime;
 use crate::trace::{TraceRow, TraceSender};
 use crate::watchdog::{Watchdog, WatchdogEvent};
 
@@ -25,6 +26,10 @@ pub const TPDO_CUTOFF: f64 = 0.5;
 /// histograms are cleared at its end, so the figures speak of the last window).
 pub const STATS_EVERY: u64 = 100;
 pub const STATS_WINDOW: u64 = 1000;
+
+/// Cycles in a row without a SYNC, on a bus whose kernel sends it, after which the kernel's
+/// transmission is set up again (and again after as many more).
+pub const SILENT_RESTART: u64 = 100;
 
 /// At shutdown: time given to the quick stop ramp, then to disabling the drives.
 pub const STOP_RAMP: Duration = Duration::from_millis(1000);
@@ -135,7 +140,7 @@ pub fn run_bus(
         }
     }
     let period = engine.cycle();
-    let mut pacer = Pacer::new(period, cfg.spin);
+    let mut clock = CycleClock::new(period, cfg.spin);
     // 1 us buckets up to 20 ms (the last one open; the maximum is kept exactly): the
     // percentiles resolve the few-us differences the isolation measurement looks for.
     let mut jitter = Histogram::new(1, 20_000);
@@ -176,8 +181,10 @@ pub fn run_bus(
         bus: cfg.bus_index,
     };
     loop {
-        let tick = pacer.wait();
-        let t0 = MonoTime::now();
+        let cycle = clock.wait(&mut link, &mut engine);
+        let tick = cycle.tick;
+        // When this cycle's SYNC went out (the kernel's) or goes out (the thread's own).
+        let t0 = cycle.start;
         jitter.record(tick.lateness);
         jitter_run.record(tick.lateness);
         let late_us = tick.lateness.as_micros() as u64;
@@ -188,10 +195,17 @@ pub fn run_bus(
         lateness_sum_us = lateness_sum_us.wrapping_add(late_us);
         missed_deadlines += tick.missed;
         let now = t0.to_instant();
-        if link.try_reopen(t0) {
+        if link.try_reopen(MonoTime::now()) {
             engine.bus_up(now);
         }
-        engine.begin_cycle(now);
+        if link.kernel_sync() {
+            engine.begin_cycle_on_sync(now);
+            if clock.silent_cycles() > 0 && clock.silent_cycles().is_multiple_of(SILENT_RESTART) {
+                link.restart_kernel_sync(clock.silent_cycles());
+            }
+        } else {
+            engine.begin_cycle(now);
+        }
         // Collect this cycle's TPDOs, until complete or the cut-off (counted from when SYNC
         // actually went out: after a late wake-up the drives still get their half period).
         // A full transmit queue is retried until the cut-off too.
@@ -201,6 +215,8 @@ pub fn run_bus(
         }
         while !engine.inputs_complete() {
             match link.recv_until(cutoff) {
+                // A SYNC already: this cycle overran, the rest is the next one's.
+                Ok(Some(f)) if clock.intercept(&link, &f) => break,
                 Ok(Some(f)) => engine.handle_frame(MonoTime::now().to_instant(), &f),
                 Ok(None) => break,
                 Err(_) => engine.bus_down(now),
@@ -325,6 +341,7 @@ pub fn run_bus(
         // Everything else that arrived (heartbeats, SDO answers), and protocol timeouts.
         loop {
             match link.try_recv() {
+                Ok(Some(f)) if clock.intercept(&link, &f) => break,
                 Ok(Some(f)) => engine.handle_frame(MonoTime::now().to_instant(), &f),
                 Ok(None) => break,
                 Err(_) => {
@@ -347,6 +364,10 @@ pub fn run_bus(
             .is_err()
         {
             engine.bus_down(now);
+        }
+        // A cycle whose RPDOs went out after the next SYNC was due is a missed one too.
+        if MonoTime::now() > t0.plus(period) {
+            missed_deadlines += 1;
         }
         link.note_boot_progress(engine.booting());
         while let Some(ev) = link.poll_event() {

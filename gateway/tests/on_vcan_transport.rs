@@ -228,3 +228,40 @@ fn a_full_transmit_queue_gives_enobufs_and_drains_when_released() {
     t.send(&f).unwrap();
     assert_eq!(peer.recv_until(soon(2000)).unwrap(), Some(f));
 }
+
+/// The kernel's cyclic SYNC (CAN_BCM): the frames come in turn, a period apart as the kernel
+/// times them, carry the kernel's receive timestamp, and stop when the transport is closed.
+#[test]
+fn the_kernel_sends_the_cyclic_frames_until_the_transport_is_closed() {
+    let vcan = OwnVcan::new("vcanbcm");
+    let mut producer = open(vcan.0);
+    let mut watcher = open(vcan.0);
+    let frames: Vec<CanFrame> = (1..=3u8)
+        .map(|c| CanFrame::new(0x080, &[c]).unwrap())
+        .collect();
+    assert!(producer
+        .start_cyclic(&frames, Duration::from_millis(2))
+        .unwrap());
+    let mut seen = Vec::new();
+    while seen.len() < 30 {
+        let f = watcher
+            .recv_until(soon(2000))
+            .unwrap()
+            .expect("a SYNC within 2 s");
+        let at = watcher.received_at().expect("a kernel timestamp");
+        let age = MonoTime::now().since(at);
+        assert!(age < Duration::from_secs(1), "received {age:?} ago");
+        seen.push(f.data()[0]);
+    }
+    for w in seen.windows(2) {
+        assert_eq!(w[1], w[0] % 3 + 1, "{seen:?}");
+    }
+    // Closing the transport ends the transmission (the kernel's timer belongs to its socket).
+    drop(producer);
+    while watcher.recv_until(soon(100)).unwrap().is_some() {}
+    assert_eq!(
+        watcher.recv_until(soon(300)).unwrap(),
+        None,
+        "still sending"
+    );
+}

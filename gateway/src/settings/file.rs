@@ -180,6 +180,11 @@ pub struct BusFile {
     /// SYNC counter overflow value (CiA 301 object 0x1019): 0 for no counter, or 2 to 240.
     #[serde(default)]
     pub sync_counter: u8,
+    /// Who times the SYNC: `kernel` (SocketCAN's broadcast manager sends it from a kernel
+    /// timer; the cycle follows the SYNC it sees), `gateway` (the bus thread sends it at its
+    /// own deadlines), or `auto` (kernel on SocketCAN, gateway on a `sim` bus).
+    #[serde(default = "default_sync_producer")]
+    pub sync_producer: String,
     /// Time to wait for a drive's boot-up message before sending reset communication [ms].
     #[serde(default = "default_boot_timeout_ms")]
     pub boot_timeout_ms: u64,
@@ -699,6 +704,11 @@ pub fn default_tls_listen() -> String {
 pub fn default_tls_handshake_timeout_ms() -> u64 {
     3000
 }
+
+pub fn default_sync_producer() -> String {
+    "auto".into()
+}
+
 pub fn default_bus_kind() -> String {
     "socketcan".into()
 }

@@ -183,6 +183,8 @@ pub struct BusSettings {
     pub bitrate: u32,
     pub cycle: Duration,
     pub sync_counter: Option<u8>,
+    /// The kernel sends the SYNC (SocketCAN's broadcast manager), not the bus thread.
+    pub sync_by_kernel: bool,
     pub boot_timeout: Duration,
     pub sdo_timeout: Duration,
     pub retries: u32,
@@ -867,6 +869,22 @@ fn validate_bus(
         }
         n => Some(n),
     };
+    let sync_by_kernel = match (b.sync_producer.as_str(), &kind) {
+        ("auto", BusKind::SocketCan { .. }) | ("kernel", BusKind::SocketCan { .. }) => true,
+        ("auto", BusKind::Sim) | ("gateway", _) => false,
+        ("kernel", BusKind::Sim) => {
+            return refuse(
+                format!("{key}.sync_producer"),
+                "is \"kernel\", but a sim bus has no kernel timer: use \"gateway\" or \"auto\"",
+            )
+        }
+        (other, _) => {
+            return refuse(
+                format!("{key}.sync_producer"),
+                format!("is {other:?}, must be \"auto\", \"kernel\" or \"gateway\""),
+            )
+        }
+    };
     if b.sdo_timeout_ms == 0 || b.sdo_timeout_ms > 10_000 {
         return refuse(
             format!("{key}.sdo_timeout_ms"),
@@ -994,6 +1012,7 @@ fn validate_bus(
         bitrate: b.bitrate,
         cycle,
         sync_counter,
+        sync_by_kernel,
         boot_timeout: Duration::from_millis(b.boot_timeout_ms),
         sdo_timeout: Duration::from_millis(b.sdo_timeout_ms),
         retries: b.retries,

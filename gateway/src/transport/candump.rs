@@ -50,6 +50,19 @@ impl<T: CanTransport, W: Write + Send> CanTransport for Recorder<T, W> {
     fn name(&self) -> &str {
         self.inner.name()
     }
+
+    // The kernel's cyclic frames come back on the receive side, where they are recorded.
+    fn start_cyclic(
+        &mut self,
+        frames: &[CanFrame],
+        period: std::time::Duration,
+    ) -> Result<bool, TransportError> {
+        self.inner.start_cyclic(frames, period)
+    }
+
+    fn received_at(&self) -> Option<MonoTime> {
+        self.inner.received_at()
+    }
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@
 //!
 //! The calls are blocking with a deadline because the control cycle runs on a dedicated thread
 //! paced by absolute deadlines (see [`crate::pacer`]), not on the async runtime.
+pub mod bcm;
 pub mod candump;
 pub mod faulty;
 pub mod memory;
@@ -155,6 +156,23 @@ pub trait CanTransport: Send {
     fn controller(&self) -> ControllerReport {
         ControllerReport::default()
     }
+
+    /// Has the transport's own timer send `frames` in turn, one every `period`, from now on
+    /// and until it is closed (SocketCAN: the kernel's broadcast manager, see [`bcm`]).
+    /// `Ok(false)` when this transport has no such timer: the caller sends them itself.
+    fn start_cyclic(
+        &mut self,
+        _frames: &[CanFrame],
+        _period: std::time::Duration,
+    ) -> Result<bool, TransportError> {
+        Ok(false)
+    }
+
+    /// When the frame last returned by a receive arrived, if the transport knows better than
+    /// the time it was read (SocketCAN: the kernel's receive timestamp).
+    fn received_at(&self) -> Option<MonoTime> {
+        None
+    }
 }
 
 impl<T: CanTransport + ?Sized> CanTransport for Box<T> {
@@ -172,5 +190,15 @@ impl<T: CanTransport + ?Sized> CanTransport for Box<T> {
     }
     fn controller(&self) -> ControllerReport {
         (**self).controller()
+    }
+    fn start_cyclic(
+        &mut self,
+        frames: &[CanFrame],
+        period: std::time::Duration,
+    ) -> Result<bool, TransportError> {
+        (**self).start_cyclic(frames, period)
+    }
+    fn received_at(&self) -> Option<MonoTime> {
+        (**self).received_at()
     }
 }

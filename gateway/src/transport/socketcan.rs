@@ -7,6 +7,10 @@
 //! is one `write(2)`; a full transmit queue comes back as an error (ENOBUFS or EAGAIN) for the
 //! runner to retry within the cycle, never as a thread blocked in the kernel.
 //!
+//! On request ([`CanTransport::start_cyclic`]) the kernel's broadcast manager sends the
+//! bus' SYNC from its own timer ([`super::bcm`]); the raw socket receives those frames like
+//! any other node's, with the kernel's receive timestamp ([`CanTransport::received_at`]).
+//!
 //! The controller's error frames are subscribed (bus-off, controller state, restarts, error
 //! counters) and folded into [`ControllerReport`]; they never reach the protocol layer.
 use std::os::fd::AsRawFd;
@@ -15,6 +19,7 @@ use std::time::Duration;
 use ::socketcan::{CanFrame as SockFrame, Socket, SocketOptions};
 use drives::CanFrame;
 
+use super::bcm::CyclicTx;
 use super::{CanTransport, ControllerReport, TransportError};
 use crate::pacer::MonoTime;
 
@@ -28,6 +33,8 @@ pub struct SocketCanTransport {
     socket: ::socketcan::CanSocket,
     interface: String,
     controller: ControllerReport,
+    /// The kernel's cyclic transmission, while one is set up (closed with the transport).
+    cyclic: Option<CyclicTx>,
 }
 
 impl SocketCanTransport {
@@ -52,6 +59,7 @@ impl SocketCanTransport {
             socket,
             interface: interface.to_string(),
             controller: ControllerReport::default(),
+            cyclic: None,
         })
     }
 
@@ -140,5 +148,41 @@ impl CanTransport for SocketCanTransport {
 
     fn controller(&self) -> ControllerReport {
         self.controller
+    }
+
+    fn start_cyclic(
+        &mut self,
+        frames: &[CanFrame],
+        period: Duration,
+    ) -> Result<bool, TransportError> {
+        // A second setup replaces the first (the old socket is closed after the new one runs).
+        self.cyclic =
+            Some(CyclicTx::start(&self.interface, frames, period).map_err(|e| self.io(e))?);
+        Ok(true)
+    }
+
+    #[allow(unsafe_code)]
+    fn received_at(&self) -> Option<MonoTime> {
+        // SIOCGSTAMPNS (asm-generic/sockios.h; the same number on every 64-bit ABI): the
+        // CLOCK_REALTIME arrival of the last frame read. The first call switches timestamping
+        // on and finds none (ENOENT).
+        const SIOCGSTAMPNS: libc::c_ulong = 0x8907;
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: a valid socket and a timespec to fill.
+        let rc = unsafe { libc::ioctl(self.socket.as_raw_fd(), SIOCGSTAMPNS as _, &mut ts) };
+        if rc < 0 {
+            return None;
+        }
+        let at = Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32);
+        let age = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .ok()?
+            .checked_sub(at)
+            .unwrap_or_default();
+        let now = MonoTime::now();
+        Some(MonoTime(now.0.saturating_sub(age.as_nanos() as u64)))
     }
 }

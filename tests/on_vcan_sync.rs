@@ -1,0 +1,169 @@
+//! The SYNC from the kernel (`sync_producer = "kernel"`, the default on SocketCAN): the
+//! kernel's broadcast manager sends it, linegate's bus thread follows it. On a real vcan bus
+//! with vcan-sim's drives, a PLC over Modbus/TCP and this test's own raw socket watching the
+//! bus. The cycle is 2 ms here, a rate the User-Mode Linux guest holds on a loaded host (see
+//! `sync_from_the_gateway` in tests/line.rs for what 1 kHz does there).
+use std::time::{Duration, Instant};
+
+use drives::CanFrame;
+use linegate::pacer::MonoTime;
+use linegate::transport::socketcan::SocketCanTransport;
+use linegate::transport::CanTransport;
+use system_tests::line::*;
+
+/// The bus of config/gateway.toml with the kernel's SYNC, a 2 ms cycle and a SYNC counter.
+const KERNEL_SYNC: (&str, &str) = (
+    "cycle_us = 1000",
+    "cycle_us = 2000\nsync_producer = \"kernel\"\nsync_counter = 4",
+);
+
+/// The SYNC frames (their data) seen on `bus` until `n` of them or `timeout`.
+fn syncs(bus: &mut SocketCanTransport, n: usize, timeout: Duration) -> Vec<Vec<u8>> {
+    let t0 = Instant::now();
+    let mut out = Vec::new();
+    while out.len() < n && t0.elapsed() < timeout {
+        if let Ok(Some(f)) = bus.recv_until(MonoTime::now().plus(Duration::from_millis(50))) {
+            if is_sync(&f) {
+                out.push(f.data().to_vec());
+            }
+        }
+    }
+    out
+}
+
+fn is_sync(f: &CanFrame) -> bool {
+    f.std_id() == Some(0x080)
+}
+
+/// Reads `bus` until it has been quiet of SYNC for `quiet`; false if that did not happen
+/// within `timeout`.
+fn sync_stops(bus: &mut SocketCanTransport, quiet: Duration, timeout: Duration) -> bool {
+    let t0 = Instant::now();
+    let mut last = Instant::now();
+    while t0.elapsed() < timeout {
+        if let Ok(Some(f)) = bus.recv_until(MonoTime::now().plus(Duration::from_millis(20))) {
+            if is_sync(&f) {
+                last = Instant::now();
+            }
+        }
+        if last.elapsed() >= quiet {
+            return true;
+        }
+    }
+    false
+}
+
+#[test]
+fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
+    let mut line = Line::start("vcan0", &[KERNEL_SYNC]);
+    let mut bus = SocketCanTransport::open("vcan0").unwrap();
+    line.booted();
+    line.gateway.wait_for("bus started", Duration::from_secs(1));
+    assert!(
+        !line
+            .gateway
+            .output()
+            .iter()
+            .any(|l| l.contains("cannot send this bus' SYNC")),
+        "the kernel's SYNC was refused:\n{}",
+        line.gateway.output().join("\n")
+    );
+    // One producer, cycling its counter 1..=4: a second one (the bus thread sending its own)
+    // would break the sequence.
+    let seen = syncs(&mut bus, 400, Duration::from_secs(20));
+    assert_eq!(seen.len(), 400, "SYNCs seen in 20 s");
+    for w in seen.windows(2) {
+        let (a, b) = (w[0][0], w[1][0]);
+        assert_eq!(b, a % 4 + 1, "counter {a} then {b}: {seen:?}");
+    }
+    // The cycle runs on it: an axis moves to its target and settles there.
+    line.plc.command(AXIS0, ENABLE);
+    line.wait_status(AXIS0, "enabled", Duration::from_secs(5), |s| {
+        s & ST_ENABLED != 0
+    });
+    line.plc.move_to(AXIS0, 45.0, 90.0);
+    line.wait_status(AXIS0, "moving", Duration::from_secs(2), |s| {
+        s & ST_MOVING != 0
+    });
+    let pos = wait_in_position(&mut line.plc, &line.gateway, AXIS0, Duration::from_secs(20));
+    assert!(
+        (pos - 45.0).abs() <= POSITION_WINDOW_DEG,
+        "in position at {pos} deg"
+    );
+    // A controlled stop ends the SYNC with the process.
+    line.gateway.signal("TERM");
+    assert!(line.gateway.wait_exit(Duration::from_secs(10)).success());
+    assert!(
+        sync_stops(&mut bus, Duration::from_millis(200), Duration::from_secs(2)),
+        "SYNC goes on after linegate exited"
+    );
+}
+
+/// A gateway that dies takes its SYNC with it: the broadcast manager's transmission belongs to
+/// a socket, which the kernel closes with the process. (A SYNC produced by anything that
+/// outlives the gateway, another process or a timer left armed, fails this.)
+#[test]
+fn a_killed_gateway_takes_its_sync_with_it() {
+    let mut line = Line::start("vcan1", &[KERNEL_SYNC]);
+    let mut bus = SocketCanTransport::open("vcan1").unwrap();
+    line.booted();
+    assert_eq!(syncs(&mut bus, 50, Duration::from_secs(10)).len(), 50);
+    line.gateway.send_signal(libc::SIGKILL);
+    let _ = line.gateway.wait_exit(Duration::from_secs(5));
+    assert!(
+        sync_stops(&mut bus, Duration::from_millis(200), Duration::from_secs(2)),
+        "SYNC goes on after linegate was killed"
+    );
+}
+
+/// A bus thread that stops (here the whole process, SIGSTOP) while the kernel keeps sending
+/// SYNC: the drives still notice, because the gateway's heartbeat and their RPDOs stop (the
+/// heartbeat consumer and the RPDO deadline the boot sets up), and they fault by themselves.
+#[test]
+fn a_stalled_gateway_under_the_kernels_sync_still_stops_the_drives() {
+    let mut line = Line::start("vcan2", &[KERNEL_SYNC]);
+    let mut bus = SocketCanTransport::open("vcan2").unwrap();
+    line.booted();
+    line.plc.command(AXIS0, ENABLE);
+    line.wait_status(AXIS0, "enabled", Duration::from_secs(5), |s| {
+        s & ST_ENABLED != 0
+    });
+    line.gateway.send_signal(libc::SIGSTOP);
+    // While it is stopped: SYNC goes on, and drive 1 reports the lost master (EMCY 8130
+    // heartbeat, or 8250 RPDO timeout, whichever its supervision sees first).
+    let t0 = Instant::now();
+    let (mut sync_seen, mut emcy) = (0, None);
+    while t0.elapsed() < Duration::from_secs(5) && emcy.is_none() {
+        if let Ok(Some(f)) = bus.recv_until(MonoTime::now().plus(Duration::from_millis(20))) {
+            if is_sync(&f) {
+                sync_seen += 1;
+            } else if f.std_id() == Some(0x081) && f.data().len() >= 2 {
+                let code = u16::from_le_bytes([f.data()[0], f.data()[1]]);
+                if code != 0 {
+                    emcy = Some(code);
+                }
+            }
+        }
+    }
+    line.gateway.send_signal(libc::SIGCONT);
+    assert!(
+        matches!(emcy, Some(0x8130) | Some(0x8250)),
+        "drive 1's EMCY while the gateway was stopped: {emcy:04X?}"
+    );
+    assert!(
+        sync_seen > 10,
+        "SYNCs while the gateway was stopped: {sync_seen}"
+    );
+    // Back: the gateway shows the drive's stop to the PLC (the drive's EMCY, or 0xFF0A when
+    // the EMCY was lost in the gateway's overflowing receive queue), and does not enable the
+    // drive again by itself.
+    let s = line.wait_status(AXIS0, "fault", Duration::from_secs(5), |s| {
+        s & ST_FAULT != 0
+    });
+    assert_eq!(s & ST_ENABLED, 0, "{s:#06x}");
+    let code = line.plc.fault(AXIS0);
+    assert!(
+        [0x8130, 0x8250, 0xFF01, 0xFF05, 0xFF0A].contains(&code),
+        "fault code {code:#06x}"
+    );
+}
