@@ -125,6 +125,13 @@ pub fn gateway_config(iface: &str, edits: &[(&str, &str)]) -> String {
     })
 }
 
+/// `gateway.realtime_priority` for the gateways these tests start, unless their configuration
+/// names one: normal priority, the arrangement measured stable in the User-Mode Linux guest
+/// (its one CPU shared by the simulators at SCHED_FIFO 20, linegate and the test's PLC; see
+/// [`vcan_sim_command`]). The default (SCHED_FIFO 40 where allowed) has its own test in
+/// on_vcan_sync.
+pub const NORMAL_PRIORITY: &str = "0";
+
 /// `text` with `sync_producer = "gateway"` on every SocketCAN bus that does not name its SYNC
 /// producer: the bus thread sends SYNC at its own deadlines, as before the kernel's timer was
 /// the default.
@@ -341,6 +348,9 @@ impl Gateway {
             .arg(&path)
             .args(args);
         cmd.env("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0");
+        if !config.contains("realtime_priority") {
+            cmd.env("LINEGATE__GATEWAY__REALTIME_PRIORITY", NORMAL_PRIORITY);
+        }
         let proc = Proc::spawn("linegate", cmd);
         let line = proc.wait_for("modbus: listening on ", Duration::from_secs(10));
         let addr = line

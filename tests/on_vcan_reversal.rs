@@ -62,6 +62,10 @@ fn reversal_through_linegate_and_vcan_sim_processes_matches_the_offline_figure()
     let _sim = start_prompt_sim("vcan0", 1);
     std::thread::sleep(Duration::from_millis(300));
     let mut cmd = Command::new(workspace_bin("linegate"));
+    cmd.env(
+        "LINEGATE__GATEWAY__REALTIME_PRIORITY",
+        system_tests::line::NORMAL_PRIORITY,
+    );
     cmd.args(["run", "--log-format", "json", "--demo"])
         .arg("--config")
         .arg(&cfg)

@@ -53,12 +53,23 @@ fn sync_stops(bus: &mut SocketCanTransport, quiet: Duration, timeout: Duration) 
     false
 }
 
+/// The default scheduling: `gateway.realtime_priority` left out, the guest's root may.
+const AUTO_PRIORITY: (&str, &str) = (
+    "status_interval_s = 1.0",
+    "status_interval_s = 1.0\n# realtime_priority left out",
+);
+
 #[test]
 fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
-    let mut line = Line::start("vcan0", &[KERNEL_SYNC]);
+    let mut line = Line::start("vcan0", &[KERNEL_SYNC, AUTO_PRIORITY]);
     let mut bus = SocketCanTransport::open("vcan0").unwrap();
     line.booted();
     line.gateway.wait_for("bus started", Duration::from_secs(1));
+    // Left out, the priority is taken where the process may: here it may.
+    let rt = line
+        .gateway
+        .wait_for("bus thread at SCHED_FIFO", Duration::from_secs(1));
+    assert!(rt.contains("\"priority\":40"), "{rt}");
     assert!(
         !line
             .gateway

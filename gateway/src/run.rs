@@ -23,7 +23,7 @@ use crate::transport::{CanTransport, TransportError};
 use crate::watchdog::{ExpiryCause, WatchdogEvent};
 
 /// Nice value of the tokio runtime's threads (the Modbus/TCP server, the status log, the
-/// signals). The bus threads keep nice 0 (or SCHED_FIFO with `gateway.realtime_priority`), so
+/// signals). The bus threads keep nice 0 (or SCHED_FIFO, see `gateway.realtime_priority`), so
 /// under CFS a waking bus thread preempts a busy Modbus thread at once. Measured with
 /// `scripts/modbus-isolation` (README, "Does the Modbus side disturb the cycle?"): with the
 /// server at nice 0, eight clients polling back to back tripled the p99 of the cycle's lateness;
@@ -518,7 +518,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             heater_offset,
             watchdog_timeout: settings.modbus.as_ref().and_then(|m| m.watchdog_timeout),
             spin: Duration::from_micros(50),
-            realtime_priority: settings.realtime_priority,
+            realtime: settings.realtime,
         };
         offset += bus.axes.len();
         group_offset += bus.groups.len();

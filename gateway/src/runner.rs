@@ -120,7 +120,7 @@ pub struct RunnerConfig {
     pub heater_offset: usize,
     pub watchdog_timeout: Option<Duration>,
     pub spin: Duration,
-    pub realtime_priority: Option<i32>,
+    pub realtime: crate::settings::Realtime,
 }
 
 /// Runs `engine` on `link` until `stop` is set, then makes a controlled stop. A bus fault never
@@ -134,11 +134,7 @@ pub fn run_bus(
     mut trace: Option<(usize, TraceSender)>,
     log: impl Fn(BusEvent) + Send,
 ) -> RunnerExit {
-    if let Some(p) = cfg.realtime_priority {
-        if let Err(e) = crate::pacer::request_realtime(p) {
-            tracing::warn!("bus {}: no real-time scheduling: {e}", cfg.bus_index);
-        }
-    }
+    take_realtime(cfg.bus_index, cfg.realtime);
     let period = engine.cycle();
     let mut clock = CycleClock::new(period, cfg.spin);
     // 1 us buckets up to 20 ms (the last one open; the maximum is kept exactly): the
@@ -482,6 +478,29 @@ pub fn run_bus(
     }
 }
 
+/// Gives the calling bus thread the scheduling `realtime` asks for, and says what it got.
+fn take_realtime(bus: usize, realtime: crate::settings::Realtime) {
+    use crate::settings::Realtime;
+    let (priority, auto) = match realtime {
+        Realtime::Off => return,
+        Realtime::Fixed(p) => (p, false),
+        Realtime::Auto(p) => (p, true),
+    };
+    match crate::pacer::request_realtime(priority) {
+        Ok(()) => tracing::info!(
+            bus,
+            priority,
+            auto,
+            "bus thread at SCHED_FIFO, memory locked"
+        ),
+        Err(e) if auto => tracing::warn!(
+            bus,
+            "bus thread at normal priority: {e}; grant the service CAP_SYS_NICE and CAP_IPC_LOCK (README, \"On real hardware\") or set gateway.realtime_priority = 0 to ask for nothing"
+        ),
+        Err(e) => tracing::warn!(bus, "no real-time scheduling: {e}"),
+    }
+}
+
 /// Fills `out` with this bus' slice of the PLC's commands (from `offset` in `v`): a block the
 /// PLC has not written (`taken` false) is `None`, so it runs as it did before the PLC came (the
 /// demo pattern, or disabled).
@@ -535,7 +554,7 @@ mod tests {
                 heater_offset: 0,
                 watchdog_timeout: None,
                 spin: Duration::from_micros(50),
-                realtime_priority: None,
+                realtime: crate::settings::Realtime::Off,
             };
             run_bus(engine, transport, img, cfg, st, None, |_| {})
         });

@@ -99,7 +99,7 @@ impl Link {
                 heater_offset: 0,
                 watchdog_timeout: Some(timeout),
                 spin: Duration::from_micros(50),
-                realtime_priority: None,
+                realtime: linegate::settings::Realtime::Off,
             };
             run_bus(engine, transport, img, cfg, st, None, move |ev| {
                 bus_log.event(ev)

@@ -118,7 +118,7 @@ impl Line {
             heater_offset: 0,
             watchdog_timeout: None,
             spin: Duration::ZERO,
-            realtime_priority: None,
+            realtime: linegate::settings::Realtime::Off,
         };
         let events = Arc::new(Mutex::new(Vec::new()));
         let (img, st, ev) = (image.clone(), stop.clone(), events.clone());

@@ -32,10 +32,10 @@ pub struct GatewayFile {
     #[serde(default = "default_status_interval_s")]
     pub status_interval_s: f64,
     /// SCHED_FIFO priority of the bus threads (1 to 99), with locked memory; 0 leaves them at
-    /// normal priority. Use it on a line PC with a PREEMPT_RT kernel; on a shared machine a
-    /// real-time thread can starve everything else.
+    /// normal priority; left out: [`AUTO_REALTIME_PRIORITY`] where the process is allowed to
+    /// (root, CAP_SYS_NICE, an rtprio limit), normal priority with a warning where not.
     #[serde(default)]
-    pub realtime_priority: u8,
+    pub realtime_priority: Option<u8>,
 }
 
 impl Default for GatewayFile {
@@ -43,7 +43,7 @@ impl Default for GatewayFile {
         Self {
             name: default_gateway_name(),
             status_interval_s: default_status_interval_s(),
-            realtime_priority: 0,
+            realtime_priority: None,
         }
     }
 }
@@ -157,6 +157,12 @@ impl Default for ModbusFile {
         }
     }
 }
+
+/// The bus threads' SCHED_FIFO priority when `gateway.realtime_priority` is left out and the
+/// process may take it: below the kernel's threaded interrupt handlers (50 on PREEMPT_RT), so
+/// the CAN controller's interrupt is never held up by the thread waiting for its frames, above
+/// everything at normal priority (the Modbus server, logging, other programs).
+pub const AUTO_REALTIME_PRIORITY: u8 = 40;
 
 /// `[[bus]]`
 #[derive(Debug, Clone, Deserialize)]

@@ -30,7 +30,7 @@ fn a_minimal_file_yields_every_documented_default() {
     let s = load(MINIMAL).unwrap();
     assert_eq!(s.gateway_name, "linegate");
     assert_eq!(s.status_interval, Some(Duration::from_secs(1)));
-    assert_eq!(s.realtime_priority, None);
+    assert_eq!(s.realtime, crate::settings::Realtime::Auto(40));
     let m = s.modbus.as_ref().unwrap();
     assert_eq!(m.listen, "127.0.0.1:5502".parse().unwrap());
     assert_eq!(m.read_only_listen, None);

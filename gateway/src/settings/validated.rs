@@ -29,8 +29,8 @@ pub const MAX_HEATERS: usize = 10;
 pub struct Settings {
     pub gateway_name: String,
     pub status_interval: Option<Duration>,
-    /// SCHED_FIFO priority of the bus threads, if any.
-    pub realtime_priority: Option<i32>,
+    /// The bus threads' scheduling.
+    pub realtime: Realtime,
     pub modbus: Option<ModbusSettings>,
     /// `metrics.listen`: where the Prometheus endpoint listens (none: off).
     pub metrics_listen: Option<SocketAddr>,
@@ -164,6 +164,17 @@ impl TcpKeepalive {
     pub fn dead_after(&self) -> Duration {
         self.idle + self.interval * self.count
     }
+}
+
+/// How the bus threads are scheduled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Realtime {
+    /// Normal priority (`realtime_priority = 0`).
+    Off,
+    /// SCHED_FIFO at this priority, with locked memory; a refusal is logged as a warning.
+    Fixed(i32),
+    /// The same where the process is allowed to; normal priority otherwise (the key left out).
+    Auto(i32),
 }
 
 /// How a bus reaches its drives.
@@ -497,20 +508,24 @@ impl Settings {
                 );
             }
         }
-        if f.gateway.realtime_priority > 99 {
-            return refuse(
-                "gateway.realtime_priority",
-                format!(
-                    "is {}, must be 0 (off) or 1 to 99",
-                    f.gateway.realtime_priority
-                ),
-            );
-        }
+        let realtime = match f.gateway.realtime_priority {
+            None => Realtime::Auto(i32::from(super::file::AUTO_REALTIME_PRIORITY)),
+            Some(0) => Realtime::Off,
+            Some(p @ 1..=99) => Realtime::Fixed(i32::from(p)),
+            Some(p) => {
+                return refuse(
+                    "gateway.realtime_priority",
+                    format!(
+                        "is {p}, must be 0 (off) or 1 to 99 (left out: {} where allowed)",
+                        super::file::AUTO_REALTIME_PRIORITY
+                    ),
+                )
+            }
+        };
         Ok(Settings {
             gateway_name: f.gateway.name,
             status_interval,
-            realtime_priority: (f.gateway.realtime_priority > 0)
-                .then_some(i32::from(f.gateway.realtime_priority)),
+            realtime,
             modbus,
             metrics_listen,
             buses,
