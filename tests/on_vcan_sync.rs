@@ -17,15 +17,38 @@ const KERNEL_SYNC: (&str, &str) = (
     "cycle_us = 2000\nsync_producer = \"kernel\"\nsync_counter = 4",
 );
 
-/// The SYNC frames (their data) seen on `bus` until `n` of them or `timeout`.
-fn syncs(bus: &mut SocketCanTransport, n: usize, timeout: Duration) -> Vec<Vec<u8>> {
+/// A socket on `iface` that receives only SYNC (080h), with a 4 MB receive buffer: a test
+/// thread the guest deschedules for a while must not lose frames (the counter check below
+/// would take a loss for a second producer).
+fn sync_watcher(iface: &str) -> socketcan::CanSocket {
+    use socketcan::{CanFilter, Socket, SocketOptions};
+    use std::os::fd::AsRawFd;
+    let s = socketcan::CanSocket::open(iface).unwrap();
+    s.set_filters(&[CanFilter::new(0x080, 0x7FF)]).unwrap();
+    let size: libc::c_int = 4 << 20;
+    // SAFETY: a valid socket and an int option of the size given.
+    #[allow(unsafe_code)]
+    let rc = unsafe {
+        libc::setsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUFFORCE,
+            (&size as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    assert_eq!(rc, 0, "SO_RCVBUFFORCE: {}", std::io::Error::last_os_error());
+    s
+}
+
+/// The SYNC frames (their data) `watcher` receives, until `n` of them or `timeout`.
+fn syncs(watcher: &socketcan::CanSocket, n: usize, timeout: Duration) -> Vec<Vec<u8>> {
+    use socketcan::{EmbeddedFrame, Socket};
     let t0 = Instant::now();
     let mut out = Vec::new();
     while out.len() < n && t0.elapsed() < timeout {
-        if let Ok(Some(f)) = bus.recv_until(MonoTime::now().plus(Duration::from_millis(50))) {
-            if is_sync(&f) {
-                out.push(f.data().to_vec());
-            }
+        if let Ok(f) = watcher.read_frame_timeout(Duration::from_millis(50)) {
+            out.push(f.data().to_vec());
         }
     }
     out
@@ -62,6 +85,7 @@ const AUTO_PRIORITY: (&str, &str) = (
 #[test]
 fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
     let mut line = Line::start("vcan0", &[KERNEL_SYNC, AUTO_PRIORITY]);
+    let watcher = sync_watcher("vcan0");
     let mut bus = SocketCanTransport::open("vcan0").unwrap();
     line.booted();
     line.gateway.wait_for("bus started", Duration::from_secs(1));
@@ -81,7 +105,7 @@ fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
     );
     // One producer, cycling its counter 1..=4: a second one (the bus thread sending its own)
     // would break the sequence.
-    let seen = syncs(&mut bus, 400, Duration::from_secs(20));
+    let seen = syncs(&watcher, 400, Duration::from_secs(20));
     assert_eq!(seen.len(), 400, "SYNCs seen in 20 s");
     for w in seen.windows(2) {
         let (a, b) = (w[0][0], w[1][0]);
@@ -116,9 +140,10 @@ fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
 #[test]
 fn a_killed_gateway_takes_its_sync_with_it() {
     let mut line = Line::start("vcan1", &[KERNEL_SYNC]);
+    let watcher = sync_watcher("vcan1");
     let mut bus = SocketCanTransport::open("vcan1").unwrap();
     line.booted();
-    assert_eq!(syncs(&mut bus, 50, Duration::from_secs(10)).len(), 50);
+    assert_eq!(syncs(&watcher, 50, Duration::from_secs(10)).len(), 50);
     line.gateway.send_signal(libc::SIGKILL);
     let _ = line.gateway.wait_exit(Duration::from_secs(5));
     assert!(

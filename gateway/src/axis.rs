@@ -688,7 +688,11 @@ impl AxisRuntime {
             // Enabled by the gateway, out of Operation enabled with nothing asked of it and no
             // fault shown: the drive stopped itself. Enabling it again at once would be a
             // restart nobody commanded (EN 60204-1: no unexpected start-up).
-            if self.enabled_by_gateway && goal.is_none() && !drive_faulted && self.online {
+            // (The controlword still asks for Operation enabled: a stop the gateway's own
+            // sequence makes, a fault reset's pass through Switch on disabled, is not one.)
+            let asking = self.sequencer.controlword().0 & 0x008F == 0x000F;
+            if self.enabled_by_gateway && asking && goal.is_none() && !drive_faulted && self.online
+            {
                 self.raise(fault::DRIVE_STOPPED);
             }
             self.enabled_by_gateway = false;
