@@ -463,6 +463,27 @@ pub fn wait_in_position(plc: &mut Plc, gateway: &Proc, axis: u16, timeout: Durat
     })
 }
 
+/// Waits until the move of the axis at `axis` to `target` has started: moving, or already near
+/// the target (UML can stall the test for a whole short move; the axis may still be settling
+/// into its window). Not the in-position bit alone: the first read may still be the snapshot
+/// from before the move. Fails after 2 s with `gateway`'s log.
+pub fn wait_move_started(plc: &mut Plc, gateway: &Proc, axis: u16, target: f64) {
+    let t0 = Instant::now();
+    loop {
+        let (s, pos) = plc.status_and_position(axis);
+        if s & ST_MOVING != 0 || (pos - target).abs() <= 1.0 {
+            return;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(2),
+            "the move to {target} did not start: status {s:#06x} at {pos}, fault {:#06x}\nlinegate printed:\n{}",
+            plc.fault(axis),
+            gateway.output().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Polls `plc` until `pred(status)` of the axis block at `axis`; on timeout fails the test
 /// with `gateway`'s log.
 pub fn wait_status(

@@ -80,23 +80,7 @@ fn there_and_back(plc: &mut Plc, gw: &Proc, target: f64) {
 /// Moves the axis at `axis` to `t` at `velocity` and waits until it is in position there.
 fn move_and_arrive(plc: &mut Plc, gw: &Proc, axis: u16, t: f64, velocity: f32) {
     plc.move_to(axis, t, velocity);
-    // Started: moving, or already near the target (UML can stall this process for the whole
-    // move; the axis may still be settling into its window). Not the in-position bit alone:
-    // the first read may still be the snapshot from before the move.
-    let t0 = Instant::now();
-    loop {
-        let (s, pos) = plc.status_and_position(axis);
-        if s & ST_MOVING != 0 || (pos - t).abs() <= 1.0 {
-            break;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(2),
-            "the move to {t} deg did not start: status {s:#06x} at {pos} deg, fault {:#06x}\nlinegate printed:\n{}",
-            plc.fault(axis),
-            gw.output().join("\n")
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_move_started(plc, gw, axis, t);
     let p = wait_in_position(plc, gw, axis, Duration::from_secs(20));
     assert!(
         (p - t).abs() <= POSITION_WINDOW_DEG,

@@ -88,15 +88,11 @@ fn two_buses_run_side_by_side_and_a_lost_bus_faults_only_its_axis() {
     }
     plc.move_to(a, 90.0, 180.0);
     plc.move_to(b, -45.0, 90.0);
-    for axis in [a, b] {
-        wait_status(
-            &mut plc,
-            &gw.proc,
-            axis,
-            "moving",
-            Duration::from_secs(2),
-            |s| s & ST_MOVING != 0,
-        );
+    // Started (moving, or near the target already: the first poll can come after the whole
+    // second move under a loaded host, failed once with the waits for "moving" one after the
+    // other).
+    for (axis, target) in [(a, 90.0), (b, -45.0)] {
+        wait_move_started(&mut plc, &gw.proc, axis, target);
     }
     // Each position read with its in-position bit (one request): within the window.
     let [pa, pb] =
