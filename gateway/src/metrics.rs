@@ -323,7 +323,7 @@ pub fn render(layout: &Layout, snap: &StatusSnapshot, figures: &Figures) -> Stri
     let timing_counters: [TimingCounter; 3] = [
         ("linegate_bus_cycles_total", "Cycles the bus has run since the start.", |t| t.cycles),
         ("linegate_bus_late_tpdos_total", "Position TPDOs that missed their cycle, since the start.", |t| t.late_tpdos),
-        ("linegate_bus_missed_deadlines_total", "Cycle deadlines skipped because a wake-up was later than a whole period, since the start.", |t| t.missed_deadlines),
+        ("linegate_bus_missed_deadlines_total", "SYNC periods without a cycle on time since the start: a wake-up a period late, a SYNC skipped or not seen, or RPDOs sent after the next SYNC.", |t| t.missed_deadlines),
     ];
     for (name, help, f) in timing_counters {
         o.family(name, "counter", help);

@@ -382,7 +382,7 @@ pub(super) const BUS_ROWS: &[Row<BusCtx, BusField>] = &[
         "missed_deadlines",
         ValueType::U32,
         |c, _| {
-            c.on("cycle deadlines skipped because a wake-up was more than a period late, since the start (wraps)")
+            c.on("SYNC periods without a cycle on time, since the start (wraps): a wake-up more than a period late (the gateway's own SYNC), a SYNC woken too late for or not seen (the kernel's), or a cycle whose RPDOs went out after the next SYNC")
         },
         BusField::MissedDeadlines,
     ),
