@@ -41,14 +41,17 @@ fn sync_watcher(iface: &str) -> socketcan::CanSocket {
     s
 }
 
-/// The SYNC frames (their data) `watcher` receives, until `n` of them or `timeout`.
+/// The SYNC frames (their data) `watcher` receives, until `n` of them or `timeout`. (The
+/// identifier is checked too: frames queued before the filter was set are still there.)
 fn syncs(watcher: &socketcan::CanSocket, n: usize, timeout: Duration) -> Vec<Vec<u8>> {
-    use socketcan::{EmbeddedFrame, Socket};
+    use socketcan::{EmbeddedFrame, Frame, Socket};
     let t0 = Instant::now();
     let mut out = Vec::new();
     while out.len() < n && t0.elapsed() < timeout {
         if let Ok(f) = watcher.read_frame_timeout(Duration::from_millis(50)) {
-            out.push(f.data().to_vec());
+            if f.raw_id() == 0x080 && !f.is_remote_frame() {
+                out.push(f.data().to_vec());
+            }
         }
     }
     out
