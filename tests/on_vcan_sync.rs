@@ -5,7 +5,6 @@
 //! `sync_from_the_gateway` in tests/line.rs for what 1 kHz does there).
 use std::time::{Duration, Instant};
 
-use drives::CanFrame;
 use linegate::pacer::MonoTime;
 use linegate::transport::socketcan::SocketCanTransport;
 use linegate::transport::CanTransport;
@@ -57,20 +56,18 @@ fn syncs(watcher: &socketcan::CanSocket, n: usize, timeout: Duration) -> Vec<Vec
     out
 }
 
-fn is_sync(f: &CanFrame) -> bool {
-    f.std_id() == Some(0x080)
-}
-
-/// Reads `bus` until it has been quiet of SYNC for `quiet`; false if that did not happen
-/// within `timeout`.
-fn sync_stops(bus: &mut SocketCanTransport, quiet: Duration, timeout: Duration) -> bool {
+/// Reads `watcher` until it has been quiet of SYNC for `quiet` (what it had queued from before
+/// is read first); false if that did not happen within `timeout`.
+fn sync_stops(watcher: &socketcan::CanSocket, quiet: Duration, timeout: Duration) -> bool {
+    use socketcan::Socket;
     let t0 = Instant::now();
     let mut last = Instant::now();
     while t0.elapsed() < timeout {
-        if let Ok(Some(f)) = bus.recv_until(MonoTime::now().plus(Duration::from_millis(20))) {
-            if is_sync(&f) {
-                last = Instant::now();
-            }
+        if watcher
+            .read_frame_timeout(Duration::from_millis(20))
+            .is_ok()
+        {
+            last = Instant::now();
         }
         if last.elapsed() >= quiet {
             return true;
@@ -89,7 +86,6 @@ const AUTO_PRIORITY: (&str, &str) = (
 fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
     let mut line = Line::start("vcan0", &[KERNEL_SYNC, AUTO_PRIORITY]);
     let watcher = sync_watcher("vcan0");
-    let mut bus = SocketCanTransport::open("vcan0").unwrap();
     line.booted();
     line.gateway.wait_for("bus started", Duration::from_secs(1));
     // Left out, the priority is taken where the process may: here it may.
@@ -132,7 +128,7 @@ fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
     line.gateway.signal("TERM");
     assert!(line.gateway.wait_exit(Duration::from_secs(10)).success());
     assert!(
-        sync_stops(&mut bus, Duration::from_millis(200), Duration::from_secs(2)),
+        sync_stops(&watcher, Duration::from_millis(200), Duration::from_secs(5)),
         "SYNC goes on after linegate exited"
     );
 }
@@ -144,13 +140,12 @@ fn the_kernel_sends_the_counted_sync_and_the_axes_follow_it() {
 fn a_killed_gateway_takes_its_sync_with_it() {
     let mut line = Line::start("vcan1", &[KERNEL_SYNC]);
     let watcher = sync_watcher("vcan1");
-    let mut bus = SocketCanTransport::open("vcan1").unwrap();
     line.booted();
     assert_eq!(syncs(&watcher, 50, Duration::from_secs(10)).len(), 50);
     line.gateway.send_signal(libc::SIGKILL);
     let _ = line.gateway.wait_exit(Duration::from_secs(5));
     assert!(
-        sync_stops(&mut bus, Duration::from_millis(200), Duration::from_secs(2)),
+        sync_stops(&watcher, Duration::from_millis(200), Duration::from_secs(5)),
         "SYNC goes on after linegate was killed"
     );
 }
@@ -174,7 +169,7 @@ fn a_stalled_gateway_under_the_kernels_sync_still_stops_the_drives() {
     let (mut sync_seen, mut emcy) = (0, None);
     while t0.elapsed() < Duration::from_secs(5) && emcy.is_none() {
         if let Ok(Some(f)) = bus.recv_until(MonoTime::now().plus(Duration::from_millis(20))) {
-            if is_sync(&f) {
+            if f.std_id() == Some(0x080) {
                 sync_seen += 1;
             } else if f.std_id() == Some(0x081) && f.data().len() >= 2 {
                 let code = u16::from_le_bytes([f.data()[0], f.data()[1]]);

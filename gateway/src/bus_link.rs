@@ -160,7 +160,7 @@ impl BusLink {
     /// The kernel's SYNC has not been seen for `silent` cycles: sets it up again (and says so
     /// in the log the first time).
     pub fn restart_kernel_sync(&mut self, silent: u64) {
-        if silent == crate::runner::SILENT_RESTART {
+        if silent == crate::cycle_clock::SILENT_RESTART {
             self.events
                 .push_back(LinkEvent::SyncSilent { cycles: silent });
         }

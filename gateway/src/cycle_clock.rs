@@ -23,6 +23,10 @@ use crate::pacer::{MonoTime, Pacer, Tick};
 /// The SYNC's COB-ID (1005h's default, the only one the gateway produces).
 const SYNC_COB: CanId = CanId::Standard(0x080);
 
+/// Cycles in a row without a SYNC, on a bus whose kernel sends it, after which the kernel's
+/// transmission is set up again (and again after as many more).
+pub const SILENT_RESTART: u64 = 100;
+
 /// How a cycle was started.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Start {
@@ -80,6 +84,12 @@ impl CycleClock {
     /// Cycles in a row that found no SYNC where one was expected.
     pub fn silent_cycles(&self) -> u64 {
         self.silent
+    }
+
+    /// The cycles without a SYNC so far, when that many call for setting the kernel's SYNC up
+    /// again (every [`SILENT_RESTART`]).
+    pub fn sync_restart_due(&self) -> Option<u64> {
+        (self.silent > 0 && self.silent.is_multiple_of(SILENT_RESTART)).then_some(self.silent)
     }
 
     /// Waits for the next cycle: for the next SYNC on `link` when the kernel sends it (frames

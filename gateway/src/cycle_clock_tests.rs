@@ -38,11 +38,16 @@ impl CanTransport for KernelSyncBus {
     }
 }
 
-fn setup() -> (CycleClock, BusLink, BusEngine, Queue) {
+/// A sim bus with one axis.
+fn bus() -> crate::settings::BusSettings {
     let cfg =
         "[[bus]]\nname = \"line\"\nkind = \"sim\"\n[[bus.axis]]\nname = \"knife\"\nnode_id = 1\n";
     let settings = Settings::from_toml_str(cfg, "t.toml", Some(HashMap::new())).unwrap();
-    let engine = BusEngine::new(&settings.buses[0], false);
+    settings.buses[0].clone()
+}
+
+fn setup() -> (CycleClock, BusLink, BusEngine, Queue) {
+    let engine = BusEngine::new(&bus(), false);
     let queue = Queue::default();
     let bus = KernelSyncBus {
         queue: queue.clone(),
@@ -132,12 +137,10 @@ fn a_sync_seen_during_a_cycle_starts_the_next_one() {
 
 #[test]
 fn without_kernel_sync_the_pacer_times_the_cycle_and_syncs_are_not_taken() {
-    let cfg =
-        "[[bus]]\nname = \"line\"\nkind = \"sim\"\n[[bus.axis]]\nname = \"knife\"\nnode_id = 1\n";
-    let settings = Settings::from_toml_str(cfg, "t.toml", Some(HashMap::new())).unwrap();
-    let mut engine = BusEngine::new(&settings.buses[0], false);
+    let bus = bus();
+    let mut engine = BusEngine::new(&bus, false);
     let mut link = BusLink::new(
-        Box::new(crate::sim_bus::SimTransport::new(&settings.buses[0]).unwrap()),
+        Box::new(crate::sim_bus::SimTransport::new(&bus).unwrap()),
         None,
     )
     .with_kernel_sync(engine.sync_frames(), PERIOD);

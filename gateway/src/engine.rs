@@ -260,9 +260,9 @@ pub struct BusEngine {
     /// Per axis, the command its group gives it this cycle (kept across cycles).
     joint_cmds: Vec<Option<AxisCommand>>,
     cycle: Duration,
-    /// SYNC counter overflow value (1019h), and the last counter sent.
-    sync_overflow: Option<u8>,
-    sync_counter: u8,
+    /// This bus' SYNC frames in the order they are sent (see [`sync_frames`]), and the next.
+    sync: Vec<CanFrame>,
+    sync_next: usize,
     heartbeat_timeout: Duration,
     /// The gateway's own heartbeat, sent from the cycle (so a stalled cycle stops it).
     master_heartbeat: Option<MasterHeartbeat>,
@@ -375,8 +375,8 @@ impl BusEngine {
             groups,
             slots,
             cycle: bus.cycle,
-            sync_overflow: bus.sync_counter,
-            sync_counter: 0,
+            sync: sync_frames(bus.sync_counter),
+            sync_next: 0,
             heartbeat_timeout: bus.heartbeat_timeout,
             master_heartbeat: m.heartbeat.map(|p| MasterHeartbeat::new(m.node_id, p)),
             events: VecDeque::new(),
@@ -399,18 +399,8 @@ impl BusEngine {
     /// cycle deadline: the cycle is the SYNC time base, so no second timer can drift against
     /// it, and a cycle that stalls stops the heartbeat the drives watch.
     pub fn begin_cycle(&mut self, now: Instant) {
-        let frame = match self.sync_overflow {
-            Some(max) => {
-                self.sync_counter = if self.sync_counter >= max {
-                    1
-                } else {
-                    self.sync_counter + 1
-                };
-                CanFrame::new(0x080, &[self.sync_counter])
-            }
-            None => CanFrame::new(0x080, &[]),
-        };
-        self.tx.push_back(frame.expect("valid SYNC frame"));
+        self.tx.push_back(self.sync[self.sync_next]);
+        self.sync_next = (self.sync_next + 1) % self.sync.len();
         self.begin_cycle_on_sync(now);
     }
 
@@ -429,7 +419,7 @@ impl BusEngine {
 
     /// The SYNC frames of this bus, in the order they are sent (see [`sync_frames`]).
     pub fn sync_frames(&self) -> Vec<CanFrame> {
-        sync_frames(self.sync_overflow)
+        self.sync.clone()
     }
 
     /// Whether every online axis has its TPDO1 of this cycle (heaters send theirs every

@@ -604,3 +604,27 @@ fn a_drive_fault_reads_the_drives_error_history() {
     assert_eq!(knife.len(), 1, "{knife:?}");
     assert_eq!(knife[0].3, Some(0x0602_0000), "object does not exist");
 }
+
+/// The SYNC the engine sends itself carries the counter 1..=overflow in turn (1019h), the same
+/// sequence it hands to a producer that repeats it (the kernel's).
+#[test]
+fn the_sync_counter_runs_from_one_to_its_overflow() {
+    let cfg = CONFIG.replace(
+        "boot_timeout_ms = 200",
+        "boot_timeout_ms = 200\nsync_counter = 3",
+    );
+    let settings = Settings::from_toml_str(&cfg, "t.toml", Some(HashMap::new())).unwrap();
+    let mut engine = BusEngine::new(&settings.buses[0], false);
+    let mut sent = Vec::new();
+    for i in 0..7u64 {
+        engine.begin_cycle(Instant::from_micros(i * 1000));
+        while let Some(f) = engine.poll_transmit() {
+            if f.std_id() == Some(0x080) {
+                sent.push(f);
+            }
+        }
+    }
+    let counters: Vec<u8> = sent.iter().map(|f| f.data()[0]).collect();
+    assert_eq!(counters, [1, 2, 3, 1, 2, 3, 1]);
+    assert_eq!(&sent[..3], engine.sync_frames().as_slice());
+}

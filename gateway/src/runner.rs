@@ -27,10 +27,6 @@ pub const TPDO_CUTOFF: f64 = 0.5;
 pub const STATS_EVERY: u64 = 100;
 pub const STATS_WINDOW: u64 = 1000;
 
-/// Cycles in a row without a SYNC, on a bus whose kernel sends it, after which the kernel's
-/// transmission is set up again (and again after as many more).
-pub const SILENT_RESTART: u64 = 100;
-
 /// At shutdown: time given to the quick stop ramp, then to disabling the drives.
 pub const STOP_RAMP: Duration = Duration::from_millis(1000);
 pub const STOP_DISABLE: Duration = Duration::from_millis(100);
@@ -196,8 +192,8 @@ pub fn run_bus(
         }
         if link.kernel_sync() {
             engine.begin_cycle_on_sync(now);
-            if clock.silent_cycles() > 0 && clock.silent_cycles().is_multiple_of(SILENT_RESTART) {
-                link.restart_kernel_sync(clock.silent_cycles());
+            if let Some(silent) = clock.sync_restart_due() {
+                link.restart_kernel_sync(silent);
             }
         } else {
             engine.begin_cycle(now);
