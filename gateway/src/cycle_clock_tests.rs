@@ -150,3 +150,61 @@ fn without_kernel_sync_the_pacer_times_the_cycle_and_syncs_are_not_taken() {
     assert_eq!(c.how, Start::Deadline);
     assert!(!clock.intercept(&link, &sync()));
 }
+
+/// An interface that always has more: stale SYNCs and TPDOs without end, as a socket's queue
+/// looks to a thread slower than the bus' traffic.
+struct Flood {
+    n: u64,
+    last: Option<MonoTime>,
+}
+
+impl CanTransport for Flood {
+    fn send(&mut self, _frame: &CanFrame) -> Result<(), TransportError> {
+        Ok(())
+    }
+    fn recv_until(&mut self, _deadline: MonoTime) -> Result<Option<CanFrame>, TransportError> {
+        self.n += 1;
+        self.last = Some(ago(PERIOD * 3));
+        Ok(Some(if self.n % 3 == 0 {
+            sync()
+        } else {
+            CanFrame::new(0x181, &[0; 8]).unwrap()
+        }))
+    }
+    fn name(&self) -> &str {
+        "flood"
+    }
+    fn start_cyclic(&mut self, _: &[CanFrame], _: Duration) -> Result<bool, TransportError> {
+        Ok(true)
+    }
+    fn received_at(&self) -> Option<MonoTime> {
+        self.last
+    }
+}
+
+/// Found on a loaded User-Mode Linux guest: reading on while every SYNC found was stale, the
+/// thread never ran a cycle (no RPDO, no heartbeat for 2.9 s). The catch-up lasts a period.
+#[test]
+fn a_thread_behind_an_endless_backlog_still_runs_its_cycles() {
+    let engine = BusEngine::new(&bus(), false);
+    let link = BusLink::new(Box::new(Flood { n: 0, last: None }), None)
+        .with_kernel_sync(engine.sync_frames(), PERIOD);
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let (mut clock, mut link, mut engine) =
+            (CycleClock::new(PERIOD, Duration::ZERO), link, engine);
+        for _ in 0..3 {
+            let c = clock.wait(&mut link, &mut engine);
+            if tx.send(c).is_err() {
+                return;
+            }
+        }
+    });
+    for _ in 0..3 {
+        let c = rx
+            .recv_timeout(Duration::from_secs(5))
+            .expect("a cycle within 5 s behind the backlog");
+        assert_eq!(c.how, Start::Sync);
+        assert!(c.tick.missed > 0, "the stale SYNCs are counted: {c:?}");
+    }
+}

@@ -258,10 +258,16 @@ fn the_kernel_sends_the_cyclic_frames_until_the_transport_is_closed() {
     }
     // Closing the transport ends the transmission (the kernel's timer belongs to its socket).
     drop(producer);
-    while watcher.recv_until(soon(100)).unwrap().is_some() {}
-    assert_eq!(
-        watcher.recv_until(soon(300)).unwrap(),
-        None,
-        "still sending"
-    );
+    // What was queued before is read first; then 300 ms of silence, within 3 s.
+    let t0 = std::time::Instant::now();
+    let mut quiet_since = std::time::Instant::now();
+    while quiet_since.elapsed() < Duration::from_millis(300) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(3),
+            "still sending after the transport was closed"
+        );
+        if watcher.recv_until(soon(20)).unwrap().is_some() {
+            quiet_since = std::time::Instant::now();
+        }
+    }
 }
