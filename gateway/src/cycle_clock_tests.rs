@@ -165,7 +165,7 @@ impl CanTransport for Flood {
     fn recv_until(&mut self, _deadline: MonoTime) -> Result<Option<CanFrame>, TransportError> {
         self.n += 1;
         self.last = Some(ago(PERIOD * 3));
-        Ok(Some(if self.n % 3 == 0 {
+        Ok(Some(if self.n.is_multiple_of(3) {
             sync()
         } else {
             CanFrame::new(0x181, &[0; 8]).unwrap()
