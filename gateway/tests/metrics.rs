@@ -404,9 +404,16 @@ fn a_running_gateway_serves_metrics_that_promtool_and_prometheus_client_accept()
                 &format!(r#"linegate_bus_cycles_total{{{GW},bus="{bus}"}}"#),
             );
             assert_eq!(count, cycles, "{family} {bus}: every cycle counted once");
+            // The sums are of whole microseconds: a bus thread at SCHED_FIFO (the default where
+            // the process may) can wake within a microsecond on every cycle, a lateness sum of 0.
             let sum = of("_sum")[0].1;
+            let floor = if family.contains("lateness") {
+                0.0
+            } else {
+                f64::MIN_POSITIVE
+            };
             assert!(
-                sum > 0.0 && sum < count * 0.131072,
+                sum >= floor && sum < count * 0.131072,
                 "{family} {bus}: sum {sum} of {count}"
             );
             // Most of them resolved below the top edge, even on a loaded machine.
