@@ -701,13 +701,19 @@ impl AxisRuntime {
         let want_enabled =
             cmd_bits & cb::ENABLE != 0 && self.fault.is_none() && !drive_faulted && self.online;
         if want_enabled {
-            // A drive found enabled (not by us) finishes the pending disable first; found
-            // enabled with nothing pending, it is taken over by an enable request.
+            // Only an enable the gateway walked the drive through counts. A drive found in
+            // Operation enabled (it kept its state while offline, or its statusword predates
+            // the disable in flight) is taken through Switch on disabled first: taken over as
+            // it stands, the disable already sent would land after it and stop it under a
+            // running axis (seen on vcan as 0xFF0A after a reset just after a reboot).
             let found_enabled = in_op && !self.enabled_by_gateway;
-            if (!in_op || found_enabled)
+            if found_enabled {
+                if goal.is_none() {
+                    self.sequencer.request(now, Goal::Disabled);
+                }
+            } else if !in_op
                 && goal != Some(Goal::OperationEnabled)
                 && goal != Some(Goal::FaultReset)
-                && !(found_enabled && goal == Some(Goal::Disabled))
             {
                 self.sequencer.request(now, Goal::OperationEnabled);
             }

@@ -449,6 +449,32 @@ fn a_heartbeat_that_resumes_without_a_boot_up_brings_the_drive_back_after_a_rese
     reset_and_expect_running(&mut b, 0);
 }
 
+/// The PLC resets the moment the drive is back online, while the drive (which kept Operation
+/// enabled while silent) still shows the stale state and the gateway's disable is in flight.
+/// Seen on vcan: the reset "reached" its goal on the stale statusword, the enable took the drive
+/// over, the disable then landed and the axis raised 0xFF0A (the drive stopped by itself).
+#[test]
+fn a_reset_right_after_the_heartbeat_resumes_enables_the_drive() {
+    let mut b = Bench::new();
+    b.run(300, &[enable(), enable()]);
+    b.drives[0].alive = false;
+    b.run(500, &[enable(), enable()]);
+    assert_eq!(b.engine.links()[0].1, DriveLink::Lost);
+    b.drives[0].alive = true;
+    let mut cycles = 0;
+    while b.engine.links()[0].1 != DriveLink::Online {
+        b.run(1, &[enable(), enable()]);
+        cycles += 1;
+        assert!(cycles < 1000, "not booted again: {:?}", b.engine.links());
+    }
+    assert_eq!(
+        b.drives[0].node.drive().state(),
+        drives::cia402::DriveState::OperationEnabled,
+        "the drive kept its state while silent (else this test shows nothing)"
+    );
+    reset_and_expect_running(&mut b, 0);
+}
+
 #[test]
 fn a_bus_down_takes_every_node_offline_and_bus_up_boots_them_again_until_a_reset() {
     let mut b = Bench::new();
