@@ -630,7 +630,7 @@ limits = { following_error_rad = 1.0 }
 /// A babbling node: a third party floods vcan0 with high-priority frames (id 001h, 8 bytes) as
 /// fast as it can for 4 s. The gateway must keep running and report the load it measures
 /// (`bus0.load_measured` rises by the flood's share); an axis whose TPDOs stopped reaching it
-/// meanwhile is faulted (TPDOs missing, heartbeat lost, or the drive's own 8250h), and after the
+/// meanwhile is faulted (TPDOs missing, heartbeat lost, the drive's own 8250h, or 0xFF0A), and after the
 /// flood a reset brings the line back: enabled, and a move arrives.
 #[test]
 #[ignore = "flaky in the fresh-clone CI guest (a starved one-CPU UML): run by hand with --ignored; issue 14"]
@@ -731,9 +731,11 @@ limits = { following_error_rad = 1.0 }
     );
     // After the flood: a faulted axis shows why, and a reset brings it back.
     std::thread::sleep(Duration::from_millis(500));
+    // 0xFF0A: the drive quick-stopped on losing the gateway and its EMCY was among the frames
+    // the flood pushed out of the gateway's receive queue.
     let fault = plc.fault(AXIS0);
     assert!(
-        [0, 0xFF05, 0xFF01, 0x8250, 0x8130].contains(&fault),
+        [0, 0xFF05, 0xFF01, 0xFF0A, 0x8250, 0x8130].contains(&fault),
         "fault {fault:#06x} after the flood"
     );
     plc.command(AXIS0, ENABLE | FAULT_RESET);

@@ -446,9 +446,15 @@ impl AxisRuntime {
     }
 
     /// An EMCY from the drive.
+    /// A drive that stopped by itself and then tells why (its quick stop on losing the gateway,
+    /// EMCY 8250h or 8130h, sent after the statusword that showed the stop) shows the drive's
+    /// code instead of 0xFF0A: the cause replaces the symptom, and the axis stays faulted.
     pub fn emcy(&mut self, code: u16) {
         if code != 0 {
             self.drive_fault_code = code;
+            if self.fault == Some(fault::DRIVE_STOPPED) {
+                self.fault = Some(code);
+            }
         }
     }
 
@@ -691,9 +697,13 @@ impl AxisRuntime {
             // (The controlword still asks for Operation enabled: a stop the gateway's own
             // sequence makes, a fault reset's pass through Switch on disabled, is not one.)
             let asking = self.sequencer.controlword().0 & 0x008F == 0x000F;
+            // An EMCY that came before the statusword names the cause.
             if self.enabled_by_gateway && asking && goal.is_none() && !drive_faulted && self.online
             {
-                self.raise(fault::DRIVE_STOPPED);
+                self.raise(match self.drive_fault_code {
+                    0 => fault::DRIVE_STOPPED,
+                    code => code,
+                });
             }
             self.enabled_by_gateway = false;
         }

@@ -355,6 +355,33 @@ fn a_missing_sample_holds_the_torque_and_the_reference_waits() {
     assert!((r.axis.status().actual_position - 45.0).abs() < 0.05);
 }
 
+/// A drive that quick-stops on losing the gateway (6007h = 3) ends in Switch on disabled, no
+/// fault state: its EMCY names the cause, whether it comes before or after the statusword (a
+/// flood may also lose it: then 0xFF0A stays). Either way the axis stays faulted until a reset.
+#[test]
+fn a_drive_that_stopped_by_itself_shows_its_emcy_code_whichever_comes_first() {
+    for emcy_first in [false, true] {
+        let mut r = Rig::new(false, "");
+        let c = cmd(cb::ENABLE);
+        r.run(20, Some(&c));
+        assert_ne!(r.axis.status().status & sb::ENABLED, 0);
+        if emcy_first {
+            r.axis.emcy(0x8250);
+            r.axis.statusword(r.now, 0x0040);
+        } else {
+            r.axis.statusword(r.now, 0x0040);
+            r.run(1, Some(&c));
+            assert_eq!(r.axis.status().fault_code, fault::DRIVE_STOPPED);
+            r.axis.emcy(0x8250);
+        }
+        r.run(200, Some(&c));
+        let s = r.axis.status();
+        assert_eq!(s.fault_code, 0x8250, "emcy first {emcy_first}: {s:?}");
+        assert_ne!(s.status & sb::FAULT, 0, "{s:?}");
+        assert_eq!(s.status & sb::ENABLED, 0, "not restarted by itself: {s:?}");
+    }
+}
+
 #[test]
 fn a_move_cut_short_by_a_disable_is_not_reported_in_position() {
     let mut r = Rig::new(false, "");
