@@ -22,6 +22,7 @@ pub mod axis;
 pub mod axis_scenarios;
 pub mod ii;
 pub mod lugre;
+pub mod motion;
 pub mod process;
 pub mod scenario;
 pub mod trajectory;
