@@ -121,7 +121,6 @@ fn trace_rows(path: &std::path::Path) -> Vec<(f64, f64)> {
 }
 
 #[test]
-#[ignore = "flaky in the fresh-clone CI guest (a starved one-CPU UML): run by hand with --ignored; issue 14"]
 fn a_bus_whose_link_goes_down_faults_alone_and_comes_back_after_a_reset() {
     require_can_interface("vcan0");
     require_can_interface("vcan1");
@@ -314,7 +313,6 @@ fn tc(args: &[&str]) {
 /// discipline on vcan2 does exactly that (scripts/can-runner loads sch_plug). After 100 ms of
 /// it the bus is faulted with "transmit queue full" (errno 105); released, the bus comes back.
 #[test]
-#[ignore = "flaky in the fresh-clone CI guest (a starved one-CPU UML): run by hand with --ignored; issue 14"]
 fn a_transmit_queue_nobody_empties_faults_the_bus_and_it_recovers_when_released() {
     require_can_interface("vcan2");
     // 64 bytes: four frames held, then ENOBUFS. Added blocking; released at once.
@@ -633,7 +631,6 @@ limits = { following_error_rad = 1.0 }
 /// meanwhile is faulted (TPDOs missing, heartbeat lost, the drive's own 8250h, or 0xFF0A), and after the
 /// flood a reset brings the line back: enabled, and a move arrives.
 #[test]
-#[ignore = "flaky in the fresh-clone CI guest (a starved one-CPU UML): run by hand with --ignored; issue 14"]
 fn a_babbling_node_is_reported_and_the_line_recovers_when_it_stops() {
     use linegate::transport::socketcan::SocketCanTransport;
     use linegate::transport::CanTransport;
