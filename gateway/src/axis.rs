@@ -77,12 +77,14 @@ pub fn drive_state_code(s: Option<drives::cia402::DriveState>, online: bool) -> 
 }
 
 /// What the reference generator is doing.
+// One per axis, so its size does not matter; boxing the move would allocate in the cycle.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 enum Motion {
     /// Holding a position.
     Hold(f64),
-    /// A point-to-point move.
-    Move(Box<PointToPoint>),
+    /// A point-to-point move (held inline: a move started in the cycle allocates nothing).
+    Move(PointToPoint),
     /// A velocity ramp (jog, halt, quick stop): position, velocity, target velocity, ramp rate.
     Ramp {
         p: f64,
@@ -823,7 +825,7 @@ impl AxisRuntime {
             let start = self.reference.position_rad;
             self.stopped_short = false;
             self.limit_stopped = 0.0;
-            self.motion = Motion::Move(Box::new(PointToPoint::new(start, target, self.t_s, lim)));
+            self.motion = Motion::Move(PointToPoint::new(start, target, self.t_s, lim));
         } else if cmd_bits & (cb::JOG_POSITIVE | cb::JOG_NEGATIVE) != 0
             && !matches!(self.motion, Motion::Move(_))
         {

@@ -305,20 +305,23 @@ impl BusLink {
             });
             self.tx_logged = (self.health.tx_retries, self.health.tx_dropped, now);
         }
-        let counters = format!(
-            "transmit error counter {}, receive {}",
-            c.tx_errors.map_or("?".into(), |v| v.to_string()),
-            c.rx_errors.map_or("?".into(), |v| v.to_string())
-        );
+        // Formatted only for a fault: this runs every cycle, which allocates nothing.
+        let counters = || {
+            format!(
+                "transmit error counter {}, receive {}",
+                c.tx_errors.map_or("?".into(), |v| v.to_string()),
+                c.rx_errors.map_or("?".into(), |v| v.to_string())
+            )
+        };
         match c.state {
             ControllerState::BusOff => Err(self.fault(
                 bus_error::BUS_OFF,
-                format!("the CAN controller is bus-off ({counters})"),
+                format!("the CAN controller is bus-off ({})", counters()),
                 None,
             )),
             ControllerState::ErrorPassive => Err(self.fault(
                 bus_error::ERROR_PASSIVE,
-                format!("the CAN controller is error passive ({counters})"),
+                format!("the CAN controller is error passive ({})", counters()),
                 None,
             )),
             _ => Ok(()),

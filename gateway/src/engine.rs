@@ -883,46 +883,70 @@ impl BusEngine {
 
     /// Every axis' status, in configuration order, with its compute time.
     pub fn statuses(&self) -> Vec<AxisStatus> {
-        self.slots[..self.n_axes]
-            .iter()
-            .filter_map(|s| {
-                s.axis().map(|a| AxisStatus {
-                    compute_time_us: s.compute_us,
-                    ..a.status()
-                })
+        let mut v = Vec::new();
+        self.statuses_into(&mut v);
+        v
+    }
+
+    /// [`statuses`](Self::statuses) into `out` (cleared first): the runner's publication,
+    /// which reuses its buffer and so allocates nothing in the cycle.
+    pub fn statuses_into(&self, out: &mut Vec<AxisStatus>) {
+        out.clear();
+        out.extend(self.slots[..self.n_axes].iter().filter_map(|s| {
+            s.axis().map(|a| AxisStatus {
+                compute_time_us: s.compute_us,
+                ..a.status()
             })
-            .collect()
+        }));
     }
 
     /// Every group's status, in configuration order.
     pub fn group_statuses(&self) -> Vec<GroupStatus> {
-        self.groups
-            .iter()
-            .zip(&self.group_compute_us)
-            .map(|(g, us)| {
-                let [a, b] = g.joints().map(|j| {
-                    self.slots[j]
-                        .axis()
-                        .map(|rt| rt.status())
-                        .unwrap_or_default()
-                });
-                GroupStatus {
-                    compute_time_us: *us,
-                    ..g.status([&a, &b])
-                }
-            })
-            .collect()
+        let mut v = Vec::new();
+        self.group_statuses_into(&mut v);
+        v
+    }
+
+    /// [`group_statuses`](Self::group_statuses) into `out` (cleared first).
+    pub fn group_statuses_into(&self, out: &mut Vec<GroupStatus>) {
+        out.clear();
+        out.extend(
+            self.groups
+                .iter()
+                .zip(&self.group_compute_us)
+                .map(|(g, us)| {
+                    let [a, b] = g.joints().map(|j| {
+                        self.slots[j]
+                            .axis()
+                            .map(|rt| rt.status())
+                            .unwrap_or_default()
+                    });
+                    GroupStatus {
+                        compute_time_us: *us,
+                        ..g.status([&a, &b])
+                    }
+                }),
+        );
     }
 
     /// Every heater's status, in configuration order.
     pub fn heater_statuses(&self) -> Vec<HeaterStatus> {
-        self.slots[self.n_axes..]
-            .iter()
-            .filter_map(|s| match &s.unit {
-                Unit::Heater(h) => Some(h.status()),
-                Unit::Axis(_) => None,
-            })
-            .collect()
+        let mut v = Vec::new();
+        self.heater_statuses_into(&mut v);
+        v
+    }
+
+    /// [`heater_statuses`](Self::heater_statuses) into `out` (cleared first).
+    pub fn heater_statuses_into(&self, out: &mut Vec<HeaterStatus>) {
+        out.clear();
+        out.extend(
+            self.slots[self.n_axes..]
+                .iter()
+                .filter_map(|s| match &s.unit {
+                    Unit::Heater(h) => Some(h.status()),
+                    Unit::Axis(_) => None,
+                }),
+        );
     }
 
     /// Every node's link (axes, then heaters).

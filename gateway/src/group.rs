@@ -38,12 +38,14 @@ pub fn pattern(t_s: f64) -> JointReference {
 /// Time the joints get to carry out a fault reset before a fault still shown is latched again.
 pub const RESET_GRACE_S: f64 = 1.0;
 
+// One per axis, so its size does not matter; boxing the move would allocate in the cycle.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 enum Motion {
     Hold(Vector2<f64>),
     /// Both joints' moves, each sampled at `t0 + (t - t0) * warp[k]`.
     Move {
-        moves: Box<[PointToPoint; 2]>,
+        moves: [PointToPoint; 2],
         warp: [f64; 2],
         t0: f64,
         end: f64,
@@ -466,7 +468,7 @@ impl GroupRuntime {
             self.stopped_short = false;
             self.limit_stopped = false;
             self.start_motion(Motion::Move {
-                moves: Box::new(moves),
+                moves,
                 warp,
                 t0,
                 end: t0 + longest,

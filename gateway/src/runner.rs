@@ -166,6 +166,8 @@ pub fn run_bus(
     // The event history (crate::history): this bus' transitions, found from its statuses.
     let mut transitions = crate::history::Transitions::default();
     let mut events = Vec::new();
+    // The statuses published every cycle, in buffers kept across cycles (no allocation).
+    let (mut statuses, mut groups, mut heaters) = (Vec::new(), Vec::new(), Vec::new());
     let history_at = crate::history::Offsets {
         axis: cfg.axis_offset,
         group: cfg.group_offset,
@@ -392,9 +394,9 @@ pub fn run_bus(
         }
         // Publish: axis status every cycle; the timing figures (a scan of the histograms)
         // every STATS_EVERY cycles, not on every cycle's hot path.
-        let statuses = engine.statuses();
-        let groups = engine.group_statuses();
-        let heaters = engine.heater_statuses();
+        engine.statuses_into(&mut statuses);
+        engine.group_statuses_into(&mut groups);
+        engine.heater_statuses_into(&mut heaters);
         let (cycles, late_tpdos) = engine.counters();
         if tick.cycle % STATS_EVERY == STATS_EVERY - 1 {
             link.measure_load(MonoTime::now());
