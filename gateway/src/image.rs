@@ -258,6 +258,22 @@ pub struct CommandImage {
     pub heaters: Vec<HeaterCommand>,
 }
 
+impl CommandImage {
+    /// Becomes a copy of `other` in the buffers it has (no allocation once they are as long).
+    pub fn copy_from(&mut self, other: &Self) {
+        let Self {
+            watchdog,
+            axes,
+            groups,
+            heaters,
+        } = other;
+        self.watchdog = *watchdog;
+        self.axes.clone_from(axes);
+        self.groups.clone_from(groups);
+        self.heaters.clone_from(heaters);
+    }
+}
+
 /// What the PLC reads of one axis.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisStatus {
@@ -488,6 +504,107 @@ pub struct StatusSnapshot {
     pub heaters: Vec<HeaterStatus>,
 }
 
+impl StatusSnapshot {
+    /// Becomes a copy of `other` in the buffers it has (no allocation once they are as long).
+    /// Every field is named, so a new one cannot be forgotten here.
+    pub fn copy_from(&mut self, other: &Self) {
+        let Self {
+            gateway,
+            axes,
+            groups,
+            heaters,
+        } = other;
+        let GatewayStatus {
+            cycle_counter,
+            cycle_jitter_us,
+            compute_time_us,
+            bus_load,
+            watchdog_echo,
+            watchdog_expired,
+            watchdog_expiries,
+            bus_timing,
+            bus_health,
+            history,
+            drive_errors,
+        } = gateway;
+        let g = &mut self.gateway;
+        g.cycle_counter = *cycle_counter;
+        g.cycle_jitter_us = *cycle_jitter_us;
+        g.compute_time_us = *compute_time_us;
+        g.bus_load.clone_from(bus_load);
+        g.watchdog_echo = *watchdog_echo;
+        g.watchdog_expired = *watchdog_expired;
+        g.watchdog_expiries = *watchdog_expiries;
+        g.bus_timing.clone_from(bus_timing);
+        g.bus_health.clone_from(bus_health);
+        g.history = *history;
+        g.drive_errors = *drive_errors;
+        self.axes.clone_from(axes);
+        self.groups.clone_from(groups);
+        self.heaters.clone_from(heaters);
+    }
+}
+
+/// Snapshots a bus runner publishes into, kept across cycles so that publishing allocates
+/// nothing: the one it replaced goes back here, and is written again once no reader (a Modbus
+/// request, the metrics) holds it any more.
+#[derive(Debug)]
+pub struct StatusSpares {
+    spares: Vec<Arc<StatusSnapshot>>,
+    allocated: u64,
+}
+
+/// Snapshots kept per runner besides the current one: each covers a reader (a Modbus request,
+/// the metrics) that still holds an older snapshot while the runner publishes again.
+const STATUS_SPARES: usize = 4;
+
+impl StatusSpares {
+    /// Spares for publishing into `image`, allocated now (before the first cycle), as copies of
+    /// its current status so they have its size.
+    pub fn new(image: &ProcessImage) -> Self {
+        let current = image.status();
+        Self {
+            spares: (0..STATUS_SPARES)
+                .map(|_| Arc::new((*current).clone()))
+                .collect(),
+            allocated: 0,
+        }
+    }
+
+    /// Snapshots allocated in the cycle because readers held every spare.
+    pub fn allocated(&self) -> u64 {
+        self.allocated
+    }
+
+    /// A snapshot nobody else holds, a copy of `current`.
+    fn take(&mut self, current: &StatusSnapshot) -> Arc<StatusSnapshot> {
+        let free = self
+            .spares
+            .iter_mut()
+            .position(|a| Arc::get_mut(a).is_some());
+        match free {
+            Some(i) => {
+                let mut a = self.spares.swap_remove(i);
+                if let Some(s) = Arc::get_mut(&mut a) {
+                    s.copy_from(current);
+                }
+                a
+            }
+            None => {
+                self.allocated += 1;
+                Arc::new(current.clone())
+            }
+        }
+    }
+
+    /// Keeps `a` for a later cycle, if there is room.
+    fn give(&mut self, a: Arc<StatusSnapshot>) {
+        if self.spares.len() < STATUS_SPARES {
+            self.spares.push(a);
+        }
+    }
+}
+
 /// The shared process image.
 #[derive(Debug)]
 pub struct ProcessImage {
@@ -635,6 +752,38 @@ impl ProcessImage {
         });
     }
 
+    /// [`update_status`](Self::update_status) without an allocation: the new snapshot is one of
+    /// `spares` (the bus runner's, every cycle). Lock-free too: if another runner published
+    /// between the read and the swap, it is done again on the newer snapshot.
+    pub fn update_status_into(
+        &self,
+        spares: &mut StatusSpares,
+        edit: impl Fn(&mut StatusSnapshot),
+    ) {
+        loop {
+            let current = self.status.load_full();
+            let mut next = spares.take(&current);
+            if let Some(s) = Arc::get_mut(&mut next) {
+                edit(s);
+            } else {
+                // Not reached: a spare is taken only when nobody else holds it.
+                let mut s = (*next).clone();
+                edit(&mut s);
+                next = Arc::new(s);
+            }
+            let previous = self.status.compare_and_swap(&current, next.clone());
+            if Arc::ptr_eq(&previous, &current) {
+                drop(previous);
+                drop(next);
+                spares.give(current);
+                return;
+            }
+            drop(previous);
+            // Lost the race: `next` is ours alone again once the failed swap let go of it.
+            spares.give(next);
+        }
+    }
+
     /// Whether the PLC has written anything yet.
     pub fn plc_has_written(&self) -> bool {
         self.command_seq.load(Ordering::Acquire) > 0
@@ -650,6 +799,21 @@ impl ProcessImage {
         let guard = self.commands.try_lock().ok()?;
         *seen_seq = self.command_seq.load(Ordering::Acquire);
         Some(guard.clone())
+    }
+
+    /// [`try_commands`](Self::try_commands) into `out`, which keeps its buffers: true when
+    /// `out` now holds newer commands. No allocation once `out` has the image's size.
+    pub fn try_commands_into(&self, seen_seq: &mut u64, out: &mut CommandImage) -> bool {
+        let seq = self.command_seq.load(Ordering::Acquire);
+        if seq == *seen_seq {
+            return false;
+        }
+        let Ok(guard) = self.commands.try_lock() else {
+            return false;
+        };
+        *seen_seq = self.command_seq.load(Ordering::Acquire);
+        out.copy_from(&guard);
+        true
     }
 
     /// A copy of the current commands (waits for a concurrent write; not for the cycle).

@@ -149,7 +149,9 @@ pub fn run_bus(
     let mut watchdog_expiries = 0u64;
     let mut missed_deadlines = 0u64;
     let mut seen_seq = 0u64;
-    let mut commands: Option<CommandImage> = None;
+    // The PLC's commands, in a buffer kept across cycles; none until the PLC has written.
+    let mut commands = CommandImage::default();
+    let mut have_commands = false;
     let mut watchdog = Watchdog::new(cfg.watchdog_timeout);
     let mut stopping: Option<u64> = None;
     let mut cmds = BusCommands {
@@ -168,6 +170,7 @@ pub fn run_bus(
     let mut events = Vec::new();
     // The statuses published every cycle, in buffers kept across cycles (no allocation).
     let (mut statuses, mut groups, mut heaters) = (Vec::new(), Vec::new(), Vec::new());
+    let mut spares = crate::image::StatusSpares::new(&image);
     let history_at = crate::history::Offsets {
         axis: cfg.axis_offset,
         group: cfg.group_offset,
@@ -217,11 +220,10 @@ pub fn run_bus(
             }
         }
         // The PLC's commands, without waiting.
-        if let Some(c) = image.try_commands(&mut seen_seq) {
-            commands = Some(c);
-        }
+        have_commands |= image.try_commands_into(&mut seen_seq, &mut commands);
+        let commands = have_commands.then_some(&commands);
         // PLC watchdog: the counter must keep changing, the PLC's connection stay open.
-        let wd = watchdog.observe(commands.as_ref(), image.controller_lost(), now);
+        let wd = watchdog.observe(commands, image.controller_lost(), now);
         if let Some(ev) = watchdog.take_event() {
             if matches!(ev, WatchdogEvent::Expired { .. }) {
                 watchdog_expiries += 1;
@@ -229,7 +231,7 @@ pub fn run_bus(
             log(BusEvent::Watchdog(ev)); // a transition: not every cycle
         }
         // This bus' slice of the PLC's commands, into buffers kept across cycles.
-        let c = commands.as_ref();
+        let c = commands;
         pick(&mut cmds.axes, c.map(|c| &c.axes), cfg.axis_offset, |c| {
             c.plc
         });
@@ -428,7 +430,7 @@ pub fn run_bus(
             (cfg.bus_index == 0).then_some(wd.expired),
             &mut events,
         );
-        image.update_status(|s| {
+        image.update_status_into(&mut spares, |s| {
             for e in &events {
                 s.gateway.history.push(*e);
             }

@@ -13,6 +13,7 @@
 
 use std::collections::HashMap;
 use std::hint::black_box;
+use std::sync::Arc;
 use std::time::Duration;
 
 use drives::{CanFrame, CanNode, Instant};
@@ -20,7 +21,8 @@ use linegate::bus_link::BusLink;
 use linegate::engine::{BusCommands, BusEngine};
 use linegate::history::{Entry, Offsets, Transitions};
 use linegate::image::{
-    command_bits as cb, status_bits as sb, AxisCommand, AxisStatus, GroupStatus, HeaterStatus,
+    command_bits as cb, status_bits as sb, AxisCommand, AxisStatus, CommandImage, GroupStatus,
+    HeaterStatus, ProcessImage, StatusSpares,
 };
 use linegate::pacer::MonoTime;
 use linegate::settings::{BusSettings, Settings};
@@ -82,18 +84,28 @@ struct SyntheticDrive {
 }
 
 /// The buffers the runner publishes from.
-#[derive(Default)]
 struct Published {
     axes: Vec<AxisStatus>,
     groups: Vec<GroupStatus>,
     heaters: Vec<HeaterStatus>,
     transitions: Transitions,
     events: Vec<Entry>,
+    spares: StatusSpares,
 }
 
 /// One bus: its engine, the PLC's commands, the virtual clock and the synthetic drives.
 pub struct Rig {
     engine: BusEngine,
+    /// The process image the PLC writes its commands to and reads the status from.
+    image: Arc<ProcessImage>,
+    /// Whether the rig plays the PLC itself (its moves written to the image every
+    /// `MOVE_EVERY` cycles); false when a PLC elsewhere writes them ([`Rig::external_plc`]).
+    plc_in_rig: bool,
+    /// The runner's side of the commands: the last sequence seen, the copy it reads into,
+    /// the writes it has seen, and this bus' slice.
+    seen_seq: u64,
+    commands: CommandImage,
+    commands_seen: u64,
     cmds: BusCommands,
     /// The bus link the frames leave through (to a [`Sink`]).
     link: BusLink,
@@ -126,8 +138,20 @@ impl Rig {
             plc: true,
             ..Default::default()
         };
+        let image = ProcessImage::with_units(axes, 0, 0, 1);
+        image
+            .write_commands(|c| {
+                c.axes.fill(enable);
+                Ok::<(), ()>(())
+            })
+            .expect("the enable is written");
         let mut rig = Self {
             engine,
+            image: image.clone(),
+            plc_in_rig: true,
+            seen_seq: 0,
+            commands: CommandImage::default(),
+            commands_seen: 0,
             cmds: BusCommands {
                 axes: vec![Some(enable); axes],
                 groups: Vec::new(),
@@ -145,7 +169,14 @@ impl Rig {
             now,
             cycle: 0,
             move_count: 0,
-            published: Published::default(),
+            published: Published {
+                spares: StatusSpares::new(&image),
+                axes: Vec::new(),
+                groups: Vec::new(),
+                heaters: Vec::new(),
+                transitions: Transitions::default(),
+                events: Vec::new(),
+            },
             link: BusLink::new(Box::new(Sink), None),
             user_per_rad: bus.axes[0].user_units_per_rad(),
         };
@@ -229,17 +260,54 @@ impl Rig {
     }
 
     /// Every `MOVE_EVERY` cycles the PLC starts a move to the other target (a new
-    /// `start_edges` count is a rising edge of START_MOVE).
+    /// `start_edges` count is a rising edge of START_MOVE), written to the process image.
     fn plc_commands(&mut self) {
-        if !self.cycle.is_multiple_of(MOVE_EVERY) {
+        if !self.plc_in_rig || !self.cycle.is_multiple_of(MOVE_EVERY) {
             return;
         }
         self.move_count += 1;
         let target = TARGETS_RAD[(self.move_count % 2) as usize] * self.user_per_rad;
-        for c in self.cmds.axes.iter_mut().flatten() {
-            c.command = cb::ENABLE;
-            c.target_position = target;
-            c.start_edges = self.move_count;
+        plc_move(&self.image, target, self.move_count);
+    }
+
+    /// From now on the PLC is elsewhere (another thread, with [`plc_move`]): the rig stops
+    /// writing moves. Returns the image it writes to.
+    pub fn external_plc(&mut self) -> Arc<ProcessImage> {
+        self.plc_in_rig = false;
+        self.image.clone()
+    }
+
+    /// The PLC target of move `n` (user units), alternating between the two targets.
+    pub fn move_target(&self, n: u32) -> f64 {
+        TARGETS_RAD[(n % 2) as usize] * self.user_per_rad
+    }
+
+    /// Snapshots the publication had to allocate (no spare free).
+    pub fn snapshots_allocated(&self) -> u64 {
+        self.published.spares.allocated()
+    }
+
+    /// Cycles run since the bus came online.
+    pub fn cycle(&self) -> u64 {
+        self.cycle
+    }
+
+    /// How many PLC writes the cycle has taken in.
+    pub fn commands_seen(&self) -> u64 {
+        self.commands_seen
+    }
+
+    /// What the runner does before computing: the PLC's commands, if they changed, without
+    /// waiting (into the buffer it keeps), and this bus' slice of them.
+    fn read_commands(&mut self) {
+        if self
+            .image
+            .try_commands_into(&mut self.seen_seq, &mut self.commands)
+        {
+            self.commands_seen += 1;
+        }
+        for (i, o) in self.cmds.axes.iter_mut().enumerate() {
+            *o = self.commands.axes.get(i).filter(|c| c.plc).copied();
         }
     }
 
@@ -292,6 +360,7 @@ impl Rig {
         debug_assert!(self.engine.inputs_complete());
         black_box(self.engine.inputs_complete());
         self.plc_commands();
+        self.read_commands();
         self.engine.compute_all(self.now, &self.cmds);
         sent += self.drain();
         if self.engine.poll_timeout().is_some_and(|t| t <= self.now) {
@@ -332,6 +401,11 @@ impl Rig {
             &mut p.events,
         );
         black_box(&p.events);
+        let cycle = self.cycle as u32;
+        self.image.update_status_into(&mut p.spares, |s| {
+            s.axes.copy_from_slice(&p.axes);
+            s.gateway.cycle_counter = cycle;
+        });
     }
 
     /// Sends every queued frame through the bus link, as the runner does, to a transport that
@@ -343,6 +417,21 @@ impl Rig {
             .expect("the sink accepts every frame");
         (self.link.health().frames_tx - before) as usize
     }
+}
+
+/// The PLC's move `n` to `target` (user units) on every axis, written to `image` as the Modbus
+/// server writes it.
+pub fn plc_move(image: &ProcessImage, target: f64, n: u32) {
+    image
+        .write_commands(|c| {
+            for a in &mut c.axes {
+                a.command = cb::ENABLE;
+                a.target_position = target;
+                a.start_edges = n;
+            }
+            Ok::<(), ()>(())
+        })
+        .expect("the move is written");
 }
 
 /// A transport that takes every frame and receives none: the bench's and the allocation
