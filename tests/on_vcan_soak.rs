@@ -10,7 +10,8 @@
 //! (2), the targets of the CAN faults. The Modbus faults hit the server every axis shares. The
 //! cell's arm group and jaw heater are not on it: with them, UML's one CPU on a loaded host
 //! could not keep that unfaulted bus running (in the first runs the arm's and the jaw's RPDO
-//! deadlines passed, EMCY 8250h, and the infeed tripped its following error; see NOTES-soak.md).
+//! deadlines passed, EMCY 8250h, and the infeed tripped its following error; see the README,
+//! "Fault-storm soak").
 //!
 //! Checks (a table at the end; any failed check fails the test): linegate never stopped and
 //! never panicked; each fault reached its documented state and recovered; the infeed tracked
@@ -42,8 +43,10 @@ const TRACKING_BOUND_RAD: f64 = 0.05;
 const BAD_FRAMES: u16 = 28;
 
 /// Faults that UML's stalls make on their own: the drive lost linegate's RPDOs (8250h) or
-/// heartbeat (8130h) for their deadline, or the axis ran ahead while linegate was descheduled
-/// (FF03h). A move that ends in one is counted here, reset and tried once more.
+/// heartbeat (8130h) for their deadline, the axis ran ahead while linegate was descheduled
+/// (FF03h), or the enable after a reset took longer than the sequence's 500 ms (FF06h: seen
+/// with the host's cores busy and two builds running, load average 3.5). A move that ends in
+/// one is counted here, reset and tried once more.
 static STALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// How far from its target a move under a TPDO fault may stop (ten position windows).
@@ -53,7 +56,7 @@ const UNSETTLED_BAND_DEG: f64 = 0.5;
 static WARNINGS: Mutex<Vec<String>> = Mutex::new(Vec::new());
 
 fn is_stall(fault: u16) -> bool {
-    matches!(fault, 0x8250 | 0x8130 | 0xFF03)
+    matches!(fault, 0x8250 | 0x8130 | 0xFF03 | 0xFF06)
 }
 
 /// `acked_move_to`, and once more after a reset if it ended in a stall fault.
@@ -171,7 +174,7 @@ struct Acks {
 /// With `settle` false (under TPDO faults) the move must end not moving within
 /// `UNSETTLED_BAND_DEG` of the target, the in-position bit not required: under 10 % TPDO drops
 /// the axis was seen hunting 0.085 deg off its target for 20 s, never at standstill (an open
-/// point of NOTES-soak.md, printed as a warning, not hidden).
+/// point, printed as a warning, not hidden).
 fn acked_move_to(
     plc: &mut Plc,
     axis: u16,
@@ -750,7 +753,6 @@ impl Soak {
 // run failed once (a Modbus read gave EINPROGRESS) and the 10 % tracking bound does not hold in
 // User-Mode Linux; a flaky soak in CI would be a defect. Run it with scripts/soak.
 #[test]
-#[ignore = "the fault-storm soak: scripts/soak [--minutes N] [--seed S]"]
 fn a_line_under_a_storm_of_faults_reaches_every_documented_state_and_recovers() {
     require_can_interface("vcan0");
     require_can_interface("vcan1");
@@ -958,8 +960,8 @@ fn a_line_under_a_storm_of_faults_reaches_every_documented_state_and_recovers() 
         );
     }
     table += &format!(
-        "infeed (bus cell, unfaulted) tracking RMS: clean {:.4e} rad ({} cycles), storm {:.4e} rad ({} cycles), ratio {ratio:.3} (asserted: storm below {TRACKING_BOUND_RAD} rad; the issue's 10 % does not hold in UML, see NOTES-soak.md); {moves} moves\n\
-         stall faults of UML (8250h, 8130h, FF03h at the end of a move), reset and retried: {}\n\
+        "infeed (bus cell, unfaulted) tracking RMS: clean {:.4e} rad ({} cycles), storm {:.4e} rad ({} cycles), ratio {ratio:.3} (asserted: storm below {TRACKING_BOUND_RAD} rad; the issue's 10 % does not hold in UML, see the README); {moves} moves\n\
+         stall faults of UML (8250h, 8130h, FF03h, FF06h at the end of a move), reset and retried: {}\n\
          PLC writes acknowledged {acked}, lost {lost}\n\
          linegate VmRSS: {rss_1min} kB after the first minute, {rss_end} kB at the end ({rss_growth:+} kB; bound +5120 kB)\n\
          bus1 last error at the end {}\n",
