@@ -5,9 +5,9 @@
 //! ([`CamTable::new`], or `TryFrom`): the segments must tile `[0, master_period]` in order and
 //! join with continuous position, velocity and acceleration (in slave units per master unit,
 //! `ds/dm` and `d²s/dm²`), including the wrap from the last segment to the first of a periodic
-//! table. The jerk may jump at a boundary (VDI 2143 asks a law for continuous acceleration; all
-//! the laws here have a bounded jerk). A table that fails is a [`CamError`] value naming the
-//! segment or boundary and the quantity.
+//! table. The jerk is not checked and may jump at a boundary: with the acceleration continuous
+//! and every law's `s'''` bounded, it stays bounded. A table that fails is a [`CamError`]
+//! value naming the segment or boundary and the quantity.
 //!
 //! Boundary `k` (for `1 ≤ k < n`, with `n` segments) is where segment `k` starts. Boundary `0`
 //! is master position 0: for a periodic table the wrap from the end of segment `n - 1` (less the
