@@ -279,11 +279,11 @@ proptest! {
         let peak = table.peaks(v);
         let (mut pv, mut pa, mut pj) = (0.0f64, 0.0f64, 0.0f64);
         for seg in table.segments() {
-            let n = 4000;
+            let (n, span) = (4000, seg.master_end - seg.master_start);
             for i in 0..=n {
-                let m = seg.master_start + (seg.master_end - seg.master_start) * i as f64 / n as f64;
-                // stay inside the segment at its end
-                let m = if i == n { m - 1e-9 * (seg.master_end - seg.master_start) } else { m };
+                // the last sample just inside the segment's end
+                let u = if i == n { 1.0 - 1e-9 } else { i as f64 / n as f64 };
+                let m = seg.master_start + span * u;
                 let c = table.at(m);
                 pv = pv.max(c.dpos_dmaster.abs() * v);
                 pa = pa.max(c.d2pos_dmaster2.abs() * v * v);
@@ -293,8 +293,9 @@ proptest! {
         for (name, sampled, exact) in [("velocity", pv, peak.velocity),
                                        ("acceleration", pa, peak.acceleration),
                                        ("jerk", pj, peak.jerk)] {
-            prop_assert!(sampled <= exact * (1.0 + 1e-9) + 1e-12, "{}: {} > {}", name, sampled, exact);
-            prop_assert!(sampled >= exact * (1.0 - 1e-4) - 1e-12, "{}: {} < {}", name, sampled, exact);
+            let (lo, hi) = (exact * (1.0 - 1e-4) - 1e-12, exact * (1.0 + 1e-9) + 1e-12);
+            prop_assert!(sampled <= hi, "{}: {} > {}", name, sampled, exact);
+            prop_assert!(sampled >= lo, "{}: {} < {}", name, sampled, exact);
         }
     }
 
@@ -310,7 +311,9 @@ proptest! {
         file.segments[k].start_slope = None;
         file.segments[k].end_slope = None;
         match CamTable::new(&file) {
-            Err(CamError::Discontinuous { boundary, quantity: Quantity::Velocity, left, right, .. }) => {
+            Err(CamError::Discontinuous {
+                boundary, quantity: Quantity::Velocity, left, right, ..
+            }) => {
                 prop_assert_eq!(boundary, k);
                 prop_assert!((left - t.start_slopes[k]).abs() < 1e-9 * left.abs());
                 prop_assert_eq!(right, 0.0);

@@ -42,7 +42,8 @@
 //!     segments: vec![
 //!         SegmentFile::new(0.0, 100.0, 0.0, a, Law::Poly5).with_slopes(wrap_slope, seal_slope),
 //!         SegmentFile::new(100.0, 150.0, a, b, Law::StraightLine),
-//!         SegmentFile::new(150.0, 250.0, b, 360.0, Law::Poly5).with_slopes(seal_slope, wrap_slope),
+//!         SegmentFile::new(150.0, 250.0, b, 360.0, Law::Poly5)
+//!             .with_slopes(seal_slope, wrap_slope),
 //!     ],
 //! };
 //! let jaw = CamTable::new(&file)?;

@@ -624,8 +624,9 @@ mod tests {
             let c = law.characteristic();
             let sampled = sampled_peaks(law, 1 << 14);
             for (q, k) in [c.cv, c.ca, c.cj].into_iter().enumerate() {
-                prop_assert!(sampled[q] <= k * (1.0 + 1e-12) + 1e-12, "{}: {} > {}", q, sampled[q], k);
-                prop_assert!(sampled[q] >= k * (1.0 - 1e-5) - 1e-9, "{}: {} < {}", q, sampled[q], k);
+                let s = sampled[q];
+                prop_assert!(s <= k * (1.0 + 1e-12) + 1e-12, "{}: {} > {}", q, s, k);
+                prop_assert!(s >= k * (1.0 - 1e-5) - 1e-9, "{}: {} < {}", q, s, k);
             }
         }
     }
