@@ -322,3 +322,70 @@ proptest! {
         }
     }
 }
+
+/// The jaw cam as a user writes it in a configuration file.
+const JAW_TOML: &str = r#"
+master_period = 250.0
+[[segments]]
+master_start = 0.0
+master_end = 100.0
+slave_start = 0.0
+slave_end = 151.0
+law = "poly5"
+start_slope = 1.5
+end_slope = 1.0
+[[segments]]
+master_start = 100.0
+master_end = 150.0
+slave_start = 151.0
+slave_end = 201.0
+law = "straight_line"
+[[segments]]
+master_start = 150.0
+master_end = 250.0
+slave_start = 201.0
+slave_end = 360.0
+law = "poly5"
+start_slope = 1.0
+end_slope = 1.5
+"#;
+
+#[test]
+fn a_table_read_from_toml_is_periodic_by_default_and_validates() {
+    let file: CamTableFile = toml::from_str(JAW_TOML).expect("the file parses");
+    assert!(file.periodic, "periodic is the default");
+    let table = CamTable::new(&file).expect("a continuous table");
+    assert_eq!(table.displacement_per_cycle(), 360.0);
+    // In the straight segment the slave moves 1 unit per master unit.
+    assert!((table.at(125.0).dpos_dmaster - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn a_misspelt_key_or_law_in_a_file_is_an_error_naming_it() {
+    let typo = JAW_TOML.replacen("end_slope = 1.0", "end_slop = 1.0", 1);
+    let e = toml::from_str::<CamTableFile>(&typo)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("end_slop"), "{e}");
+    let law = JAW_TOML.replacen("\"straight_line\"", "\"straight\"", 1);
+    let e = toml::from_str::<CamTableFile>(&law)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("straight"), "{e}");
+}
+
+#[test]
+fn a_velocity_jump_written_in_a_file_is_refused_at_its_boundary() {
+    // The seal zone's straight line joined by a rest-to-rest poly5: a velocity step at 100 mm.
+    let broken = JAW_TOML.replacen("start_slope = 1.5\nend_slope = 1.0\n", "", 1);
+    let file: CamTableFile = toml::from_str(&broken).expect("the file parses");
+    match CamTable::new(&file) {
+        Err(CamError::Discontinuous {
+            boundary, quantity, ..
+        }) => {
+            assert_eq!(boundary, 1);
+            assert_eq!(quantity, Quantity::Velocity);
+        }
+        other => panic!("expected a velocity discontinuity at boundary 1, got {other:?}"),
+    }
+}

@@ -9,7 +9,7 @@
 //! - [`modulo`]: endless rotary axes: a position wrapped to a period with a turn count, moves with
 //!   a direction option, and the unwrapping of the drive's 32-bit position (6064h);
 //! - [`master`]: the virtual master of a line, advanced each cycle at a velocity the PLC sets,
-//!   with an acceleration limit, start, stop and quick stop;
+//!   with an acceleration limit (and an optional jerk limit), start, stop and quick stop;
 //! - [`gear`]: electronic gearing (PLCopen MC_GearIn semantics), engaged with a synchronisation
 //!   ramp inside the slave's limits.
 //!
@@ -28,8 +28,11 @@ pub mod modulo;
 /// Where the master is this cycle: position, velocity and acceleration (master units, per s).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MasterState {
+    /// Master position (master units).
     pub position: f64,
+    /// Master velocity (master units per s).
     pub velocity: f64,
+    /// Master acceleration (master units per s²).
     pub acceleration: f64,
 }
 
@@ -37,7 +40,10 @@ pub struct MasterState {
 /// units, per s).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SlaveSetpoint {
+    /// Slave position (slave units).
     pub position: f64,
+    /// Slave velocity (slave units per s).
     pub velocity: f64,
+    /// Slave acceleration (slave units per s²).
     pub acceleration: f64,
 }
