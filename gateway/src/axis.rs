@@ -184,8 +184,10 @@ pub const DEMO_AMPLITUDE_RAD: f64 = 0.1;
 /// One cycle's input from the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisInput {
-    /// Position actual 0x6064 [counts].
-    pub position_counts: i32,
+    /// Position actual 0x6064 [counts], unwrapped: the drive's INTEGER32 wraps after 2^31
+    /// counts (16 384 turns at 2^17 counts per turn, 82 minutes of a jaw at 200 products a
+    /// minute), this count goes on (the engine unwraps it, `control::motion::modulo`).
+    pub position_counts: i64,
     /// Velocity actual 0x606C [counts/s].
     pub velocity_counts_s: i32,
     /// Whether this cycle's TPDO1 arrived.
@@ -624,7 +626,7 @@ impl AxisRuntime {
         // too many are missing in a row.
         if input.fresh {
             self.missing_in_row = 0;
-            self.position_rad = f64::from(input.position_counts) * self.cfg.rad_per_count();
+            self.position_rad = input.position_counts as f64 * self.cfg.rad_per_count();
             self.velocity_radps = f64::from(input.velocity_counts_s) * self.cfg.rad_per_count();
         } else if self.online && self.enabled() {
             self.missing_in_row += 1;

@@ -55,7 +55,7 @@ impl Rig {
 
     fn cycle(&mut self, cmd: Option<&AxisCommand>) -> AxisOutput {
         self.now = self.now + Duration::from_millis(1);
-        let counts = self.plant.encoder_counts() as i32;
+        let counts = self.plant.encoder_counts();
         let vel = (self.plant.velocity_estimate_radps() / self.axis.settings().rad_per_count())
             .round() as i32;
         let input = AxisInput {

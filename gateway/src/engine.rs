@@ -25,6 +25,8 @@ use drives::sdo::SdoClientEvent;
 use drives::time::earliest;
 use drives::{CanFrame, CanNode, Instant, NodeId};
 
+use control::motion::modulo::Unwrapper;
+
 use crate::axis::{fault, AxisInput, AxisRuntime};
 use crate::boot::{Boot, BootConfig, BootError, BootOutcome};
 use crate::group::{GroupInputs, GroupRuntime};
@@ -208,6 +210,9 @@ struct Slot {
     boot: Boot,
     link: DriveLink,
     input: AxisInput,
+    /// Unwraps the drive's 32-bit position (6064h) into the continuous count of `input`; set
+    /// by the first position TPDO.
+    unwrap: Option<Unwrapper>,
     /// TPDO1 seen since the last SYNC.
     fresh: bool,
     /// When a failed boot is tried again.
@@ -306,6 +311,7 @@ impl BusEngine {
             boot,
             link: DriveLink::Booting,
             input: AxisInput::default(),
+            unwrap: None,
             fresh: false,
             retry_at: None,
             compute_us: 0.0,
@@ -457,7 +463,7 @@ impl BusEngine {
             let q = |s: &Slot, rt: &AxisRuntime| {
                 let k = rt.settings().rad_per_count();
                 (
-                    f64::from(s.input.position_counts) * k,
+                    s.input.position_counts as f64 * k,
                     f64::from(s.input.velocity_counts_s) * k,
                 )
             };
@@ -596,7 +602,11 @@ impl BusEngine {
                 let d = frame.data();
                 match (&mut s.unit, id & !0x7F) {
                     (Unit::Axis(_), 0x180) if d.len() >= 8 && !frame.is_remote() => {
-                        s.input.position_counts = i32::from_le_bytes([d[0], d[1], d[2], d[3]]);
+                        let raw = i32::from_le_bytes([d[0], d[1], d[2], d[3]]);
+                        s.input.position_counts = match &mut s.unwrap {
+                            Some(u) => u.update(raw),
+                            None => s.unwrap.insert(Unwrapper::new(raw)).continuous_counts(),
+                        };
                         s.input.velocity_counts_s = i32::from_le_bytes([d[4], d[5], d[6], d[7]]);
                         s.fresh = true;
                         return;

@@ -82,7 +82,8 @@ impl SimDrive {
                 .step(if enabled { self.latched_nm } else { 0.0 }, 1e-3);
             let cpr = f64::from(1u32 << 17) / std::f64::consts::TAU;
             let od = self.node.device_mut().od_mut();
-            let _ = od.set_int(0x6064, 0, self.plant.encoder_counts() as i128);
+            // INTEGER32, wrapping as a drive's position does after 2^31 counts.
+            let _ = od.set_int(0x6064, 0, i128::from(self.plant.encoder_counts() as i32));
             let _ = od.set_int(
                 0x606C,
                 0,
@@ -225,6 +226,51 @@ fn drives_boot_enable_and_move() {
     let (cycles, late) = b.engine.counters();
     assert_eq!(cycles, 2355);
     assert!(late < 5, "TPDOs late: {late}");
+}
+
+/// An endless axis (a rotary jaw, 16 384 turns: 82 minutes at 200 products a minute) reaches
+/// the wrap of its drive's INTEGER32 position 6064h: a move across it arrives, in position,
+/// with no fault. Read as a plain i32, the position would jump by 2^32 counts (32 768 turns)
+/// and the axis would fault on its following error.
+#[test]
+fn a_move_across_the_wrap_of_the_drives_32_bit_position_arrives() {
+    let counts_per_rad = f64::from(1u32 << 17) / std::f64::consts::TAU;
+    let start_rad = (f64::from(i32::MAX) - 20_000.0) / counts_per_rad;
+    let config = CONFIG.replace(
+        "name = \"knife\"\nnode_id = 1",
+        "name = \"knife\"\nnode_id = 1\nlimits = { endless = true }",
+    );
+    let mut drives = vec![SimDrive::new(1), SimDrive::new(2)];
+    drives[0].plant = AxisPlant::new(AxisParams::packaging_axis()).with_position_rad(start_rad);
+    let mut b = Bench::with(&config, drives);
+    b.run(300, &[enable(), enable()]);
+    let st = b.engine.statuses();
+    assert_ne!(st[0].status & sb::ENABLED, 0, "{:?}", st[0]);
+    let start_deg = st[0].actual_position;
+    assert!(
+        (start_deg - start_rad.to_degrees()).abs() < 0.01,
+        "{start_deg}"
+    );
+    // One radian on: 20 861 counts, through the wrap at 20 000.
+    let target_deg = start_deg + 1f64.to_degrees();
+    let mv = AxisCommand {
+        command: cb::ENABLE | cb::START_MOVE,
+        target_position: target_deg,
+        ..Default::default()
+    };
+    b.run(5, &[Some(mv), enable()]);
+    b.run(2000, &[enable(), enable()]);
+    assert!(
+        b.drives[0].plant.encoder_counts() > i64::from(i32::MAX),
+        "the drive's position wrapped"
+    );
+    let st = b.engine.statuses();
+    assert_eq!(st[0].fault_code, 0, "{:?}", st[0]);
+    assert!(
+        (st[0].actual_position - target_deg).abs() < 0.03 && st[0].status & sb::IN_POSITION != 0,
+        "{:?} (target {target_deg})",
+        st[0]
+    );
 }
 
 #[test]

@@ -510,11 +510,16 @@ pub struct LimitsFile {
     /// Largest jerk a move may ask for [rad/s^3].
     #[serde(default = "default_jerk_limit")]
     pub jerk_rad_s3: f64,
-    /// Software position limits [rad].
-    #[serde(default = "default_soft_min_rad")]
-    pub soft_min_rad: f64,
-    #[serde(default = "default_soft_max_rad")]
-    pub soft_max_rad: f64,
+    /// Software position limits [rad] (default -100 and 100; not given on an endless axis).
+    #[serde(default)]
+    pub soft_min_rad: Option<f64>,
+    #[serde(default)]
+    pub soft_max_rad: Option<f64>,
+    /// An endless axis (a rotary knife or jaw that turns one way for hours): no software
+    /// position limits. Its drive's 32-bit position wraps after 2^31 counts; the gateway
+    /// unwraps it.
+    #[serde(default)]
+    pub endless: bool,
     /// Following error that faults the axis [rad].
     #[serde(default = "default_following_error_rad")]
     pub following_error_rad: f64,
@@ -527,8 +532,9 @@ impl Default for LimitsFile {
             velocity_rad_s: default_velocity_limit(),
             acceleration_rad_s2: default_acceleration_limit(),
             jerk_rad_s3: default_jerk_limit(),
-            soft_min_rad: default_soft_min_rad(),
-            soft_max_rad: default_soft_max_rad(),
+            soft_min_rad: None,
+            soft_max_rad: None,
+            endless: false,
             following_error_rad: default_following_error_rad(),
         }
     }

@@ -177,6 +177,11 @@ fn out_of_range_values_name_key_and_reason() {
         ),
         (
             "node_id = 1",
+            "node_id = 1\n[bus.axis.limits]\nendless = true\nsoft_max_rad = 1.0",
+            "bus[0].axis[0].limits.soft_max_rad",
+        ),
+        (
+            "node_id = 1",
             "node_id = 1\n[bus.axis.friction]\nstatic_nm = 0.1",
             "bus[0].axis[0].friction.static_nm",
         ),
@@ -1073,4 +1078,14 @@ mod tls {
         ));
         assert!(err.contains("cert"), "cert is required: {err}");
     }
+}
+
+#[test]
+fn an_endless_axis_has_no_soft_limits() {
+    let s = load(&format!("{MINIMAL}[bus.axis.limits]\nendless = true\n")).unwrap();
+    let a = &s.buses[0].axes[0];
+    assert_eq!(
+        (a.soft_min_rad, a.soft_max_rad),
+        (f64::NEG_INFINITY, f64::INFINITY)
+    );
 }

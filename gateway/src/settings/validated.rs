@@ -1476,27 +1476,48 @@ fn validate_axis(
             format!("is {torque_limit_nm} N m, {permille:.0} thousandths of the rated motor torque: more than target torque 0x6071 can carry (32767)"),
         );
     }
-    let soft_max = 1e6_f64.min(counts_max);
-    let soft_min_rad = check_range(
-        &k("limits.soft_min_rad"),
-        l.soft_min_rad,
-        -soft_max,
-        soft_max,
-        "rad (within 1e6 rad and the INTEGER32 counts of 6064h)",
-    )?;
-    let soft_max_rad = check_range(
-        &k("limits.soft_max_rad"),
-        l.soft_max_rad,
-        -soft_max,
-        soft_max,
-        "rad (within 1e6 rad and the INTEGER32 counts of 6064h)",
-    )?;
-    if soft_min_rad >= soft_max_rad {
-        return refuse(
-            k("limits.soft_max_rad"),
-            format!("is {soft_max_rad}, must be above soft_min_rad ({soft_min_rad})"),
-        );
-    }
+    // The drive reports its position as an INTEGER32 from where it started: limits beyond
+    // that are not positions it can tell apart across a restart of the gateway. An endless
+    // axis has none.
+    let (soft_min_rad, soft_max_rad) = if l.endless {
+        for (key, given) in [
+            ("limits.soft_min_rad", l.soft_min_rad),
+            ("limits.soft_max_rad", l.soft_max_rad),
+        ] {
+            if let Some(v) = given {
+                return refuse(
+                    k(key),
+                    format!("is {v}, but the axis is endless (limits.endless = true): an endless axis has no software limits"),
+                );
+            }
+        }
+        (f64::NEG_INFINITY, f64::INFINITY)
+    } else {
+        let soft_max = 1e6_f64.min(counts_max);
+        let soft_min_rad = check_range(
+            &k("limits.soft_min_rad"),
+            l.soft_min_rad
+                .unwrap_or_else(super::file::default_soft_min_rad),
+            -soft_max,
+            soft_max,
+            "rad (within 1e6 rad and the INTEGER32 counts of 6064h)",
+        )?;
+        let soft_max_rad = check_range(
+            &k("limits.soft_max_rad"),
+            l.soft_max_rad
+                .unwrap_or_else(super::file::default_soft_max_rad),
+            -soft_max,
+            soft_max,
+            "rad (within 1e6 rad and the INTEGER32 counts of 6064h)",
+        )?;
+        if soft_min_rad >= soft_max_rad {
+            return refuse(
+                k("limits.soft_max_rad"),
+                format!("is {soft_max_rad}, must be above soft_min_rad ({soft_min_rad})"),
+            );
+        }
+        (soft_min_rad, soft_max_rad)
+    };
     let t = &a.tuning;
     // The loop runs with one cycle of bus delay; keep wn well below the cycle rate.
     let wn_max = 0.2 / cycle.as_secs_f64();
