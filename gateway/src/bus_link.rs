@@ -21,7 +21,7 @@ use crate::bus_load::{frame_bits_worst_case, IdKind};
 use crate::engine::BusEngine;
 use crate::image::{bus_error, bus_state, BusHealth};
 use crate::pacer::MonoTime;
-use crate::transport::{CanTransport, ControllerState, TransportError};
+use crate::transport::{CanTransport, ControllerState, TransportError, SEND_BATCH};
 
 /// A transmit queue full for this long faults the bus (`bus_error::TX_QUEUE_FULL`).
 pub const TX_STALL: Duration = Duration::from_millis(100);
@@ -213,55 +213,110 @@ impl BusLink {
         self.events.pop_front()
     }
 
-    /// Sends every frame the engine has queued. A full queue is retried until `budget`, then
-    /// the frame is dropped (counted); on a bus that is down the frames are discarded.
+    /// Sends every frame the engine has queued, in batches of up to [`SEND_BATCH`] in one call
+    /// each (one `sendmmsg` on SocketCAN). A full queue is retried until `budget`, then the
+    /// frame is dropped (counted); on a bus that is down the frames are discarded.
     pub fn flush(&mut self, engine: &mut BusEngine, budget: MonoTime) -> Result<(), BusDown> {
-        let Some(t) = self.transport.as_mut() else {
+        if self.transport.is_none() {
             while engine.poll_transmit().is_some() {}
             return Ok(());
-        };
-        while let Some(frame) = engine.poll_transmit() {
-            let mut retried = false;
-            loop {
-                match t.send(&frame) {
-                    Ok(()) => {
-                        self.stalled_since = None;
-                        self.health.bits += wire_bits(&frame);
-                        self.health.frames_tx += 1;
-                        break;
+        }
+        let mut batch = [CanFrame::new(0, &[]).expect("an empty frame"); SEND_BATCH];
+        loop {
+            let mut n = 0;
+            while n < SEND_BATCH {
+                let Some(f) = engine.poll_transmit() else {
+                    break;
+                };
+                batch[n] = f;
+                n += 1;
+            }
+            if n == 0 {
+                return Ok(());
+            }
+            self.send_batch(engine, &batch[..n], budget)?;
+        }
+    }
+
+    /// Sends `frames` (taken off `engine`, whose queue is emptied on a fault), retrying the
+    /// first unsent one while the queue is full.
+    fn send_batch(
+        &mut self,
+        engine: &mut BusEngine,
+        frames: &[CanFrame],
+        budget: MonoTime,
+    ) -> Result<(), BusDown> {
+        let mut sent = 0;
+        let mut retried = false;
+        while sent < frames.len() {
+            let Some(t) = self.transport.as_mut() else {
+                return Ok(());
+            };
+            match t.send_many(&frames[sent..]) {
+                Ok(k) if k > 0 => {
+                    self.stalled_since = None;
+                    for f in &frames[sent..sent + k] {
+                        self.health.bits += wire_bits(f);
                     }
-                    Err(e) if e.is_transient() => {
-                        let now = MonoTime::now();
-                        if !retried {
-                            retried = true;
-                            self.health.tx_retries += 1;
-                        }
-                        let since = *self.stalled_since.get_or_insert(now);
-                        if now.since(since) >= TX_STALL {
-                            while engine.poll_transmit().is_some() {}
-                            return Err(self.fault(
-                                bus_error::TX_QUEUE_FULL,
-                                format!(
-                                    "transmit queue full for {} ms ({e}): nothing acknowledges (cable, termination, drives unpowered?)",
-                                    TX_STALL.as_millis()
-                                ),
-                                e.errno(),
-                            ));
-                        }
-                        if now >= budget {
-                            self.health.tx_dropped += 1;
-                            break;
-                        }
-                        std::thread::sleep(TX_RETRY_PAUSE);
+                    self.health.frames_tx += k as u64;
+                    sent += k;
+                    retried = false;
+                }
+                Ok(_) => {
+                    if self.full_queue(engine, "no frame taken", None, &mut retried, budget)? {
+                        sent += 1;
                     }
-                    Err(e) => {
-                        while engine.poll_transmit().is_some() {}
-                        return Err(self.fault(e.bus_error(), e.to_string(), e.errno()));
+                }
+                Err(e) if e.is_transient() => {
+                    let errno = e.errno();
+                    if self.full_queue(engine, &e.to_string(), errno, &mut retried, budget)? {
+                        sent += 1;
                     }
+                }
+                Err(e) => {
+                    while engine.poll_transmit().is_some() {}
+                    return Err(self.fault(e.bus_error(), e.to_string(), e.errno()));
                 }
             }
         }
         Ok(())
+    }
+
+    /// The transmit queue is full for the next frame: counts the retry, faults the bus after
+    /// [`TX_STALL`], and says whether the frame is dropped (its cycle's budget is spent; true)
+    /// or is to be tried again after a short pause (false).
+    fn full_queue(
+        &mut self,
+        engine: &mut BusEngine,
+        error: &str,
+        errno: Option<i32>,
+        retried: &mut bool,
+        budget: MonoTime,
+    ) -> Result<bool, BusDown> {
+        let now = MonoTime::now();
+        if !*retried {
+            *retried = true;
+            self.health.tx_retries += 1;
+        }
+        let since = *self.stalled_since.get_or_insert(now);
+        if now.since(since) >= TX_STALL {
+            while engine.poll_transmit().is_some() {}
+            return Err(self.fault(
+                bus_error::TX_QUEUE_FULL,
+                format!(
+                    "transmit queue full for {} ms ({error}): nothing acknowledges (cable, termination, drives unpowered?)",
+                    TX_STALL.as_millis()
+                ),
+                errno,
+            ));
+        }
+        if now >= budget {
+            self.health.tx_dropped += 1;
+            *retried = false;
+            return Ok(true);
+        }
+        std::thread::sleep(TX_RETRY_PAUSE);
+        Ok(false)
     }
 
     /// The next frame received before `deadline`; `Ok(None)` at the deadline, or at once on a

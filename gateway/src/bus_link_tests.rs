@@ -314,3 +314,75 @@ fn the_load_is_measured_from_the_frames_sent_and_received() {
     assert_eq!((h.frames_tx, h.bits), (101, 100 * 55 + 65), "{h:?}");
     assert!((h.load_measured - 5565.0 / 100_000.0).abs() < 1e-9, "{h:?}");
 }
+
+/// A transport that takes at most `per_call` frames a call (as `sendmmsg` may), and records
+/// them and the calls.
+struct Takes {
+    per_call: usize,
+    got: Arc<Mutex<Vec<CanFrame>>>,
+    calls: Arc<Mutex<usize>>,
+}
+
+impl CanTransport for Takes {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        self.send_many(std::slice::from_ref(frame)).map(|_| ())
+    }
+    fn send_many(&mut self, frames: &[CanFrame]) -> Result<usize, TransportError> {
+        *self.calls.lock().unwrap() += 1;
+        let n = frames.len().min(self.per_call);
+        self.got.lock().unwrap().extend_from_slice(&frames[..n]);
+        Ok(n)
+    }
+    fn recv_until(&mut self, _: MonoTime) -> Result<Option<CanFrame>, TransportError> {
+        Ok(None)
+    }
+    fn name(&self) -> &str {
+        "takes"
+    }
+}
+
+/// An engine with `cycles` cycles' worth of frames queued, and those frames in order (from a
+/// twin engine fed the same).
+fn queued(cycles: usize) -> (BusEngine, Vec<CanFrame>) {
+    let mut engines = [fixture(None).engine, fixture(None).engine];
+    let now = MonoTime::now().to_instant();
+    for e in &mut engines {
+        e.start(now);
+        for _ in 0..cycles {
+            e.begin_cycle(now);
+        }
+    }
+    let [engine, mut twin] = engines;
+    let mut frames = Vec::new();
+    while let Some(f) = twin.poll_transmit() {
+        frames.push(f);
+    }
+    (engine, frames)
+}
+
+#[test]
+fn a_flush_hands_the_frames_over_in_batches_each_once_in_order() {
+    for per_call in [1, 3, SEND_BATCH] {
+        let (mut engine, want) = queued(40);
+        assert!(want.len() > SEND_BATCH, "{} frames queued", want.len());
+        let (got, calls) = (Arc::new(Mutex::new(Vec::new())), Arc::new(Mutex::new(0)));
+        let t = Takes {
+            per_call,
+            got: got.clone(),
+            calls: calls.clone(),
+        };
+        let mut link = BusLink::new(Box::new(t), None);
+        let budget = MonoTime::now().plus(Duration::from_millis(50));
+        assert_eq!(link.flush(&mut engine, budget), Ok(()));
+        assert_eq!(*got.lock().unwrap(), want, "{per_call} a call");
+        // The link takes up to SEND_BATCH frames off the engine at a time.
+        let expected: usize = want
+            .chunks(SEND_BATCH)
+            .map(|c| c.len().div_ceil(per_call))
+            .sum();
+        assert_eq!(*calls.lock().unwrap(), expected, "{per_call} a call");
+        let h = link.health();
+        assert_eq!(h.frames_tx, want.len() as u64);
+        assert_eq!((h.tx_retries, h.tx_dropped), (0, 0));
+    }
+}

@@ -229,6 +229,69 @@ fn a_full_transmit_queue_gives_enobufs_and_drains_when_released() {
     assert_eq!(peer.recv_until(soon(2000)).unwrap(), Some(f));
 }
 
+/// A cycle's frames go to the kernel in one `sendmmsg`: every kind of frame, in order, and a
+/// batch longer than one call takes is sent whole by the calls after.
+#[test]
+fn a_batch_of_frames_crosses_in_order() {
+    let vcan = OwnVcan::new("vcanmm");
+    let mut a = open(vcan.0);
+    let mut b = open(vcan.0);
+    let mut frames: Vec<CanFrame> = (0..40u16)
+        .map(|i| CanFrame::new(0x200 + i, &i.to_le_bytes()).unwrap())
+        .collect();
+    frames[3] = CanFrame::with_id(CanId::extended(0x18FF_50E5).unwrap(), &[9; 8]).unwrap();
+    frames[5] = CanFrame::remote(CanId::standard(0x701).unwrap(), 1).unwrap();
+    frames[7] = CanFrame::new(0x080, &[]).unwrap();
+    let first = a.send_many(&frames).unwrap();
+    assert_eq!(
+        first,
+        linegate::transport::SEND_BATCH,
+        "one call takes a full batch"
+    );
+    assert_eq!(a.send_many(&frames[first..]).unwrap(), frames.len() - first);
+    for f in &frames {
+        assert_eq!(b.recv_until(soon(2000)).unwrap().as_ref(), Some(f));
+    }
+    assert_eq!(b.recv_until(soon(50)).unwrap(), None);
+}
+
+/// A batch into a queue with room for 4 frames: the call queues 4 and says so; the next call,
+/// on the first refused frame, gives ENOBUFS (transient), as `send` does.
+#[test]
+fn a_batch_into_a_full_queue_stops_where_the_queue_is_full() {
+    let vcan = OwnVcan::new("vcanmq");
+    let plug = ["qdisc", "add", "dev", vcan.0, "root", "plug", "limit", "64"];
+    let added = std::process::Command::new("tc")
+        .args(plug)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !added {
+        sh("modprobe", &["sch_plug"]);
+        sh("tc", &plug);
+    }
+    let mut t = open(vcan.0);
+    let mut peer = open(vcan.0);
+    let frames: Vec<CanFrame> = (0..10u8)
+        .map(|i| CanFrame::new(0x201, &[i, 2, 3, 4]).unwrap())
+        .collect();
+    assert_eq!(
+        t.send_many(&frames).unwrap(),
+        4,
+        "64 bytes of 16-byte frames"
+    );
+    let e = t.send_many(&frames[4..]).unwrap_err();
+    assert_eq!(errno_of(&e), Some(libc::ENOBUFS), "{e}");
+    assert!(e.is_transient());
+    for f in &frames[..4] {
+        assert_eq!(peer.recv_until(soon(2000)).unwrap().as_ref(), Some(f));
+    }
+    assert_eq!(
+        peer.recv_until(soon(50)).unwrap(),
+        None,
+        "a refused frame went out"
+    );
+}
+
 /// The kernel's cyclic SYNC (CAN_BCM): the frames come in turn, a period apart as the kernel
 /// times them, carry the kernel's receive timestamp, and stop when the transport is closed.
 #[test]

@@ -39,6 +39,14 @@ impl<T: CanTransport, W: Write + Send> CanTransport for Recorder<T, W> {
         Ok(())
     }
 
+    fn send_many(&mut self, frames: &[CanFrame]) -> Result<usize, TransportError> {
+        let n = self.inner.send_many(frames)?;
+        for f in &frames[..n] {
+            self.record(f);
+        }
+        Ok(n)
+    }
+
     fn recv_until(&mut self, deadline: MonoTime) -> Result<Option<CanFrame>, TransportError> {
         let got = self.inner.recv_until(deadline)?;
         if let Some(f) = &got {

@@ -135,10 +135,27 @@ impl ControllerReport {
     }
 }
 
+/// Frames handed to the system in one call by [`CanTransport::send_many`] at most (a cycle's
+/// RPDOs, SYNC and heartbeat fit in one: 7 axes need 9).
+pub const SEND_BATCH: usize = 32;
+
 /// A CAN bus endpoint.
 pub trait CanTransport: Send {
     /// Queues `frame` for sending without waiting for the bus.
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError>;
+
+    /// Queues `frames` for sending, in order, in as few calls into the system as the transport
+    /// allows (SocketCAN: one `sendmmsg` for up to [`SEND_BATCH`] frames). Returns how many
+    /// were queued: all of them, or those before the first that could not be; `Err` only
+    /// when the first one could not be (the error of that frame). Never `Ok(0)` for frames.
+    fn send_many(&mut self, frames: &[CanFrame]) -> Result<usize, TransportError> {
+        for (i, f) in frames.iter().enumerate() {
+            if let Err(e) = self.send(f) {
+                return if i == 0 { Err(e) } else { Ok(i) };
+            }
+        }
+        Ok(frames.len())
+    }
 
     /// The next received frame, waiting at most until `deadline`; `Ok(None)` when the
     /// deadline passes first.
@@ -178,6 +195,9 @@ pub trait CanTransport: Send {
 impl<T: CanTransport + ?Sized> CanTransport for Box<T> {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         (**self).send(frame)
+    }
+    fn send_many(&mut self, frames: &[CanFrame]) -> Result<usize, TransportError> {
+        (**self).send_many(frames)
     }
     fn recv_until(&mut self, deadline: MonoTime) -> Result<Option<CanFrame>, TransportError> {
         (**self).recv_until(deadline)

@@ -20,7 +20,7 @@ use ::socketcan::{CanFrame as SockFrame, Socket, SocketOptions};
 use drives::CanFrame;
 
 use super::bcm::CyclicTx;
-use super::{CanTransport, ControllerReport, TransportError};
+use super::{CanTransport, ControllerReport, TransportError, SEND_BATCH};
 use crate::pacer::MonoTime;
 
 /// The error classes asked for: controller state changes (with their error counters),
@@ -107,11 +107,67 @@ pub fn interface_ready(interface: &str) -> bool {
 
 pub use drives::socketcan::{from_socketcan, to_socketcan};
 
+/// The kernel's `struct can_frame` of `frame` (linux/can.h): the identifier with its EFF and
+/// RTR flags, the length, the data.
+fn raw_frame(frame: &CanFrame) -> libc::can_frame {
+    // SAFETY: can_frame is plain old data; all zeros is a valid (empty) frame.
+    #[allow(unsafe_code)]
+    let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
+    raw.can_id = match frame.id() {
+        drives::CanId::Standard(id) => u32::from(id),
+        drives::CanId::Extended(id) => id | libc::CAN_EFF_FLAG,
+    };
+    if frame.is_remote() {
+        raw.can_id |= libc::CAN_RTR_FLAG;
+    }
+    raw.can_dlc = frame.dlc();
+    let data = frame.data();
+    raw.data[..data.len()].copy_from_slice(data);
+    raw
+}
+
 impl CanTransport for SocketCanTransport {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         self.socket
             .write_frame(&to_socketcan(frame))
             .map_err(|e| self.io(e))
+    }
+
+    /// One `sendmmsg` (a single system call) for up to [`SEND_BATCH`] frames, on the stack.
+    #[allow(unsafe_code)]
+    fn send_many(&mut self, frames: &[CanFrame]) -> Result<usize, TransportError> {
+        let frames = &frames[..frames.len().min(SEND_BATCH)];
+        if frames.is_empty() {
+            return Ok(0);
+        }
+        let mut raw = [raw_frame(&frames[0]); SEND_BATCH];
+        for (r, f) in raw.iter_mut().zip(frames).skip(1) {
+            *r = raw_frame(f);
+        }
+        // SAFETY: iovec and mmsghdr are plain old data; zeroed, then every field the kernel
+        // reads is set below.
+        let mut iov: [libc::iovec; SEND_BATCH] = unsafe { std::mem::zeroed() };
+        let mut msgs: [libc::mmsghdr; SEND_BATCH] = unsafe { std::mem::zeroed() };
+        for i in 0..frames.len() {
+            iov[i].iov_base = (&mut raw[i] as *mut libc::can_frame).cast();
+            iov[i].iov_len = std::mem::size_of::<libc::can_frame>();
+            msgs[i].msg_hdr.msg_iov = &mut iov[i];
+            msgs[i].msg_hdr.msg_iovlen = 1;
+        }
+        // SAFETY: a valid socket; `msgs` holds `frames.len()` headers, each pointing at one
+        // iovec that points at one can_frame, all alive for the call.
+        let n = unsafe {
+            libc::sendmmsg(
+                self.socket.as_raw_fd(),
+                msgs.as_mut_ptr(),
+                frames.len() as libc::c_uint,
+                libc::MSG_DONTWAIT,
+            )
+        };
+        if n < 0 {
+            return Err(self.io(std::io::Error::last_os_error()));
+        }
+        Ok(n as usize)
     }
 
     fn recv_until(&mut self, deadline: MonoTime) -> Result<Option<CanFrame>, TransportError> {
