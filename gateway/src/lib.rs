@@ -27,6 +27,7 @@ pub mod pacer;
 pub mod plan;
 pub mod run;
 pub mod runner;
+pub mod sd_notify;
 pub mod settings;
 pub mod sim_bus;
 pub mod simulate;

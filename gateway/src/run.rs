@@ -509,6 +509,8 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         tracing::info!(axis, file = %file.display(), "writing a per-cycle trace");
     }
     let (mut offset, mut group_offset, mut heater_offset) = (0, 0, 0);
+    // The buses whose thread runs (a sim bus that could not be built has none).
+    let mut running = Vec::new();
     for (i, bus) in settings.buses.iter().enumerate() {
         let engine = BusEngine::new(bus, demo_on(bus));
         let cfg = RunnerConfig {
@@ -550,6 +552,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             load_pct = round1(bus.plan().load().load * 100.0),
             "bus started"
         );
+        running.push((i, bus.name.clone()));
         runners.push((
             bus.name.clone(),
             std::thread::Builder::new()
@@ -658,6 +661,10 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
                 }
             });
         }
+        let notifier = crate::sd_notify::Notifier::from_env().map(std::sync::Arc::new);
+        if let Some(n) = &notifier {
+            tokio::spawn(notify_systemd(n.clone(), image.clone(), running.clone()));
+        }
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
         let sleep = async {
             match opts.duration {
@@ -669,6 +676,11 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT: controlled stop"),
             _ = term.recv() => tracing::info!("SIGTERM: controlled stop"),
             _ = sleep => tracing::info!("run time over: controlled stop"),
+        }
+        if let Some(n) = &notifier {
+            if let Err(e) = n.send("STOPPING=1") {
+                tracing::warn!("systemd notification STOPPING=1 not sent: {e}");
+            }
         }
         anyhow::Ok(())
     })?;
@@ -688,6 +700,67 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// The `Type=notify` protocol (see `sd_notify`): READY=1 once every running bus thread has
+/// cycled (the listeners are bound before this task starts), then, if systemd asked for a
+/// watchdog, WATCHDOG=1 at half its period while every bus thread still cycles. A bus that
+/// stops cycling gets an ERROR and no ping: systemd restarts the service after `WatchdogSec`.
+async fn notify_systemd(
+    n: std::sync::Arc<crate::sd_notify::Notifier>,
+    image: Arc<ProcessImage>,
+    running: Vec<(usize, String)>,
+) {
+    let counts = |image: &ProcessImage| -> Vec<u64> {
+        let s = image.status();
+        running
+            .iter()
+            .map(|(b, _)| s.gateway.bus_timing.get(*b).map_or(0, |t| t.cycles))
+            .collect()
+    };
+    let mut check = crate::sd_notify::CyclingCheck::default();
+    while check.check(&counts(&image)).is_err() {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let ready = format!(
+        "READY=1\nSTATUS=running, {} bus threads cycling",
+        running.len()
+    );
+    match n.send(&ready) {
+        Ok(()) => tracing::info!("systemd: ready"),
+        Err(e) => tracing::warn!("systemd notification READY=1 not sent: {e}"),
+    }
+    let Some(period) = n.watchdog() else {
+        return;
+    };
+    let mut every = tokio::time::interval(period / 2);
+    every.tick().await;
+    let mut stalled_before = false;
+    loop {
+        every.tick().await;
+        match check.check(&counts(&image)) {
+            Ok(()) => {
+                stalled_before = false;
+                if let Err(e) = n.send("WATCHDOG=1") {
+                    tracing::warn!("systemd watchdog ping not sent: {e}");
+                }
+            }
+            Err(stalled) => {
+                if !stalled_before {
+                    let names: Vec<&str> = stalled
+                        .iter()
+                        .filter_map(|&k| running.get(k))
+                        .map(|(_, name)| name.as_str())
+                        .collect();
+                    tracing::error!(
+                        buses = ?names,
+                        "a bus thread stopped cycling: no systemd watchdog ping (systemd restarts the service after WatchdogSec)"
+                    );
+                }
+                stalled_before = true;
+            }
+        }
+    }
 }
 
 /// A WARN if the TLS key's file may be read by its group or by others.
