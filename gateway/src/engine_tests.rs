@@ -473,15 +473,21 @@ fn a_drive_that_lost_the_gateway_faults_its_axis_until_a_reset() {
     reset_and_expect_running(&mut b, 1);
 }
 
-#[test]
-fn a_heartbeat_that_resumes_without_a_boot_up_brings_the_drive_back_after_a_reset() {
-    // A loose connector: the drive is silent for 0.5 s, then talks again; it never rebooted.
+/// A loose connector: the knife's drive, running enabled, is silent for 0.5 s (its heartbeat
+/// lost), then talks again; it never rebooted. Returns the bench the moment it talks again.
+fn heartbeat_lost_then_back() -> Bench {
     let mut b = Bench::new();
     b.run(300, &[enable(), enable()]);
     b.drives[0].alive = false;
     b.run(500, &[enable(), enable()]);
     assert_eq!(b.engine.links()[0].1, DriveLink::Lost);
     b.drives[0].alive = true;
+    b
+}
+
+#[test]
+fn a_heartbeat_that_resumes_without_a_boot_up_brings_the_drive_back_after_a_reset() {
+    let mut b = heartbeat_lost_then_back();
     b.run(500, &[enable(), enable()]);
     assert_eq!(
         b.engine.links()[0].1,
@@ -501,12 +507,7 @@ fn a_heartbeat_that_resumes_without_a_boot_up_brings_the_drive_back_after_a_rese
 /// over, the disable then landed and the axis raised 0xFF0A (the drive stopped by itself).
 #[test]
 fn a_reset_right_after_the_heartbeat_resumes_enables_the_drive() {
-    let mut b = Bench::new();
-    b.run(300, &[enable(), enable()]);
-    b.drives[0].alive = false;
-    b.run(500, &[enable(), enable()]);
-    assert_eq!(b.engine.links()[0].1, DriveLink::Lost);
-    b.drives[0].alive = true;
+    let mut b = heartbeat_lost_then_back();
     let mut cycles = 0;
     while b.engine.links()[0].1 != DriveLink::Online {
         b.run(1, &[enable(), enable()]);

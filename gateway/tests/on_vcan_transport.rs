@@ -110,6 +110,20 @@ fn errno_of(e: &TransportError) -> Option<i32> {
     e.errno()
 }
 
+/// Puts the `plug` queueing discipline (sch_plug; scripts/can-runner loads it into
+/// User-Mode Linux) on `iface` with room for 64 bytes: 4 frames are held, then ENOBUFS.
+fn plug(iface: &str) {
+    let plug = ["qdisc", "add", "dev", iface, "root", "plug", "limit", "64"];
+    let added = std::process::Command::new("tc")
+        .args(plug)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !added {
+        sh("modprobe", &["sch_plug"]);
+        sh("tc", &plug);
+    }
+}
+
 /// The TPDO cut-off of a cycle is half a period after SYNC: at 1 ms, 500 us. `poll(2)` counts
 /// whole milliseconds, so the receive used to come back a millisecond late; `ppoll` keeps the
 /// deadline to the scheduler's precision. The median over many waits, so a descheduled
@@ -178,16 +192,7 @@ fn an_interface_taken_down_gives_enetdown_and_works_again_once_up() {
 fn a_full_transmit_queue_gives_enobufs_and_drains_when_released() {
     use linegate::image::bus_error;
     let vcan = OwnVcan::new("vcanq");
-    // The `plug` discipline (sch_plug; scripts/can-runner loads it into User-Mode Linux).
-    let plug = ["qdisc", "add", "dev", vcan.0, "root", "plug", "limit", "64"];
-    let added = std::process::Command::new("tc")
-        .args(plug)
-        .status()
-        .is_ok_and(|s| s.success());
-    if !added {
-        sh("modprobe", &["sch_plug"]);
-        sh("tc", &plug);
-    }
+    plug(vcan.0);
     let mut t = open(vcan.0);
     let mut peer = open(vcan.0);
     let f = CanFrame::new(0x201, &[1, 2, 3, 4]).unwrap();
@@ -260,15 +265,7 @@ fn a_batch_of_frames_crosses_in_order() {
 #[test]
 fn a_batch_into_a_full_queue_stops_where_the_queue_is_full() {
     let vcan = OwnVcan::new("vcanmq");
-    let plug = ["qdisc", "add", "dev", vcan.0, "root", "plug", "limit", "64"];
-    let added = std::process::Command::new("tc")
-        .args(plug)
-        .status()
-        .is_ok_and(|s| s.success());
-    if !added {
-        sh("modprobe", &["sch_plug"]);
-        sh("tc", &plug);
-    }
+    plug(vcan.0);
     let mut t = open(vcan.0);
     let mut peer = open(vcan.0);
     let frames: Vec<CanFrame> = (0..10u8)
