@@ -33,5 +33,6 @@ pub fn scenarios() -> Vec<scenario::ScenarioDef> {
     v.extend(axis_scenarios::all());
     v.extend(arm::scenarios());
     v.extend(process::scenarios());
+    v.extend(motion::flow_wrapper::scenarios());
     v
 }

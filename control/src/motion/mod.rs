@@ -20,6 +20,7 @@
 //! accelerations per second squared.
 
 pub mod cam;
+pub mod flow_wrapper;
 pub mod gear;
 pub mod laws;
 pub mod master;

@@ -1,0 +1,202 @@
+//! How each axis follows its reference in the flow-wrapper scenario: perfectly (the
+//! measurement's zero) or as a simulated servo under one of the three controllers, and the
+//! PID's integral rate picked by grid search.
+
+use crate::axis::controller::{AxisModel, Pid};
+use crate::axis::{
+    AxisController, AxisMeasurement, AxisParams, AxisPlant, AxisReference, SyncDelay,
+};
+use crate::axis_scenarios::{DT_S, KI_GRID, WN};
+use crate::ii::{IiConfig, IiController};
+use std::ops::Range;
+
+/// How an axis follows its reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Tracking {
+    /// Perfectly: the actual position and velocity are the reference's. The measurement's zero.
+    Ideal,
+    /// The I&I adaptive loop with [`IiConfig::new`] at [`WN`].
+    Ii,
+    /// PID with static friction feedforward at [`WN`] and this integral rate (1/s).
+    PidFf {
+        /// Integral rate (1/s).
+        ki_per_s: f64,
+    },
+    /// PID at [`WN`] with this integral rate (1/s).
+    Pid {
+        /// Integral rate (1/s).
+        ki_per_s: f64,
+    },
+}
+
+impl Tracking {
+    /// The integral rate (1/s): the PID's, or the I&I's fixed one; `None` for [`Tracking::Ideal`].
+    pub fn integral_rate_per_s(&self, plant: &AxisParams) -> Option<f64> {
+        match *self {
+            Tracking::Ideal => None,
+            Tracking::Ii => Some(ii_config(plant).integral_rate_per_s),
+            Tracking::PidFf { ki_per_s } | Tracking::Pid { ki_per_s } => Some(ki_per_s),
+        }
+    }
+}
+
+fn ii_config(plant: &AxisParams) -> IiConfig {
+    IiConfig::new(AxisModel::from(plant), plant.friction, WN)
+}
+
+/// What one axis did over a run: the true position and velocity at each period's sample.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct AxisTrack {
+    /// True position (rad) at each sample.
+    pub position_rad: Vec<f64>,
+    /// True velocity (rad/s) at each sample.
+    pub velocity_radps: Vec<f64>,
+    /// Command sent at each sample (N m); 0 for [`Tracking::Ideal`].
+    pub command_nm: Vec<f64>,
+    /// True if the run stopped early because |error| exceeded 10 rad or went non-finite; the
+    /// vectors then end there.
+    pub diverged: bool,
+}
+
+/// Simulates one axis following `refs` (one per period) with `tracking`, in the order of
+/// [`crate::axis_scenarios::simulate`]: sample, control, the bus delay, the plant's period.
+pub fn track_axis(plant: &AxisParams, refs: &[AxisReference], tracking: Tracking) -> AxisTrack {
+    let model = AxisModel::from(plant);
+    let mut ctrl: Box<dyn AxisController> = match tracking {
+        Tracking::Ideal => {
+            return AxisTrack {
+                position_rad: refs.iter().map(|r| r.position_rad).collect(),
+                velocity_radps: refs.iter().map(|r| r.velocity_radps).collect(),
+                command_nm: vec![0.0; refs.len()],
+                diverged: false,
+            }
+        }
+        Tracking::Ii => Box::new(IiController::new(ii_config(plant))),
+        Tracking::PidFf { ki_per_s } => {
+            Box::new(Pid::new(model, WN, ki_per_s).with_friction_ff(plant.friction))
+        }
+        Tracking::Pid { ki_per_s } => Box::new(Pid::new(model, WN, ki_per_s)),
+    };
+    let start = refs.first().map_or(0.0, |r| r.position_rad);
+    let mut p = AxisPlant::new(*plant).with_position_rad(start);
+    let mut delay = SyncDelay::new(true);
+    let mut track = AxisTrack {
+        position_rad: Vec::with_capacity(refs.len()),
+        velocity_radps: Vec::with_capacity(refs.len()),
+        command_nm: Vec::with_capacity(refs.len()),
+        diverged: false,
+    };
+    for r in refs {
+        let e = p.position_rad() - r.position_rad;
+        if !e.is_finite() || e.abs() > 10.0 {
+            track.diverged = true;
+            break;
+        }
+        track.position_rad.push(p.position_rad());
+        track.velocity_radps.push(p.velocity_radps());
+        let meas = AxisMeasurement {
+            position_rad: p.position_measured_rad(),
+            velocity_radps: p.velocity_estimate_radps(),
+            command_applied: p.command_applied(),
+            true_friction_nm: None,
+        };
+        let out = ctrl.step(&meas, r, DT_S);
+        track.command_nm.push(out.command);
+        p.step(delay.push(out.command), DT_S);
+    }
+    track
+}
+
+/// The best integral rate from [`KI_GRID`] for one axis, PID with (`friction_ff`) or
+/// without static friction feedforward: the lowest RMS tracking error over the measured
+/// periods (a diverged run loses).
+pub fn best_ki_per_s(
+    plant: &AxisParams,
+    refs: &[AxisReference],
+    measured: Range<usize>,
+    friction_ff: bool,
+) -> f64 {
+    let mut best = (f64::INFINITY, KI_GRID[0]);
+    for &ki_per_s in KI_GRID.iter() {
+        let tracking = if friction_ff {
+            Tracking::PidFf { ki_per_s }
+        } else {
+            Tracking::Pid { ki_per_s }
+        };
+        let t = track_axis(plant, refs, tracking);
+        let rms = if t.diverged {
+            f64::INFINITY
+        } else {
+            let sum: f64 = measured
+                .clone()
+                .filter_map(|k| Some(t.position_rad.get(k)? - refs.get(k)?.position_rad))
+                .map(|e| e * e)
+                .sum();
+            (sum / measured.len().max(1) as f64).sqrt()
+        };
+        if rms < best.0 {
+            best = (rms, ki_per_s);
+        }
+    }
+    best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::flow_wrapper::{FlowWrapper, Profile, Timing};
+
+    fn steady(ppm: f64) -> (FlowWrapper, crate::motion::flow_wrapper::MasterRun) {
+        let m = FlowWrapper::standard().unwrap();
+        let timing = Timing {
+            settle_s: 1.0,
+            measure_s: 2.0,
+        };
+        let run = m.master_run(Profile::Steady { ppm }, timing).unwrap();
+        (m, run)
+    }
+
+    #[test]
+    fn ideal_tracking_is_the_reference_and_a_servo_is_not() {
+        let (m, run) = steady(120.0);
+        let refs = m.references(&run).unwrap();
+        let ideal = track_axis(m.jaw_plant(), &refs.jaw, Tracking::Ideal);
+        assert_eq!(ideal.position_rad.len(), refs.jaw.len());
+        assert!(ideal.command_nm.iter().all(|&u| u == 0.0));
+        for (p, r) in ideal.position_rad.iter().zip(&refs.jaw) {
+            assert_eq!(*p, r.position_rad);
+        }
+        let servo = track_axis(m.jaw_plant(), &refs.jaw, Tracking::Ii);
+        assert!(!servo.diverged);
+        let k = run.measured.start;
+        let e = servo.position_rad[k] - refs.jaw[k].position_rad;
+        assert!(e != 0.0 && e.abs() < 0.05, "{e}");
+        // The jaw's plant needs torque to follow its cam; the command stays within the drive.
+        let peak = servo.command_nm.iter().fold(0.0f64, |a, u| a.max(u.abs()));
+        assert!(peak > 1.0 && peak < m.jaw_plant().command_limit, "{peak}");
+    }
+
+    /// The uncompensated friction of the film roller (a constant torque at a constant speed)
+    /// needs integral action: the grid does not pick 0 for the bare PID.
+    #[test]
+    fn the_grid_gives_the_bare_pid_integral_action() {
+        let (m, run) = steady(120.0);
+        let refs = m.references(&run).unwrap();
+        let ki = best_ki_per_s(m.film_plant(), &refs.film, run.measured.clone(), false);
+        assert!(KI_GRID.contains(&ki) && ki > 0.0, "{ki}");
+    }
+
+    #[test]
+    fn the_integral_rate_is_reported() {
+        let p = crate::motion::flow_wrapper::jaw_plant();
+        assert_eq!(Tracking::Ideal.integral_rate_per_s(&p), None);
+        assert_eq!(
+            Tracking::Pid { ki_per_s: 20.0 }.integral_rate_per_s(&p),
+            Some(20.0)
+        );
+        assert_eq!(
+            Tracking::Ii.integral_rate_per_s(&p),
+            Some(IiConfig::new(AxisModel::from(&p), p.friction, WN).integral_rate_per_s)
+        );
+    }
+}
