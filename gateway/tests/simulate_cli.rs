@@ -59,3 +59,57 @@ fn simulate_unknown_scenario_fails_with_the_list() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("srv02-reversal"));
 }
+
+/// The flow wrapper: a row per controller and line rate, with the cut and seal columns, and
+/// the same numbers in the JSON (the whole registered scenario, about 10 s in a test build).
+#[test]
+fn simulate_flow_wrapper_prints_controller_by_line_rate() {
+    let dir = std::env::temp_dir().join(format!("linegate-flow-wrapper-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("out.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_linegate"))
+        .args(["simulate", "--scenario", "flow-wrapper", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8(out.stdout).unwrap();
+    for word in [
+        "flow-wrapper",
+        "ppm_to",
+        "cut_p99_mm",
+        "seal_pct",
+        "ramp_jaw_mm",
+    ] {
+        assert!(table.contains(word), "table lacks {word}:\n{table}");
+    }
+    let rows: Vec<&str> = table
+        .lines()
+        .filter(|l| {
+            ["ii ", "pid_ff ", "pid "]
+                .iter()
+                .any(|c| l.trim_start().starts_with(c))
+        })
+        .collect();
+    assert_eq!(rows.len(), 12, "{table}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["scenarios"].as_array().unwrap();
+    assert_eq!(rows.len(), 12);
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r["scenario"], "flow-wrapper");
+        assert_eq!(r["controller"], ["ii", "pid_ff", "pid"][i % 3]);
+        assert_eq!(r["ppm"], [60.0, 120.0, 200.0, 60.0][i / 3]);
+        assert_eq!(r["ppm_to"].is_null(), i < 9, "{r}");
+        for key in ["cut_p50_mm", "cut_p99_mm", "cut_max_mm", "seal_pct"] {
+            assert!(r[key].as_f64().is_some_and(|x| x >= 0.0), "{key} in {r}");
+        }
+        assert_eq!(r["ramp_jaw_mm"].is_null(), i < 9, "{r}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
