@@ -126,9 +126,6 @@ pub struct FlowRun {
     pub trace: Trace,
 }
 
-/// The controllers of the scenario, in row order.
-pub const CONTROLLERS: [&str; 3] = ["ii", "pid_ff", "pid"];
-
 /// Runs the three controllers on one profile: the master, the references, the PID grid
 /// searches per axis, both axes under each controller, the metrics. With `record` a trace every
 /// 5 ms: line rate, both phase errors (mm of film), the last cut's error, the jaw torque.
