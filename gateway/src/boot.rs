@@ -26,11 +26,13 @@ use std::time::Duration;
 
 use drives::master::{Master, MasterEvent};
 use drives::nmt::{HeartbeatEvent, NmtCommand};
+use drives::od::DataType;
 use drives::sdo::{ReceivedAbort, SdoAbortCode, SdoClientEvent};
 use drives::{Instant, NodeId};
 
 use crate::plan::{STATUS_EVENT_TIMER_MS, STATUS_INHIBIT_MS};
 use crate::settings::validated::Identity;
+use crate::settings::{AxisSettings, BusSettings};
 use crate::supervision::{
     NodeSupervision, SupervisionObject, ABORT_CONNECTION, CONSUMER_HEARTBEAT, ERROR_BEHAVIOUR,
     OUTPUT_ERROR_MODE, OUTPUT_ERROR_VALUE, RPDO_DEADLINE,
@@ -50,11 +52,13 @@ pub enum Step {
         tolerance: f64,
         what: &'static str,
     },
-    /// Write an entry. `optional`: "object does not exist" skips it; `supervision`: a
-    /// supervision object, whose absence is noted rather than failing the boot.
+    /// Write an entry of type `data_type` (what `linegate check` compares with a drive's EDS).
+    /// `optional`: "object does not exist" skips it; `supervision`: a supervision object, whose
+    /// absence is noted rather than failing the boot.
     Write {
         index: u16,
         sub: u8,
+        data_type: DataType,
         data: Vec<u8>,
         optional: bool,
         supervision: Option<SupervisionObject>,
@@ -68,6 +72,7 @@ impl Step {
         Step::Write {
             index,
             sub,
+            data_type: DataType::Unsigned8,
             data: vec![v],
             optional: false,
             supervision: None,
@@ -77,6 +82,7 @@ impl Step {
         Step::Write {
             index,
             sub,
+            data_type: DataType::Unsigned16,
             data: v.to_le_bytes().to_vec(),
             optional: false,
             supervision: None,
@@ -86,6 +92,7 @@ impl Step {
         Step::Write {
             index,
             sub,
+            data_type: DataType::Unsigned32,
             data: v.to_le_bytes().to_vec(),
             optional: false,
             supervision: None,
@@ -97,11 +104,12 @@ impl Step {
         }
         self
     }
-    /// A write of supervision object `o` with `data`.
-    fn supervise(o: SupervisionObject, data: Vec<u8>) -> Self {
+    /// A write of supervision object `o`, of type `data_type`, with `data`.
+    fn supervise(o: SupervisionObject, data_type: DataType, data: Vec<u8>) -> Self {
         Step::Write {
             index: o.index,
             sub: o.sub,
+            data_type,
             data,
             optional: false,
             supervision: Some(o),
@@ -138,6 +146,23 @@ pub struct BootConfig {
     pub heater_tpdo_every: Option<u8>,
     /// How the node is told to watch the gateway.
     pub supervision: NodeSupervision,
+}
+
+impl BootConfig {
+    /// What the boot of axis `a` on `bus` needs: used by the engine and by `linegate check`.
+    pub fn for_axis(bus: &BusSettings, a: &AxisSettings) -> Self {
+        BootConfig {
+            node: NodeId::new(a.node_id).expect("validated node id"),
+            identity: a.identity,
+            heartbeat_ms: bus.heartbeat_period.as_millis() as u16,
+            cycle: bus.cycle,
+            rated_torque_nm: a.rated_torque_nm,
+            boot_timeout: bus.boot_timeout,
+            retries: bus.retries,
+            heater_tpdo_every: None,
+            supervision: NodeSupervision::for_axis(&bus.master, a),
+        }
+    }
 }
 
 /// COB-ID "PDO does not exist / not valid" bit (CiA 301 §7.5.2.35, bit 31).
@@ -184,8 +209,16 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
         tolerance: 0.01,
         what: "motor rated torque [mN m]",
     });
-    steps.push(Step::write_u8(0x6060, 0, 10)); // cyclic synchronous torque
-                                               // A PDO: disable, clear the mapping, map, count, transmission type (and timers), enable.
+    // 6060h is INTEGER8 (CiA 402-2 §6.8.1): 10, cyclic synchronous torque.
+    steps.push(Step::Write {
+        index: 0x6060,
+        sub: 0,
+        data_type: DataType::Integer8,
+        data: vec![10],
+        optional: false,
+        supervision: None,
+    });
+    // A PDO: disable, clear the mapping, map, count, transmission type (and timers), enable.
     let mut pdo = |comm: u16,
                    map: u16,
                    cob: u32,
@@ -265,26 +298,41 @@ fn supervision_steps(s: &NodeSupervision, steps: &mut Vec<Step>) {
             }
             steps.push(Step::supervise(
                 ABORT_CONNECTION,
+                DataType::Integer16,
                 r.code().to_le_bytes().to_vec(),
             ));
         }
         None => {
-            steps.push(Step::supervise(OUTPUT_ERROR_MODE, vec![1]));
+            steps.push(Step::supervise(
+                OUTPUT_ERROR_MODE,
+                DataType::Unsigned8,
+                vec![1],
+            ));
             steps.push(Step::supervise(
                 OUTPUT_ERROR_VALUE,
+                DataType::Integer32,
                 0i32.to_le_bytes().to_vec(),
             ));
         }
     }
     // 1: no change of NMT state; the CiA 402 reaction (or the output's error value) acts.
-    steps.push(Step::supervise(ERROR_BEHAVIOUR, vec![1]));
+    steps.push(Step::supervise(
+        ERROR_BEHAVIOUR,
+        DataType::Unsigned8,
+        vec![1],
+    ));
     if let Some(ms) = s.rpdo_deadline_ms {
-        steps.push(Step::supervise(RPDO_DEADLINE, ms.to_le_bytes().to_vec()));
+        steps.push(Step::supervise(
+            RPDO_DEADLINE,
+            DataType::Unsigned16,
+            ms.to_le_bytes().to_vec(),
+        ));
     }
     if let Some(ms) = s.consumer_timeout_ms {
         let entry = (u32::from(s.master_node_id) << 16) | u32::from(ms);
         steps.push(Step::supervise(
             CONSUMER_HEARTBEAT,
+            DataType::Unsigned32,
             entry.to_le_bytes().to_vec(),
         ));
     }

@@ -303,7 +303,6 @@ impl BusEngine {
                 supervision,
             })
         };
-        let axis_supervision = |a| NodeSupervision::for_axis(&m, a);
         let heater_supervision = |h| NodeSupervision::for_heater(&m, h, bus.cycle);
         let slot = |node, unit, boot| Slot {
             node,
@@ -333,13 +332,7 @@ impl BusEngine {
                 slot(
                     node,
                     Unit::Axis(Box::new(rt)),
-                    boot(
-                        node,
-                        a.identity,
-                        a.rated_torque_nm,
-                        None,
-                        axis_supervision(a),
-                    ),
+                    Boot::new(BootConfig::for_axis(bus, a)),
                 )
             })
             .collect();
