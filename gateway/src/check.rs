@@ -130,11 +130,21 @@ pub fn report(settings: &Settings) -> (String, bool) {
     (out, warned)
 }
 
-/// Runs the command: prints the report, returns the process exit code.
+/// Exit code of a configuration whose drives (by their EDS) cannot take the boot.
+pub const EXIT_EDS_REFUSED: i32 = 1;
+
+/// Runs the command: prints the report and each axis' EDS check, returns the process exit code
+/// (0, or [`EXIT_EDS_REFUSED`] when a drive's EDS says it cannot take the boot).
 pub fn run(path: &Path) -> Result<i32, SettingsError> {
     let settings = Settings::load(path)?;
     let (text, _warned) = report(&settings);
     print!("{text}");
+    let (eds, eds_ok) = crate::eds_check::check_settings(&settings, &path.display().to_string())?;
+    print!("{eds}");
+    if !eds_ok {
+        println!("configuration refused: a drive's EDS says it cannot take the boot (see MISSING / REFUSED above)");
+        return Ok(EXIT_EDS_REFUSED);
+    }
     println!("configuration OK");
     Ok(0)
 }

@@ -14,6 +14,7 @@ pub mod check;
 pub mod cli;
 pub mod cycle_clock;
 pub mod drive_access;
+pub mod eds_check;
 pub mod eds_cmd;
 pub mod engine;
 pub mod group;
@@ -44,3 +45,6 @@ mod axis_tests;
 
 #[cfg(test)]
 mod engine_tests;
+
+#[cfg(test)]
+mod eds_check_tests;

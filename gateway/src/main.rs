@@ -9,10 +9,6 @@ use linegate::settings::Settings;
 /// command-line usage errors.
 const EXIT_BAD_INPUT: u8 = 1;
 
-/// Largest EDS or DCF file `linegate eds` reads (the largest device descriptions are a few
-/// hundred kilobytes).
-const MAX_EDS_BYTES: u64 = 16 << 20;
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if !matches!(cli.command, Command::Run { .. }) {
@@ -65,25 +61,16 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
-        Command::Eds { path } => {
-            let bytes = match linegate::settings::read_bounded(&path, MAX_EDS_BYTES) {
-                Ok(b) => b,
-                Err(e) => {
-                    eprintln!("error: {}: {e}", path.display());
-                    return ExitCode::from(EXIT_BAD_INPUT);
-                }
-            };
-            match drives::eds::read_eds(&String::from_utf8_lossy(&bytes)) {
-                Ok(eds) => {
-                    print!("{}", linegate::eds_cmd::format_summary(&eds));
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {}: {e}", path.display());
-                    ExitCode::from(EXIT_BAD_INPUT)
-                }
+        Command::Eds { path } => match linegate::eds_check::read_eds_file(&path) {
+            Ok(eds) => {
+                print!("{}", linegate::eds_cmd::format_summary(&eds));
+                ExitCode::SUCCESS
             }
-        }
+            Err(e) => {
+                eprintln!("error: {}: {e}", path.display());
+                ExitCode::from(EXIT_BAD_INPUT)
+            }
+        },
         Command::Regmap { config, format } => match Settings::load(&config) {
             Ok(settings) => {
                 let map = RegisterMap::new(&settings);

@@ -445,6 +445,19 @@ async fn bind_listeners(
 /// Runs the service until a signal (or `opts.duration`).
 pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     let settings = Settings::load(path)?;
+    // The check of `linegate check`, before any bus is opened: a drive whose EDS says it cannot
+    // take the boot stops the whole start (its boot would fail, or leave it unsupervised).
+    let (eds, eds_ok) = crate::eds_check::check_settings(&settings, &path.display().to_string())?;
+    for line in eds.lines() {
+        tracing::info!("{line}");
+    }
+    if !eds_ok {
+        anyhow::bail!(
+            "{}: a drive's EDS says it cannot take the boot; not starting (run `linegate check --config {}` for the list)",
+            path.display(),
+            path.display()
+        );
+    }
     let total = |f: fn(&crate::settings::BusSettings) -> usize| -> usize {
         settings.buses.iter().map(f).sum()
     };

@@ -447,6 +447,11 @@ pub struct AxisFile {
     pub allow_unsupervised: bool,
     #[serde(default)]
     pub settling: SettlingFile,
+    /// The drive's EDS or DCF (relative to the configuration file's directory): `linegate
+    /// check` and `linegate run` verify against it that the drive can take the boot's writes
+    /// and PDO mappings. No file: nothing is checked before the bus.
+    #[serde(default)]
+    pub eds: Option<String>,
 }
 
 /// `identity = { vendor_id = ..., product_code = ... }`

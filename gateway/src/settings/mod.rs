@@ -144,7 +144,17 @@ impl Settings {
                 e.utf8_error().valid_up_to()
             ))
         })?;
-        Self::from_toml_str(&text, &shown, env)
+        let mut settings = Self::from_toml_str(&text, &shown, env)?;
+        // `eds` paths are relative to the file's directory, not to the working directory.
+        let dir = path.parent().unwrap_or(Path::new(""));
+        for a in settings.buses.iter_mut().flat_map(|b| b.axes.iter_mut()) {
+            if let Some(p) = a.eds.as_mut() {
+                if p.is_relative() {
+                    *p = dir.join(&*p);
+                }
+            }
+        }
+        Ok(settings)
     }
 
     /// Parses and validates TOML text; `origin` names it in errors. `env`: the variables to

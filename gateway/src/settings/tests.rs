@@ -70,6 +70,7 @@ fn a_minimal_file_yields_every_documented_default() {
         crate::supervision::CommErrorReaction::QuickStop
     );
     assert!(!a.allow_unsupervised);
+    assert_eq!(a.eds, None);
     assert_eq!(a.controller, ControllerKind::Ii);
     assert_eq!(a.identity, None);
     assert_eq!(a.encoder_counts_per_rev, 131_072);
@@ -1087,5 +1088,27 @@ fn an_endless_axis_has_no_soft_limits() {
     assert_eq!(
         (a.soft_min_rad, a.soft_max_rad),
         (f64::NEG_INFINITY, f64::INFINITY)
+    );
+}
+
+#[test]
+fn an_axis_eds_is_relative_to_the_configuration_file_and_never_empty() {
+    let (key, reason) = refusal(&format!("{MINIMAL}eds = \" \"\n"));
+    assert_eq!(key, "bus[0].axis[0].eds");
+    assert!(reason.contains("is empty"), "{reason}");
+    let dir = std::env::temp_dir().join(format!("linegate-eds-key-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("g.toml");
+    std::fs::write(
+        &path,
+        format!("{MINIMAL}eds = \"drives/x.eds\"\n[[bus.axis]]\nname = \"b\"\nnode_id = 2\neds = \"/abs/y.dcf\"\n"),
+    )
+    .unwrap();
+    let s = Settings::load_with_env(&path, Some(HashMap::new())).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(s.buses[0].axes[0].eds, Some(dir.join("drives/x.eds")));
+    assert_eq!(
+        s.buses[0].axes[1].eds,
+        Some(Path::new("/abs/y.dcf").to_path_buf())
     );
 }

@@ -335,6 +335,9 @@ pub struct AxisSettings {
     pub position_window_time: Duration,
     /// At standstill: |velocity| within this, for `position_window_time` [rad/s].
     pub standstill_velocity_rad_s: f64,
+    /// The drive's EDS/DCF (`eds`), resolved against the configuration file's directory by
+    /// [`Settings::load`](super::Settings::load); read by [`crate::eds_check`].
+    pub eds: Option<std::path::PathBuf>,
 }
 
 impl AxisSettings {
@@ -1642,5 +1645,11 @@ fn validate_axis(
             1e4,
             "rad/s",
         )?,
+        eds: match a.eds.as_deref() {
+            Some(p) if p.trim().is_empty() => {
+                return refuse(k("eds"), "is empty, must be the path of an EDS or DCF file")
+            }
+            p => p.map(std::path::PathBuf::from),
+        },
     })
 }

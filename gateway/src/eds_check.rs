@@ -1,0 +1,390 @@
+//! Whether a drive, as its EDS/DCF describes it, can take the boot of [`crate::boot`]: checked
+//! by `linegate check` and at the start of `linegate run`, before anything touches the bus.
+//!
+//! Pure: a dictionary (read from the file by `drives::eds`) and the boot's steps in, an
+//! [`EdsReport`] out. The objects checked are the steps of [`crate::boot::plan`] themselves,
+//! so the check cannot drift from what the boot writes:
+//! - a **write** needs the sub-object, a writable access type (`rw`, `wo`, `rww`, `rwr`) and a
+//!   data type of the width the boot writes (a signed and an unsigned integer of the same width
+//!   are compatible: the SDO carries the bytes, CiA 301 §7.2.4.3.3, and every value the boot
+//!   writes fits both); a write the boot marks optional ("where the drive has it") may be
+//!   absent, and is listed as skipped;
+//! - a **read** (1018h identity, 6076h rated torque) needs the sub-object, readable;
+//! - a **mapping entry** written into 1600h.. (RPDO) or 1A00h.. (TPDO) needs the mapped object,
+//!   `PDOMapping=1`, the entry's bit length equal to its type's, and writable (RPDO) or
+//!   readable (TPDO); the mapping object's sub-indices bound the number of entries, and the
+//!   communication and mapping objects present bound the number of PDOs (both as writes);
+//! - a **supervision** write (see [`crate::supervision`]) that is absent or read-only is what
+//!   the boot notes as missing: the node is then judged by
+//!   [`NodeSupervision::is_supervised`] and `allow_unsupervised`, as the engine judges it.
+use std::fmt::Write as _;
+use std::path::Path;
+
+use drives::eds::Eds;
+use drives::od::{AccessType, DataType, ObjectDictionary, SubObject};
+use drives::pdo::MappingEntry;
+
+use crate::boot::{plan, BootConfig, Step};
+use crate::settings::{Settings, SettingsError};
+use crate::supervision::{NodeSupervision, SupervisionObject};
+
+/// Largest EDS or DCF file read (the largest device descriptions are a few hundred kilobytes).
+pub const MAX_EDS_BYTES: u64 = 16 << 20;
+
+/// Reads and parses an EDS/DCF file; the error is the reason (with the line of a parse error),
+/// for the caller to prefix with the key and the file.
+pub fn read_eds_file(path: &Path) -> Result<Eds, String> {
+    let bytes = crate::settings::read_bounded(path, MAX_EDS_BYTES)?;
+    drives::eds::read_eds(&String::from_utf8_lossy(&bytes)).map_err(|e| e.to_string())
+}
+
+/// What is wrong with one object the boot needs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Problem {
+    /// The sub-object is not in the file.
+    Missing,
+    /// The boot writes it, the file says `ro` or `const`.
+    NotWritable(AccessType),
+    /// The boot reads it, the file says `wo`.
+    NotReadable,
+    /// The file's type is not of the width the boot writes.
+    DataType { eds: DataType, boot: DataType },
+    /// A PDO entry of an object without `PDOMapping=1`.
+    NotMappable,
+    /// A PDO entry whose bit length is not the object's.
+    MappedLength { bits: u8, eds: DataType },
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Problem::Missing => write!(f, "not in the file"),
+            Problem::NotWritable(a) => write!(f, "access {}, the boot writes it", a.as_str()),
+            Problem::NotReadable => write!(f, "access wo, the boot reads it"),
+            Problem::DataType { eds, boot } => write!(
+                f,
+                "data type {} ({:#06X}), the boot writes {} ({:#06X})",
+                eds.name(),
+                eds.code(),
+                boot.name(),
+                boot.code()
+            ),
+            Problem::NotMappable => write!(f, "PDOMapping=0, the boot maps it"),
+            Problem::MappedLength { bits, eds } => write!(
+                f,
+                "mapped with {bits} bit, the file's type is {}",
+                eds.name()
+            ),
+        }
+    }
+}
+
+/// One object the boot needs that the file does not offer as needed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Finding {
+    pub index: u16,
+    pub sub: u8,
+    /// The file's name for it, or what the boot uses it for when the file lacks it.
+    pub name: String,
+    pub problem: Problem,
+}
+
+impl std::fmt::Display for Finding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:04X}h:{:02X} {}: {}",
+            self.index, self.sub, self.name, self.problem
+        )
+    }
+}
+
+/// The outcome of checking one drive's dictionary against its boot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EdsReport {
+    /// Distinct sub-objects the boot needs that the file offers as needed.
+    pub passed: Vec<(u16, u8)>,
+    /// Objects the boot needs that the file lacks or offers otherwise: the boot would fail.
+    pub problems: Vec<Finding>,
+    /// Optional writes the file lacks (the boot skips them).
+    pub skipped: Vec<(u16, u8)>,
+    /// Supervision objects the file lacks (or has read-only).
+    pub missing_supervision: Vec<SupervisionObject>,
+    /// Whether the node is supervised without them ([`NodeSupervision::is_supervised`]).
+    pub supervised: bool,
+    pub allow_unsupervised: bool,
+    /// Receive and transmit PDOs (communication and mapping object both present).
+    pub rpdos: usize,
+    pub tpdos: usize,
+}
+
+impl EdsReport {
+    /// Whether the boot can configure the drive and the engine would enable it.
+    pub fn ok(&self) -> bool {
+        self.problems.is_empty() && (self.supervised || self.allow_unsupervised)
+    }
+}
+
+/// What the boot uses an object for, for a finding about an object the file lacks.
+fn role(index: u16, sub: u8) -> String {
+    let pdo = |base: u16, kind: &str| format!("{kind}{}", index - base + 1);
+    match (index, sub) {
+        (0x1006, _) => "communication cycle period".into(),
+        (0x1017, _) => "producer heartbeat time".into(),
+        (0x1018, 1) => "vendor-ID".into(),
+        (0x1018, 2) => "product code".into(),
+        (0x1018, 3) => "revision number".into(),
+        (0x1400..=0x15FF, _) => format!("{} communication parameter", pdo(0x1400, "RPDO")),
+        (0x1600..=0x17FF, _) => format!("{} mapping parameter", pdo(0x1600, "RPDO")),
+        (0x1800..=0x19FF, _) => format!("{} communication parameter", pdo(0x1800, "TPDO")),
+        (0x1A00..=0x1BFF, _) => format!("{} mapping parameter", pdo(0x1A00, "TPDO")),
+        (0x603F, _) => "error code".into(),
+        (0x6040, _) => "controlword".into(),
+        (0x6041, _) => "statusword".into(),
+        (0x6060, _) => "modes of operation".into(),
+        (0x6064, _) => "position actual value".into(),
+        (0x606C, _) => "velocity actual value".into(),
+        (0x6071, _) => "target torque".into(),
+        (0x6076, _) => "motor rated torque".into(),
+        (0x6085, _) => "quick stop deceleration".into(),
+        _ => "(no name)".into(),
+    }
+}
+
+/// The file's name of a sub-object: `object: sub` for a record or array.
+fn name_in(od: &ObjectDictionary, index: u16, sub: u8, s: &SubObject) -> String {
+    match od.object(index) {
+        Some(o) if !(o.subs.len() == 1 && sub == 0) && o.name != s.name => {
+            format!("{}: {}", o.name, s.name)
+        }
+        _ => s.name.clone(),
+    }
+}
+
+fn same_width(eds: DataType, boot: DataType) -> bool {
+    let int = |t: DataType| t.is_signed() || t.is_unsigned();
+    eds == boot || (int(eds) && int(boot) && eds.bytes() == boot.bytes())
+}
+
+/// A mapping entry the boot writes into a mapping object, and the direction of its PDO.
+fn mapped(index: u16, sub: u8, data: &[u8]) -> Option<(MappingEntry, bool)> {
+    let receive = match index {
+        0x1600..=0x17FF => true,
+        0x1A00..=0x1BFF => false,
+        _ => return None,
+    };
+    let raw: [u8; 4] = data.try_into().ok()?;
+    (sub >= 1).then(|| (MappingEntry::from_u32(u32::from_le_bytes(raw)), receive))
+}
+
+fn count_pdos(od: &ObjectDictionary, comm: u16, map: u16) -> usize {
+    (0..512u16)
+        .filter(|n| od.object(comm + n).is_some() && od.object(map + n).is_some())
+        .count()
+}
+
+/// Checks `od` against the steps of the boot `cfg` plans (and the supervision it sets up).
+pub fn check(od: &ObjectDictionary, cfg: &BootConfig) -> EdsReport {
+    let sup: &NodeSupervision = &cfg.supervision;
+    let mut r = EdsReport {
+        passed: Vec::new(),
+        problems: Vec::new(),
+        skipped: Vec::new(),
+        missing_supervision: Vec::new(),
+        supervised: true,
+        allow_unsupervised: sup.allow_unsupervised,
+        rpdos: count_pdos(od, 0x1400, 0x1600),
+        tpdos: count_pdos(od, 0x1800, 0x1A00),
+    };
+    let problem = |r: &mut EdsReport, index: u16, sub: u8, problem: Problem| {
+        let name = match od.sub(index, sub) {
+            Ok(s) => name_in(od, index, sub, s),
+            Err(_) => role(index, sub),
+        };
+        let f = Finding {
+            index,
+            sub,
+            name,
+            problem,
+        };
+        if !r.problems.contains(&f) {
+            r.problems.push(f);
+        }
+    };
+    let pass = |r: &mut EdsReport, index: u16, sub: u8| {
+        if !r.passed.contains(&(index, sub)) {
+            r.passed.push((index, sub));
+        }
+    };
+    for step in plan(cfg) {
+        match step {
+            Step::Check { index, sub, .. } => match od.sub(index, sub) {
+                Err(_) => problem(&mut r, index, sub, Problem::Missing),
+                Ok(s) if !s.access.readable() => problem(&mut r, index, sub, Problem::NotReadable),
+                Ok(_) => pass(&mut r, index, sub),
+            },
+            Step::Write {
+                index,
+                sub,
+                data_type,
+                data,
+                optional,
+                supervision,
+            } => {
+                let Ok(s) = od.sub(index, sub) else {
+                    match supervision {
+                        Some(o) if !r.missing_supervision.contains(&o) => {
+                            r.missing_supervision.push(o)
+                        }
+                        Some(_) => {}
+                        None if optional => {
+                            if !r.skipped.contains(&(index, sub)) {
+                                r.skipped.push((index, sub));
+                            }
+                        }
+                        None => problem(&mut r, index, sub, Problem::Missing),
+                    }
+                    continue;
+                };
+                if !s.access.writable() {
+                    // The boot notes a read-only supervision object as missing; any other
+                    // read-only object fails it (abort 0601 0002h).
+                    match supervision {
+                        Some(o) => {
+                            if !r.missing_supervision.contains(&o) {
+                                r.missing_supervision.push(o);
+                            }
+                        }
+                        None => problem(&mut r, index, sub, Problem::NotWritable(s.access)),
+                    }
+                    continue;
+                }
+                if !same_width(s.data_type, data_type) {
+                    problem(
+                        &mut r,
+                        index,
+                        sub,
+                        Problem::DataType {
+                            eds: s.data_type,
+                            boot: data_type,
+                        },
+                    );
+                    continue;
+                }
+                pass(&mut r, index, sub);
+                if let Some((e, receive)) = mapped(index, sub, &data) {
+                    let Ok(m) = od.sub(e.index, e.sub) else {
+                        problem(&mut r, e.index, e.sub, Problem::Missing);
+                        continue;
+                    };
+                    let finding = if !m.pdo_mappable {
+                        Some(Problem::NotMappable)
+                    } else if m.data_type.bits() != Some(u32::from(e.bits)) {
+                        Some(Problem::MappedLength {
+                            bits: e.bits,
+                            eds: m.data_type,
+                        })
+                    } else if receive && !m.access.writable() {
+                        Some(Problem::NotWritable(m.access))
+                    } else if !receive && !m.access.readable() {
+                        Some(Problem::NotReadable)
+                    } else {
+                        None
+                    };
+                    match finding {
+                        Some(p) => problem(&mut r, e.index, e.sub, p),
+                        None => pass(&mut r, e.index, e.sub),
+                    }
+                }
+            }
+            Step::ResetCommunication | Step::Start => {}
+        }
+    }
+    r.supervised = sup.is_supervised(&r.missing_supervision);
+    r
+}
+
+/// The lines `check` prints for one axis' report (indented under the axis).
+pub fn format_report(r: &EdsReport, file: &str) -> String {
+    let mut out = String::new();
+    let list = |v: &[(u16, u8)]| {
+        v.iter()
+            .map(|(i, s)| format!("{i:04X}h:{s:02X}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let _ = writeln!(
+        out,
+        "    eds {file}: {} RPDOs, {} TPDOs; {} objects the boot uses are as it needs them",
+        r.rpdos,
+        r.tpdos,
+        r.passed.len()
+    );
+    if !r.skipped.is_empty() {
+        let _ = writeln!(
+            out,
+            "      not in the file, skipped by the boot (optional): {}",
+            list(&r.skipped)
+        );
+    }
+    for f in &r.problems {
+        let _ = writeln!(out, "      MISSING {f}");
+    }
+    for o in &r.missing_supervision {
+        let _ = writeln!(out, "      lacks supervision object {}", o.name);
+    }
+    if !r.missing_supervision.is_empty() {
+        let verdict = if r.supervised {
+            "still supervised by what it has"
+        } else if r.allow_unsupervised {
+            "UNSUPERVISED: it keeps its last torque if the gateway stops; run anyway (allow_unsupervised = true)"
+        } else {
+            "REFUSED: it would keep its last torque if the gateway stops; set allow_unsupervised = true to accept that"
+        };
+        let _ = writeln!(out, "      supervision: {verdict}");
+    }
+    let _ = writeln!(
+        out,
+        "      {}",
+        if r.ok() {
+            "the drive can take the boot"
+        } else {
+            "the drive cannot take the boot"
+        }
+    );
+    out
+}
+
+/// Reads the `eds` of every axis of `settings` and checks it: the text `check` prints (empty
+/// when no axis names a file) and whether every drive can take its boot. The only I/O here; a
+/// file that cannot be read or parsed is an error naming the key (`bus[0].axis[1].eds`) and
+/// the file. `origin` names the configuration in errors.
+pub fn check_settings(settings: &Settings, origin: &str) -> Result<(String, bool), SettingsError> {
+    let mut out = String::new();
+    let mut ok = true;
+    for (bi, bus) in settings.buses.iter().enumerate() {
+        for (ai, a) in bus.axes.iter().enumerate() {
+            let Some(path) = &a.eds else { continue };
+            let eds = read_eds_file(path).map_err(|e| SettingsError::Invalid {
+                path: origin.to_string(),
+                key: format!("bus[{bi}].axis[{ai}].eds"),
+                reason: format!("{}: {e}", path.display()),
+            })?;
+            let r = check(&eds.od, &BootConfig::for_axis(bus, a));
+            ok &= r.ok();
+            let _ = writeln!(
+                out,
+                "  axis {:?} (bus {:?}, node {}):",
+                a.name, bus.name, a.node_id
+            );
+            out.push_str(&format_report(&r, &path.display().to_string()));
+        }
+    }
+    if !out.is_empty() {
+        out.insert_str(
+            0,
+            "drive descriptions (EDS/DCF), checked before the bus is touched:\n",
+        );
+    }
+    Ok((out, ok))
+}

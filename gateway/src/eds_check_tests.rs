@@ -1,0 +1,167 @@
+//! The EDS check against the four third-party fixtures (tests/fixtures/eds) and the simulated
+//! drive's own dictionary: per file, what the boot of a default axis finds and what it lacks.
+use std::collections::HashMap;
+
+use drives::od::ObjectDictionary;
+
+use crate::boot::BootConfig;
+use crate::eds_check::{check, EdsReport, Problem};
+use crate::settings::Settings;
+use crate::supervision::{ABORT_CONNECTION, CONSUMER_HEARTBEAT, ERROR_BEHAVIOUR, RPDO_DEADLINE};
+
+fn settings(extra: &str) -> Settings {
+    let text = format!(
+        "[[bus]]\nname = \"line\"\ninterface = \"vcan0\"\n[[bus.axis]]\nname = \"knife\"\nnode_id = 1\n{extra}"
+    );
+    Settings::from_toml_str(&text, "t.toml", Some(HashMap::new())).unwrap()
+}
+
+/// A SocketCAN bus, so that the boot also writes the RPDO deadline 1400h sub 5.
+fn fixture(name: &str) -> ObjectDictionary {
+    let path = format!(
+        "{}/../tests/fixtures/eds/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    crate::eds_check::read_eds_file(path.as_ref()).unwrap().od
+}
+
+fn report(name: &str, extra: &str) -> EdsReport {
+    let s = settings(extra);
+    check(
+        &fixture(name),
+        &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]),
+    )
+}
+
+fn missing(r: &EdsReport) -> Vec<(u16, u8)> {
+    assert!(
+        r.problems.iter().all(|f| f.problem == Problem::Missing),
+        "{r:?}"
+    );
+    r.problems.iter().map(|f| (f.index, f.sub)).collect()
+}
+
+#[test]
+fn the_virtual_cia402_drive_lacks_rated_torque_target_torque_error_code_and_6007h() {
+    let r = report("ros2_canopen-cia402_slave.eds", "");
+    assert_eq!((r.rpdos, r.tpdos), (4, 4));
+    assert_eq!(missing(&r), [(0x6076, 0), (0x6071, 0), (0x603F, 0)]);
+    assert_eq!(r.missing_supervision, [ABORT_CONNECTION, RPDO_DEADLINE]);
+    assert!(!r.supervised && !r.ok());
+    assert!(r.passed.contains(&(0x1016, 1)) && r.passed.contains(&(0x1029, 1)));
+    assert!(r.passed.contains(&(0x6040, 0)) && r.passed.contains(&(0x1A01, 2)));
+}
+
+#[test]
+fn the_minimal_cia301_device_has_one_pdo_each_and_no_cia402_objects() {
+    let r = report("ros2_canopen-simple_slave.eds", "");
+    assert_eq!((r.rpdos, r.tpdos), (1, 1));
+    let m = missing(&r);
+    for o in [
+        (0x6076, 0),
+        (0x6060, 0),
+        (0x6040, 0),
+        (0x6064, 0),
+        (0x1600, 2),
+        (0x1A00, 2),
+        (0x1801, 1),
+        (0x1A01, 1),
+    ] {
+        assert!(m.contains(&o), "{o:04X?} in {m:04X?}");
+    }
+    assert_eq!(r.missing_supervision, [ABORT_CONNECTION]);
+    assert!(r.skipped.contains(&(0x1401, 1)) && r.skipped.contains(&(0x1803, 1)));
+    assert!(r.passed.contains(&(0x1400, 5)) && r.passed.contains(&(0x1016, 1)));
+}
+
+#[test]
+fn the_technosoft_drive_lacks_rated_torque_error_code_and_every_detection_of_a_stop() {
+    let r = report("ros2_canopen-technosoft_ipos.eds", "");
+    assert_eq!((r.rpdos, r.tpdos), (4, 4));
+    assert_eq!(missing(&r), [(0x6076, 0), (0x603F, 0)]);
+    assert_eq!(
+        r.missing_supervision,
+        [ERROR_BEHAVIOUR, RPDO_DEADLINE, CONSUMER_HEARTBEAT]
+    );
+    assert!(!r.supervised);
+    assert!(r.passed.contains(&(0x6007, 0)) && r.passed.contains(&(0x6071, 0)));
+}
+
+#[test]
+fn the_pilz_dcf_has_two_rpdos_and_lacks_the_status_inhibit_time_and_6007h() {
+    let r = report("ros2_canopen-pilz_prbt.dcf", "");
+    assert_eq!((r.rpdos, r.tpdos), (2, 4));
+    assert_eq!(
+        missing(&r),
+        [(0x6076, 0), (0x6071, 0), (0x603F, 0), (0x1801, 3)]
+    );
+    assert_eq!(
+        r.missing_supervision,
+        [ABORT_CONNECTION, ERROR_BEHAVIOUR, RPDO_DEADLINE]
+    );
+    assert!(r.skipped.contains(&(0x1402, 1)) && r.skipped.contains(&(0x1403, 1)));
+    assert!(r.passed.contains(&(0x1016, 1)));
+}
+
+fn sim_drive() -> ObjectDictionary {
+    vcan_sim::objects::drive_od(
+        &vcan_sim::objects::DriveUnits::default(),
+        &vcan_sim::objects::Identity::servo(),
+        1000,
+    )
+}
+
+/// The simulated drive takes the boot on the bus (the engine tests), so its dictionary must
+/// pass: the check and the boot agree.
+#[test]
+fn the_simulated_drive_passes_everything() {
+    let s = settings("");
+    let r = check(
+        &sim_drive(),
+        &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]),
+    );
+    assert!(r.ok(), "{r:?}");
+    assert!(r.problems.is_empty() && r.missing_supervision.is_empty());
+    assert!(r.passed.contains(&(0x6060, 0)) && r.passed.contains(&(0x1400, 5)));
+}
+
+#[test]
+fn lacking_supervision_is_judged_as_the_engine_judges_it() {
+    let mut od = sim_drive();
+    od.object_mut(0x6007).unwrap().subs.clear();
+    for (extra, ok) in [("", false), ("allow_unsupervised = true\n", true)] {
+        let s = settings(extra);
+        let r = check(&od, &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]));
+        assert_eq!(r.missing_supervision, [ABORT_CONNECTION]);
+        assert!(!r.supervised);
+        assert_eq!(r.ok(), ok, "{extra}");
+    }
+}
+
+#[test]
+fn read_only_or_mistyped_objects_are_named() {
+    let mut od = sim_drive();
+    od.sub_mut(0x6060, 0).unwrap().access = drives::od::AccessType::Ro;
+    od.sub_mut(0x1017, 0).unwrap().data_type = drives::od::DataType::Unsigned32;
+    od.sub_mut(0x6071, 0).unwrap().pdo_mappable = false;
+    let s = settings("");
+    let r = check(&od, &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]));
+    let p: Vec<_> = r
+        .problems
+        .iter()
+        .map(|f| (f.index, f.problem.clone()))
+        .collect();
+    assert!(
+        p.contains(&(0x6060, Problem::NotWritable(drives::od::AccessType::Ro))),
+        "{p:?}"
+    );
+    assert!(p.contains(&(0x6071, Problem::NotMappable)), "{p:?}");
+    assert!(p.contains(&(
+        0x1017,
+        Problem::DataType {
+            eds: drives::od::DataType::Unsigned32,
+            boot: drives::od::DataType::Unsigned16
+        }
+    )));
+    assert!(!r.ok());
+}
