@@ -320,6 +320,10 @@ pub struct GatewayStatus {
     pub bus_timing: Vec<BusTiming>,
     /// The health of each bus' interface, in configuration order (published every cycle).
     pub bus_health: Vec<BusHealth>,
+    /// Each bus' cycles since the start, in configuration order, published every cycle (the
+    /// systemd watchdog's evidence that the bus thread runs; `bus_timing` has the count its
+    /// figures cover).
+    pub bus_cycles: Vec<u64>,
     /// The last events (faults, resets, alarms, takeovers, watchdog, bus faults).
     pub history: crate::history::History,
     /// The error history (1003h) of the drive that sent the last EMCY, as read by SDO.
@@ -524,6 +528,7 @@ impl StatusSnapshot {
             watchdog_expiries,
             bus_timing,
             bus_health,
+            bus_cycles,
             history,
             drive_errors,
         } = gateway;
@@ -537,6 +542,7 @@ impl StatusSnapshot {
         g.watchdog_expiries = *watchdog_expiries;
         g.bus_timing.clone_from(bus_timing);
         g.bus_health.clone_from(bus_health);
+        g.bus_cycles.clone_from(bus_cycles);
         g.history = *history;
         g.drive_errors = *drive_errors;
         self.axes.clone_from(axes);
@@ -686,6 +692,7 @@ impl ProcessImage {
                 bus_load: vec![0.0; buses],
                 bus_timing: vec![BusTiming::default(); buses],
                 bus_health: vec![BusHealth::default(); buses],
+                bus_cycles: vec![0; buses],
                 ..Default::default()
             },
             axes: vec![AxisStatus::default(); axes],

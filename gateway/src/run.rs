@@ -728,7 +728,7 @@ async fn notify_systemd(
         let s = image.status();
         running
             .iter()
-            .map(|(b, _)| s.gateway.bus_timing.get(*b).map_or(0, |t| t.cycles))
+            .map(|(b, _)| s.gateway.bus_cycles.get(*b).copied().unwrap_or(0))
             .collect()
     };
     let mut check = crate::sd_notify::CyclingCheck::default();

@@ -461,17 +461,19 @@ pub fn run_bus(
             if let Some(slot) = s.gateway.bus_health.get_mut(cfg.bus_index) {
                 *slot = health;
             }
-            if let Some(slot) = s.gateway.bus_timing.get_mut(cfg.bus_index) {
-                match &timing {
-                    Some(t) => *slot = *t,
-                    // The count every cycle (the service watchdog reads it), the figures
-                    // every STATS_EVERY.
-                    None => slot.cycles = cycles,
-                }
+            // The count every cycle (the service watchdog reads it); the timing figures, with
+            // the count they cover, every STATS_EVERY.
+            if let Some(slot) = s.gateway.bus_cycles.get_mut(cfg.bus_index) {
+                *slot = cycles;
             }
-            if let (Some(t), 0) = (&timing, cfg.bus_index) {
-                s.gateway.cycle_jitter_us = t.lateness.p99_us;
-                s.gateway.compute_time_us = t.compute.p50_us;
+            if let Some(t) = &timing {
+                if cfg.bus_index == 0 {
+                    s.gateway.cycle_jitter_us = t.lateness.p99_us;
+                    s.gateway.compute_time_us = t.compute.p50_us;
+                }
+                if let Some(slot) = s.gateway.bus_timing.get_mut(cfg.bus_index) {
+                    *slot = *t;
+                }
             }
         });
         if window_end {

@@ -87,7 +87,7 @@ impl Notifier {
 }
 
 /// Whether every bus thread has cycled since the last look: fed each bus' cycle count (the
-/// image's `busN.cycles`, published every cycle).
+/// image's `bus_cycles`, published every cycle).
 #[derive(Debug, Default)]
 pub struct CyclingCheck {
     last: Vec<u64>,
