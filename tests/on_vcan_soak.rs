@@ -55,6 +55,17 @@ const UNSETTLED_BAND_DEG: f64 = 0.5;
 /// What the table reports beside the checks: moves under TPDO faults that did not settle.
 static WARNINGS: Mutex<Vec<String>> = Mutex::new(Vec::new());
 
+/// Counts a stall fault found where an injected fault's own code was expected: the guest's
+/// stall faulted the axis first, and the first fault is the one kept.
+fn count_if_stall(fault: u16) {
+    if is_stall(fault) {
+        STALLS.fetch_add(1, Ordering::SeqCst);
+        eprintln!(
+            "soak: a stall fault {fault:#06x} came before the injected fault: counted as a stall"
+        );
+    }
+}
+
 fn is_stall(fault: u16) -> bool {
     matches!(fault, 0x8250 | 0x8130 | 0xFF03 | 0xFF06)
 }
@@ -645,9 +656,12 @@ impl Soak {
             }
             Kind::HeartbeatStop => {
                 let reached = sdo_write("vcan1", node, 0x2001, 0, &[1]).and_then(|()| {
-                    wait_for(plc, axis, Duration::from_secs(5), |s, f| {
-                        s & ST_FAULT != 0 && f == 0xFF01
-                    })
+                    // 0xFF01, or a stall fault the axis had first (the first fault is kept).
+                    let t = wait_for(plc, axis, Duration::from_secs(5), |s, f| {
+                        s & ST_FAULT != 0 && (f == 0xFF01 || is_stall(f))
+                    })?;
+                    count_if_stall(plc.fault(axis));
+                    Ok(t)
                 });
                 let recovered = sdo_write("vcan1", node, 0x2001, 0, &[0])
                     .and_then(|()| recover(plc, axis, target, acks));
@@ -677,9 +691,12 @@ impl Soak {
                 let reached = ip_link("vcan1", "down").and_then(|()| {
                     let mut worst = Duration::ZERO;
                     for (a, _) in LINE_AXES {
+                        // 0xFF09, or a stall fault the axis had first (the first fault is
+                        // kept): the bus state below still has to show the bus fault.
                         worst = worst.max(wait_for(plc, a, Duration::from_secs(5), |s, f| {
-                            s & ST_FAULT != 0 && s & ST_BUS_OK == 0 && f == 0xFF09
+                            s & ST_FAULT != 0 && s & ST_BUS_OK == 0 && (f == 0xFF09 || is_stall(f))
                         })?);
+                        count_if_stall(plc.fault(a));
                     }
                     let bus = plc.input(BUS1_STATE, 2);
                     if bus != [1, 1] {
@@ -961,7 +978,7 @@ fn a_line_under_a_storm_of_faults_reaches_every_documented_state_and_recovers() 
     }
     table += &format!(
         "infeed (bus cell, unfaulted) tracking RMS: clean {:.4e} rad ({} cycles), storm {:.4e} rad ({} cycles), ratio {ratio:.3} (asserted: storm below {TRACKING_BOUND_RAD} rad; the issue's 10 % does not hold in UML, see the README); {moves} moves\n\
-         stall faults of UML (8250h, 8130h, FF03h, FF06h at the end of a move), reset and retried: {}\n\
+         stall faults of UML (8250h, 8130h, FF03h, FF06h at the end of a move or before an injected fault), reset and retried: {}\n\
          PLC writes acknowledged {acked}, lost {lost}\n\
          linegate VmRSS: {rss_1min} kB after the first minute, {rss_end} kB at the end ({rss_growth:+} kB; bound +5120 kB)\n\
          bus1 last error at the end {}\n",
