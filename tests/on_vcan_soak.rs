@@ -70,7 +70,12 @@ fn is_stall(fault: u16) -> bool {
     matches!(fault, 0x8250 | 0x8130 | 0xFF03 | 0xFF06)
 }
 
-/// `acked_move_to`, and once more after a reset if it ended in a stall fault.
+/// Tries after a stall fault at most: a CI run with the host's cores kept busy
+/// (`stress-ng --cpu 2`) saw the infeed's move end in 8250h twice in a row.
+const STALL_RETRIES: usize = 4;
+
+/// `acked_move_to`, tried again after a reset while it ends in a stall fault (at most
+/// [`STALL_RETRIES`] times, each counted); any other failure is returned at once.
 fn move_or_stall(
     plc: &mut Plc,
     axis: u16,
@@ -78,21 +83,30 @@ fn move_or_stall(
     acks: &mut Acks,
     settle: bool,
 ) -> Result<(), String> {
-    match acked_move_to(plc, axis, target, 90.0, acks, settle) {
-        Err(e) if is_stall(plc.fault(axis)) => {
-            STALLS.fetch_add(1, Ordering::SeqCst);
-            eprintln!("soak: axis {axis}: {e}: a stall, reset and tried again");
-            for bits in [ENABLE | FAULT_RESET, ENABLE] {
-                plc.write(axis, &[bits]).map_err(|e| format!("{e:?}"))?;
-                acks.ok += 1;
+    let mut errors = Vec::new();
+    loop {
+        match acked_move_to(plc, axis, target, 90.0, acks, settle) {
+            Err(e) if is_stall(plc.fault(axis)) && errors.len() < STALL_RETRIES => {
+                STALLS.fetch_add(1, Ordering::SeqCst);
+                eprintln!("soak: axis {axis}: {e}: a stall, reset and tried again");
+                errors.push(e);
+                for bits in [ENABLE | FAULT_RESET, ENABLE] {
+                    plc.write(axis, &[bits]).map_err(|e| format!("{e:?}"))?;
+                    acks.ok += 1;
+                }
+                wait_for(plc, axis, Duration::from_secs(5), |s, _| {
+                    s & ST_ENABLED != 0 && s & ST_FAULT == 0
+                })?;
             }
-            wait_for(plc, axis, Duration::from_secs(5), |s, _| {
-                s & ST_ENABLED != 0 && s & ST_FAULT == 0
-            })?;
-            acked_move_to(plc, axis, target, 90.0, acks, settle)
-                .map_err(|e2| format!("{e}; after a reset: {e2}"))
+            Err(e) if errors.is_empty() => return Err(e),
+            Err(e) => {
+                return Err(format!(
+                    "{}; after a reset: {e}",
+                    errors.join("; after a reset: ")
+                ))
+            }
+            Ok(()) => return Ok(()),
         }
-        r => r,
     }
 }
 
