@@ -1,18 +1,26 @@
 //! `linegate simulate` end to end: table, JSON shape, PNG plots.
 use std::process::Command;
 
-#[test]
-fn simulate_reversal_writes_table_json_and_plot() {
-    let dir = std::env::temp_dir().join(format!("linegate-simulate-{}", std::process::id()));
+/// Runs `linegate simulate --scenario NAME --json FILE` (plus `extra`) in a fresh directory
+/// of its own: the table it printed, the JSON it wrote, and the directory (removed by the
+/// caller).
+fn simulate(
+    tag: &str,
+    scenario: &str,
+    extra: &[&str],
+) -> (String, serde_json::Value, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("linegate-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("out.json");
-    let plots = dir.join("plots");
     let out = Command::new(env!("CARGO_BIN_EXE_linegate"))
-        .args(["simulate", "--scenario", "reversal", "--json"])
+        .args(["simulate", "--scenario", scenario, "--json"])
         .arg(&json)
-        .arg("--plots")
-        .arg(&plots)
+        .args(
+            extra
+                .iter()
+                .map(|a| a.replace("{dir}", dir.to_str().unwrap())),
+        )
         .output()
         .unwrap();
     assert!(
@@ -21,11 +29,17 @@ fn simulate_reversal_writes_table_json_and_plot() {
         String::from_utf8_lossy(&out.stderr)
     );
     let table = String::from_utf8(out.stdout).unwrap();
+    let v = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (table, v, dir)
+}
+
+#[test]
+fn simulate_reversal_writes_table_json_and_plot() {
+    let (table, v, dir) = simulate("simulate", "reversal", &["--plots", "{dir}/plots"]);
+    let plots = dir.join("plots");
     for word in ["controller", "rms", "reversal_peak", "pid_ff", "oracle"] {
         assert!(table.contains(word), "table lacks {word}:\n{table}");
     }
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = v["scenarios"].as_array().unwrap();
     let controllers: Vec<&str> = rows
         .iter()
@@ -64,21 +78,7 @@ fn simulate_unknown_scenario_fails_with_the_list() {
 /// the same numbers in the JSON (the whole registered scenario, about 10 s in a test build).
 #[test]
 fn simulate_flow_wrapper_prints_controller_by_line_rate() {
-    let dir = std::env::temp_dir().join(format!("linegate-flow-wrapper-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let json = dir.join("out.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_linegate"))
-        .args(["simulate", "--scenario", "flow-wrapper", "--json"])
-        .arg(&json)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let table = String::from_utf8(out.stdout).unwrap();
+    let (table, v, dir) = simulate("flow-wrapper", "flow-wrapper", &[]);
     for word in [
         "flow-wrapper",
         "ppm_to",
@@ -97,8 +97,6 @@ fn simulate_flow_wrapper_prints_controller_by_line_rate() {
         })
         .collect();
     assert_eq!(rows.len(), 12, "{table}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = v["scenarios"].as_array().unwrap();
     assert_eq!(rows.len(), 12);
     for (i, r) in rows.iter().enumerate() {
