@@ -7,8 +7,10 @@
 //! (ENETDOWN, ENODEV, ...) and a controller that reports bus-off or error passive fault the bus
 //! at once: the transport is closed, the runner takes every node on the bus offline
 //! ([`crate::engine::BusEngine::bus_down`]), and the interface is opened again with a backoff
-//! from [`REOPEN_FIRST`] to [`REOPEN_MAX`]. Once it is open the runner boots the drives again
-//! ([`crate::engine::BusEngine::bus_up`]); their faults stay until the PLC resets them.
+//! from [`REOPEN_FIRST`] to [`REOPEN_MAX`] (a bus that faults again before it was ok, as one
+//! whose queue nobody empties does, waits twice as long each time). Once it is open the runner
+//! boots the drives again ([`crate::engine::BusEngine::bus_up`]); their faults stay until the
+//! PLC resets them.
 //!
 //! Everything is in [`BusHealth`], which the runner publishes every cycle, and in
 //! [`LinkEvent`]s for the log.
@@ -404,7 +406,8 @@ impl BusLink {
                 });
                 self.attempts = 0;
                 self.last_down_log = None;
-                self.backoff = REOPEN_FIRST;
+                // The backoff stays as it is until the bus is ok again: a bus that faults again
+                // while its drives boot (a queue nobody empties) waits longer each time.
                 self.start_kernel_sync();
                 true
             }
@@ -431,12 +434,19 @@ impl BusLink {
     pub fn note_boot_progress(&mut self, booting: bool) {
         if self.health.state == bus_state::RECOVERING && !booting {
             self.health.state = bus_state::OK;
+            self.backoff = REOPEN_FIRST;
             self.events.push_back(LinkEvent::Recovered);
         }
     }
 
     fn fault(&mut self, code: u16, error: String, errno: Option<i32>) -> BusDown {
         let now = MonoTime::now();
+        // A fault before the bus was ok again doubles the wait; a bus that was ok starts over.
+        self.backoff = if self.health.state == bus_state::RECOVERING {
+            (self.backoff * 2).min(REOPEN_MAX)
+        } else {
+            REOPEN_FIRST
+        };
         self.transport = None;
         self.health.state = bus_state::FAULTED;
         self.health.last_error = code;
@@ -447,8 +457,7 @@ impl BusLink {
             .map_or(0, |d| d.as_secs());
         self.stalled_since = None;
         self.attempts = 0;
-        self.backoff = REOPEN_FIRST;
-        self.next_try = now.plus(REOPEN_FIRST);
+        self.next_try = now.plus(self.backoff);
         self.last_down_log = Some(now);
         self.events.push_back(LinkEvent::Faulted { code, error });
         BusDown

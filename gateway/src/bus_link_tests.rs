@@ -67,6 +67,19 @@ fn fixture(opener: Option<Opener>) -> Fixture {
     }
 }
 
+/// Gives `f`'s link an opener whose every transport answers from `f`'s script.
+fn reopens_on_the_same_script(f: &mut Fixture) {
+    let (sends, sent, controller) = (f.sends.clone(), f.sent.clone(), f.controller.clone());
+    let opener: Opener = Box::new(move || {
+        Ok(Box::new(Scripted {
+            sends: sends.clone(),
+            sent: sent.clone(),
+            controller: controller.clone(),
+        }) as Box<dyn CanTransport>)
+    });
+    f.link.opener = Some(opener);
+}
+
 /// Queues one SYNC (and possibly the gateway's heartbeat) in the engine.
 fn queue_sync(engine: &mut BusEngine) {
     engine.begin_cycle(MonoTime::now().to_instant());
@@ -193,15 +206,7 @@ fn an_interface_error_faults_at_once_and_the_reopen_backs_off() {
 #[test]
 fn a_reopened_bus_recovers_once_nothing_boots() {
     let mut f = fixture(None);
-    let (sends, sent, controller) = (f.sends.clone(), f.sent.clone(), f.controller.clone());
-    let opener: Opener = Box::new(move || {
-        Ok(Box::new(Scripted {
-            sends: sends.clone(),
-            sent: sent.clone(),
-            controller: controller.clone(),
-        }) as Box<dyn CanTransport>)
-    });
-    f.link.opener = Some(opener);
+    reopens_on_the_same_script(&mut f);
     f.sends.lock().unwrap().push_back(Some(libc::ENODEV));
     queue_sync(&mut f.engine);
     assert!(f.link.flush(&mut f.engine, MonoTime::now()).is_err());
@@ -225,6 +230,42 @@ fn a_reopened_bus_recovers_once_nothing_boots() {
         ),
         "{ev:?}"
     );
+}
+
+/// A pulled cable: the interface opens every time, and every time the queue is full again
+/// before the drives have booted. Each such fault waits twice as long as the last (on the old
+/// code the bus went faulted, recovering, faulted every 200 ms, two log lines each, for ever);
+/// a bus that was ok again starts over at the first wait.
+#[test]
+fn a_bus_that_faults_again_while_recovering_waits_longer_each_time() {
+    let mut f = fixture(None);
+    reopens_on_the_same_script(&mut f);
+    fn fault_again(f: &mut Fixture) -> MonoTime {
+        f.sends.lock().unwrap().push_back(Some(libc::ENODEV));
+        queue_sync(&mut f.engine);
+        assert!(f.link.flush(&mut f.engine, MonoTime::now()).is_err());
+        MonoTime::now()
+    }
+    let mut gaps = Vec::new();
+    let mut t = fault_again(&mut f);
+    for _ in 0..8 {
+        let mut gap = Duration::from_millis(100);
+        while !f.link.try_reopen(t.plus(gap)) {
+            gap += Duration::from_millis(100);
+            assert!(gap <= REOPEN_MAX * 2, "never reopened");
+        }
+        gaps.push(gap.as_millis());
+        assert_eq!(f.link.health().state, bus_state::RECOVERING);
+        t = fault_again(&mut f);
+    }
+    assert_eq!(gaps, [100, 200, 400, 800, 1600, 3200, 5000, 5000]);
+    // Back to ok: the next fault waits the first backoff again.
+    assert!(f.link.try_reopen(t.plus(REOPEN_MAX)));
+    f.link.note_boot_progress(false);
+    assert_eq!(f.link.health().state, bus_state::OK);
+    let t = fault_again(&mut f);
+    assert!(!f.link.try_reopen(t.plus(REOPEN_FIRST - Duration::from_millis(1))));
+    assert!(f.link.try_reopen(t.plus(REOPEN_FIRST)));
 }
 
 #[test]
