@@ -313,7 +313,6 @@ fn tc(args: &[&str]) {
 /// discipline on vcan2 does exactly that (scripts/can-runner loads sch_plug). After 100 ms of
 /// it the bus is faulted with "transmit queue full" (errno 105); released, the bus comes back.
 #[test]
-#[ignore = "failed in a fresh clone's scripts/test on 2026-12-15 after 11 passes (issue 14): run by hand with --ignored"]
 fn a_transmit_queue_nobody_empties_faults_the_bus_and_it_recovers_when_released() {
     require_can_interface("vcan2");
     // 64 bytes: four frames held, then ENOBUFS. Added blocking; released at once.
@@ -632,7 +631,6 @@ limits = { following_error_rad = 1.0 }
 /// meanwhile is faulted (TPDOs missing, heartbeat lost, the drive's own 8250h, or 0xFF0A), and after the
 /// flood a reset brings the line back: enabled, and a move arrives.
 #[test]
-#[ignore = "failed in a fresh clone's scripts/test on 2026-12-15 after 11 passes (issue 14): run by hand with --ignored"]
 fn a_babbling_node_is_reported_and_the_line_recovers_when_it_stops() {
     use linegate::transport::socketcan::SocketCanTransport;
     use linegate::transport::CanTransport;
@@ -720,7 +718,8 @@ limits = { following_error_rad = 1.0 }
     // receive queue (measured: +7.4 % seen of +21.2 % sent): a fifth of it must show up.
     let added = frames as f64 / 4.0 * 135.0 / 1e6 * 100.0;
     eprintln!(
-        "babbling node: {frames} frames in 4 s (+{added:.1} % of the bus); measured load {before:.1} % before, peak {peak:.1} % during; knife status {:#06x} fault {:#06x}",
+        "babbling node: {frames} frames in 4 s (+{added:.1} % of the bus); measured load {before:.1} % before (planned {:.1} %), peak {peak:.1} % during; knife status {:#06x} fault {:#06x}",
+        f64::from(plc.input_u16(14)) / 10.0,
         plc.status(AXIS0),
         plc.fault(AXIS0)
     );
@@ -749,12 +748,18 @@ limits = { following_error_rad = 1.0 }
     );
     move_and_arrive(&mut plc, &gw.proc, AXIS0, 20.0, 90.0);
     // Back to a normal load (a figure over 100 cycles, published every 100: a starved guest
-    // takes seconds for that; 20 s, since a CI run's guest took longer than 5 s).
+    // takes seconds for that; 20 s, since a CI run's guest took longer than 5 s). Normal is
+    // the planned load (a guest that keeps the 1 ms cycle) or the figure before the flood,
+    // whichever is higher: a guest slowed down before the flood measures less than its own
+    // frames make at full speed (a fresh clone's run: 16.8 % before, 27.7 % after, planned
+    // load not read).
+    let planned = f64::from(plc.input_u16(14)) / 10.0; // gateway.bus0_load
+    let normal = before.max(planned);
     let t0 = Instant::now();
-    while f64::from(plc.input_u16(4089)) / 10.0 > before + 0.1 * added {
+    while f64::from(plc.input_u16(4089)) / 10.0 > normal + 0.1 * added {
         assert!(
             t0.elapsed() < Duration::from_secs(20),
-            "the measured load stays high: {:.1} % (before the flood {before:.1} %)",
+            "the measured load stays high: {:.1} % (before the flood {before:.1} %, planned {planned:.1} %)",
             f64::from(plc.input_u16(4089)) / 10.0
         );
         std::thread::sleep(Duration::from_millis(50));
