@@ -58,6 +58,20 @@ pub mod fault {
     }
 }
 
+/// The words of each `drive_state` register value ([`drive_state_code`]), by value: the
+/// register map's description and `linegate status` say them.
+pub const DRIVE_STATE_NAMES: [&str; 9] = [
+    "not ready",
+    "switch on disabled",
+    "ready to switch on",
+    "switched on",
+    "operation enabled",
+    "quick stop active",
+    "fault reaction active",
+    "fault",
+    "offline",
+];
+
 /// The `drive_state` register value of a CiA 402 state.
 pub fn drive_state_code(s: Option<drives::cia402::DriveState>, online: bool) -> u16 {
     use drives::cia402::DriveState::*;

@@ -30,6 +30,20 @@ pub mod event {
     pub const BUS_FAULT: u16 = 6;
     /// A bus' interface works again.
     pub const BUS_RECOVERED: u16 = 7;
+
+    /// The event in words (`linegate status`).
+    pub fn name(event: u16) -> &'static str {
+        match event {
+            FAULT => "fault",
+            CLEARED => "reset",
+            TAKEOVER => "PLC takeover",
+            WATCHDOG_EXPIRED => "PLC watchdog expired",
+            WATCHDOG_RECOVERED => "PLC watchdog fed again",
+            BUS_FAULT => "bus fault",
+            BUS_RECOVERED => "bus recovered",
+            _ => "unknown event",
+        }
+    }
 }
 
 /// Whose it is (bits 11..8 of `source`; bits 7..0 are the unit's index, as in the map).
@@ -39,6 +53,18 @@ pub mod kind {
     pub const GROUP: u16 = 2;
     pub const HEATER: u16 = 3;
     pub const BUS: u16 = 4;
+
+    /// The kind in words (`linegate status`).
+    pub fn name(kind: u16) -> &'static str {
+        match kind {
+            GATEWAY => "gateway",
+            AXIS => "axis",
+            GROUP => "group",
+            HEATER => "heater",
+            BUS => "bus",
+            _ => "unknown",
+        }
+    }
 }
 
 /// One event.

@@ -356,6 +356,17 @@ pub mod bus_state {
     pub const RECOVERING: u16 = 2;
     /// The interface could not be opened at start (see `last_error`); retried like a fault.
     pub const NOT_OPENED: u16 = 3;
+
+    /// The state in words (`linegate status`).
+    pub fn name(state: u16) -> &'static str {
+        match state {
+            OK => "ok",
+            FAULTED => "faulted",
+            RECOVERING => "recovering",
+            NOT_OPENED => "not opened",
+            _ => "unknown",
+        }
+    }
 }
 
 /// Values of the per-bus `last_error` register: the cause of the last bus fault.

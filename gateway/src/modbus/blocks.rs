@@ -85,7 +85,14 @@ pub(super) const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
         scale: None,
         unit: Text::Fixed(""),
         access: Access::ReadOnly,
-        description: Text::Fixed("CiA 402 state: 0 not ready, 1 switch on disabled, 2 ready to switch on, 3 switched on, 4 operation enabled, 5 quick stop active, 6 fault reaction active, 7 fault, 8 offline"),
+        description: Text::Of(|_, _| {
+            let states: Vec<String> = crate::axis::DRIVE_STATE_NAMES
+                .iter()
+                .enumerate()
+                .map(|(code, name)| format!("{code} {name}"))
+                .collect();
+            format!("CiA 402 state: {}", states.join(", "))
+        }),
         field: AxisField::DriveState,
     },
     Row {

@@ -259,18 +259,22 @@ impl RegisterMap {
         self.words(r.ty, bits)
     }
 
-    fn decode(&self, r: &Register, w: &[u16]) -> f64 {
-        let bits = match (r.ty.count(), self.word_order) {
-            (1, _) => u32::from(w[0]),
-            (_, WordOrder::HighFirst) => (u32::from(w[0]) << 16) | u32::from(w[1]),
-            (_, WordOrder::LowFirst) => (u32::from(w[1]) << 16) | u32::from(w[0]),
+    /// The value of `r` from its words on the wire, as the server's reads encode it (its type,
+    /// scale and the map's word order): the PLC's writes are decoded so, and so is what
+    /// `linegate status` reads. `None` when `w` holds fewer than the register's words.
+    pub fn decode(&self, r: &Register, w: &[u16]) -> Option<f64> {
+        let bits = match (r.ty.count(), self.word_order, w) {
+            (1, _, [w0, ..]) => u32::from(*w0),
+            (2, WordOrder::HighFirst, [hi, lo, ..]) => (u32::from(*hi) << 16) | u32::from(*lo),
+            (2, WordOrder::LowFirst, [lo, hi, ..]) => (u32::from(*hi) << 16) | u32::from(*lo),
+            _ => return None,
         };
         let raw = match r.ty {
             ValueType::U16 | ValueType::Bits16 | ValueType::U32 => f64::from(bits),
             ValueType::I32 => f64::from(bits as i32),
             ValueType::F32 => f64::from(f32::from_bits(bits)),
         };
-        r.scale.map_or(raw, |s| raw * s)
+        Some(r.scale.map_or(raw, |s| raw * s))
     }
 
     /// Reads `count` registers of `table` from `start`. Part of a 32-bit value may be read.
@@ -326,7 +330,10 @@ impl RegisterMap {
         }
         for r in &regs {
             let off = usize::from(r.address - start);
-            let value = self.decode(r, &words[off..off + usize::from(r.ty.count())]);
+            // `covering` and the checks above keep every register whole within `words`.
+            let value = self
+                .decode(r, &words[off..])
+                .ok_or(ExceptionCode::IllegalDataAddress)?;
             self.apply(r.field, value, status, commands)?;
         }
         // Every block written is the PLC's from now on (see `AxisCommand::plc`); only once

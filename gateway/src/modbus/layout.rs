@@ -39,7 +39,7 @@ pub const DRIVE_ERRORS_BASE: u16 = HISTORY_BASE + 100;
 pub const LOG_LINES_DROPPED: u16 = SERVER_COUNTERS_BASE + 2 * ServerCounter::ALL.len() as u16;
 
 /// The two register tables.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Table {
     /// Read with function 3, written with 6, 16 and 23.
     Holding,
@@ -48,7 +48,7 @@ pub enum Table {
 }
 
 /// Type of a value on the wire.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ValueType {
     U16,
     Bits16,
@@ -78,14 +78,14 @@ impl ValueType {
 }
 
 /// Whether the PLC may write a register.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Access {
     ReadWrite,
     ReadOnly,
 }
 
 /// Which value of the process image a register holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Field {
     Watchdog,
     VersionMajor,
@@ -112,7 +112,7 @@ pub enum Field {
 
 /// The error history (1003h) of the drive that sent the last EMCY (see
 /// [`crate::image::DriveErrors`]); `Entry(k)` is sub k + 1, 0 the newest.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum DriveErrorsField {
     Source,
     Time,
@@ -122,7 +122,7 @@ pub enum DriveErrorsField {
 }
 
 /// The event history's values (see [`crate::history`]); `(k)` is entry `k`, 0 the newest.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum HistoryField {
     Count,
     NewestTime,
@@ -132,7 +132,7 @@ pub enum HistoryField {
 }
 
 /// The per-group values; `[k]` is joint `k` (0: joint 1).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum GroupField {
     Command,
     Controller,
@@ -154,7 +154,7 @@ pub enum GroupField {
 }
 
 /// The per-heater values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum HeaterField {
     Command,
     Controller,
@@ -172,7 +172,7 @@ pub enum HeaterField {
 }
 
 /// The per-bus timing values (input registers of the bus block).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum BusField {
     Cycles,
     LateTpdos,
@@ -201,7 +201,7 @@ pub enum BusField {
 }
 
 /// The per-axis values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum AxisField {
     Command,
     Controller,
@@ -243,7 +243,7 @@ pub struct Register {
 }
 
 /// A counter of the Modbus server (`gateway.<name>`, uint32, wrapping).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ServerCounter {
     RefusedConnections,
     RefusedWrites,
