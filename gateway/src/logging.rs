@@ -13,7 +13,15 @@
 //! [`init`] installs the subscriber and returns a [`LogGuard`]: keep it until the process
 //! exits; dropping it (or [`LogGuard::finish`]) writes out what is queued, waiting at most
 //! [`FLUSH_TIMEOUT`] (a writer stuck on a full pipe would otherwise hold the exit).
+//!
+//! For journald: colours only on a terminal, and when stderr is the journal's stream (systemd
+//! says which in `JOURNAL_STREAM`, systemd.exec(5); see [`stderr_is_journal`]) each line
+//! starts with its syslog priority as sd-daemon(3) prefixes it (`<3>` ERROR, `<4>` WARN, `<6>`
+//! INFO, `<7>` DEBUG and TRACE), which journald takes off and keeps as the entry's PRIORITY
+//! (`journalctl -p warning` then shows the WARN and ERROR lines only).
 use std::io::Write;
+use std::os::fd::AsFd as _;
+use std::os::unix::fs::MetadataExt as _;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex, OnceLock};
@@ -56,6 +64,48 @@ pub struct NonBlocking {
     /// JSON lines: fields put first in every line (`{"gateway":..,"host":..,`), see
     /// [`NonBlocking::with_json_fields`].
     prefix: Option<Arc<[u8]>>,
+    /// Whether lines start with their syslog priority ([`NonBlocking::with_priorities`]).
+    priorities: bool,
+    /// The priority of the event this writer was made for ([`MakeWriter::make_writer_for`]).
+    ///
+    /// [`MakeWriter::make_writer_for`]: tracing_subscriber::fmt::MakeWriter::make_writer_for
+    level: Option<tracing::Level>,
+}
+
+/// The syslog priority (RFC 5424, as sd-daemon(3)'s `SD_ERR`...) journald gives a line of
+/// `level`: ERROR 3 (err), WARN 4 (warning), INFO 6 (info), DEBUG and TRACE 7 (debug).
+pub fn syslog_priority(level: tracing::Level) -> u8 {
+    match level {
+        tracing::Level::ERROR => 3,
+        tracing::Level::WARN => 4,
+        tracing::Level::INFO => 6,
+        _ => 7,
+    }
+}
+
+/// `JOURNAL_STREAM`'s `DEVICE:INODE` (both decimal), as systemd.exec(5) sets it.
+pub fn parse_journal_stream(value: &str) -> Option<(u64, u64)> {
+    let (dev, ino) = value.trim().split_once(':')?;
+    Some((dev.parse().ok()?, ino.parse().ok()?))
+}
+
+/// Whether stderr is the stream systemd connected to the journal: `JOURNAL_STREAM` names its
+/// device and inode, and stderr's are those (systemd.exec(5): a process whose stderr was
+/// redirected elsewhere, `2>file` in the unit's command, inherits the variable but not the
+/// stream, and must not prefix).
+pub fn stderr_is_journal() -> bool {
+    let Some((dev, ino)) = std::env::var("JOURNAL_STREAM")
+        .ok()
+        .and_then(|v| parse_journal_stream(&v))
+    else {
+        return false;
+    };
+    let Ok(fd) = std::io::stderr().as_fd().try_clone_to_owned() else {
+        return false;
+    };
+    std::fs::File::from(fd)
+        .metadata()
+        .is_ok_and(|m| (m.dev(), m.ino()) == (dev, ino))
 }
 
 impl NonBlocking {
@@ -71,6 +121,13 @@ impl NonBlocking {
         self
     }
 
+    /// Every event's line starts with its syslog priority, `<3>` to `<7>` ([`syslog_priority`]),
+    /// for journald.
+    pub fn with_priorities(mut self) -> Self {
+        self.priorities = true;
+        self
+    }
+
     /// Lines dropped so far by this writer.
     pub fn dropped_lines(&self) -> u64 {
         self.shared.dropped.load(Ordering::Relaxed)
@@ -79,10 +136,17 @@ impl NonBlocking {
 
 impl Write for NonBlocking {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let line = match (&self.prefix, buf.split_first()) {
-            (Some(p), Some((b'{', rest))) => [p.as_ref(), rest].concat(),
-            _ => buf.to_vec(),
+        let mut line = match (self.priorities, self.level) {
+            (true, Some(level)) => format!("<{}>", syslog_priority(level)).into_bytes(),
+            _ => Vec::with_capacity(buf.len()),
         };
+        match (&self.prefix, buf.split_first()) {
+            (Some(p), Some((b'{', rest))) => {
+                line.extend_from_slice(p);
+                line.extend_from_slice(rest);
+            }
+            _ => line.extend_from_slice(buf),
+        }
         if self.shared.tx.try_send(line).is_err() {
             self.shared.dropped.fetch_add(1, Ordering::Relaxed);
         }
@@ -100,6 +164,13 @@ impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for NonBlocking {
     fn make_writer(&'a self) -> Self::Writer {
         self.clone()
     }
+
+    fn make_writer_for(&'a self, meta: &tracing::Metadata<'_>) -> Self::Writer {
+        NonBlocking {
+            level: Some(*meta.level()),
+            ..self.clone()
+        }
+    }
 }
 
 /// Keeps the writer thread; see [`LogGuard::finish`].
@@ -107,12 +178,20 @@ impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for NonBlocking {
 pub struct LogGuard {
     shared: Arc<Shared>,
     done: Option<Receiver<()>>,
+    /// The last line gets the ERROR priority, `<3>` (see [`NonBlocking::with_priorities`]).
+    priorities: bool,
 }
 
 impl LogGuard {
     /// Writes what is queued, then `last_line` (if any: the error of a failed run, which must
     /// come after the log lines), waiting at most [`FLUSH_TIMEOUT`]; then stops the writer.
     pub fn finish(mut self, last_line: Option<String>) {
+        let last_line = match last_line {
+            Some(l) if self.priorities => {
+                Some(format!("<{}>{l}", syslog_priority(tracing::Level::ERROR)))
+            }
+            l => l,
+        };
         *self
             .shared
             .last_line
@@ -170,10 +249,13 @@ pub fn non_blocking<W: Write + Send + 'static>(
         NonBlocking {
             shared: shared.clone(),
             prefix: None,
+            priorities: false,
+            level: None,
         },
         LogGuard {
             shared,
             done: Some(done_rx),
+            priorities: false,
         },
     )
 }
@@ -245,9 +327,10 @@ fn queue_lines() -> usize {
 
 /// Installs the log of `linegate run`: `LINEGATE_LOG` as the filter (default `info`), ANSI
 /// colours only when stderr is a terminal, human or JSON lines (each with `gateway`, the
-/// configured name, and `host`), through [`non_blocking`].
+/// configured name, and `host`), each with its syslog priority first when stderr is the
+/// journal ([`stderr_is_journal`]), through [`non_blocking`].
 pub fn init(format: LogFormat, gateway: &str) -> LogGuard {
-    let (writer, guard) = non_blocking(std::io::stderr(), queue_lines(), |n| {
+    let (writer, mut guard) = non_blocking(std::io::stderr(), queue_lines(), |n| {
         tracing::warn!(
             dropped = n,
             "{n} log lines dropped: stderr was not read fast enough"
@@ -257,6 +340,12 @@ pub fn init(format: LogFormat, gateway: &str) -> LogGuard {
     let writer = match format {
         LogFormat::Json => writer.with_json_fields(&[("gateway", gateway), ("host", &host_name())]),
         LogFormat::Human => writer,
+    };
+    let writer = if stderr_is_journal() {
+        guard.priorities = true;
+        writer.with_priorities()
+    } else {
+        writer
     };
     let filter = tracing_subscriber::EnvFilter::try_from_env("LINEGATE_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -381,6 +470,76 @@ mod tests {
         assert_eq!(dropped, w.dropped_lines());
         gate.open();
         guard.finish(None);
+    }
+
+    /// With priorities, each event's line starts with its syslog priority, before the JSON
+    /// fields; without, nothing is added. The last line of a failed run is an error.
+    #[test]
+    fn each_line_starts_with_its_syslog_priority_for_journald() {
+        for (priorities, json) in [(true, false), (true, true), (false, false)] {
+            let gate = Gate::default();
+            gate.open();
+            let (w, mut guard) = non_blocking(gate.clone(), 64, |_| {});
+            let w = if json {
+                w.with_json_fields(&[("gateway", "g")])
+            } else {
+                w
+            };
+            let w = if priorities {
+                guard.priorities = true;
+                w.with_priorities()
+            } else {
+                w
+            };
+            let builder = tracing_subscriber::fmt()
+                .with_ansi(false)
+                .with_max_level(tracing::Level::TRACE)
+                .with_writer(w);
+            let subscriber: Box<dyn tracing::Subscriber + Send + Sync> = if json {
+                Box::new(builder.json().finish())
+            } else {
+                Box::new(builder.finish())
+            };
+            tracing::subscriber::with_default(subscriber, || {
+                tracing::error!("e");
+                tracing::warn!("w");
+                tracing::info!("i");
+                tracing::debug!("d");
+                tracing::trace!("t");
+            });
+            guard.finish(Some("error: failed\n".into()));
+            let text = gate.text();
+            let heads: Vec<&str> = text.lines().map(|l| l.get(..3).unwrap_or(l)).collect();
+            if priorities {
+                assert_eq!(heads, ["<3>", "<4>", "<6>", "<7>", "<7>", "<3>"], "{text}");
+                assert!(text.ends_with("<3>error: failed\n"), "{text}");
+                if json {
+                    assert!(text.starts_with("<3>{\"gateway\":\"g\","), "{text}");
+                }
+            } else {
+                assert!(!text.contains('<'), "{text}");
+                assert_eq!(text.lines().count(), 6, "{text}");
+            }
+        }
+    }
+
+    #[test]
+    fn journal_stream_is_the_device_and_inode_of_the_stream() {
+        assert_eq!(parse_journal_stream("8:12345"), Some((8, 12345)));
+        assert_eq!(parse_journal_stream(" 0:1\n"), Some((0, 1)));
+        for bad in ["", "8", "8:", ":1", "a:1", "8:-1", "8:1:2"] {
+            assert_eq!(parse_journal_stream(bad), None, "{bad:?}");
+        }
+        let priorities: Vec<u8> = [
+            tracing::Level::ERROR,
+            tracing::Level::WARN,
+            tracing::Level::INFO,
+            tracing::Level::DEBUG,
+            tracing::Level::TRACE,
+        ]
+        .map(syslog_priority)
+        .to_vec();
+        assert_eq!(priorities, [3, 4, 6, 7, 7]);
     }
 
     #[test]

@@ -178,6 +178,58 @@ fn run_writes_no_colour_codes_to_a_pipe() {
     );
 }
 
+/// Under systemd with stderr to the journal (`JOURNAL_STREAM` names stderr's device and inode,
+/// systemd.exec(5)), each line starts with its syslog priority for journald; with the variable
+/// naming another stream (stderr redirected inside the unit), no line does.
+#[test]
+fn run_prefixes_syslog_priorities_when_stderr_is_the_journal() {
+    use std::os::unix::fs::MetadataExt;
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/demo.toml");
+    let dir = std::env::temp_dir().join(format!("linegate-cli-{}-journal", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for journal in [true, false] {
+        let path = dir.join(format!("stderr-{journal}"));
+        let file = std::fs::File::create(&path).unwrap();
+        let m = file.metadata().unwrap();
+        let stream = if journal {
+            format!("{}:{}", m.dev(), m.ino())
+        } else {
+            format!("{}:{}", m.dev(), m.ino() + 1)
+        };
+        let status = Command::new(env!("CARGO_BIN_EXE_linegate"))
+            .args(["run", "--config", config, "--duration-s", "1.5"])
+            .env("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0")
+            // A WARN at start.
+            .env("LINEGATE__MODBUS__WATCHDOG_TIMEOUT_MS", "0")
+            .env("JOURNAL_STREAM", &stream)
+            .stderr(file)
+            .status()
+            .expect("run linegate");
+        let log = std::fs::read_to_string(&path).unwrap();
+        assert!(status.success(), "{log}");
+        let line = |what: &str| {
+            log.lines()
+                .find(|l| l.contains(what))
+                .unwrap_or_else(|| panic!("no {what:?} line:\n{log}"))
+        };
+        let (info, warn) = (line("bus started"), line("PLC watchdog off"));
+        if journal {
+            assert!(info.starts_with("<6>"), "{info}");
+            assert!(warn.starts_with("<4>"), "{warn}");
+            for l in log.lines() {
+                let p = l.get(..3).unwrap_or(l);
+                assert!(
+                    ["<3>", "<4>", "<6>", "<7>"].contains(&p),
+                    "no priority: {l}"
+                );
+            }
+        } else {
+            assert!(!log.lines().any(|l| l.starts_with('<')), "{log}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// JSON log lines a log collector can use as they are: every line a JSON object with the
 /// gateway's name and the host, and the status lines' figures numbers, not strings with units
 /// (config/demo.toml writes a status line a second).
