@@ -58,6 +58,11 @@ pub enum Command {
     Sdo(SdoArgs),
     /// NMT commands, directly on a CAN interface (bench work, while no gateway runs on it).
     Nmt(NmtArgs),
+    /// A live view of a running gateway, read over Modbus/TCP (its read-only listener by
+    /// default) with the register map of its configuration: per bus the timing and load, per
+    /// axis, group and heater the state, figures and faults, and the recent events. Exit
+    /// status: 0 done, 1 the configuration cannot be used or the gateway cannot be read.
+    Status(crate::status::StatusArgs),
     /// Print the Modbus register map of a configuration.
     Regmap {
         /// The configuration file (TOML).

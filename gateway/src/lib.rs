@@ -32,6 +32,7 @@ pub mod sd_notify;
 pub mod settings;
 pub mod sim_bus;
 pub mod simulate;
+pub mod status;
 pub mod supervision;
 pub mod trace;
 pub mod transport;

@@ -96,6 +96,13 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
+        Command::Status(args) => match linegate::status::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(EXIT_BAD_INPUT)
+            }
+        },
         Command::Sdo(args) => drive_access_cmd::sdo(&args),
         Command::Nmt(args) => drive_access_cmd::nmt(&args),
         Command::Simulate(args) => match linegate::simulate::run(&args) {
