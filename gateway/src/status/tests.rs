@@ -255,7 +255,7 @@ fn the_words_of_the_server_decode_to_the_image_by_name() {
 fn the_events_are_named_newest_first_with_their_codes_in_words() {
     let (_, snap) = read_back(&settings(&[]));
     assert_eq!(snap.event_count, 3);
-    let seen: Vec<(&str, Option<&str>, u16, Option<&str>, u32)> = snap
+    let seen: Vec<_> = snap
         .events
         .iter()
         .map(|e| {
