@@ -1,8 +1,8 @@
 //! SDO access to a device's dictionary: the plain dictionary rules plus those of the PDO
-//! communication and mapping parameters.
+//! communication and mapping parameters and of the store command (1010h).
 
 use crate::node_id::CobId;
-use crate::od::{ObjectAccess, ObjectDictionary};
+use crate::od::{AccessType, DefaultValue, ObjectAccess, ObjectDictionary};
 use crate::pdo::{MappingEntry, PdoMapping, TransmissionType};
 use crate::sdo::SdoAbortCode;
 
@@ -12,6 +12,44 @@ use crate::sdo::SdoAbortCode;
 /// 0800 0022h ("because of the present device state"), which the standard leaves open.
 pub(super) struct DeviceAccess<'a> {
     pub(super) od: &'a mut ObjectDictionary,
+}
+
+/// Store parameters (CiA 301 §7.5.2.13).
+pub const STORE_PARAMETERS: u16 = 0x1010;
+/// The signature that stores: "save", ASCII in the transfer syntax (65766173h).
+pub const SAVE_SIGNATURE: [u8; 4] = *b"save";
+
+/// Stores the values of the parameters sub-index `sub` of 1010h covers (1 all, 2 communication
+/// 1000h..1FFFh, 3 application 6000h..9FFFh, 4 manufacturer 2000h..5FFFh) as the values a
+/// reset restores: each writable entry's value becomes its configured value. Process data
+/// (`rww`, `rwr`) and 1010h/1011h themselves are not parameters.
+fn store(od: &mut ObjectDictionary, sub: u8) -> Result<(), SdoAbortCode> {
+    let covers = |i: u16| match sub {
+        1 => true,
+        2 => (0x1000..=0x1FFF).contains(&i),
+        3 => (0x6000..=0x9FFF).contains(&i),
+        4 => (0x2000..=0x5FFF).contains(&i),
+        _ => false,
+    };
+    if !(1..=4).contains(&sub) {
+        return Err(SdoAbortCode::SubIndexDoesNotExist);
+    }
+    let indices: Vec<u16> = od
+        .objects()
+        .map(|o| o.index)
+        .filter(|&i| covers(i) && i != 0x1010 && i != 0x1011)
+        .collect();
+    for i in indices {
+        let Some(o) = od.object_mut(i) else { continue };
+        for s in o.subs.values_mut() {
+            let parameter =
+                s.access.writable() && !matches!(s.access, AccessType::Rww | AccessType::Rwr);
+            if parameter {
+                s.parameter_value = Some(DefaultValue::fixed(s.value.clone()));
+            }
+        }
+    }
+    Ok(())
 }
 
 impl DeviceAccess<'_> {
@@ -54,6 +92,13 @@ impl ObjectAccess for DeviceAccess<'_> {
         let s = self.od.sub(index, sub)?;
         if !s.access.writable() {
             return Err(SdoAbortCode::ReadOnly);
+        }
+        if index == STORE_PARAMETERS && sub >= 1 {
+            // Only the signature stores; the entry keeps reading the device's capability.
+            if data != SAVE_SIGNATURE.as_slice() {
+                return Err(SdoAbortCode::DataTransfer);
+            }
+            return store(self.od, sub);
         }
         if (0x1600..=0x17FF).contains(&index) || (0x1A00..=0x1BFF).contains(&index) {
             self.check_mapping_write(index, sub, data)?;

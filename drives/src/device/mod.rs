@@ -27,6 +27,7 @@ use std::collections::VecDeque;
 mod access;
 mod objects;
 
+pub use access::{SAVE_SIGNATURE, STORE_PARAMETERS};
 pub use objects::standard_objects;
 
 /// What a device reports to its application.

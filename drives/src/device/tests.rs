@@ -307,3 +307,38 @@ fn sync_start_value_and_cyclic_transmission() {
         "8240h unexpected SYNC length"
     );
 }
+
+#[test]
+fn store_parameters_takes_only_the_save_signature_and_keeps_the_values_over_a_reset() {
+    let mut d = device();
+    d.od_mut().insert(Object::compound(
+        STORE_PARAMETERS,
+        "Store parameters",
+        ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Save all parameters", DataType::Unsigned32, AccessType::Rw)
+                .with_default(Value::Unsigned32(1)),
+        )],
+    ));
+    frames(&mut d);
+    let sdo = |d: &mut Device, data: [u8; 8]| {
+        d.handle_frame(Instant::ZERO, &CanFrame::new(0x603, &data).unwrap());
+        frames(d).pop().unwrap().data().to_vec()
+    };
+    // 1017h = 250 ms, then 1010h.1 = "savf": 0800 0020h (CiA 301 §7.5.2.13), nothing stored.
+    assert_eq!(sdo(&mut d, [0x2B, 0x17, 0x10, 0x00, 250, 0, 0, 0])[0], 0x60);
+    let r = sdo(&mut d, [0x23, 0x10, 0x10, 0x01, b's', b'a', b'v', b'f']);
+    assert_eq!(r, [0x80, 0x10, 0x10, 0x01, 0x20, 0x00, 0x00, 0x08]);
+    assert_eq!(d.od().sub(0x1017, 0).unwrap().parameter_value, None);
+    // "save": stored; 1010h still reads 1 (saves on command); a reset keeps 250 ms.
+    let r = sdo(&mut d, [0x23, 0x10, 0x10, 0x01, b's', b'a', b'v', b'e']);
+    assert_eq!(r[0], 0x60);
+    assert_eq!(d.od().u32(STORE_PARAMETERS, 1), Some(1));
+    nmt(
+        &mut d,
+        Instant::ZERO,
+        crate::nmt::NmtCommand::ResetCommunication,
+    );
+    assert_eq!(d.od().u32(0x1017, 0), Some(250));
+}
