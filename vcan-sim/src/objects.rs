@@ -18,6 +18,7 @@
 //! | 2007h | 2 | U8 | Heater open circuit | 1: the plant gets 0 % whatever 6411h:1 says; EMCY 2300h once while open and 6411h:1 > 0 (again only after a clear), EMCY 0000h when cleared after it was sent |
 //! | 2007h | 3 | U8 | Heater output stuck on | 1: welded SSR, the plant gets 100 % whatever 6411h:1 says (over-temperature on demand); no EMCY (the device cannot know) |
 //! | 2008h | 0 | REAL32 | Heater time scale | read-only: the `time_scale` of the configuration, plant seconds per SYNC-period second |
+//! | 1010h | 1..4 | U32 | Store parameters (CiA 301) | reads 1 (saves on command); "save" (65766173h) stores all (1), communication (2), application (3) or manufacturer (4) parameters as the values a reset or reboot restores; any other value: abort 0800 0020h |
 //! | 200Bh | 0 | DOMAIN | Scratch domain | any bytes (up to the SDO server's 1 MiB), read back as written: a writable object of no fixed size for segmented and block SDO transfers (bench tools, `linegate sdo`); no effect on the drive |
 //!
 //! 2007h subs are 0 = off, 1 = on. Open circuit wins over stuck on (no current flows through
@@ -191,7 +192,7 @@ fn identity_objects(od: &mut ObjectDictionary, id: &Identity, device_type: u32) 
 }
 
 /// CiA 301 objects every simulated node has beyond [`standard_objects`]: 1003h (error
-/// history, 8 entries), 1006h (communication cycle period, us, §7.5.2.8), 1029h (error
+/// history, 8 entries), 1010h (store parameters, §7.5.2.13), 1006h (communication cycle period, us, §7.5.2.8), 1029h (error
 /// behaviour, §7.5.2.32, sub 1 communication error, default 0: pre-operational). The
 /// consumer heartbeat time 1016h (one entry) is one of the standard objects.
 fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
@@ -216,6 +217,29 @@ fn extra_comm_objects(od: &mut ObjectDictionary, cycle_us: u32) {
         s0.default = Some(DefaultValue::fixed(Value::Unsigned8(0)));
     }
     od.insert(hist);
+    // Store parameters (CiA 301 §7.5.2.13): every sub reads 1, "saves on command"; writing
+    // "save" stores (drives' `Device` keeps the values as the ones a reset restores), any
+    // other value is refused with 0800 0020h.
+    od.insert(Object::compound(
+        drives::device::STORE_PARAMETERS,
+        "Store parameters",
+        ObjectType::Array,
+        [
+            "Save all parameters",
+            "Save communication parameters",
+            "Save application parameters",
+            "Save manufacturer defined parameters",
+        ]
+        .into_iter()
+        .enumerate()
+        .map(|(i, name)| {
+            (
+                i as u8 + 1,
+                SubObject::new(name, DataType::Unsigned32, AccessType::Rw)
+                    .with_default(Value::Unsigned32(1)),
+            )
+        }),
+    ));
     // Limited to 1 s so one SYNC never asks a plant to integrate an absurd step.
     od.insert(Object::var(
         index::CYCLE_PERIOD,
