@@ -25,6 +25,7 @@ pub mod logging;
 pub mod metrics;
 pub mod modbus;
 pub mod pacer;
+pub mod parameters;
 pub mod plan;
 pub mod run;
 pub mod runner;

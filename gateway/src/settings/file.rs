@@ -452,6 +452,35 @@ pub struct AxisFile {
     /// and PDO mappings. No file: nothing is checked before the bus.
     #[serde(default)]
     pub eds: Option<String>,
+    /// Objects written to the drive at boot, in this order, after the DCF's (see
+    /// [`crate::parameters`]): `{ index = 0x6065, sub = 0, type = "u32", value = 65536 }`.
+    #[serde(default)]
+    pub parameters: Vec<ParameterFile>,
+    /// A DCF (relative to the configuration file's directory) whose `ParameterValue` entries
+    /// are written at boot, before `parameters` (see [`crate::parameters`] for what is skipped).
+    #[serde(default)]
+    pub dcf: Option<String>,
+    /// After the parameters are read back, store them in the drive (1010h sub 1 = "save").
+    #[serde(default)]
+    pub store_parameters: bool,
+}
+
+/// One `parameters` entry: an object, its CiA 309-3 type name and its value.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParameterFile {
+    pub index: u16,
+    #[serde(default)]
+    pub sub: u8,
+    /// `b`, `i8` `i16` `i32` `i64`, `u8` `u16` `u32` `u64`, `r32` `r64`, `vs`, `os`, `d`.
+    #[serde(rename = "type")]
+    pub data_type: String,
+    /// An integer, a float (r32, r64), `true`/`false` (b) or a string (vs; hexadecimal bytes
+    /// for os and d); checked against the type when the file is loaded.
+    pub value: toml::Value,
+    /// Read the object back after the writes and compare (off for a write-only object).
+    #[serde(default = "default_true")]
+    pub readback: bool,
 }
 
 /// `identity = { vendor_id = ..., product_code = ... }`

@@ -92,6 +92,20 @@ pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, String> {
     Ok(bytes)
 }
 
+/// Reads the axis' DCF, if it names one, and puts its parameters before the list's (see
+/// [`crate::parameters`]). The error is the reason, with the file (and the line of a parse
+/// error).
+fn read_dcf(a: &mut AxisSettings) -> Result<(), String> {
+    let Some(path) = &a.dcf else { return Ok(()) };
+    let shown = path.display().to_string();
+    let dcf = crate::eds_check::read_eds_file(path).map_err(|e| format!("{shown}: {e}"))?;
+    let node = drives::NodeId::new(a.node_id).map_err(|_| format!("{shown}: bad node id"))?;
+    let (params, skipped) = crate::parameters::from_dcf(&dcf.od, node, &shown);
+    a.parameters = crate::parameters::merge(params, &a.parameters);
+    a.dcf_skipped = skipped;
+    Ok(())
+}
+
 /// The `LINEGATE__...` variables of the process environment. A variable whose name or value is
 /// not UTF-8 is an error only if its name starts with the prefix (others are not ours).
 fn process_env(origin: &str) -> Result<Vec<(String, String)>, SettingsError> {
@@ -145,13 +159,21 @@ impl Settings {
             ))
         })?;
         let mut settings = Self::from_toml_str(&text, &shown, env)?;
-        // `eds` paths are relative to the file's directory, not to the working directory.
+        // `eds` and `dcf` paths are relative to the file's directory, not to the working
+        // directory.
         let dir = path.parent().unwrap_or(Path::new(""));
-        for a in settings.buses.iter_mut().flat_map(|b| b.axes.iter_mut()) {
-            if let Some(p) = a.eds.as_mut() {
-                if p.is_relative() {
-                    *p = dir.join(&*p);
+        for (bi, bus) in settings.buses.iter_mut().enumerate() {
+            for (ai, a) in bus.axes.iter_mut().enumerate() {
+                for p in [a.eds.as_mut(), a.dcf.as_mut()].into_iter().flatten() {
+                    if p.is_relative() {
+                        *p = dir.join(&*p);
+                    }
                 }
+                read_dcf(a).map_err(|reason| SettingsError::Invalid {
+                    path: shown.clone(),
+                    key: format!("bus[{bi}].axis[{ai}].dcf"),
+                    reason,
+                })?;
             }
         }
         Ok(settings)

@@ -1112,3 +1112,116 @@ fn an_axis_eds_is_relative_to_the_configuration_file_and_never_empty() {
         Some(Path::new("/abs/y.dcf").to_path_buf())
     );
 }
+
+#[test]
+fn parameters_are_checked_against_their_type_when_the_file_is_loaded() {
+    let p = |entries: &str| format!("{MINIMAL}parameters = [{entries}]\n");
+    let s = load(&p(
+        r#"{ index = 0x6065, type = "u32", value = 200000 }, { index = 0x607D, sub = 1, type = "i32", value = -5, readback = false }"#,
+    ))
+    .unwrap();
+    let a = &s.buses[0].axes[0];
+    assert_eq!(a.parameters.len(), 2);
+    assert_eq!((a.parameters[0].index, a.parameters[0].sub), (0x6065, 0));
+    assert_eq!(a.parameters[0].data, 200_000u32.to_le_bytes());
+    assert_eq!(a.parameters[1].data, (-5i32).to_le_bytes());
+    assert!(!a.parameters[1].readback);
+    assert_eq!(a.parameters[1].origin, "parameters[1]");
+    assert!(!a.store_parameters);
+    let (key, reason) = refusal(&p(
+        r#"{ index = 0x6065, type = "u32", value = 1 }, { index = 0x6066, type = "u16", value = 70000 }"#,
+    ));
+    assert_eq!(key, "bus[0].axis[0].parameters[1].value");
+    assert!(
+        reason.contains("70000, out of range for UNSIGNED16 (0 to 65535)"),
+        "{reason}"
+    );
+    let (key, reason) = refusal(&p(r#"{ index = 0x6066, type = "u17", value = 7 }"#));
+    assert_eq!(key, "bus[0].axis[0].parameters[0].type");
+    assert!(reason.contains("must be one of"), "{reason}");
+    let (key, reason) = refusal(&p(r#"{ index = 0x1017, type = "u16", value = 7 }"#));
+    assert_eq!(key, "bus[0].axis[0].parameters[0].index");
+    assert!(reason.contains("communication object"), "{reason}");
+    let (key, _) = refusal(&p(r#"{ index = 0x6066, type = "u16", value = "7" }"#));
+    assert_eq!(key, "bus[0].axis[0].parameters[0].value");
+    // An unknown field and a missing one are refused by name, as everywhere in the file.
+    let e = load(&p(
+        r#"{ index = 0x6066, type = "u16", value = 7, vaule = 8 }"#,
+    ))
+    .unwrap_err();
+    assert!(e.to_string().contains("vaule"), "{e}");
+    let e = load(&p(r#"{ index = 0x6066, type = "u16" }"#)).unwrap_err();
+    assert!(e.to_string().contains("value"), "{e}");
+    let (key, _) = refusal(&format!("{MINIMAL}dcf = \"\"\n"));
+    assert_eq!(key, "bus[0].axis[0].dcf");
+}
+
+/// The fixture DCF: what is written (in index order, before the list, which wins over the
+/// DCF's entry of the same object) and what is skipped, and why.
+#[test]
+fn a_dcf_gives_its_parameter_values_before_the_list_and_skips_what_the_boot_owns() {
+    let dir = std::env::temp_dir().join(format!("linegate-dcf-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("drives")).unwrap();
+    let fixture = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/knife-parameters.dcf"
+    );
+    std::fs::copy(fixture, dir.join("drives/knife.dcf")).unwrap();
+    let path = dir.join("g.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "{MINIMAL}dcf = \"drives/knife.dcf\"\nstore_parameters = true\n\
+             parameters = [{{ index = 0x6066, type = \"u16\", value = 30 }}]\n\
+             [[bus.axis]]\nname = \"b\"\nnode_id = 2\ndcf = \"drives/missing.dcf\"\n"
+        ),
+    )
+    .unwrap();
+    let e = Settings::load_with_env(&path, Some(HashMap::new())).unwrap_err();
+    match &e {
+        SettingsError::Invalid { key, reason, .. } => {
+            assert_eq!(key, "bus[0].axis[1].dcf");
+            assert!(
+                reason.contains("missing.dcf") && reason.contains("cannot read"),
+                "{reason}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(
+        &path,
+        &text[..text.find("[[bus.axis]]\nname = \"b\"").unwrap()],
+    )
+    .unwrap();
+    let s = Settings::load_with_env(&path, Some(HashMap::new())).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let a = &s.buses[0].axes[0];
+    assert_eq!(a.dcf, Some(dir.join("drives/knife.dcf")));
+    assert!(a.store_parameters);
+    let written: Vec<String> = a.parameters.iter().map(|p| p.describe()).collect();
+    let dcf = format!("DCF {}", dir.join("drives/knife.dcf").display());
+    assert_eq!(
+        written,
+        [
+            format!("6065h.00 ({dcf}: UNSIGNED32 200000 (40 0D 03 00))"),
+            format!("607Dh.01 ({dcf}: INTEGER32 -2000000000 (00 6C CA 88))"),
+            format!("607Dh.02 ({dcf}: INTEGER32 2000000000 (00 94 35 77))"),
+            "6066h.00 (parameters[0]: UNSIGNED16 30 (1E 00))".to_string(),
+        ]
+    );
+    let skipped: Vec<(u16, u8)> = a.dcf_skipped.iter().map(|k| (k.index, k.sub)).collect();
+    assert_eq!(
+        skipped,
+        [
+            (0x1010, 1),
+            (0x1017, 0),
+            (0x6041, 0),
+            (0x6060, 0),
+            (0x6072, 0)
+        ]
+    );
+    assert!(a.dcf_skipped[0].reason.contains("communication object"));
+    assert!(a.dcf_skipped[2].reason.contains("read-only"));
+    assert!(a.dcf_skipped[4].reason.contains("rww"));
+}

@@ -338,6 +338,15 @@ pub struct AxisSettings {
     /// The drive's EDS/DCF (`eds`), resolved against the configuration file's directory by
     /// [`Settings::load`](super::Settings::load); read by [`crate::eds_check`].
     pub eds: Option<std::path::PathBuf>,
+    /// The drive's DCF (`dcf`), resolved as `eds` is; its parameters are in `parameters`.
+    pub dcf: Option<std::path::PathBuf>,
+    /// The objects the boot writes after its own configuration, in order: the DCF's (read by
+    /// [`Settings::load`](super::Settings::load)), then the `parameters` list's.
+    pub parameters: Vec<crate::parameters::Parameter>,
+    /// The DCF's entries that are not written, and why.
+    pub dcf_skipped: Vec<crate::parameters::Skipped>,
+    /// Store the parameters in the drive (1010h sub 1) after the readback.
+    pub store_parameters: bool,
 }
 
 impl AxisSettings {
@@ -1651,5 +1660,16 @@ fn validate_axis(
             }
             p => p.map(std::path::PathBuf::from),
         },
+        dcf: match a.dcf.as_deref() {
+            Some(p) if p.trim().is_empty() => {
+                return refuse(k("dcf"), "is empty, must be the path of a DCF file")
+            }
+            p => p.map(std::path::PathBuf::from),
+        },
+        parameters: crate::parameters::from_list(&a.parameters, |i, f| {
+            k(&format!("parameters[{i}].{f}"))
+        })?,
+        dcf_skipped: Vec::new(),
+        store_parameters: a.store_parameters,
     })
 }
