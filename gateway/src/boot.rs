@@ -16,7 +16,14 @@
 //!    sub 1); for a heater node its output's error mode and value (6443h/6444h sub 1). A node
 //!    that answers "object does not exist" (or "read only") to one of these is not failed: the
 //!    object is noted in [`Boot::missing_supervision`], for the engine to decide;
-//! 5. **start** (NMT 01h).
+//! 5. **parameters** (see [`crate::parameters`]): the DCF's `ParameterValue` entries, then the
+//!    `parameters` list, written in that order once the boot's own configuration is done (so
+//!    a parameter that depends on the mode or the units finds them set); then every one read
+//!    back and compared byte for byte, after all the writes, so that a write which changes an
+//!    earlier parameter (a motor type that resets its current limits) is caught; then, with
+//!    `store_parameters`, 1010h sub 1 = "save" (CiA 301 §7.5.2.13) so the drive keeps them
+//!    without the gateway;
+//! 6. **start** (NMT 01h).
 //!
 //! A failed step is retried on an SDO timeout; an SDO abort fails the drive at once with the
 //! abort code in words. Steps marked optional tolerate "object does not exist" aborts (a drive
@@ -30,6 +37,7 @@ use drives::od::DataType;
 use drives::sdo::{ReceivedAbort, SdoAbortCode, SdoClientEvent};
 use drives::{Instant, NodeId};
 
+use crate::parameters::{format_value, Parameter};
 use crate::plan::{STATUS_EVENT_TIMER_MS, STATUS_INHIBIT_MS};
 use crate::settings::validated::Identity;
 use crate::settings::{AxisSettings, BusSettings};
@@ -54,7 +62,8 @@ pub enum Step {
     },
     /// Write an entry of type `data_type` (what `linegate check` compares with a drive's EDS).
     /// `optional`: "object does not exist" skips it; `supervision`: a supervision object, whose
-    /// absence is noted rather than failing the boot.
+    /// absence is noted rather than failing the boot; `what`: what the write is, for logs and
+    /// errors, when more than its object (a parameter and where it comes from).
     Write {
         index: u16,
         sub: u8,
@@ -62,6 +71,15 @@ pub enum Step {
         data: Vec<u8>,
         optional: bool,
         supervision: Option<SupervisionObject>,
+        what: Option<String>,
+    },
+    /// Read an entry written earlier and compare it with the bytes written (a parameter).
+    Readback {
+        index: u16,
+        sub: u8,
+        data_type: DataType,
+        expected: Vec<u8>,
+        what: String,
     },
     /// NMT start remote node.
     Start,
@@ -76,6 +94,7 @@ impl Step {
             data: vec![v],
             optional: false,
             supervision: None,
+            what: None,
         }
     }
     fn write_u16(index: u16, sub: u8, v: u16) -> Self {
@@ -86,6 +105,7 @@ impl Step {
             data: v.to_le_bytes().to_vec(),
             optional: false,
             supervision: None,
+            what: None,
         }
     }
     fn write_u32(index: u16, sub: u8, v: u32) -> Self {
@@ -96,6 +116,7 @@ impl Step {
             data: v.to_le_bytes().to_vec(),
             optional: false,
             supervision: None,
+            what: None,
         }
     }
     fn optional(mut self) -> Self {
@@ -113,6 +134,7 @@ impl Step {
             data,
             optional: false,
             supervision: Some(o),
+            what: None,
         }
     }
 
@@ -125,7 +147,9 @@ impl Step {
             Step::Check {
                 index, sub, what, ..
             } => format!("check {what} ({index:04X}h.{sub:02X})"),
+            Step::Write { what: Some(w), .. } => format!("write {w}"),
             Step::Write { index, sub, .. } => format!("write {index:04X}h.{sub:02X}"),
+            Step::Readback { what, .. } => format!("read back {what}"),
             Step::Start => "NMT start".into(),
         }
     }
@@ -146,6 +170,10 @@ pub struct BootConfig {
     pub heater_tpdo_every: Option<u8>,
     /// How the node is told to watch the gateway.
     pub supervision: NodeSupervision,
+    /// The drive's own parameters, written after the boot's configuration (none for a heater).
+    pub parameters: Vec<Parameter>,
+    /// Store them in the drive (1010h sub 1 = "save") once read back.
+    pub store_parameters: bool,
 }
 
 impl BootConfig {
@@ -161,6 +189,8 @@ impl BootConfig {
             retries: bus.retries,
             heater_tpdo_every: None,
             supervision: NodeSupervision::for_axis(&bus.master, a),
+            parameters: a.parameters.clone(),
+            store_parameters: a.store_parameters,
         }
     }
 }
@@ -217,6 +247,7 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
         data: vec![10],
         optional: false,
         supervision: None,
+        what: None,
     });
     // A PDO: disable, clear the mapping, map, count, transmission type (and timers), enable.
     let mut pdo = |comm: u16,
@@ -284,8 +315,47 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
     supervision_steps(&cfg.supervision, &mut steps);
     steps.push(Step::write_u16(0x1017, 0, cfg.heartbeat_ms));
     steps.push(Step::write_u32(0x1006, 0, cfg.cycle.as_micros() as u32).optional());
+    parameter_steps(cfg, &mut steps);
     steps.push(Step::Start);
     steps
+}
+
+/// "save" (CiA 301 §7.5.2.13): the signature written into 1010h to store parameters.
+pub const STORE_SIGNATURE: u32 = u32::from_le_bytes(drives::device::SAVE_SIGNATURE);
+
+/// The drive's parameters: every write, then every readback, then the store (module doc).
+fn parameter_steps(cfg: &BootConfig, steps: &mut Vec<Step>) {
+    for p in &cfg.parameters {
+        steps.push(Step::Write {
+            index: p.index,
+            sub: p.sub,
+            data_type: p.data_type,
+            data: p.data.clone(),
+            optional: false,
+            supervision: None,
+            what: Some(p.describe()),
+        });
+    }
+    for p in cfg.parameters.iter().filter(|p| p.readback) {
+        steps.push(Step::Readback {
+            index: p.index,
+            sub: p.sub,
+            data_type: p.data_type,
+            expected: p.data.clone(),
+            what: p.describe(),
+        });
+    }
+    if cfg.store_parameters {
+        steps.push(Step::Write {
+            index: 0x1010,
+            sub: 1,
+            data_type: DataType::Unsigned32,
+            data: STORE_SIGNATURE.to_le_bytes().to_vec(),
+            optional: false,
+            supervision: None,
+            what: Some("1010h.01 (store parameters: \"save\")".into()),
+        });
+    }
 }
 
 /// The writes that make a node watch the gateway (see [`crate::supervision`]); the consumer
@@ -398,6 +468,13 @@ pub enum BootError {
     },
     #[error("node {node}: {step}: the answer has {len} bytes, expected up to 4")]
     BadAnswer { node: u8, step: String, len: usize },
+    #[error("node {node}: read back {what}: the drive holds {found}, the boot wrote {written}")]
+    Readback {
+        node: u8,
+        what: String,
+        written: String,
+        found: String,
+    },
 }
 
 /// The outcome of a boot.
@@ -501,7 +578,7 @@ impl Boot {
                 master.nmt(NmtCommand::Start, Some(node));
                 self.advance(now, master);
             }
-            Some(Step::Check { index, sub, .. }) => {
+            Some(Step::Check { index, sub, .. } | Step::Readback { index, sub, .. }) => {
                 self.waiting_sdo = master.upload(now, node, index, sub).is_ok();
                 // The SDO client has its own timeout and reports it as an abort 05040000h.
                 self.deadline = None;
@@ -598,6 +675,26 @@ impl Boot {
                                 what,
                                 expected: *expected,
                                 found,
+                            });
+                        }
+                    }
+                    (
+                        SdoClientEvent::Uploaded { data, .. },
+                        Step::Readback {
+                            data_type,
+                            expected,
+                            what,
+                            ..
+                        },
+                    ) => {
+                        if data == expected {
+                            self.advance(now, master);
+                        } else {
+                            self.fail(BootError::Readback {
+                                node: node.raw(),
+                                what: what.clone(),
+                                written: format_value(*data_type, expected),
+                                found: format_value(*data_type, data),
                             });
                         }
                     }

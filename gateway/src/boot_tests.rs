@@ -10,6 +10,7 @@ use drives::pdo::PdoMapping;
 use drives::{CanFrame, CanNode, Instant, NodeId};
 
 use super::boot::*;
+use crate::parameters::Parameter;
 use crate::settings::validated::Identity;
 use crate::supervision::{
     CommErrorReaction, NodeSupervision, SupervisionObject, ABORT_CONNECTION, CONSUMER_HEARTBEAT,
@@ -43,6 +44,8 @@ fn cfg() -> BootConfig {
         boot_timeout: Duration::from_millis(500),
         retries: 2,
         supervision: supervision(),
+        parameters: Vec::new(),
+        store_parameters: false,
     }
 }
 
@@ -377,4 +380,217 @@ fn a_drive_without_the_supervision_objects_boots_and_names_them() {
         "it would keep its torque: it must be refused"
     );
     assert!(!missing.contains(&CONSUMER_HEARTBEAT));
+}
+
+fn parameter(index: u16, sub: u8, data_type: DataType, data: &[u8], origin: &str) -> Parameter {
+    Parameter {
+        index,
+        sub,
+        data_type,
+        data: data.to_vec(),
+        readback: true,
+        origin: origin.into(),
+    }
+}
+
+/// [`drive`] with two manufacturer parameters (2010h sub 1 and 2, UNSIGNED16 and INTEGER32)
+/// and 1010h, as a real drive has them.
+fn drive_with_parameters() -> Device {
+    let mut d = drive(2000, 4);
+    let od = d.od_mut();
+    od.insert(Object::compound(
+        0x2010,
+        "Speed loop",
+        drives::od::ObjectType::Record,
+        [
+            (
+                1,
+                SubObject::new("Gain", DataType::Unsigned16, AccessType::Rw)
+                    .with_default(Value::Unsigned16(100)),
+            ),
+            (
+                2,
+                SubObject::new("Offset", DataType::Integer32, AccessType::Rw)
+                    .with_default(Value::Integer32(0)),
+            ),
+        ],
+    ));
+    od.insert(Object::compound(
+        0x1010,
+        "Store parameters",
+        drives::od::ObjectType::Array,
+        [(
+            1,
+            SubObject::new("Save all parameters", DataType::Unsigned32, AccessType::Rw)
+                .with_default(Value::Unsigned32(1)),
+        )],
+    ));
+    d
+}
+
+fn with_parameters(parameters: Vec<Parameter>, store: bool) -> BootConfig {
+    BootConfig {
+        parameters,
+        store_parameters: store,
+        ..cfg()
+    }
+}
+
+#[test]
+fn parameters_come_after_the_boots_configuration_then_their_readbacks_then_the_store() {
+    let c = with_parameters(
+        vec![
+            parameter(0x2010, 1, DataType::Unsigned16, &[250, 0], "parameters[0]"),
+            Parameter {
+                readback: false,
+                ..parameter(
+                    0x2010,
+                    2,
+                    DataType::Integer32,
+                    &[1, 0, 0, 0],
+                    "parameters[1]",
+                )
+            },
+            parameter(
+                0x2010,
+                2,
+                DataType::Integer32,
+                &[2, 0, 0, 0],
+                "parameters[2]",
+            ),
+        ],
+        true,
+    );
+    let steps = plan(&c);
+    let at = |f: &dyn Fn(&Step) -> bool| steps.iter().position(f).unwrap();
+    let cycle = at(&|s| matches!(s, Step::Write { index: 0x1006, .. }));
+    let heartbeat = at(&|s| matches!(s, Step::Write { index: 0x1017, .. }));
+    let tail: Vec<String> = steps[cycle.max(heartbeat) + 1..]
+        .iter()
+        .map(Step::describe)
+        .collect();
+    assert_eq!(
+        tail,
+        [
+            "write 2010h.01 (parameters[0]: UNSIGNED16 250 (FA 00))",
+            "write 2010h.02 (parameters[1]: INTEGER32 1)",
+            "write 2010h.02 (parameters[2]: INTEGER32 2)",
+            "read back 2010h.01 (parameters[0]: UNSIGNED16 250 (FA 00))",
+            "read back 2010h.02 (parameters[2]: INTEGER32 2)",
+            "write 1010h.01 (store parameters: \"save\")",
+            "NMT start",
+        ]
+    );
+    assert!(steps.contains(&Step::Write {
+        index: 0x1010,
+        sub: 1,
+        data_type: DataType::Unsigned32,
+        data: b"save".to_vec(),
+        optional: false,
+        supervision: None,
+        what: Some("1010h.01 (store parameters: \"save\")".into()),
+    }));
+    // Without parameters the boot is what it was.
+    assert!(!plan(&cfg())
+        .iter()
+        .any(|s| matches!(s, Step::Readback { .. } | Step::Write { index: 0x1010, .. })));
+}
+
+#[test]
+fn parameters_are_written_read_back_and_stored() {
+    let mut d = drive_with_parameters();
+    d.boot(Instant::ZERO);
+    let c = with_parameters(
+        vec![
+            parameter(0x2010, 1, DataType::Unsigned16, &[250, 0], "parameters[0]"),
+            parameter(
+                0x2010,
+                2,
+                DataType::Integer32,
+                &(-7i32).to_le_bytes(),
+                "parameters[1]",
+            ),
+        ],
+        true,
+    );
+    assert_eq!(run(Some(&mut d), c, 0).0, BootOutcome::Operational);
+    let od = d.od();
+    assert_eq!(od.int(0x2010, 1), Some(250));
+    assert_eq!(od.int(0x2010, 2), Some(-7));
+    assert_eq!(od.u32(0x1010, 1), Some(1), "1010h reads its capability");
+    // Stored: the values a reset restores.
+    let stored = |sub| {
+        od.sub(0x2010, sub)
+            .unwrap()
+            .parameter_value
+            .clone()
+            .map(|v| v.value)
+    };
+    assert_eq!(stored(1), Some(Value::Unsigned16(250)));
+    assert_eq!(stored(2), Some(Value::Integer32(-7)));
+}
+
+#[test]
+fn a_parameter_the_drive_refuses_fails_the_boot_with_the_object_and_the_abort_in_words() {
+    let mut d = drive_with_parameters();
+    d.boot(Instant::ZERO);
+    let c = with_parameters(
+        vec![
+            parameter(0x2010, 1, DataType::Unsigned16, &[250, 0], "parameters[0]"),
+            parameter(0x2F00, 0, DataType::Unsigned16, &[7, 0], "parameters[1]"),
+        ],
+        false,
+    );
+    match run(Some(&mut d), c, 0).0 {
+        BootOutcome::Failed(e @ BootError::Abort { .. }) => assert_eq!(
+            e.to_string(),
+            "node 5: write 2F00h.00 (parameters[1]: UNSIGNED16 7): SDO abort 0x06020000 \
+             (Object does not exist in the object dictionary)"
+        ),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(
+        d.nmt_state(),
+        drives::nmt::NmtState::PreOperational,
+        "not started"
+    );
+}
+
+#[test]
+fn a_parameter_a_later_write_changes_fails_its_readback_with_both_values() {
+    let mut d = drive_with_parameters();
+    d.boot(Instant::ZERO);
+    // The second write overwrites the first, as a drive's motor type resets its current
+    // limits: the readback after all the writes sees it.
+    let c = with_parameters(
+        vec![
+            parameter(0x2010, 1, DataType::Unsigned16, &[250, 0], "DCF knife.dcf"),
+            parameter(0x2010, 1, DataType::Unsigned16, &[249, 0], "parameters[0]"),
+        ],
+        false,
+    );
+    match run(Some(&mut d), c, 0).0 {
+        BootOutcome::Failed(e @ BootError::Readback { .. }) => assert_eq!(
+            e.to_string(),
+            "node 5: read back 2010h.01 (DCF knife.dcf: UNSIGNED16 250 (FA 00)): the drive \
+             holds 249 (F9 00), the boot wrote 250 (FA 00)"
+        ),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_drive_that_cannot_store_fails_the_boot_by_name() {
+    let mut d = drive(2000, 4);
+    d.boot(Instant::ZERO);
+    match run(Some(&mut d), with_parameters(Vec::new(), true), 0).0 {
+        BootOutcome::Failed(e @ BootError::Abort { .. }) => {
+            let text = e.to_string();
+            assert!(
+                text.contains("write 1010h.01 (store parameters: \"save\"): SDO abort 0x06020000"),
+                "{text}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
 }

@@ -100,6 +100,9 @@ pub fn report(settings: &Settings) -> (String, bool) {
                 a.acceleration_limit_rad_s2,
             );
             let _ = writeln!(out, "    {}", protection_line(&p));
+            if !a.parameters.is_empty() || a.store_parameters || a.dcf.is_some() {
+                out.push_str(&parameters_lines(a));
+            }
         }
         for g in &bus.groups {
             let _ = writeln!(
@@ -128,6 +131,33 @@ pub fn report(settings: &Settings) -> (String, bool) {
         }
     }
     (out, warned)
+}
+
+/// What the boot writes for an axis' parameters (see [`crate::parameters`]).
+fn parameters_lines(a: &crate::settings::AxisSettings) -> String {
+    let mut out = String::new();
+    let from_dcf = a
+        .parameters
+        .iter()
+        .filter(|p| p.origin.starts_with("DCF "))
+        .count();
+    let read_back = a.parameters.iter().filter(|p| p.readback).count();
+    let _ = writeln!(
+        out,
+        "    parameters at boot: {} ({from_dcf} from the DCF, {} from the list), {read_back} read back{}",
+        a.parameters.len(),
+        a.parameters.len() - from_dcf,
+        if a.store_parameters {
+            ", then stored (1010h sub 1 \"save\")"
+        } else {
+            ", not stored"
+        }
+    );
+    for p in &a.parameters {
+        let _ = writeln!(out, "      {}", p.describe());
+    }
+    out.push_str(&crate::parameters::format_skipped(&a.dcf_skipped));
+    out
 }
 
 /// Exit code of a configuration whose drives (by their EDS) cannot take the boot.

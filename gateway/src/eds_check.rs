@@ -53,6 +53,8 @@ pub enum Problem {
     NotMappable,
     /// A PDO entry whose bit length is not the object's.
     MappedLength { bits: u8, eds: DataType },
+    /// A parameter's value that the file's limits (or its type's length) refuse.
+    Value { value: String, why: &'static str },
 }
 
 impl std::fmt::Display for Problem {
@@ -75,6 +77,7 @@ impl std::fmt::Display for Problem {
                 "mapped with {bits} bit, the file's type is {}",
                 eds.name()
             ),
+            Problem::Value { value, why } => write!(f, "the parameter's value {value}: {why}"),
         }
     }
 }
@@ -130,6 +133,7 @@ fn role(index: u16, sub: u8) -> String {
     let pdo = |base: u16, kind: &str| format!("{kind}{}", index - base + 1);
     match (index, sub) {
         (0x1006, _) => "communication cycle period".into(),
+        (0x1010, 1) => "store parameters: save all parameters".into(),
         (0x1017, _) => "producer heartbeat time".into(),
         (0x1018, 1) => "vendor-ID".into(),
         (0x1018, 2) => "product code".into(),
@@ -218,7 +222,12 @@ pub fn check(od: &ObjectDictionary, cfg: &BootConfig) -> EdsReport {
     };
     for step in plan(cfg) {
         match step {
-            Step::Check { index, sub, .. } => match od.sub(index, sub) {
+            // A readback of an object whose write is already refused adds nothing.
+            Step::Readback { index, sub, .. }
+                if r.problems.iter().any(|f| (f.index, f.sub) == (index, sub)) => {}
+            Step::Check { index, sub, .. } | Step::Readback { index, sub, .. } => match od
+                .sub(index, sub)
+            {
                 Err(_) => problem(&mut r, index, sub, Problem::Missing),
                 Ok(s) if !s.access.readable() => problem(&mut r, index, sub, Problem::NotReadable),
                 Ok(_) => pass(&mut r, index, sub),
@@ -230,6 +239,7 @@ pub fn check(od: &ObjectDictionary, cfg: &BootConfig) -> EdsReport {
                 data,
                 optional,
                 supervision,
+                what,
             } => {
                 let Ok(s) = od.sub(index, sub) else {
                     match supervision {
@@ -242,7 +252,21 @@ pub fn check(od: &ObjectDictionary, cfg: &BootConfig) -> EdsReport {
                                 r.skipped.push((index, sub));
                             }
                         }
-                        None => problem(&mut r, index, sub, Problem::Missing),
+                        None => match &what {
+                            // The file lacks it: name the parameter by where it comes from.
+                            Some(w) => {
+                                let f = Finding {
+                                    index,
+                                    sub,
+                                    name: format!("parameter {w}"),
+                                    problem: Problem::Missing,
+                                };
+                                if !r.problems.contains(&f) {
+                                    r.problems.push(f);
+                                }
+                            }
+                            None => problem(&mut r, index, sub, Problem::Missing),
+                        },
                     }
                     continue;
                 };
@@ -270,6 +294,22 @@ pub fn check(od: &ObjectDictionary, cfg: &BootConfig) -> EdsReport {
                         },
                     );
                     continue;
+                }
+                // A parameter's value must lie within the file's limits (the drive would
+                // answer 0609 0031h / 0609 0032h).
+                if what.is_some() {
+                    if let Err(abort) = s.decode(&data) {
+                        problem(
+                            &mut r,
+                            index,
+                            sub,
+                            Problem::Value {
+                                value: crate::parameters::format_value(data_type, &data),
+                                why: abort.description(),
+                            },
+                        );
+                        continue;
+                    }
                 }
                 pass(&mut r, index, sub);
                 if let Some((e, receive)) = mapped(index, sub, &data) {
@@ -355,10 +395,12 @@ pub fn format_report(r: &EdsReport, file: &str) -> String {
     out
 }
 
-/// Reads the `eds` of every axis of `settings` and checks it: the text `check` prints (empty
-/// when no axis names a file) and whether every drive can take its boot. The only I/O here; a
-/// file that cannot be read or parsed is an error naming the key (`bus[0].axis[1].eds`) and
-/// the file. `origin` names the configuration in errors.
+/// Reads the `eds` of every axis of `settings` and checks it (the parameters included: they
+/// are steps of the boot): the text `check` prints (empty when no axis names a file) and
+/// whether every drive can take its boot. The only I/O here; a file that cannot be read or
+/// parsed is an error naming the key (`bus[0].axis[1].eds`) and the file. `origin` names the
+/// configuration in errors. A `dcf` is not checked against itself: it may hold only the
+/// parameters (`eds` may name the same file when it is a whole device description).
 pub fn check_settings(settings: &Settings, origin: &str) -> Result<(String, bool), SettingsError> {
     let mut out = String::new();
     let mut ok = true;

@@ -165,3 +165,76 @@ fn read_only_or_mistyped_objects_are_named() {
     )));
     assert!(!r.ok());
 }
+
+/// The parameters are steps of the boot, so the check walks them: each object must be in the
+/// file, writable, of the type written, its value within the file's limits, and readable when
+/// it is read back; `store_parameters` needs 1010h sub 1.
+#[test]
+fn parameters_are_checked_like_every_write_of_the_boot() {
+    use drives::od::{AccessType, DataType, Value};
+    let params = r#"store_parameters = true
+parameters = [
+  { index = 0x6065, type = "u32", value = 200000 },
+  { index = 0x2F00, type = "u16", value = 7 },
+  { index = 0x6064, type = "i32", value = 0 },
+  { index = 0x6080, type = "r32", value = 3000.0 },
+  { index = 0x6066, type = "u16", value = 500 },
+  { index = 0x607D, sub = 2, type = "i32", value = 1000, readback = false },
+]
+"#;
+    let s = settings(params);
+    let cfg = BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]);
+    let mut od = sim_drive();
+    od.sub_mut(0x6066, 0).unwrap().high_limit = Some(Value::Unsigned16(100));
+    od.sub_mut(0x607D, 2).unwrap().access = AccessType::Wo;
+    let r = check(&od, &cfg);
+    let p: Vec<(u16, Problem)> = r
+        .problems
+        .iter()
+        .map(|f| (f.index, f.problem.clone()))
+        .collect();
+    assert_eq!(
+        p,
+        [
+            (0x2F00, Problem::Missing),
+            (0x6064, Problem::NotWritable(AccessType::Ro)),
+            (
+                0x6080,
+                Problem::DataType {
+                    eds: DataType::Unsigned32,
+                    boot: DataType::Real32
+                }
+            ),
+            (
+                0x6066,
+                Problem::Value {
+                    value: "500 (F4 01)".into(),
+                    why: "Value of parameter written too high (download only)"
+                }
+            ),
+        ],
+        "{r:?}"
+    );
+    assert!(!r.ok());
+    let missing = r.problems.iter().find(|f| f.index == 0x2F00).unwrap();
+    assert_eq!(
+        missing.to_string(),
+        "2F00h:00 parameter 2F00h.00 (parameters[1]: UNSIGNED16 7): not in the file"
+    );
+    assert!(r.passed.contains(&(0x6065, 0)) && r.passed.contains(&(0x1010, 1)));
+    assert!(r.passed.contains(&(0x607D, 2)), "written, not read back");
+    // Without 1010h, storing is refused.
+    od.object_mut(0x1010).unwrap().subs.remove(&1);
+    let r = check(&od, &cfg);
+    assert!(r
+        .problems
+        .iter()
+        .any(|f| (f.index, f.sub, &f.problem) == (0x1010, 1, &Problem::Missing)));
+    // A write-only object that is read back is refused as unreadable.
+    let s = settings("parameters = [{ index = 0x607D, sub = 2, type = \"i32\", value = 1000 }]\n");
+    let mut od = sim_drive();
+    od.sub_mut(0x607D, 2).unwrap().access = AccessType::Wo;
+    let r = check(&od, &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]));
+    assert_eq!(r.problems.len(), 1, "{r:?}");
+    assert_eq!(r.problems[0].problem, Problem::NotReadable);
+}

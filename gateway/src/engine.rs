@@ -301,6 +301,8 @@ impl BusEngine {
                 retries: bus.retries,
                 heater_tpdo_every,
                 supervision,
+                parameters: Vec::new(),
+                store_parameters: false,
             })
         };
         let heater_supervision = |h| NodeSupervision::for_heater(&m, h, bus.cycle);
