@@ -522,6 +522,117 @@ limits = { following_error_rad = 1.0 }
     );
 }
 
+/// Parameters at boot (issue 20): the knife's drive gets the fixture DCF's parameter values
+/// and a `parameters` list (which wins over the DCF's 6066h), read back and stored (vcan-sim's
+/// 1010h takes "save"); by SDO after the boot its objects hold the configured values, and the
+/// DCF's entries that the boot owns (1017h, 6060h) or that are process data (6072h, `rww`)
+/// were not written. The other axis' list names an object vcan-sim lacks: its boot fails with
+/// the object and the abort in words, is retried, and the knife runs meanwhile.
+#[test]
+fn drives_get_their_parameters_at_boot_and_a_parameter_the_drive_lacks_fails_that_axis_alone() {
+    require_can_interface("vcan3");
+    let _sim = start_vcan_sim(
+        "[[node]]\nnode_id = 1\n[[node]]\nnode_id = 2\n",
+        "vcan3",
+        "params",
+    );
+    let dcf = system_tests::root().join("gateway/tests/fixtures/knife-parameters.dcf");
+    let config = format!(
+        r#"
+[gateway]
+name = "parameters"
+status_interval_s = 0
+
+[modbus]
+listen = "127.0.0.1:5502"
+watchdog_timeout_ms = 0
+
+[[bus]]
+name = "line"
+interface = "vcan3"
+max_missing_tpdos = 50
+sdo_timeout_ms = 500
+retries = 2
+master = {{ rpdo_deadline_ms = 500 }}
+[[bus.axis]]
+name = "knife"
+node_id = 1
+limits = {{ following_error_rad = 1.0 }}
+dcf = "{}"
+store_parameters = true
+parameters = [
+  {{ index = 0x6066, type = "u16", value = 30 }},
+  {{ index = 0x200B, type = "d", value = "6C 69 6E 65" }},
+]
+[[bus.axis]]
+name = "wrong"
+node_id = 2
+limits = {{ following_error_rad = 1.0 }}
+parameters = [{{ index = 0x2F00, sub = 1, type = "u16", value = 7 }}]
+"#,
+        dcf.display()
+    );
+    let gw = Gateway::start("params", &config, &[]);
+    let failed = gw
+        .proc
+        .wait_for("SDO abort 0x06020000", Duration::from_secs(15));
+    assert!(
+        failed.contains("\"wrong\"")
+            && failed.contains("boot failed")
+            && failed.contains(
+                "node 2: write 2F00h.01 (parameters[0]: UNSIGNED16 7): SDO abort 0x06020000 \
+                 (Object does not exist in the object dictionary)"
+            ),
+        "{failed}"
+    );
+    gw.booted(&["knife"]);
+    let mut probe = CanProbe::open("vcan3");
+    // UML may stall the guest past the probe's 1 s: try a few times.
+    let mut read = |index: u16, sub: u8| {
+        (0..5)
+            .find_map(|_| probe.upload(1, index, sub))
+            .unwrap_or_else(|| panic!("no answer to a read of {index:04X}h.{sub}"))
+    };
+    assert_eq!(read(0x6065, 0), 200_000, "from the DCF");
+    assert_eq!(read(0x607D, 1) as i32, -2_000_000_000, "from the DCF");
+    assert_eq!(read(0x607D, 2) as i32, 2_000_000_000, "from the DCF");
+    assert_eq!(read(0x6066, 0), 30, "the list wins over the DCF's 20");
+    assert_eq!(
+        read(0x200B, 0),
+        u32::from_le_bytes(*b"line"),
+        "from the list"
+    );
+    assert_eq!(
+        read(0x1017, 0),
+        100,
+        "the boot's heartbeat, not the DCF's 500"
+    );
+    assert_eq!(read(0x6060, 0), 10, "CST, not the DCF's 8");
+    assert_eq!(read(0x6072, 0), 3000, "rww: not the DCF's 2500");
+    let mut plc = Plc::connect(gw.addr);
+    let s = plc.status(AXIS1);
+    assert!(s & ST_FAULT != 0 && s & ST_BUS_OK == 0, "wrong: {s:#06x}");
+    assert_eq!(plc.fault(AXIS1), 0xFF02, "wrong: boot failed");
+    wait_status(
+        &mut plc,
+        &gw.proc,
+        AXIS0,
+        "bus ok",
+        Duration::from_secs(5),
+        |s| s & ST_BUS_OK != 0,
+    );
+    plc.command(AXIS0, ENABLE);
+    wait_status(
+        &mut plc,
+        &gw.proc,
+        AXIS0,
+        "enabled",
+        Duration::from_secs(5),
+        |s| s & ST_ENABLED != 0,
+    );
+    move_and_arrive(&mut plc, &gw.proc, AXIS0, 45.0, 90.0);
+}
+
 /// A drive's heartbeat stops (vcan-sim 2001h = 1, a loose connector on a drive that keeps
 /// running) and comes back (2001h = 0) without a boot-up message: the axis faults with 0xFF01,
 /// then the drive is booted again, and it runs again after the PLC's reset.
