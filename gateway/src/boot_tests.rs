@@ -594,3 +594,32 @@ fn a_drive_that_cannot_store_fails_the_boot_by_name() {
         other => panic!("{other:?}"),
     }
 }
+
+/// [`crate::parameters::boot_owned`] lists the objects the boot writes or maps into its RPDO,
+/// which no parameter may change: it must agree with the plan (a second copy of a fact, kept
+/// honest here).
+#[test]
+fn every_object_the_boot_writes_or_maps_into_its_rpdo_is_refused_as_a_parameter() {
+    for step in plan(&cfg()) {
+        let Step::Write {
+            index, sub, data, ..
+        } = step
+        else {
+            continue;
+        };
+        assert!(
+            crate::parameters::boot_owned(index, sub).is_some(),
+            "{index:04X}h.{sub}"
+        );
+        if (0x1600..=0x17FF).contains(&index) && sub >= 1 {
+            let e =
+                drives::pdo::MappingEntry::from_u32(u32::from_le_bytes(data.try_into().unwrap()));
+            assert!(
+                crate::parameters::boot_owned(e.index, e.sub).is_some(),
+                "mapped {:04X}h.{}",
+                e.index,
+                e.sub
+            );
+        }
+    }
+}
