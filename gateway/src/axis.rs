@@ -471,6 +471,22 @@ impl AxisRuntime {
         self.cfg.user_units_per_rad()
     }
 
+    /// Where a move the PLC starts from `start` [rad] ends [rad]: the target itself, or on a
+    /// modulo axis the position of the wrapped target reached the way `move_direction` says
+    /// (both checked by the register map; a target outside the period holds the axis).
+    fn move_target(&self, start: f64, c: &AxisCommand) -> f64 {
+        let k = self.user_per_rad();
+        let Some(m) = self.cfg.modulo else {
+            return c.target_position / k;
+        };
+        let direction = crate::image::MOVE_DIRECTIONS
+            .get(usize::from(c.move_direction))
+            .copied()
+            .unwrap_or(control::motion::modulo::Direction::Shortest);
+        m.move_target(start * k, c.target_position, direction)
+            .map_or(start, |t| t / k)
+    }
+
     fn limits(&self, c: &AxisCommand) -> MotionLimits {
         self.cfg
             .move_limits(c.velocity_limit, c.acceleration_limit, c.jerk_limit)
@@ -823,8 +839,8 @@ impl AxisRuntime {
                 };
             }
         } else if rising & cb::START_MOVE != 0 {
-            let target = c.target_position / self.user_per_rad();
             let start = self.reference.position_rad;
+            let target = self.move_target(start, c);
             self.stopped_short = false;
             self.limit_stopped = 0.0;
             self.motion = Motion::Move(PointToPoint::new(start, target, self.t_s, lim));

@@ -273,6 +273,68 @@ fn a_move_across_the_wrap_of_the_drives_32_bit_position_arrives() {
     );
 }
 
+/// A modulo axis (a rotary knife, 360 deg a period): the PLC's target is within the period and
+/// the move goes round the way `move_direction` says. From 10 deg, 350 the shortest way is 20
+/// deg backwards (to -10 deg, reported as 350 in turn -1), positive is 340 deg forwards, and
+/// negative to the position it is at is no motion. Before modulo axes, the target was taken
+/// as a plain position: 350 was 340 deg forwards whatever the direction.
+#[test]
+fn a_move_on_a_modulo_axis_goes_round_the_way_the_plc_says() {
+    let config = CONFIG.replace(
+        "name = \"knife\"\nnode_id = 1",
+        "name = \"knife\"\nnode_id = 1\nlimits = { modulo = 360.0 }",
+    );
+    let mut b = Bench::with(&config, vec![SimDrive::new(1), SimDrive::new(2)]);
+    b.run(300, &[enable(), enable()]);
+    // In position: within the default position window.
+    const WINDOW_DEG: f64 = 0.05;
+    let go = |b: &mut Bench, target: f64, direction: u16| {
+        let mv = AxisCommand {
+            command: cb::ENABLE | cb::START_MOVE,
+            target_position: target,
+            move_direction: direction,
+            ..Default::default()
+        };
+        let hold = Some(AxisCommand {
+            command: cb::ENABLE,
+            target_position: target,
+            move_direction: direction,
+            ..Default::default()
+        });
+        b.run(5, &[Some(mv), enable()]);
+        let mut moved = false;
+        for _ in 0..4000 {
+            b.run(1, &[hold, enable()]);
+            let s = b.engine.statuses()[0];
+            moved |= s.status & sb::MOVING != 0;
+            if s.status & sb::IN_POSITION != 0 && s.status & sb::MOVING == 0 {
+                return (s.actual_position, moved);
+            }
+        }
+        panic!("no arrival at {target}: {:?}", b.engine.statuses()[0]);
+    };
+    let (p, _) = go(&mut b, 10.0, 0);
+    assert!((p - 10.0).abs() < WINDOW_DEG, "{p}");
+    let (p, _) = go(&mut b, 350.0, 0);
+    assert!(
+        (p + 10.0).abs() < WINDOW_DEG,
+        "shortest: 20 deg back, not 340 on: {p}"
+    );
+    let (p, _) = go(&mut b, 330.0, 1);
+    assert!((p - 330.0).abs() < WINDOW_DEG, "positive: 340 deg on: {p}");
+    let (p, moved) = go(&mut b, 330.0, 2);
+    assert!(
+        (p - 330.0).abs() < WINDOW_DEG && !moved,
+        "negative to where it is: no motion: {p}"
+    );
+    let (p, _) = go(&mut b, 20.0, 1);
+    assert!(
+        (p - 380.0).abs() < WINDOW_DEG,
+        "positive across the period: {p}"
+    );
+    assert_eq!(b.engine.statuses()[0].fault_code, 0);
+}
+
 #[test]
 fn a_lost_heartbeat_faults_only_that_axis() {
     let mut b = Bench::new();

@@ -223,6 +223,13 @@ pub struct HeaterStatus {
     pub emcy_code: u16,
 }
 
+/// The values of [`AxisCommand::move_direction`], in register order.
+pub const MOVE_DIRECTIONS: [control::motion::modulo::Direction; 3] = [
+    control::motion::modulo::Direction::Shortest,
+    control::motion::modulo::Direction::Positive,
+    control::motion::modulo::Direction::Negative,
+];
+
 /// What the PLC commands for one axis (load side, user units as configured).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisCommand {
@@ -237,6 +244,9 @@ pub struct AxisCommand {
     pub jerk_limit: f64,
     /// Jog speed [user units/s].
     pub jog_velocity: f64,
+    /// Which way a move goes round on a modulo axis: 0 shortest, 1 positive, 2 negative
+    /// ([`MOVE_DIRECTIONS`]); 0 on any other axis.
+    pub move_direction: u16,
     /// Rising edges of START_MOVE and FAULT_RESET written by the PLC, counted: a PLC that sets
     /// and clears the bit between two cycles still starts its move (the cycle sees the count
     /// change even when it never sees the bit set). Not in the register map.

@@ -40,7 +40,10 @@ pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
         scale: Some(POSITION_SCALE),
         unit: Text::Of(user_unit),
         access: Access::ReadWrite,
-        description: Text::Fixed("target of the next move; must be within the soft limits"),
+        description: Text::Of(|a, _| match a.modulo {
+            Some(m) => format!("target of the next move, from 0 to below {} (the axis' modulo period); the move goes round the way move_direction says", shown(m.period())),
+            None => "target of the next move; must be within the soft limits".into(),
+        }),
         field: AxisField::TargetPosition,
     },
     holding(4, "velocity_limit", ValueType::F32, Text::Of(user_unit_s),
@@ -55,6 +58,12 @@ pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
     holding(10, "jog_velocity", ValueType::F32, Text::Of(user_unit_s),
         Text::Of(|a, _| format!("jog speed; 0 = no jog; {}", limit_range(a.velocity_limit_rad_s * a.user_units_per_rad()))),
         AxisField::JogVelocity),
+    holding(12, "move_direction", ValueType::U16, Text::Fixed(""),
+        Text::Of(|a, _| match a.modulo {
+            Some(_) => "which way the next move goes round: 0 shortest (at exactly half a period: positive), 1 positive, 2 negative; a target equal to the position is no motion".into(),
+            None => "which way a move goes round on a modulo axis (limits.modulo); this axis is not one: 0 only".into(),
+        }),
+        AxisField::MoveDirection),
 ];
 
 /// An axis' input registers: its status.
@@ -118,7 +127,10 @@ pub(super) const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
         scale: Some(POSITION_SCALE),
         unit: Text::Of(user_unit),
         access: Access::ReadOnly,
-        description: Text::Fixed("actual position"),
+        description: Text::Of(|a, _| match a.modulo {
+            Some(m) => format!("actual position within the modulo period, from 0 to below {} (whole periods in turns)", shown(m.period())),
+            None => "actual position".into(),
+        }),
         field: AxisField::ActualPosition,
     },
     input(6, "actual_velocity", ValueType::F32, Text::Of(user_unit_s), Text::Fixed("actual velocity"), AxisField::ActualVelocity),
@@ -131,6 +143,12 @@ pub(super) const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
     input(20, "sigma1_estimate", ValueType::F32, Text::Fixed("N m s/rad"), Text::Fixed("estimated LuGre bristle damping"), AxisField::Sigma1),
     input(22, "sigma2_estimate", ValueType::F32, Text::Fixed("N m s/rad"), Text::Fixed("estimated viscous friction"), AxisField::Sigma2),
     input(24, "compute_time", ValueType::F32, Text::Fixed("us"), Text::Fixed("time the axis' step (motion, controller, checks) took in the last cycle"), AxisField::ComputeTime),
+    input(26, "turns", ValueType::I32, Text::Fixed(""),
+        Text::Of(|a, _| match a.modulo {
+            Some(m) => format!("whole modulo periods ({} {}) from the origin, negative below it: the continuous position is turns x {} + actual_position", shown(m.period()), a.user_unit, shown(m.period())),
+            None => "0: not a modulo axis (limits.modulo)".into(),
+        }),
+        AxisField::Turns),
 ];
 
 /// What a group's own rows say of its settings.

@@ -10,7 +10,7 @@ use super::layout::{
 use super::map::{Exception, RegisterMap};
 use crate::image::{
     command_bits, group_command_bits, heater_command_bits, heater_status_bits, status_bits,
-    AxisCommand, CommandImage, GroupCommand, HeaterCommand, StatusSnapshot,
+    AxisCommand, CommandImage, GroupCommand, HeaterCommand, StatusSnapshot, MOVE_DIRECTIONS,
 };
 use crate::settings::{AxisSettings, WordOrder};
 
@@ -22,6 +22,8 @@ pub(super) struct AxisLimits {
     velocity: f64,
     acceleration: f64,
     jerk: f64,
+    /// A modulo axis' period [user units].
+    modulo: Option<control::motion::modulo::Modulo>,
 }
 
 impl AxisLimits {
@@ -33,6 +35,7 @@ impl AxisLimits {
             velocity: a.velocity_limit_rad_s * k,
             acceleration: a.acceleration_limit_rad_s2 * k,
             jerk: a.jerk_limit_rad_s3 * k,
+            modulo: a.modulo,
         }
     }
 }
@@ -145,7 +148,16 @@ impl RegisterMap {
                     AxisField::DriveState => f64::from(s.drive_state),
                     AxisField::FaultCode => f64::from(s.fault_code),
                     AxisField::NodeId => f64::from(self.node_ids[i]),
-                    AxisField::ActualPosition => s.actual_position,
+                    // A modulo axis' position within its period, and its turns.
+                    AxisField::ActualPosition => match self.axis_limits[i].modulo {
+                        Some(m) => m.wrap(s.actual_position).map_or(0.0, |p| p.wrapped),
+                        None => s.actual_position,
+                    },
+                    AxisField::Turns => match self.axis_limits[i].modulo {
+                        Some(m) => m.wrap(s.actual_position).map_or(0.0, |p| p.turns as f64),
+                        None => 0.0,
+                    },
+                    AxisField::MoveDirection => f64::from(c.move_direction),
                     AxisField::ActualVelocity => s.actual_velocity,
                     AxisField::FollowingError => s.following_error,
                     AxisField::TorqueCommand => s.torque_command,
@@ -374,8 +386,17 @@ impl RegisterMap {
                         ],
                     )?,
                     AxisField::Controller if v <= 2.0 => c.controller = v as u16,
-                    AxisField::TargetPosition if within(v, lim.soft_min, lim.soft_max) => {
-                        c.target_position = v
+                    AxisField::TargetPosition => match lim.modulo {
+                        Some(m) if (0.0..m.period()).contains(&v) => c.target_position = v,
+                        None if within(v, lim.soft_min, lim.soft_max) => c.target_position = v,
+                        _ => return Err(bad),
+                    },
+                    // A direction means something on a modulo axis only: elsewhere 0 alone.
+                    AxisField::MoveDirection
+                        if v < MOVE_DIRECTIONS.len() as f64
+                            && (lim.modulo.is_some() || v == 0.0) =>
+                    {
+                        c.move_direction = v as u16
                     }
                     AxisField::VelocityLimit => c.velocity_limit = motion_limit(v, lim.velocity)?,
                     AxisField::AccelerationLimit => {

@@ -830,3 +830,74 @@ fn log_lines_dropped_is_the_logs_count_as_a_wrapping_uint32() {
         assert_eq!(block[14..], words(0xFFFF, 5)[..]);
     }
 }
+
+fn i32_words(v: i32) -> [u16; 2] {
+    let b = v as u32;
+    [(b >> 16) as u16, b as u16]
+}
+
+/// A modulo axis (360 deg): the position reads within the period with the whole periods in
+/// `turns` (offset 26), targets must be within the period, and `move_direction` (offset 12)
+/// takes 0, 1, 2; on a linear axis turns read 0 and only direction 0 is taken.
+#[test]
+fn a_modulo_axis_reads_its_position_within_the_period_and_its_turns() {
+    let s = Settings::from_toml_str(
+        "[[bus]]\nname = \"line\"\ninterface = \"vcan0\"\n[[bus.axis]]\nname = \"knife\"\nnode_id = 3\nlimits = { modulo = 360.0 }\n",
+        "t.toml",
+        Some(HashMap::new()),
+    )
+    .unwrap();
+    let map = RegisterMap::new(&s);
+    let (_, mut status, mut cmds) = setup("");
+    let at = |status: &StatusSnapshot, cmds: &CommandImage| {
+        let w = map.read(Table::Input, 104, 24, status, cmds).unwrap();
+        let pos = (u32::from(w[0]) << 16 | u32::from(w[1])) as i32;
+        let turns = (u32::from(w[22]) << 16 | u32::from(w[23])) as i32;
+        (pos, turns)
+    };
+    for (continuous, wrapped, turns) in [
+        (0.0, 0, 0),
+        (350.0, 350_000, 0),
+        (-10.0, 350_000, -1),
+        (725.5, 5_500, 2),
+        (-720.0, 0, -2),
+    ] {
+        status.axes[0].actual_position = continuous;
+        assert_eq!(at(&status, &cmds), (wrapped, turns), "at {continuous}");
+    }
+    let before = cmds.clone();
+    for bad in [360_000, -1, 400_000] {
+        assert_eq!(
+            map.write(102, &i32_words(bad), &status, &mut cmds),
+            Err(ExceptionCode::IllegalDataValue),
+            "target {bad}"
+        );
+    }
+    assert_eq!(
+        map.write(112, &[3], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(cmds, before);
+    map.write(102, &i32_words(359_999), &status, &mut cmds)
+        .unwrap();
+    map.write(112, &[2], &status, &mut cmds).unwrap();
+    assert!((cmds.axes[0].target_position - 359.999).abs() < 1e-9);
+    assert_eq!(cmds.axes[0].move_direction, 2);
+    // The linear axis of the other tests.
+    let (linear, mut status, mut cmds) = setup("");
+    status.axes[0].actual_position = -10.0;
+    let w = linear.read(Table::Input, 104, 24, &status, &cmds).unwrap();
+    assert_eq!(
+        (
+            (u32::from(w[0]) << 16 | u32::from(w[1])) as i32,
+            w[22],
+            w[23]
+        ),
+        (-10_000, 0, 0)
+    );
+    assert_eq!(
+        linear.write(112, &[1], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    linear.write(112, &[0], &status, &mut cmds).unwrap();
+}

@@ -525,6 +525,11 @@ pub struct LimitsFile {
     /// unwraps it.
     #[serde(default)]
     pub endless: bool,
+    /// A modulo axis (PLCopen's term): endless, and its position is seen by the PLC within
+    /// `[0, modulo)` user units with a turn count; a move's target is in that range and goes
+    /// the shortest way, forwards or backwards (the axis' `move_direction`).
+    #[serde(default)]
+    pub modulo: Option<f64>,
     /// Following error that faults the axis [rad].
     #[serde(default = "default_following_error_rad")]
     pub following_error_rad: f64,
@@ -540,6 +545,7 @@ impl Default for LimitsFile {
             soft_min_rad: None,
             soft_max_rad: None,
             endless: false,
+            modulo: None,
             following_error_rad: default_following_error_rad(),
         }
     }

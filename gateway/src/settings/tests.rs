@@ -183,6 +183,21 @@ fn out_of_range_values_name_key_and_reason() {
         ),
         (
             "node_id = 1",
+            "node_id = 1\n[bus.axis.limits]\nmodulo = 360.0\nsoft_min_rad = -1.0",
+            "bus[0].axis[0].limits.soft_min_rad",
+        ),
+        (
+            "node_id = 1",
+            "node_id = 1\n[bus.axis.limits]\nmodulo = 0.0",
+            "bus[0].axis[0].limits.modulo",
+        ),
+        (
+            "node_id = 1",
+            "node_id = 1\n[bus.axis.limits]\nmodulo = 3e6",
+            "bus[0].axis[0].limits.modulo",
+        ),
+        (
+            "node_id = 1",
             "node_id = 1\n[bus.axis.friction]\nstatic_nm = 0.1",
             "bus[0].axis[0].friction.static_nm",
         ),
@@ -1089,6 +1104,27 @@ fn an_endless_axis_has_no_soft_limits() {
         (a.soft_min_rad, a.soft_max_rad),
         (f64::NEG_INFINITY, f64::INFINITY)
     );
+}
+
+/// `limits.modulo` makes the axis endless: no soft limits, the period kept for the register
+/// map and the moves; an arm's joint cannot be one.
+#[test]
+fn a_modulo_axis_is_endless_with_its_period() {
+    let s = load(&format!("{MINIMAL}[bus.axis.limits]\nmodulo = 360.0\n")).unwrap();
+    let a = &s.buses[0].axes[0];
+    assert_eq!(
+        (a.soft_min_rad, a.soft_max_rad),
+        (f64::NEG_INFINITY, f64::INFINITY)
+    );
+    assert_eq!(a.modulo.map(|m| m.period()), Some(360.0));
+    assert_eq!(load(MINIMAL).unwrap().buses[0].axes[0].modulo, None);
+    let cell = CELL.replace(
+        "name = \"elbow\"\nnode_id = 4",
+        "name = \"elbow\"\nnode_id = 4\nlimits = { modulo = 360.0 }",
+    );
+    let (key, reason) = refusal(&cell);
+    assert_eq!(key, "bus[0].group[0].joints");
+    assert!(reason.contains("\"elbow\" is a modulo axis"), "{reason}");
 }
 
 #[test]

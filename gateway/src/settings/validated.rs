@@ -338,6 +338,9 @@ pub struct AxisSettings {
     /// The drive's EDS/DCF (`eds`), resolved against the configuration file's directory by
     /// [`Settings::load`](super::Settings::load); read by [`crate::eds_check`].
     pub eds: Option<std::path::PathBuf>,
+    /// A modulo axis' period [user units] (`limits.modulo`): the PLC sees its position within
+    /// `[0, modulo)` and a turn count, and moves to targets in that range by a direction.
+    pub modulo: Option<control::motion::modulo::Modulo>,
 }
 
 impl AxisSettings {
@@ -1169,6 +1172,12 @@ fn validate_group(
                 format!("axis {name:?} is already a joint of a group"),
             );
         }
+        if axes[i].modulo.is_some() {
+            return refuse(
+                format!("{key}.joints"),
+                format!("axis {name:?} is a modulo axis (limits.modulo): an arm's joints move within soft limits"),
+            );
+        }
         joints[k] = i;
     }
     let controller = match g.controller.as_str() {
@@ -1482,7 +1491,28 @@ fn validate_axis(
     // The drive reports its position as an INTEGER32 from where it started: limits beyond
     // that are not positions it can tell apart across a restart of the gateway. An endless
     // axis has none.
-    let (soft_min_rad, soft_max_rad) = if l.endless {
+    // A modulo axis is endless; its period is given in user units, at least 10 register counts
+    // and at most what the INTEGER32 position registers (0.001 units a count) can hold.
+    let modulo = match l.modulo {
+        None => None,
+        Some(p) => {
+            let unit = format!(
+                "{} (one period in user units, e.g. 360 for a turn in degrees)",
+                s.user_unit
+            );
+            let p = check_positive(&k("limits.modulo"), p, 0.01, 2_000_000.0, &unit)?;
+            match control::motion::modulo::Modulo::new(p) {
+                Ok(m) => Some(m),
+                Err(e) => return refuse(k("limits.modulo"), e.to_string()),
+            }
+        }
+    };
+    let (soft_min_rad, soft_max_rad) = if l.endless || modulo.is_some() {
+        let why = if l.endless {
+            "the axis is endless (limits.endless = true)"
+        } else {
+            "the axis is a modulo axis (limits.modulo)"
+        };
         for (key, given) in [
             ("limits.soft_min_rad", l.soft_min_rad),
             ("limits.soft_max_rad", l.soft_max_rad),
@@ -1490,7 +1520,7 @@ fn validate_axis(
             if let Some(v) = given {
                 return refuse(
                     k(key),
-                    format!("is {v}, but the axis is endless (limits.endless = true): an endless axis has no software limits"),
+                    format!("is {v}, but {why}: an endless axis has no software limits"),
                 );
             }
         }
@@ -1651,5 +1681,6 @@ fn validate_axis(
             }
             p => p.map(std::path::PathBuf::from),
         },
+        modulo,
     })
 }
