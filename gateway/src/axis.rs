@@ -685,7 +685,8 @@ impl AxisRuntime {
         }
         let cmd_bits = match cmd {
             Some(c) => {
-                self.plc_control = true;
+                // A joint is always commanded, by its group: it is the PLC's when the group is.
+                self.plc_control |= !self.joint || c.plc;
                 c.command
             }
             None if self.demo => cb::ENABLE,

@@ -373,6 +373,7 @@ impl GroupRuntime {
                 0
             },
             reset_edges: self.reset_out,
+            plc: self.plc_control,
             ..Default::default()
         };
         let commands = [joint_cmd; 2];
@@ -688,6 +689,39 @@ joints = ["shoulder", "elbow"]
         // Joint 1 was slowed down, not run at its own limit.
         assert!(peak_v1 < 1.0, "joint 1 peak speed {peak_v1} rad/s");
         assert_eq!(g.status([&healthy(), &healthy()]).status & gs::MOVING, 0);
+    }
+
+    /// The joints' commands say whether the PLC commands the group: while the group runs its
+    /// demo they are not the PLC's (before, each joint showed "PLC in control" from the start,
+    /// since a joint is always commanded), after the PLC's first write they are.
+    #[test]
+    fn the_joints_are_the_plcs_only_once_the_group_is() {
+        let s = Settings::from_toml_str(CONFIG, "t.toml", Some(Default::default())).unwrap();
+        let bus = &s.buses[0];
+        let joints = bus.groups[0].joints.map(|j| bus.axes[j].clone());
+        let mut g = GroupRuntime::new(
+            bus.groups[0].clone(),
+            joints.clone(),
+            Duration::from_millis(1),
+            true,
+        );
+        let mut joint =
+            crate::axis::AxisRuntime::new(joints[0].clone(), Duration::from_millis(1), false, 3);
+        joint.make_joint();
+        let input = crate::axis::AxisInput {
+            position_counts: 0,
+            velocity_counts_s: 0,
+            fresh: true,
+        };
+        let now = drives::Instant(0);
+        let out = g.step(&following(&g), None);
+        assert!(out.commands.iter().all(|c| !c.plc), "{:?}", out.commands);
+        joint.step(now, input, Some(&out.commands[0]));
+        assert_eq!(joint.status().status & status_bits::PLC_CONTROL, 0);
+        let out = g.step(&following(&g), Some(&cmd(gb::ENABLE)));
+        assert!(out.commands.iter().all(|c| c.plc), "{:?}", out.commands);
+        joint.step(now, input, Some(&out.commands[0]));
+        assert_ne!(joint.status().status & status_bits::PLC_CONTROL, 0);
     }
 
     #[test]
