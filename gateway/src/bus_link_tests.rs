@@ -264,7 +264,9 @@ fn a_bus_that_faults_again_while_recovering_waits_longer_each_time() {
     f.link.note_boot_progress(false);
     assert_eq!(f.link.health().state, bus_state::OK);
     let t = fault_again(&mut f);
-    assert!(!f.link.try_reopen(t.plus(REOPEN_FIRST - Duration::from_millis(1))));
+    assert!(!f
+        .link
+        .try_reopen(t.plus(REOPEN_FIRST - Duration::from_millis(1))));
     assert!(f.link.try_reopen(t.plus(REOPEN_FIRST)));
 }
 

@@ -316,10 +316,12 @@ fn the_snapshot_names_every_unit_with_the_gateways_values_and_a_fault_in_words()
         "history.count",
     );
     let knife = unit(&json, "axes", "knife");
+    // Within half a register count: the view rounds the scaled value to its 3 decimals
+    // (0.003), a plain decode keeps the product (3 x 0.001 = 0.0030000000000000001).
     between(
         &knife["position"],
-        position_before.min(position_after),
-        position_before.max(position_after),
+        position_before.min(position_after) - 0.0005,
+        position_before.max(position_after) + 0.0005,
         "knife position",
     );
     assert_eq!(knife["position_unit"], "deg");
@@ -505,15 +507,22 @@ fn a_configuration_with_a_unit_the_gateway_lacks_fails_naming_the_registers() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     let map = RegisterMap::new(&Settings::load(&other).unwrap());
+    // The block's last input register, whatever it is.
+    let end = map
+        .registers()
+        .iter()
+        .filter(|r| r.name.starts_with("axis4.") && r.table == Table::Input)
+        .max_by_key(|r| r.address)
+        .unwrap();
     let (first, last) = (
         map.by_name("axis4.status").unwrap().address,
-        map.by_name("axis4.compute_time").unwrap().address + 1,
+        end.address + end.ty.count() - 1,
     );
     assert_eq!(
         stderr.trim_end(),
         format!(
-            "error: the gateway at {} answered exception 02 (Illegal data address) to the read of axis4.status to axis4.compute_time (input registers {first} to {last})",
-            gw.read_only
+            "error: the gateway at {} answered exception 02 (Illegal data address) to the read of axis4.status to {} (input registers {first} to {last})",
+            gw.read_only, end.name
         )
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
