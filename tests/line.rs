@@ -452,6 +452,18 @@ impl Line {
     }
 }
 
+/// Waits until the axis at `axis` is online (bus ok), enables it and waits until it is; 5 s
+/// each. On timeout fails the test with `gateway`'s log.
+pub fn enable_once_online(plc: &mut Plc, gateway: &Proc, axis: u16) {
+    wait_status(plc, gateway, axis, "bus ok", Duration::from_secs(5), |s| {
+        s & ST_BUS_OK != 0
+    });
+    plc.command(axis, ENABLE);
+    wait_status(plc, gateway, axis, "enabled", Duration::from_secs(5), |s| {
+        s & ST_ENABLED != 0
+    });
+}
+
 /// Waits until the axis at `axis` is in position; returns the position of that snapshot. On
 /// timeout fails the test with `gateway`'s log.
 pub fn wait_in_position(plc: &mut Plc, gateway: &Proc, axis: u16, timeout: Duration) -> f64 {

@@ -332,23 +332,7 @@ fn a_transmit_queue_nobody_empties_faults_the_bus_and_it_recovers_when_released(
     let gw = Gateway::start("txqueue", QUEUE_CONFIG, &[]);
     gw.booted(&["film"]);
     let mut plc = Plc::connect(gw.addr);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "bus ok",
-        Duration::from_secs(5),
-        |s| s & ST_BUS_OK != 0,
-    );
-    plc.command(AXIS0, ENABLE);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "enabled",
-        Duration::from_secs(5),
-        |s| s & ST_ENABLED != 0,
-    );
+    enable_once_online(&mut plc, &gw.proc, AXIS0);
     tc(&["qdisc", "change", "dev", "vcan2", "root", "plug", "block"]);
     wait_status(
         &mut plc,
@@ -477,23 +461,7 @@ limits = { following_error_rad = 1.0 }
         assert!(s & ST_FAULT != 0 && s & ST_BUS_OK == 0, "{name}: {s:#06x}");
         assert_eq!(plc.fault(axis), 0xFF02, "{name}: boot failed");
     }
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "bus ok",
-        Duration::from_secs(5),
-        |s| s & ST_BUS_OK != 0,
-    );
-    plc.command(AXIS0, ENABLE);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "enabled",
-        Duration::from_secs(5),
-        |s| s & ST_ENABLED != 0,
-    );
+    enable_once_online(&mut plc, &gw.proc, AXIS0);
     move_and_arrive(&mut plc, &gw.proc, AXIS0, 45.0, 90.0);
     // Retried: each broken drive fails its boot again (BOOT_RETRY is 5 s).
     let t0 = Instant::now();
@@ -612,23 +580,7 @@ parameters = [{{ index = 0x2F00, sub = 1, type = "u16", value = 7 }}]
     let s = plc.status(AXIS1);
     assert!(s & ST_FAULT != 0 && s & ST_BUS_OK == 0, "wrong: {s:#06x}");
     assert_eq!(plc.fault(AXIS1), 0xFF02, "wrong: boot failed");
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "bus ok",
-        Duration::from_secs(5),
-        |s| s & ST_BUS_OK != 0,
-    );
-    plc.command(AXIS0, ENABLE);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "enabled",
-        Duration::from_secs(5),
-        |s| s & ST_ENABLED != 0,
-    );
+    enable_once_online(&mut plc, &gw.proc, AXIS0);
     move_and_arrive(&mut plc, &gw.proc, AXIS0, 45.0, 90.0);
 }
 
@@ -664,23 +616,7 @@ limits = { following_error_rad = 1.0 }
     let gw = Gateway::start("heartbeat", config, &[]);
     gw.booted(&["knife"]);
     let mut plc = Plc::connect(gw.addr);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "bus ok",
-        Duration::from_secs(5),
-        |s| s & ST_BUS_OK != 0,
-    );
-    plc.command(AXIS0, ENABLE);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "enabled",
-        Duration::from_secs(5),
-        |s| s & ST_ENABLED != 0,
-    );
+    enable_once_online(&mut plc, &gw.proc, AXIS0);
     sdo_download("vcan0", 1, 0x2001, 0, &[1]);
     wait_status(
         &mut plc,
@@ -772,23 +708,7 @@ limits = { following_error_rad = 1.0 }
     let gw = Gateway::start("babble", config, &[]);
     gw.booted(&["knife"]);
     let mut plc = Plc::connect(gw.addr);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "bus ok",
-        Duration::from_secs(5),
-        |s| s & ST_BUS_OK != 0,
-    );
-    plc.command(AXIS0, ENABLE);
-    wait_status(
-        &mut plc,
-        &gw.proc,
-        AXIS0,
-        "enabled",
-        Duration::from_secs(5),
-        |s| s & ST_ENABLED != 0,
-    );
+    enable_once_online(&mut plc, &gw.proc, AXIS0);
     // The measured load before the flood (0.1 %, published every 100 cycles).
     let t0 = Instant::now();
     while plc.input_u16(4089) == 0 {
