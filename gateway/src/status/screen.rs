@@ -120,7 +120,10 @@ fn axis_row(a: &Axis) -> Vec<String> {
         a.drive_state.to_string(),
         motion(&a.status).into(),
         by(&a.status).into(),
-        format!("{} {u}", num(a.position, 3)),
+        match a.turns {
+            Some(t) => format!("{} {u} turn {t}", num(a.position, 3)),
+            None => format!("{} {u}", num(a.position, 3)),
+        },
         format!("{} {}", num(a.velocity, 2), a.velocity_unit),
         format!("{} {}", num(a.following_error, 4), a.following_error_unit),
         num(a.torque_nm, 3),

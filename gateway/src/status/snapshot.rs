@@ -265,6 +265,10 @@ pub struct Axis {
     /// In the axis' user unit: `position_unit`, `velocity_unit`, `following_error_unit`.
     pub position: f64,
     pub position_unit: String,
+    /// A modulo axis' period and whole periods (`position` is then within the period); null
+    /// on a linear axis.
+    pub modulo: Option<f64>,
+    pub turns: Option<f64>,
     pub velocity: f64,
     pub velocity_unit: String,
     pub following_error: f64,
@@ -473,6 +477,8 @@ impl Snapshot {
                     fault_text: fault_text(code),
                     position: v(f(AxisField::ActualPosition)),
                     position_unit: unit_of(map, f(AxisField::ActualPosition)),
+                    modulo: names.modulo[i],
+                    turns: names.modulo[i].map(|_| v(f(AxisField::Turns))),
                     velocity: v(f(AxisField::ActualVelocity)),
                     velocity_unit: unit_of(map, f(AxisField::ActualVelocity)),
                     following_error: v(f(AxisField::FollowingError)),
@@ -597,6 +603,8 @@ struct GroupName {
 struct Names {
     buses: Vec<String>,
     axes: Vec<(String, String)>,
+    /// Each axis' modulo period, if it is a modulo axis.
+    modulo: Vec<Option<f64>>,
     groups: Vec<GroupName>,
     heaters: Vec<(String, String)>,
 }
@@ -606,6 +614,7 @@ impl Names {
         let mut names = Names {
             buses: Vec::new(),
             axes: Vec::new(),
+            modulo: Vec::new(),
             groups: Vec::new(),
             heaters: Vec::new(),
         };
@@ -614,6 +623,7 @@ impl Names {
             names.buses.push(bus.name.clone());
             for a in &bus.axes {
                 names.axes.push((a.name.clone(), bus.name.clone()));
+                names.modulo.push(a.modulo.map(|m| m.period()));
             }
             for g in &bus.groups {
                 names.groups.push(GroupName {

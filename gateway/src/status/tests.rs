@@ -448,3 +448,27 @@ fn the_address_is_the_read_only_listener_else_the_listener_on_loopback() {
     let e = connect_address(&s, "t.toml", None).unwrap_err();
     assert!(matches!(e, StatusError::NoListener { .. }), "{e}");
 }
+
+/// A modulo axis shows its position within the period with its turn (the knife at -0.5 deg:
+/// 359.5 deg in turn -1), in JSON as numbers; a linear axis has neither (null).
+#[test]
+fn a_modulo_axis_shows_its_turn() {
+    let config = CONFIG.replace(
+        "name = \"knife\"\nnode_id = 2\n",
+        "name = \"knife\"\nnode_id = 2\nlimits = { modulo = 360.0 }\n",
+    );
+    let settings = Settings::from_toml_str(&config, "t.toml", Some(HashMap::new())).unwrap();
+    let (_, snap) = read_back(&settings);
+    let knife = &snap.axes[1];
+    assert_eq!(
+        (knife.position, knife.modulo, knife.turns),
+        (359.5, Some(360.0), Some(-1.0))
+    );
+    assert_eq!((snap.axes[0].modulo, snap.axes[0].turns), (None, None));
+    let text = screen::render(&snap);
+    let row = text.lines().find(|l| l.starts_with("knife ")).unwrap();
+    assert!(row.contains("359.500 deg turn -1"), "{row}");
+    let json = serde_json::to_value(&snap).unwrap();
+    assert_eq!(json["axes"][1]["turns"], -1.0);
+    assert!(json["axes"][0]["turns"].is_null());
+}
