@@ -273,11 +273,14 @@ fn sigkill_while_jogging_the_drive_stops_itself_within_the_bound_check_prints() 
 fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // The negative control: what every drive did before the gateway supervised it. Killed
-    // while the jog accelerates (at 10 rad/s^2 towards 720 deg/s: a 1.26 s ramp, so a poller
-    // that UML deschedules still kills inside it), the drive keeps the torque it latched,
-    // 0.1 N m above the friction, and the axis speeds up by itself (about 230 deg/s more). (At constant
-    // velocity the latched torque is near the friction, and an unloaded axis may run on or
-    // creep to a stop: which one depends on the last sample, so it is no test.)
+    // while the jog accelerates (at 40 rad/s^2 towards 20000 deg/s: an 8.7 s ramp, so a
+    // poller that UML deschedules still kills inside it; an unloaded run killed 1.1 s in), the
+    // drive keeps the torque it latched and the axis speeds up by itself. The ramp's torque is
+    // 0.4 N m above the friction, more than the controller's correction at the latched sample
+    // can take off. (At 10 rad/s^2, 0.1 N m above, a loaded CI run latched about 0.004 N m
+    // above the friction and crept from 230 to 269 deg/s in 1.8 s. At constant velocity the
+    // latched torque is near the friction, and an unloaded axis may run on or creep to a stop:
+    // which one depends on the last sample, so it is no test.)
     let iface = "vcan1";
     require_can_interface(iface);
     let _sim = start_prompt_sim(iface, 1);
@@ -285,12 +288,12 @@ fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
         iface,
         UNSUPERVISED,
         "allow_unsupervised = true",
-        "acceleration_rad_s2 = 10.0",
+        "acceleration_rad_s2 = 40.0\nvelocity_rad_s = 400.0",
     );
     let gateway = Gateway::start("kill-unsupervised", &config, &[]);
     gateway.booted(&["feeder"]);
     let mut plc = Plc::connect(gateway.addr);
-    plc.write_f32(AXIS0 + 10, 720.0).unwrap();
+    plc.write_f32(AXIS0 + 10, 20000.0).unwrap();
     plc.command(AXIS0, ENABLE);
     wait_status(
         &mut plc,
@@ -340,14 +343,18 @@ fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
         .any(|c| *c == 0x8130 || *c == 0x8250));
     let deg_s = |s: &Sample| f64::from(s.velocity) / COUNTS_PER_DEG;
     let last = *samples.last().unwrap();
+    // 6071h is per mille of the rated torque (the simulator's default: 2 N m, gear 1).
+    let held_nm = probe
+        .upload(1, 0x6071, 0)
+        .map(|t| f64::from(t as u16 as i16) * 2.0 / 1000.0);
     eprintln!(
-        "unsupervised: {:.0} deg/s at the kill, {:.0} deg/s {:?} later (the supervised drive is at rest within {bound:?})",
+        "unsupervised: {:.0} deg/s at the kill, {:.0} deg/s {:?} later, holding {held_nm:?} N m (the supervised drive is at rest within {bound:?})",
         deg_s(&before),
         deg_s(&last),
         last.t
     );
     assert!(
-        deg_s(&before) < 650.0,
+        deg_s(&before) < 18000.0,
         "the kill came after the ramp ({:.0} deg/s): this case needs an accelerating axis",
         deg_s(&before)
     );
