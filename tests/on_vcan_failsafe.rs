@@ -294,15 +294,8 @@ fn without_supervision_an_accelerating_axis_runs_away_after_the_kill() {
     gateway.booted(&["feeder"]);
     let mut plc = Plc::connect(gateway.addr);
     plc.write_f32(AXIS0 + 10, 20000.0).unwrap();
-    plc.command(AXIS0, ENABLE);
-    wait_status(
-        &mut plc,
-        &gateway.proc,
-        AXIS0,
-        "enabled",
-        Duration::from_secs(5),
-        |s| s & ST_ENABLED != 0,
-    );
+    // An enable before the axis is online is refused (exception 0Bh): a loaded CI run did so.
+    enable_once_online(&mut plc, &gateway.proc, AXIS0);
     assert!(
         gateway
             .proc
