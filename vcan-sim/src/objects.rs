@@ -676,6 +676,8 @@ pub fn drive_eds(node: Option<drives::NodeId>) -> String {
             s("LSS_Supported", "0".into()),
         ],
         node_id: node,
+        // The device accepts every dummy entry of an RPDO mapping (drives' `PdoMapping`).
+        dummy_usage: (1..=7).collect(),
         od,
     };
     drives::eds::write_eds(&eds)

@@ -286,6 +286,9 @@ fn the_supervision_objects_are_in_the_drive_eds() {
     let parsed = drives::eds::read_eds(&eds).unwrap();
     assert_eq!(parsed.od.int(0x6007, 0), Some(1), "6007h default 1: fault");
     assert_eq!(parsed.od.int(0x1029, 1), Some(0));
+    // The shared PDO layout's dummy entries: the simulated drive accepts them all.
+    assert!(eds.contains("[DummyUsage]\nDummy0001=1\n"));
+    assert_eq!(parsed.dummy_usage, [1, 2, 3, 4, 5, 6, 7]);
 }
 
 /// A vertical axis: 1 N m of load (past the 0.45 N m of static friction), held by 500 per

@@ -18,6 +18,9 @@ pub struct Eds {
     pub device_info: Vec<(String, String)>,
     /// `[DeviceComissioning]` NodeID of a DCF.
     pub node_id: Option<NodeId>,
+    /// `[DummyUsage]`: the data type indices (0001h..0007h) the device accepts as dummy entries
+    /// of an RPDO mapping (`DummyNNNN=1`, CiA 306 §4.5.4), in ascending order.
+    pub dummy_usage: Vec<u16>,
     /// The objects. With a DCF node-ID, `$NODEID` values are resolved.
     pub od: ObjectDictionary,
 }
@@ -302,10 +305,30 @@ pub fn read_eds(text: &str) -> Result<Eds, EdsError> {
     if let Some(n) = node_id {
         od.set_node_id(n);
     }
+    let mut dummy_usage: Vec<u16> = ini
+        .get("DummyUsage")
+        .map(|s| {
+            s.entries
+                .iter()
+                .filter(|e| e.value.trim() == "1")
+                .filter_map(|e| {
+                    let hex = e
+                        .key
+                        .get(..5)?
+                        .eq_ignore_ascii_case("dummy")
+                        .then_some(&e.key[5..])?;
+                    u16::from_str_radix(hex, 16).ok()
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    dummy_usage.sort_unstable();
+    dummy_usage.dedup();
     Ok(Eds {
         file_info: pairs("FileInfo"),
         device_info: pairs("DeviceInfo"),
         node_id,
+        dummy_usage,
         od,
     })
 }

@@ -77,6 +77,17 @@ pub fn write_eds(eds: &Eds) -> String {
     if let Some(n) = eds.node_id {
         let _ = writeln!(out, "[DeviceComissioning]\nNodeID={}\n", n.raw());
     }
+    if !eds.dummy_usage.is_empty() {
+        let _ = writeln!(out, "[DummyUsage]");
+        for i in 1..=7u16 {
+            let _ = writeln!(
+                out,
+                "Dummy{i:04X}={}",
+                u8::from(eds.dummy_usage.contains(&i))
+            );
+        }
+        let _ = writeln!(out);
+    }
     let objects: Vec<&Object> = eds.od.objects().collect();
     fn mandatory(i: u16) -> bool {
         matches!(i, 0x1000 | 0x1001 | 0x1018)
