@@ -38,7 +38,9 @@ use drives::sdo::{ReceivedAbort, SdoAbortCode, SdoClientEvent};
 use drives::{Instant, NodeId};
 
 use crate::parameters::{format_value, Parameter};
-use crate::plan::{STATUS_EVENT_TIMER_MS, STATUS_INHIBIT_MS};
+use crate::plan::{
+    torque_slots, TorqueSlot, DUMMY_INTEGER16, STATUS_EVENT_TIMER_MS, STATUS_INHIBIT_MS,
+};
 use crate::settings::validated::Identity;
 use crate::settings::{AxisSettings, BusSettings};
 use crate::supervision::{
@@ -174,6 +176,9 @@ pub struct BootConfig {
     pub parameters: Vec<Parameter>,
     /// Store them in the drive (1010h sub 1 = "save") once read back.
     pub store_parameters: bool,
+    /// The axis' slot in a shared torque RPDO (the `shared` PDO layout), or `None` for the
+    /// drive's own RPDO1 with controlword and torque.
+    pub torque: Option<TorqueSlot>,
 }
 
 impl BootConfig {
@@ -191,6 +196,11 @@ impl BootConfig {
             supervision: NodeSupervision::for_axis(&bus.master, a),
             parameters: a.parameters.clone(),
             store_parameters: a.store_parameters,
+            torque: bus
+                .axes
+                .iter()
+                .position(|x| x.node_id == a.node_id)
+                .and_then(|i| torque_slots(bus)[i]),
         }
     }
 }
@@ -272,26 +282,49 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
         }
         steps.push(Step::write_u32(comm, 1, cob));
     };
-    // RPDO1: controlword 6040h (16 bit) + target torque 6071h (16 bit), applied at the next SYNC.
-    pdo(
-        0x1400,
-        0x1600,
-        0x200 + n,
-        &[0x6040_0010, 0x6071_0010],
-        1,
-        None,
-        None,
-    );
-    // TPDO1: position actual 6064h (32) + velocity actual 606Ch (32), after every SYNC.
-    pdo(
-        0x1800,
-        0x1A00,
-        0x180 + n,
-        &[0x6064_0020, 0x606C_0020],
-        1,
-        None,
-        None,
-    );
+    match cfg.torque {
+        None => {
+            // RPDO1: controlword 6040h (16 bit) + target torque 6071h (16 bit), applied at the
+            // next SYNC.
+            pdo(
+                0x1400,
+                0x1600,
+                0x200 + n,
+                &[0x6040_0010, 0x6071_0010],
+                1,
+                None,
+                None,
+            );
+            // TPDO1: position actual 6064h (32) + velocity actual 606Ch (32), after every SYNC.
+            pdo(
+                0x1800,
+                0x1A00,
+                0x180 + n,
+                &[0x6064_0020, 0x606C_0020],
+                1,
+                None,
+                None,
+            );
+        }
+        Some(t) => {
+            // RPDO1: the shared torques, this drive's 6071h in its slot, dummies elsewhere;
+            // applied at the next SYNC.
+            let entries: Vec<u32> = (0..t.slots)
+                .map(|k| {
+                    if k == t.slot {
+                        0x6071_0010
+                    } else {
+                        DUMMY_INTEGER16
+                    }
+                })
+                .collect();
+            pdo(0x1400, 0x1600, u32::from(t.cob_id), &entries, 1, None, None);
+            // RPDO2: the controlword, asynchronous (applied on receipt; sent on change).
+            pdo(0x1401, 0x1601, 0x300 + n, &[0x6040_0010], 255, None, None);
+            // TPDO1: position actual 6064h (32) alone, after every SYNC.
+            pdo(0x1800, 0x1A00, 0x180 + n, &[0x6064_0020], 1, None, None);
+        }
+    }
     // TPDO2: statusword 6041h (16) + error code 603Fh (16), on change.
     pdo(
         0x1801,
@@ -310,6 +343,9 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
         (0x1802, 0x380),
         (0x1803, 0x480),
     ] {
+        if comm == 0x1401 && cfg.torque.is_some() {
+            continue;
+        }
         steps.push(Step::write_u32(comm, 1, COB_INVALID | (cob + n)).optional());
     }
     supervision_steps(&cfg.supervision, &mut steps);

@@ -46,6 +46,7 @@ fn cfg() -> BootConfig {
         supervision: supervision(),
         parameters: Vec::new(),
         store_parameters: false,
+        torque: None,
     }
 }
 
@@ -199,6 +200,64 @@ fn a_drive_boots_configured_and_operational() {
         od.u32(0x1401, 1).map(|v| v >> 31),
         Some(1),
         "RPDO2 disabled"
+    );
+}
+
+/// The `shared` PDO layout: this drive (node 5) is the second of three whose torques share the
+/// RPDO of node 3; it takes its torque from its slot at the next SYNC, its controlword from
+/// its own RPDO2 at once, and sends its position alone.
+#[test]
+fn a_drive_in_the_shared_layout_takes_its_torque_from_its_slot_of_the_shared_rpdo() {
+    let mut d = drive(2000, 4);
+    d.boot(Instant::ZERO);
+    let cfg = BootConfig {
+        torque: Some(crate::plan::TorqueSlot {
+            cob_id: 0x203,
+            chunk: 0,
+            slot: 1,
+            slots: 3,
+        }),
+        ..cfg()
+    };
+    let (outcome, _) = run(Some(&mut d), cfg, 0);
+    assert_eq!(outcome, BootOutcome::Operational);
+    let od = d.od();
+    assert_eq!(od.u32(0x1400, 1), Some(0x203), "the shared RPDO's COB-ID");
+    assert_eq!(od.u32(0x1400, 2), Some(1), "synchronous");
+    assert_eq!(od.u32(0x1600, 0), Some(3));
+    assert_eq!(
+        [1, 2, 3].map(|k| od.u32(0x1600, k)),
+        [Some(0x0003_0010), Some(0x6071_0010), Some(0x0003_0010)],
+        "a dummy INTEGER16 for the others' slots"
+    );
+    assert_eq!(od.u32(0x1401, 1), Some(0x305), "controlword RPDO2 valid");
+    assert_eq!(od.u32(0x1401, 2), Some(255), "asynchronous");
+    assert_eq!(od.u32(0x1601, 1), Some(0x6040_0010));
+    assert_eq!(
+        PdoMapping::from_od(od, 0x1A00).len_bytes(),
+        4,
+        "position alone"
+    );
+
+    // The frames of a cycle: the other slots carry other drives' torques.
+    let t = Instant::from_millis(20);
+    d.handle_frame(t, &CanFrame::new(0x305, &0x000Fu16.to_le_bytes()).unwrap());
+    assert_eq!(
+        d.od().u32(0x6040, 0),
+        Some(0x000F),
+        "the controlword at once"
+    );
+    let torques: Vec<u8> = [111i16, -222, 333]
+        .iter()
+        .flat_map(|t| t.to_le_bytes())
+        .collect();
+    d.handle_frame(t, &CanFrame::new(0x203, &torques).unwrap());
+    assert_ne!(d.od().int(0x6071, 0), Some(-222), "not before the SYNC");
+    d.handle_frame(t, &CanFrame::new(0x080, &[]).unwrap());
+    assert_eq!(
+        d.od().int(0x6071, 0),
+        Some(-222),
+        "its own slot at the SYNC"
     );
 }
 

@@ -35,7 +35,9 @@ use crate::image::{
     heater_alarm_bits as ha, AxisCommand, AxisStatus, GroupCommand, GroupStatus, HeaterCommand,
     HeaterStatus,
 };
+use crate::plan::{torque_slots, TorqueSlot, CONTROLWORD_INHIBIT_MS, CONTROLWORD_REFRESH_MS};
 use crate::settings::BusSettings;
+use crate::shared_pdo::{velocity_counts_s, ControlwordSender, SharedTorques};
 use crate::supervision::{is_master_loss_emcy, MasterHeartbeat, NodeSupervision};
 
 /// One cycle's commands of the PLC for a bus (`None`: no PLC write seen yet).
@@ -227,6 +229,13 @@ struct Slot {
     errors: Option<ErrorHistoryRead>,
     /// Another EMCY came during that read: read again when it ends.
     errors_again: bool,
+    /// The axis' slot in a shared torque RPDO (the `shared` PDO layout).
+    torque: Option<TorqueSlot>,
+    /// Its controlword RPDO in the `shared` layout.
+    controlword: ControlwordSender,
+    /// The last position (continuous counts) and the cycle it came in: the `shared` layout's
+    /// TPDO has no velocity.
+    last_position: Option<(i64, u64)>,
 }
 
 /// Entries of a drive's error history (1003h) the gateway reads: CiA 301 allows up to 254,
@@ -273,6 +282,8 @@ pub struct BusEngine {
     master_heartbeat: Option<MasterHeartbeat>,
     events: VecDeque<EngineEvent>,
     tx: VecDeque<CanFrame>,
+    /// The shared torque RPDOs (the `shared` PDO layout; empty otherwise).
+    shared: Vec<SharedTorques>,
     cycles: u64,
     late_tpdos: u64,
 }
@@ -303,10 +314,18 @@ impl BusEngine {
                 supervision,
                 parameters: Vec::new(),
                 store_parameters: false,
+                torque: None,
             })
         };
         let heater_supervision = |h| NodeSupervision::for_heater(&m, h, bus.cycle);
-        let slot = |node, unit, boot| Slot {
+        let cycles_of =
+            |ms: u32| (u128::from(ms) * 1000 / bus.cycle.as_micros().max(1)).max(1) as u64;
+        let controlword = ControlwordSender::new(
+            cycles_of(CONTROLWORD_INHIBIT_MS),
+            cycles_of(CONTROLWORD_REFRESH_MS),
+        );
+        let torque_slots = torque_slots(bus);
+        let slot = |node, unit, boot, torque| Slot {
             node,
             unit,
             boot,
@@ -320,6 +339,9 @@ impl BusEngine {
             taken: false,
             errors: None,
             errors_again: false,
+            torque,
+            controlword: controlword.clone(),
+            last_position: None,
         };
         let mut slots: Vec<Slot> = bus
             .axes
@@ -335,6 +357,7 @@ impl BusEngine {
                     node,
                     Unit::Axis(Box::new(rt)),
                     Boot::new(BootConfig::for_axis(bus, a)),
+                    torque_slots[i],
                 )
             })
             .collect();
@@ -355,6 +378,7 @@ impl BusEngine {
                     Some(h.period_cycles),
                     heater_supervision(h),
                 ),
+                None,
             ));
         }
         let groups: Vec<GroupRuntime> = bus
@@ -382,6 +406,7 @@ impl BusEngine {
             master_heartbeat: m.heartbeat.map(|p| MasterHeartbeat::new(m.node_id, p)),
             events: VecDeque::new(),
             tx: VecDeque::new(),
+            shared: SharedTorques::for_slots(&torque_slots),
             cycles: 0,
             late_tpdos: 0,
         }
@@ -523,12 +548,30 @@ impl BusEngine {
                         self.events.push_back(ev);
                         s.reported_fault = active;
                     }
-                    if online {
-                        let mut data = [0u8; 4];
-                        data[..2].copy_from_slice(&out.controlword.to_le_bytes());
-                        data[2..].copy_from_slice(&out.target_torque.to_le_bytes());
-                        self.tx
-                            .push_back(CanFrame::new(id, &data).expect("valid RPDO"));
+                    match (online, s.torque) {
+                        (true, None) => {
+                            let mut data = [0u8; 4];
+                            data[..2].copy_from_slice(&out.controlword.to_le_bytes());
+                            data[2..].copy_from_slice(&out.target_torque.to_le_bytes());
+                            self.tx
+                                .push_back(CanFrame::new(id, &data).expect("valid RPDO"));
+                        }
+                        (true, Some(t)) => {
+                            self.shared[t.chunk].set(t.slot, out.target_torque);
+                            if let Some(cw) = s.controlword.step(self.cycles, out.controlword) {
+                                self.tx.push_back(
+                                    CanFrame::new(
+                                        0x300 + u16::from(s.node.raw()),
+                                        &cw.to_le_bytes(),
+                                    )
+                                    .expect("valid RPDO"),
+                                );
+                            }
+                        }
+                        (false, _) => {
+                            s.controlword.reset();
+                            s.last_position = None;
+                        }
                     }
                 }
                 Unit::Heater(h) => {
@@ -546,6 +589,12 @@ impl BusEngine {
                 }
             }
             s.compute_us = t0.elapsed().as_secs_f64() * 1e6;
+        }
+        for f in &mut self.shared {
+            if let Some((data, len)) = f.take() {
+                self.tx
+                    .push_back(CanFrame::new(f.cob_id, &data[..len]).expect("valid RPDO"));
+            }
         }
     }
 
@@ -596,13 +645,27 @@ impl BusEngine {
             if let Some(s) = self.slots.iter_mut().find(|s| s.node.raw() == node) {
                 let d = frame.data();
                 match (&mut s.unit, id & !0x7F) {
-                    (Unit::Axis(_), 0x180) if d.len() >= 8 && !frame.is_remote() => {
+                    (Unit::Axis(_), 0x180)
+                        if d.len() >= if s.torque.is_some() { 4 } else { 8 }
+                            && !frame.is_remote() =>
+                    {
                         let raw = i32::from_le_bytes([d[0], d[1], d[2], d[3]]);
                         s.input.position_counts = match &mut s.unwrap {
                             Some(u) => u.update(raw),
                             None => s.unwrap.insert(Unwrapper::new(raw)).continuous_counts(),
                         };
-                        s.input.velocity_counts_s = i32::from_le_bytes([d[4], d[5], d[6], d[7]]);
+                        s.input.velocity_counts_s = if s.torque.is_some() {
+                            // Position alone: the velocity over the SYNCs since the last one
+                            // (0 on the first, and after a reboot).
+                            let now = (s.input.position_counts, self.cycles);
+                            let v = s.last_position.map_or(0, |(p, c)| {
+                                velocity_counts_s(p, now.0, now.1 - c, self.cycle.as_secs_f64())
+                            });
+                            s.last_position = Some(now);
+                            v
+                        } else {
+                            i32::from_le_bytes([d[4], d[5], d[6], d[7]])
+                        };
                         s.fresh = true;
                         return;
                     }

@@ -102,6 +102,8 @@ struct Bench {
     now: Instant,
     /// Every event the engine gave, in order.
     events: Vec<EngineEvent>,
+    /// The frames the engine sent in the last cycle.
+    sent: Vec<CanFrame>,
 }
 
 impl Bench {
@@ -118,6 +120,7 @@ impl Bench {
             drives,
             now: Instant::ZERO,
             events: Vec::new(),
+            sent: Vec::new(),
         }
     }
 
@@ -125,6 +128,7 @@ impl Bench {
         for _ in 0..100 {
             let mut frames: Vec<CanFrame> =
                 std::iter::from_fn(|| self.engine.poll_transmit()).collect();
+            self.sent.extend(&frames);
             for d in &mut self.drives {
                 if d.alive {
                     frames.extend(std::iter::from_fn(|| d.node.poll_transmit()));
@@ -145,6 +149,7 @@ impl Bench {
 
     fn cycle(&mut self, cmds: &[Option<AxisCommand>]) {
         self.now = self.now + Duration::from_millis(1);
+        self.sent.clear();
         for d in &mut self.drives {
             if d.alive {
                 d.node.handle_timeout(self.now);
@@ -226,6 +231,97 @@ fn drives_boot_enable_and_move() {
     let (cycles, late) = b.engine.counters();
     assert_eq!(cycles, 2355);
     assert!(late < 5, "TPDOs late: {late}");
+}
+
+/// The target of axis `i`'s move: 45 deg, alternately forward and back.
+fn target_of(i: usize) -> f64 {
+    if i.is_multiple_of(2) {
+        45.0
+    } else {
+        -45.0
+    }
+}
+
+/// `n` axes on one bus in `layout`, each making its move: per axis the RMS following error
+/// over the move [deg] and the final position, and the frames the gateway sent in one steady
+/// cycle before it.
+fn axes_moving(n: u8, layout: &str) -> (Vec<f64>, Vec<f64>, Vec<CanFrame>) {
+    let axes: String = (1..=n)
+        .map(|k| format!("[[bus.axis]]\nname = \"a{k}\"\nnode_id = {k}\n"))
+        .collect();
+    let config = format!(
+        "[[bus]]\nname = \"line\"\nkind = \"sim\"\nboot_timeout_ms = 200\npdo_layout = \"{layout}\"\n{axes}"
+    );
+    let n = usize::from(n);
+    let mut b = Bench::with(&config, (1..=n as u8).map(SimDrive::new).collect());
+    b.run(300, &vec![None; n]);
+    assert!(
+        b.engine
+            .links()
+            .iter()
+            .all(|(_, l)| *l == DriveLink::Online),
+        "{:?}",
+        b.engine.links()
+    );
+    b.run(51, &vec![enable(); n]);
+    let steady = b.sent.clone();
+    let moves: Vec<Option<AxisCommand>> = (0..n)
+        .map(|i| {
+            Some(AxisCommand {
+                command: cb::ENABLE | cb::START_MOVE,
+                target_position: target_of(i),
+                ..Default::default()
+            })
+        })
+        .collect();
+    b.run(5, &moves);
+    let mut sq = vec![0.0f64; n];
+    let cycles = 2000;
+    for _ in 0..cycles {
+        b.run(1, &vec![enable(); n]);
+        for (k, s) in b.engine.statuses().iter().enumerate() {
+            sq[k] += s.following_error * s.following_error;
+        }
+    }
+    let rms = sq.iter().map(|s| (s / f64::from(cycles)).sqrt()).collect();
+    let finals = b
+        .engine
+        .statuses()
+        .iter()
+        .map(|s| s.actual_position)
+        .collect();
+    (rms, finals, steady)
+}
+
+/// Issue 17: five axes fit a bus in the `shared` layout (two in `per_axis` at 1 ms), send three
+/// frames a cycle (SYNC and two torque frames) and track as two do in their own PDOs.
+#[test]
+fn five_axes_in_the_shared_layout_send_three_frames_a_cycle_and_track_as_two_in_their_own_pdos() {
+    let (rms_shared, finals, frames) = axes_moving(5, "shared");
+    let (rms_own, _, frames_own) = axes_moving(2, "per_axis");
+    eprintln!("RMS following error [deg]: shared {rms_shared:.5?}, per axis {rms_own:.5?}");
+    for (i, p) in finals.iter().enumerate() {
+        assert!(
+            (p - target_of(i)).abs() < 0.03,
+            "axis {i} at {p} deg, not {}",
+            target_of(i)
+        );
+    }
+    // The steady cycle: SYNC and the two torque frames (axes 1-4 in 201h, axis 5 in 205h); the
+    // controlwords went when they changed.
+    let ids: Vec<(Option<u16>, usize)> = frames
+        .iter()
+        .map(|f| (f.std_id(), f.data().len()))
+        .collect();
+    assert_eq!(ids, [(Some(0x080), 0), (Some(0x201), 8), (Some(0x205), 2)]);
+    assert_eq!(frames_own.len(), 3, "SYNC and two RPDOs: {frames_own:?}");
+    for (k, s) in rms_shared.iter().enumerate() {
+        let own = rms_own[k % 2];
+        assert!(
+            *s <= 1.1 * own,
+            "axis {k}: RMS {s:.5} deg shared against {own:.5} in its own PDOs"
+        );
+    }
 }
 
 /// An endless axis (a rotary jaw, 16 384 turns: 82 minutes at 200 products a minute) reaches

@@ -31,6 +31,7 @@ pub mod run;
 pub mod runner;
 pub mod sd_notify;
 pub mod settings;
+pub mod shared_pdo;
 pub mod sim_bus;
 pub mod simulate;
 pub mod status;

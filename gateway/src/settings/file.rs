@@ -191,6 +191,13 @@ pub struct BusFile {
     /// own deadlines), or `auto` (kernel on SocketCAN, gateway on a `sim` bus).
     #[serde(default = "default_sync_producer")]
     pub sync_producer: String,
+    /// How the axes share the bus' PDOs: `per_axis` (each drive its own RPDO with controlword
+    /// and torque every cycle, position and velocity in its TPDO) or `shared` (the torques of
+    /// up to four axes in one RPDO every drive receives, each with its own slot and dummy
+    /// entries for the others; the controlword in an RPDO of its own sent on change; position
+    /// alone in the TPDO). See the `plan` module.
+    #[serde(default = "default_pdo_layout")]
+    pub pdo_layout: String,
     /// Time to wait for a drive's boot-up message before sending reset communication [ms].
     #[serde(default = "default_boot_timeout_ms")]
     pub boot_timeout_ms: u64,
@@ -759,6 +766,10 @@ pub fn default_tls_handshake_timeout_ms() -> u64 {
 
 pub fn default_sync_producer() -> String {
     "auto".into()
+}
+
+pub fn default_pdo_layout() -> String {
+    "per_axis".into()
 }
 
 pub fn default_bus_kind() -> String {

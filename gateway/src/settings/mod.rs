@@ -29,7 +29,7 @@ use std::path::Path;
 
 pub use validated::{
     AxisSettings, BusKind, BusSettings, ControllerKind, GroupController, GroupSettings,
-    HeaterControllerKind, HeaterSettings, Realtime, Settings, WordOrder,
+    HeaterControllerKind, HeaterSettings, PdoLayout, Realtime, Settings, WordOrder,
 };
 
 /// A configuration that cannot be used, with the key at fault.

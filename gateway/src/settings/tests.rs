@@ -49,6 +49,7 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(b.cycle, Duration::from_millis(1));
     assert_eq!(b.sync_counter, None);
     assert!(b.sync_by_kernel, "SocketCAN: the kernel's SYNC by default");
+    assert_eq!(b.pdo_layout, crate::settings::PdoLayout::PerAxis);
     assert_eq!(b.boot_timeout, Duration::from_secs(2));
     assert_eq!(b.sdo_timeout, Duration::from_millis(100));
     assert_eq!(b.retries, 2);
@@ -252,6 +253,11 @@ fn out_of_range_values_name_key_and_reason() {
             "interface = \"vcan0\"",
             "interface = \"vcan0\"\nkind = \"sim\"\nsync_producer = \"kernel\"",
             "bus[0].sync_producer",
+        ),
+        (
+            "interface = \"vcan0\"",
+            "interface = \"vcan0\"\npdo_layout = \"dummy\"",
+            "bus[0].pdo_layout",
         ),
         (
             "interface = \"vcan0\"",

@@ -196,6 +196,8 @@ pub struct BusSettings {
     pub sync_counter: Option<u8>,
     /// The kernel sends the SYNC (SocketCAN's broadcast manager), not the bus thread.
     pub sync_by_kernel: bool,
+    /// How the axes share the bus' PDOs.
+    pub pdo_layout: PdoLayout,
     pub boot_timeout: Duration,
     pub sdo_timeout: Duration,
     pub retries: u32,
@@ -261,6 +263,17 @@ pub struct HeaterSettings {
     pub sensor_max_c: f64,
     pub model: HeaterParams,
     pub allow_unsupervised: bool,
+}
+
+/// How the axes of a bus share its PDOs (the frames of each are in [`crate::plan`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PdoLayout {
+    /// Per drive an RPDO with controlword and torque and a TPDO with position and velocity,
+    /// every cycle: what every CiA 402 drive supports, two axes per 1 Mbit/s bus at 1 ms.
+    PerAxis,
+    /// The torques of up to four axes in one RPDO (dummy mapping), the controlword on change,
+    /// position alone every cycle: twice the axes, on drives that support dummy mapping.
+    Shared,
 }
 
 impl BusSettings {
@@ -915,6 +928,16 @@ fn validate_bus(
             )
         }
     };
+    let pdo_layout = match b.pdo_layout.as_str() {
+        "per_axis" => PdoLayout::PerAxis,
+        "shared" => PdoLayout::Shared,
+        other => {
+            return refuse(
+                format!("{key}.pdo_layout"),
+                format!("is {other:?}, must be \"per_axis\" or \"shared\""),
+            )
+        }
+    };
     if b.sdo_timeout_ms == 0 || b.sdo_timeout_ms > 10_000 {
         return refuse(
             format!("{key}.sdo_timeout_ms"),
@@ -1043,6 +1066,7 @@ fn validate_bus(
         cycle,
         sync_counter,
         sync_by_kernel,
+        pdo_layout,
         boot_timeout: Duration::from_millis(b.boot_timeout_ms),
         sdo_timeout: Duration::from_millis(b.sdo_timeout_ms),
         retries: b.retries,
