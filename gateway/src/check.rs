@@ -2,7 +2,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::settings::{BusKind, Settings, SettingsError};
+use crate::settings::{BusKind, PdoLayout, Settings, SettingsError};
 use crate::supervision::{NodeSupervision, Protection};
 
 /// One line of what protects a node when the gateway stops.
@@ -26,6 +26,41 @@ fn protection_line(p: &Protection) -> String {
         _ => "no bound: it keeps its last command".to_string(),
     };
     format!("if the gateway stops: {by} -> {}; {when}", p.reaction)
+}
+
+/// Which PDO layout a bus uses, and for a `per_axis` bus near or above the warning what the
+/// `shared` layout would need.
+fn layout_line(bus: &crate::settings::BusSettings, load: f64) -> String {
+    match bus.pdo_layout {
+        PdoLayout::Shared => {
+            let frames: Vec<String> = bus
+                .axes
+                .chunks(crate::plan::AXES_PER_TORQUE_RPDO)
+                .map(|c| {
+                    let names: Vec<&str> = c.iter().map(|a| a.name.as_str()).collect();
+                    format!(
+                        "{:03X}h {}",
+                        0x200 + u16::from(c[0].node_id),
+                        names.join("+")
+                    )
+                })
+                .collect();
+            format!(
+                "  PDO layout: shared: torques in {} frame(s) ({}), each drive's controlword on change (300h + node), position alone in its TPDO; the drives must accept INTEGER16 dummy mapping\n",
+                frames.len(),
+                frames.join(", ")
+            )
+        }
+        PdoLayout::PerAxis if bus.axes.len() >= 2 && load > WARN_LOAD / 2.0 => {
+            let mut shared = bus.clone();
+            shared.pdo_layout = PdoLayout::Shared;
+            format!(
+                "  PDO layout: per_axis; pdo_layout = \"shared\" would need {:.1} % (drives that accept dummy mapping)\n",
+                shared.plan().load().load * 100.0
+            )
+        }
+        PdoLayout::PerAxis => "  PDO layout: per_axis\n".to_string(),
+    }
 }
 
 /// Bus load above which `check` warns (a plan still runs, but leaves little room for SDO
@@ -66,6 +101,7 @@ pub fn report(settings: &Settings) -> (String, bool) {
             load.bits,
         );
         let _ = writeln!(out, "  bus load: {:.1} % worst case", load.load * 100.0);
+        out.push_str(&layout_line(bus, load.load));
         if load.load > WARN_LOAD {
             warned = true;
             let _ = writeln!(

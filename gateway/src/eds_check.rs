@@ -55,6 +55,8 @@ pub enum Problem {
     MappedLength { bits: u8, eds: DataType },
     /// A parameter's value that the file's limits (or its type's length) refuse.
     Value { value: String, why: &'static str },
+    /// A dummy entry (the `shared` PDO layout) the file's `[DummyUsage]` does not allow.
+    NoDummyMapping,
 }
 
 impl std::fmt::Display for Problem {
@@ -78,6 +80,10 @@ impl std::fmt::Display for Problem {
                 eds.name()
             ),
             Problem::Value { value, why } => write!(f, "the parameter's value {value}: {why}"),
+            Problem::NoDummyMapping => write!(
+                f,
+                "the file's [DummyUsage] does not allow it: pdo_layout = \"shared\" needs dummy mapping (use \"per_axis\")"
+            ),
         }
     }
 }
@@ -132,6 +138,10 @@ impl EdsReport {
 fn role(index: u16, sub: u8) -> String {
     let pdo = |base: u16, kind: &str| format!("{kind}{}", index - base + 1);
     match (index, sub) {
+        (0x0001..=0x0007, _) => format!(
+            "dummy entry ({})",
+            DataType::from_code(index).map_or("?", |t| t.name())
+        ),
         (0x1006, _) => "communication cycle period".into(),
         (0x1010, 1) => "store parameters: save all parameters".into(),
         (0x1017, _) => "producer heartbeat time".into(),
@@ -187,8 +197,9 @@ fn count_pdos(od: &ObjectDictionary, comm: u16, map: u16) -> usize {
         .count()
 }
 
-/// Checks `od` against the steps of the boot `cfg` plans (and the supervision it sets up).
-pub fn check(od: &ObjectDictionary, cfg: &BootConfig) -> EdsReport {
+/// Checks `od` against the steps of the boot `cfg` plans (and the supervision it sets up);
+/// `dummies` are the dummy entries the file allows (its `[DummyUsage]`).
+pub fn check(od: &ObjectDictionary, dummies: &[u16], cfg: &BootConfig) -> EdsReport {
     let sup: &NodeSupervision = &cfg.supervision;
     let mut r = EdsReport {
         passed: Vec::new(),
@@ -313,6 +324,14 @@ pub fn check(od: &ObjectDictionary, cfg: &BootConfig) -> EdsReport {
                 }
                 pass(&mut r, index, sub);
                 if let Some((e, receive)) = mapped(index, sub, &data) {
+                    if e.is_dummy() {
+                        if receive && dummies.contains(&e.index) {
+                            pass(&mut r, e.index, e.sub);
+                        } else {
+                            problem(&mut r, e.index, e.sub, Problem::NoDummyMapping);
+                        }
+                        continue;
+                    }
                     let Ok(m) = od.sub(e.index, e.sub) else {
                         problem(&mut r, e.index, e.sub, Problem::Missing);
                         continue;
@@ -412,7 +431,7 @@ pub fn check_settings(settings: &Settings, origin: &str) -> Result<(String, bool
                 key: format!("bus[{bi}].axis[{ai}].eds"),
                 reason: format!("{}: {e}", path.display()),
             })?;
-            let r = check(&eds.od, &BootConfig::for_axis(bus, a));
+            let r = check(&eds.od, &eds.dummy_usage, &BootConfig::for_axis(bus, a));
             ok &= r.ok();
             let _ = writeln!(
                 out,

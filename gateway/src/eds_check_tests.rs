@@ -17,20 +17,71 @@ fn settings(extra: &str) -> Settings {
 }
 
 /// A SocketCAN bus, so that the boot also writes the RPDO deadline 1400h sub 5.
-fn fixture(name: &str) -> ObjectDictionary {
+fn fixture(name: &str) -> drives::eds::Eds {
     let path = format!(
         "{}/../tests/fixtures/eds/{name}",
         env!("CARGO_MANIFEST_DIR")
     );
-    crate::eds_check::read_eds_file(path.as_ref()).unwrap().od
+    crate::eds_check::read_eds_file(path.as_ref()).unwrap()
 }
 
 fn report(name: &str, extra: &str) -> EdsReport {
-    let s = settings(extra);
+    report_on(name, &settings(extra))
+}
+
+fn report_on(name: &str, s: &Settings) -> EdsReport {
+    let eds = fixture(name);
     check(
-        &fixture(name),
+        &eds.od,
+        &eds.dummy_usage,
         &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]),
     )
+}
+
+/// The `shared` PDO layout maps INTEGER16 dummies: the Pilz DCF allows them
+/// (`Dummy0003=1`), the virtual CiA 402 drive and the Technosoft drive do not.
+#[test]
+fn the_shared_layout_needs_the_files_dummy_usage() {
+    let shared = |extra: &str| {
+        let text = format!(
+            "[[bus]]\nname = \"line\"\ninterface = \"vcan0\"\npdo_layout = \"shared\"\n[[bus.axis]]\nname = \"a\"\nnode_id = 1\n[[bus.axis]]\nname = \"b\"\nnode_id = 2\n{extra}"
+        );
+        Settings::from_toml_str(&text, "t.toml", Some(HashMap::new())).unwrap()
+    };
+    assert_eq!(
+        fixture("ros2_canopen-pilz_prbt.dcf").dummy_usage,
+        [2, 3, 4, 5, 6, 7]
+    );
+    assert!(fixture("ros2_canopen-cia402_slave.eds")
+        .dummy_usage
+        .is_empty());
+    let dummy = |r: &EdsReport| {
+        r.problems
+            .iter()
+            .find(|f| (f.index, f.sub) == (0x0003, 0))
+            .map(|f| (f.name.clone(), f.problem.clone()))
+    };
+    let pilz = report_on("ros2_canopen-pilz_prbt.dcf", &shared(""));
+    assert_eq!(dummy(&pilz), None, "{pilz:?}");
+    assert!(pilz.passed.contains(&(0x0003, 0)));
+    for name in [
+        "ros2_canopen-cia402_slave.eds",
+        "ros2_canopen-technosoft_ipos.eds",
+    ] {
+        let r = report_on(name, &shared(""));
+        assert_eq!(
+            dummy(&r),
+            Some((
+                "dummy entry (INTEGER16)".to_string(),
+                Problem::NoDummyMapping
+            )),
+            "{name}: {r:?}"
+        );
+        assert!(!r.ok());
+    }
+    // In the per-axis layout no dummy is mapped.
+    let r = report("ros2_canopen-pilz_prbt.dcf", "");
+    assert!(!r.passed.contains(&(0x0003, 0)));
 }
 
 fn missing(r: &EdsReport) -> Vec<(u16, u8)> {
@@ -118,6 +169,7 @@ fn the_simulated_drive_passes_everything() {
     let s = settings("");
     let r = check(
         &sim_drive(),
+        &[],
         &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]),
     );
     assert!(r.ok(), "{r:?}");
@@ -131,7 +183,11 @@ fn lacking_supervision_is_judged_as_the_engine_judges_it() {
     od.object_mut(0x6007).unwrap().subs.clear();
     for (extra, ok) in [("", false), ("allow_unsupervised = true\n", true)] {
         let s = settings(extra);
-        let r = check(&od, &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]));
+        let r = check(
+            &od,
+            &[],
+            &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]),
+        );
         assert_eq!(r.missing_supervision, [ABORT_CONNECTION]);
         assert!(!r.supervised);
         assert_eq!(r.ok(), ok, "{extra}");
@@ -145,7 +201,11 @@ fn read_only_or_mistyped_objects_are_named() {
     od.sub_mut(0x1017, 0).unwrap().data_type = drives::od::DataType::Unsigned32;
     od.sub_mut(0x6071, 0).unwrap().pdo_mappable = false;
     let s = settings("");
-    let r = check(&od, &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]));
+    let r = check(
+        &od,
+        &[],
+        &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]),
+    );
     let p: Vec<_> = r
         .problems
         .iter()
@@ -187,7 +247,7 @@ parameters = [
     let mut od = sim_drive();
     od.sub_mut(0x6066, 0).unwrap().high_limit = Some(Value::Unsigned16(100));
     od.sub_mut(0x607D, 2).unwrap().access = AccessType::Wo;
-    let r = check(&od, &cfg);
+    let r = check(&od, &[], &cfg);
     let p: Vec<(u16, Problem)> = r
         .problems
         .iter()
@@ -225,7 +285,7 @@ parameters = [
     assert!(r.passed.contains(&(0x607D, 2)), "written, not read back");
     // Without 1010h, storing is refused.
     od.object_mut(0x1010).unwrap().subs.remove(&1);
-    let r = check(&od, &cfg);
+    let r = check(&od, &[], &cfg);
     assert!(r
         .problems
         .iter()
@@ -234,7 +294,11 @@ parameters = [
     let s = settings("parameters = [{ index = 0x607D, sub = 2, type = \"i32\", value = 1000 }]\n");
     let mut od = sim_drive();
     od.sub_mut(0x607D, 2).unwrap().access = AccessType::Wo;
-    let r = check(&od, &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]));
+    let r = check(
+        &od,
+        &[],
+        &BootConfig::for_axis(&s.buses[0], &s.buses[0].axes[0]),
+    );
     assert_eq!(r.problems.len(), 1, "{r:?}");
     assert_eq!(r.problems[0].problem, Problem::NotReadable);
 }

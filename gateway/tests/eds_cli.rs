@@ -116,6 +116,7 @@ fn check_passes_a_drive_whose_eds_has_everything_and_says_what_it_checked() {
         file_info: vec![("FileName".into(), "sim.eds".into())],
         device_info: vec![("ProductName".into(), "vcan-sim drive".into())],
         node_id: None,
+        dummy_usage: Vec::new(),
         od,
     };
     std::fs::write(dir.join("drives/sim.eds"), drives::eds::write_eds(&eds)).unwrap();
