@@ -238,6 +238,10 @@ struct Slot {
     last_position: Option<(i64, u64)>,
 }
 
+/// CiA 402 controlword "quick stop" (bits 1 set, 2 clear: xxxx x01xb), sent to a drive of a
+/// shared torque frame that goes offline.
+const QUICK_STOP_CONTROLWORD: u16 = 0x0002;
+
 /// Entries of a drive's error history (1003h) the gateway reads: CiA 301 allows up to 254,
 /// drives keep 4 to 16; the newest come first.
 pub const DRIVE_ERRORS_READ: u8 = 8;
@@ -568,10 +572,24 @@ impl BusEngine {
                                 );
                             }
                         }
-                        (false, _) => {
+                        (false, Some(_)) => {
+                            // The chunk's frame goes on for the others, so this drive's RPDO
+                            // deadline is fed with torque 0: tell it to quick stop instead,
+                            // once (a drive that still hears ramps to rest by its own 6085h, as
+                            // it would on the deadline in its own RPDO).
+                            if s.controlword.has_sent() {
+                                self.tx.push_back(
+                                    CanFrame::new(
+                                        0x300 + u16::from(s.node.raw()),
+                                        &QUICK_STOP_CONTROLWORD.to_le_bytes(),
+                                    )
+                                    .expect("valid RPDO"),
+                                );
+                            }
                             s.controlword.reset();
                             s.last_position = None;
                         }
+                        (false, None) => {}
                     }
                 }
                 Unit::Heater(h) => {
@@ -656,11 +674,16 @@ impl BusEngine {
                         };
                         s.input.velocity_counts_s = if s.torque.is_some() {
                             // Position alone: the velocity over the SYNCs since the last one
-                            // (0 on the first, and after a reboot).
+                            // (0 on the first, and after a reboot; a second TPDO in one cycle
+                            // keeps the last).
                             let now = (s.input.position_counts, self.cycles);
-                            let v = s.last_position.map_or(0, |(p, c)| {
-                                velocity_counts_s(p, now.0, now.1 - c, self.cycle.as_secs_f64())
-                            });
+                            let v = match s.last_position {
+                                Some((p, c)) if now.1 > c => {
+                                    velocity_counts_s(p, now.0, now.1 - c, self.cycle.as_secs_f64())
+                                }
+                                Some(_) => s.input.velocity_counts_s,
+                                None => 0,
+                            };
                             s.last_position = Some(now);
                             v
                         } else {

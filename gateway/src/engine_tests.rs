@@ -31,6 +31,8 @@ struct SimDrive {
     /// Torque latched from the last RPDO, applied over the next period [N m].
     latched_nm: f64,
     alive: bool,
+    /// Its heartbeat does not reach the bus (a broken wire of a frame it sends), the rest does.
+    heartbeat_muted: bool,
 }
 
 impl SimDrive {
@@ -67,6 +69,7 @@ impl SimDrive {
             plant: AxisPlant::new(AxisParams::packaging_axis()),
             latched_nm: 0.0,
             alive: true,
+            heartbeat_muted: false,
         }
     }
 
@@ -131,7 +134,12 @@ impl Bench {
             self.sent.extend(&frames);
             for d in &mut self.drives {
                 if d.alive {
-                    frames.extend(std::iter::from_fn(|| d.node.poll_transmit()));
+                    let muted = d.heartbeat_muted;
+                    frames.extend(
+                        std::iter::from_fn(|| d.node.poll_transmit()).filter(|f| {
+                            !(muted && f.std_id().is_some_and(|id| id & !0x7F == 0x700))
+                        }),
+                    );
                 }
             }
             if frames.is_empty() {
@@ -322,6 +330,35 @@ fn five_axes_in_the_shared_layout_send_three_frames_a_cycle_and_track_as_two_in_
             "axis {k}: RMS {s:.5} deg shared against {own:.5} in its own PDOs"
         );
     }
+}
+
+/// A drive of a shared torque frame that the gateway loses (its heartbeat stops) while it still
+/// hears the bus: the frame goes on for the other axis, so its RPDO deadline cannot trip; the
+/// gateway sends it a quick stop instead, and it leaves Operation enabled. (Without that it
+/// stayed enabled on torque 0.)
+#[test]
+fn a_drive_lost_from_a_shared_frame_is_told_to_quick_stop() {
+    let config = CONFIG.replace(
+        "boot_timeout_ms = 200\n",
+        "boot_timeout_ms = 200\npdo_layout = \"shared\"\n",
+    );
+    let mut b = Bench::with(&config, vec![SimDrive::new(1), SimDrive::new(2)]);
+    b.run(300, &[enable(), enable()]);
+    let state = |b: &Bench, i: usize| b.drives[i].node.drive().state();
+    assert_eq!(state(&b, 1), drives::cia402::DriveState::OperationEnabled);
+    b.drives[1].heartbeat_muted = true;
+    b.run(400, &[enable(), enable()]);
+    assert_eq!(b.engine.links()[1].1, DriveLink::Lost);
+    assert_ne!(
+        state(&b, 1),
+        drives::cia402::DriveState::OperationEnabled,
+        "the lost drive still runs on the shared frame's torque 0"
+    );
+    assert_eq!(
+        state(&b, 0),
+        drives::cia402::DriveState::OperationEnabled,
+        "the other axis runs on"
+    );
 }
 
 /// An endless axis (a rotary jaw, 16 384 turns: 82 minutes at 200 products a minute) reaches

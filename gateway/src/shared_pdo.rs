@@ -36,6 +36,11 @@ impl ControlwordSender {
         }
     }
 
+    /// Whether a controlword went out since the last [`ControlwordSender::reset`].
+    pub fn has_sent(&self) -> bool {
+        self.last.is_some()
+    }
+
     /// Forgets what was sent (the drive rebooted: the next value goes out at once).
     pub fn reset(&mut self) {
         self.queued = 0;
