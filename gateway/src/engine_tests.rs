@@ -189,11 +189,28 @@ impl Bench {
             .collect()
     }
 
+    fn assert_all_online(&self) {
+        let links = self.engine.links();
+        assert!(
+            links.iter().all(|(_, l)| *l == DriveLink::Online),
+            "{links:?}"
+        );
+    }
+
     fn run(&mut self, ms: usize, cmds: &[Option<AxisCommand>]) {
         for _ in 0..ms {
             self.cycle(cmds);
         }
     }
+}
+
+/// The bench of [`CONFIG`] with `from` replaced by `to`, both axes enabled for 300 cycles.
+fn enabled_with(from: &str, to: &str) -> Bench {
+    let config = CONFIG.replace(from, to);
+    assert_ne!(config, CONFIG, "{from:?} is not in the configuration");
+    let mut b = Bench::with(&config, vec![SimDrive::new(1), SimDrive::new(2)]);
+    b.run(300, &[enable(), enable()]);
+    b
 }
 
 fn enable() -> Option<AxisCommand> {
@@ -207,14 +224,7 @@ fn enable() -> Option<AxisCommand> {
 fn drives_boot_enable_and_move() {
     let mut b = Bench::new();
     b.run(300, &[None, None]);
-    assert!(
-        b.engine
-            .links()
-            .iter()
-            .all(|(_, l)| *l == DriveLink::Online),
-        "{:?}",
-        b.engine.links()
-    );
+    b.assert_all_online();
     assert!(b.engine.inputs_complete());
     b.run(50, &[enable(), enable()]);
     let st = b.engine.statuses();
@@ -263,14 +273,7 @@ fn axes_moving(n: u8, layout: &str) -> (Vec<f64>, Vec<f64>, Vec<CanFrame>) {
     let n = usize::from(n);
     let mut b = Bench::with(&config, (1..=n as u8).map(SimDrive::new).collect());
     b.run(300, &vec![None; n]);
-    assert!(
-        b.engine
-            .links()
-            .iter()
-            .all(|(_, l)| *l == DriveLink::Online),
-        "{:?}",
-        b.engine.links()
-    );
+    b.assert_all_online();
     b.run(51, &vec![enable(); n]);
     let steady = b.sent.clone();
     let moves: Vec<Option<AxisCommand>> = (0..n)
@@ -338,12 +341,10 @@ fn five_axes_in_the_shared_layout_send_three_frames_a_cycle_and_track_as_two_in_
 /// stayed enabled on torque 0.)
 #[test]
 fn a_drive_lost_from_a_shared_frame_is_told_to_quick_stop() {
-    let config = CONFIG.replace(
+    let mut b = enabled_with(
         "boot_timeout_ms = 200\n",
         "boot_timeout_ms = 200\npdo_layout = \"shared\"\n",
     );
-    let mut b = Bench::with(&config, vec![SimDrive::new(1), SimDrive::new(2)]);
-    b.run(300, &[enable(), enable()]);
     let state = |b: &Bench, i: usize| b.drives[i].node.drive().state();
     assert_eq!(state(&b, 1), drives::cia402::DriveState::OperationEnabled);
     b.drives[1].heartbeat_muted = true;
@@ -413,12 +414,10 @@ fn a_move_across_the_wrap_of_the_drives_32_bit_position_arrives() {
 /// as a plain position: 350 was 340 deg forwards whatever the direction.
 #[test]
 fn a_move_on_a_modulo_axis_goes_round_the_way_the_plc_says() {
-    let config = CONFIG.replace(
+    let mut b = enabled_with(
         "name = \"knife\"\nnode_id = 1",
         "name = \"knife\"\nnode_id = 1\nlimits = { modulo = 360.0 }",
     );
-    let mut b = Bench::with(&config, vec![SimDrive::new(1), SimDrive::new(2)]);
-    b.run(300, &[enable(), enable()]);
     // In position: within the default position window.
     const WINDOW_DEG: f64 = 0.05;
     let go = |b: &mut Bench, target: f64, direction: u16| {
