@@ -209,13 +209,18 @@ mod tests {
         // 4-byte position TPDOs, the SYNC and two torque frames alone are 73.6 %.
         assert_eq!(load(2, "per_axis"), Ok(53.5));
         assert_eq!(load(3, "per_axis"), Ok(77.5));
-        assert!(load(5, "per_axis")
-            .unwrap_err()
-            .contains("126 % of the bus"));
+        let refused = load(5, "per_axis").unwrap_err();
+        assert!(refused.contains("126 % of the bus"), "{refused}");
+        assert!(
+            refused.contains("pdo_layout = \"shared\" (83 %"),
+            "the refusal names the layout that fits: {refused}"
+        );
         assert_eq!(load(4, "shared"), Ok(64.1));
         assert_eq!(load(5, "shared"), Ok(82.8));
         assert_eq!(load(6, "shared"), Ok(96.1));
-        assert!(load(7, "shared").unwrap_err().contains("109 % of the bus"));
+        let refused = load(7, "shared").unwrap_err();
+        assert!(refused.contains("109 % of the bus"), "{refused}");
+        assert!(!refused.contains("pdo_layout"), "{refused}");
     }
 
     #[test]

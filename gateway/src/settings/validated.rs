@@ -1080,10 +1080,24 @@ fn validate_bus(
     };
     let load = bus.plan().load();
     if load.load > 1.0 {
+        // Name the shared layout where it would fit (drives that accept dummy mapping).
+        let shared = (bus.pdo_layout == PdoLayout::PerAxis)
+            .then(|| {
+                let mut s = bus.clone();
+                s.pdo_layout = PdoLayout::Shared;
+                s.plan().load().load
+            })
+            .filter(|l| *l <= 1.0)
+            .map_or(String::new(), |l| {
+                format!(
+                    ", pdo_layout = \"shared\" ({:.0} %, drives that accept dummy mapping)",
+                    l * 100.0
+                )
+            });
         return refuse(
             format!("{key}.axis"),
             format!(
-                "the cycle plan needs {:.0} % of the bus ({} frames, {} bits worst case per {} us at {} bit/s): use fewer axes per bus, a longer cycle_us or a higher bitrate",
+                "the cycle plan needs {:.0} % of the bus ({} frames, {} bits worst case per {} us at {} bit/s): use fewer axes per bus{shared}, a longer cycle_us or a higher bitrate",
                 load.load * 100.0, load.frames, load.bits, b.cycle_us, b.bitrate
             ),
         );
