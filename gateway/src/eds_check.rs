@@ -18,25 +18,13 @@
 //!   the boot notes as missing: the node is then judged by
 //!   [`NodeSupervision::is_supervised`] and `allow_unsupervised`, as the engine judges it.
 use std::fmt::Write as _;
-use std::path::Path;
 
-use drives::eds::Eds;
 use drives::od::{AccessType, DataType, ObjectDictionary, SubObject};
 use drives::pdo::MappingEntry;
 
 use crate::boot::{plan, BootConfig, Step};
-use crate::settings::{Settings, SettingsError};
+use crate::settings::{read_eds_file, Settings, SettingsError};
 use crate::supervision::{NodeSupervision, SupervisionObject};
-
-/// Largest EDS or DCF file read (the largest device descriptions are a few hundred kilobytes).
-pub const MAX_EDS_BYTES: u64 = 16 << 20;
-
-/// Reads and parses an EDS/DCF file; the error is the reason (with the line of a parse error),
-/// for the caller to prefix with the key and the file.
-pub fn read_eds_file(path: &Path) -> Result<Eds, String> {
-    let bytes = crate::settings::read_bounded(path, MAX_EDS_BYTES)?;
-    drives::eds::read_eds(&String::from_utf8_lossy(&bytes)).map_err(|e| e.to_string())
-}
 
 /// What is wrong with one object the boot needs.
 #[derive(Debug, Clone, PartialEq, Eq)]

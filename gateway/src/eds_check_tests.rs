@@ -22,7 +22,7 @@ fn fixture(name: &str) -> drives::eds::Eds {
         "{}/../tests/fixtures/eds/{name}",
         env!("CARGO_MANIFEST_DIR")
     );
-    crate::eds_check::read_eds_file(path.as_ref()).unwrap()
+    crate::settings::read_eds_file(path.as_ref()).unwrap()
 }
 
 fn report(name: &str, extra: &str) -> EdsReport {

@@ -61,7 +61,7 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
-        Command::Eds { path } => match linegate::eds_check::read_eds_file(&path) {
+        Command::Eds { path } => match linegate::settings::read_eds_file(&path) {
             Ok(eds) => {
                 print!("{}", linegate::eds_cmd::format_summary(&eds));
                 ExitCode::SUCCESS

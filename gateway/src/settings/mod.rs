@@ -92,13 +92,24 @@ pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, String> {
     Ok(bytes)
 }
 
+/// Largest EDS or DCF file read (the largest device descriptions are a few hundred kilobytes).
+pub const MAX_EDS_BYTES: u64 = 16 << 20;
+
+/// Reads and parses an EDS/DCF file (a DCF's parameters at load, an EDS for
+/// [`crate::eds_check`]); the error is the reason (with the line of a parse error), for the
+/// caller to prefix with the key and the file.
+pub fn read_eds_file(path: &Path) -> Result<drives::eds::Eds, String> {
+    let bytes = read_bounded(path, MAX_EDS_BYTES)?;
+    drives::eds::read_eds(&String::from_utf8_lossy(&bytes)).map_err(|e| e.to_string())
+}
+
 /// Reads the axis' DCF, if it names one, and puts its parameters before the list's (see
 /// [`crate::parameters`]). The error is the reason, with the file (and the line of a parse
 /// error).
 fn read_dcf(a: &mut AxisSettings) -> Result<(), String> {
     let Some(path) = &a.dcf else { return Ok(()) };
     let shown = path.display().to_string();
-    let dcf = crate::eds_check::read_eds_file(path).map_err(|e| format!("{shown}: {e}"))?;
+    let dcf = read_eds_file(path).map_err(|e| format!("{shown}: {e}"))?;
     let node = drives::NodeId::new(a.node_id).map_err(|_| format!("{shown}: bad node id"))?;
     let (params, skipped) = crate::parameters::from_dcf(&dcf.od, node, &shown);
     a.parameters = crate::parameters::merge(params, &a.parameters);
