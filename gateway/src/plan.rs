@@ -256,10 +256,8 @@ mod tests {
                 ("a1 TPDO1".to_string(), 4)
             ]
         );
-        assert!(
-            torque_slots(&bus(5, "per_axis").unwrap_or_else(|_| bus(2, "per_axis").unwrap()))
-                .iter()
-                .all(Option::is_none)
-        );
+        assert!(torque_slots(&bus(2, "per_axis").unwrap())
+            .iter()
+            .all(Option::is_none));
     }
 }
