@@ -643,13 +643,18 @@ impl Plc {
         pred: impl Fn(u16) -> bool,
     ) -> Result<u16, String> {
         let t0 = Instant::now();
+        let mut polls = 0u32;
         loop {
             let s = self.status(axis);
+            polls += 1;
             if pred(s) {
                 return Ok(s);
             }
             if t0.elapsed() > timeout {
-                return Err(format!("status {s:#06x}, fault {:#06x}", self.fault(axis)));
+                return Err(format!(
+                    "status {s:#06x}, fault {:#06x}, after {polls} polls",
+                    self.fault(axis)
+                ));
             }
             std::thread::sleep(Duration::from_millis(10));
         }

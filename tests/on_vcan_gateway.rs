@@ -97,6 +97,10 @@ fn a_lost_heartbeat_faults_the_axis_and_a_rebooted_drive_waits_for_a_reset() {
 /// The PLC watchdog's tests share vcan2: one at a time.
 static VCAN2: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// How long a stopped axis may take to show standstill (see the watchdog test for why it is
+/// this long: a starved guest's stalls, not the hold loop).
+const STANDSTILL_WAIT: Duration = Duration::from_secs(10);
+
 #[test]
 fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
     let _one = VCAN2.lock().unwrap_or_else(|e| e.into_inner());
@@ -137,7 +141,11 @@ fn the_plc_watchdog_stops_the_axes_when_the_plc_stops_writing() {
         "gateway.status: watchdog expired"
     );
     // Stopped and holding: at standstill, and not "in position" (the stop cut the jog short).
-    let s = line.wait_status(AXIS0, "standstill", Duration::from_secs(3), |s| {
+    // The wait is long for a starved guest: under `stress-ng --cpu 4` the whole UML guest
+    // stalls for 0.6 to 2 s at a time, the sim's plant catches up with the held torque when
+    // it wakes, and the PLC's poll is served in the burst right after, while the hold loop
+    // settles that step (traced: 15 to 57 polls in 3 s, each in such a burst).
+    let s = line.wait_status(AXIS0, "standstill", STANDSTILL_WAIT, |s| {
         s & ST_STANDSTILL != 0
     });
     assert_eq!(
@@ -202,7 +210,7 @@ fn the_plc_closing_its_connection_stops_the_jog_and_a_new_watchdog_value_moves_n
         1,
         "gateway.status: watchdog expired"
     );
-    let s = line.wait_status(AXIS0, "standstill", Duration::from_secs(3), |s| {
+    let s = line.wait_status(AXIS0, "standstill", STANDSTILL_WAIT, |s| {
         s & ST_STANDSTILL != 0
     });
     assert_ne!(s & ST_ENABLED, 0, "holds enabled: {s:#06x}");
