@@ -39,7 +39,8 @@ use drives::{Instant, NodeId};
 
 use crate::parameters::{format_value, Parameter};
 use crate::plan::{
-    torque_slots, TorqueSlot, DUMMY_INTEGER16, STATUS_EVENT_TIMER_MS, STATUS_INHIBIT_MS,
+    controlword_cob_id, torque_slot, TorqueSlot, DUMMY_INTEGER16, STATUS_EVENT_TIMER_MS,
+    STATUS_INHIBIT_MS,
 };
 use crate::settings::validated::Identity;
 use crate::settings::{AxisSettings, BusSettings};
@@ -200,7 +201,7 @@ impl BootConfig {
                 .axes
                 .iter()
                 .position(|x| x.node_id == a.node_id)
-                .and_then(|i| torque_slots(bus)[i]),
+                .and_then(|i| torque_slot(bus, i)),
         }
     }
 }
@@ -320,7 +321,8 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
                 .collect();
             pdo(0x1400, 0x1600, u32::from(t.cob_id), &entries, 1, None, None);
             // RPDO2: the controlword, asynchronous (applied on receipt; sent on change).
-            pdo(0x1401, 0x1601, 0x300 + n, &[0x6040_0010], 255, None, None);
+            let cw = u32::from(controlword_cob_id(cfg.node.raw()));
+            pdo(0x1401, 0x1601, cw, &[0x6040_0010], 255, None, None);
             // TPDO1: position actual 6064h (32) alone, after every SYNC.
             pdo(0x1800, 0x1A00, 0x180 + n, &[0x6064_0020], 1, None, None);
         }

@@ -35,7 +35,9 @@ use crate::image::{
     heater_alarm_bits as ha, AxisCommand, AxisStatus, GroupCommand, GroupStatus, HeaterCommand,
     HeaterStatus,
 };
-use crate::plan::{torque_slots, TorqueSlot, CONTROLWORD_INHIBIT_MS, CONTROLWORD_REFRESH_MS};
+use crate::plan::{
+    controlword_cob_id, torque_slots, TorqueSlot, CONTROLWORD_INHIBIT_MS, CONTROLWORD_REFRESH_MS,
+};
 use crate::settings::BusSettings;
 use crate::shared_pdo::{velocity_counts_s, ControlwordSender, SharedTorques};
 use crate::supervision::{is_master_loss_emcy, MasterHeartbeat, NodeSupervision};
@@ -241,6 +243,12 @@ struct Slot {
 /// CiA 402 controlword "quick stop" (bits 1 set, 2 clear: xxxx x01xb), sent to a drive of a
 /// shared torque frame that goes offline.
 const QUICK_STOP_CONTROLWORD: u16 = 0x0002;
+
+/// A drive's controlword RPDO in the `shared` layout.
+fn controlword_frame(node: NodeId, controlword: u16) -> CanFrame {
+    CanFrame::new(controlword_cob_id(node.raw()), &controlword.to_le_bytes())
+        .expect("an 11-bit COB-ID and 2 bytes make a valid frame")
+}
 
 /// Entries of a drive's error history (1003h) the gateway reads: CiA 301 allows up to 254,
 /// drives keep 4 to 16; the newest come first.
@@ -563,13 +571,7 @@ impl BusEngine {
                         (true, Some(t)) => {
                             self.shared[t.chunk].set(t.slot, out.target_torque);
                             if let Some(cw) = s.controlword.step(self.cycles, out.controlword) {
-                                self.tx.push_back(
-                                    CanFrame::new(
-                                        0x300 + u16::from(s.node.raw()),
-                                        &cw.to_le_bytes(),
-                                    )
-                                    .expect("valid RPDO"),
-                                );
+                                self.tx.push_back(controlword_frame(s.node, cw));
                             }
                         }
                         (false, Some(_)) => {
@@ -578,13 +580,8 @@ impl BusEngine {
                             // once (a drive that still hears ramps to rest by its own 6085h, as
                             // it would on the deadline in its own RPDO).
                             if s.controlword.has_sent() {
-                                self.tx.push_back(
-                                    CanFrame::new(
-                                        0x300 + u16::from(s.node.raw()),
-                                        &QUICK_STOP_CONTROLWORD.to_le_bytes(),
-                                    )
-                                    .expect("valid RPDO"),
-                                );
+                                self.tx
+                                    .push_back(controlword_frame(s.node, QUICK_STOP_CONTROLWORD));
                             }
                             s.controlword.reset();
                             s.last_position = None;

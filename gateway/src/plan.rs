@@ -67,26 +67,28 @@ pub struct TorqueSlot {
 /// Per axis of `bus` (in configuration order), its torque slot; `None` in the `per_axis`
 /// layout.
 pub fn torque_slots(bus: &BusSettings) -> Vec<Option<TorqueSlot>> {
-    if bus.pdo_layout != PdoLayout::Shared {
-        return vec![None; bus.axes.len()];
+    (0..bus.axes.len()).map(|i| torque_slot(bus, i)).collect()
+}
+
+/// The torque slot of the bus' axis `i` (in configuration order); `None` in the `per_axis`
+/// layout or past the last axis.
+pub fn torque_slot(bus: &BusSettings, i: usize) -> Option<TorqueSlot> {
+    if bus.pdo_layout != PdoLayout::Shared || i >= bus.axes.len() {
+        return None;
     }
-    let chunks: Vec<&[crate::settings::AxisSettings]> =
-        bus.axes.chunks(AXES_PER_TORQUE_RPDO).collect();
-    chunks
-        .iter()
-        .enumerate()
-        .flat_map(|(chunk, axes)| {
-            let cob_id = 0x200 + u16::from(axes[0].node_id);
-            (0..axes.len()).map(move |slot| {
-                Some(TorqueSlot {
-                    cob_id,
-                    chunk,
-                    slot,
-                    slots: axes.len(),
-                })
-            })
-        })
-        .collect()
+    let chunk = i / AXES_PER_TORQUE_RPDO;
+    let first = chunk * AXES_PER_TORQUE_RPDO;
+    Some(TorqueSlot {
+        cob_id: 0x200 + u16::from(bus.axes[first].node_id),
+        chunk,
+        slot: i - first,
+        slots: (bus.axes.len() - first).min(AXES_PER_TORQUE_RPDO),
+    })
+}
+
+/// COB-ID of a drive's controlword RPDO (its RPDO2) in the `shared` layout.
+pub fn controlword_cob_id(node_id: u8) -> u16 {
+    0x300 + u16::from(node_id)
 }
 
 /// One frame of the cycle plan.
