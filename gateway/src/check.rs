@@ -33,17 +33,18 @@ fn protection_line(p: &Protection) -> String {
 fn layout_line(bus: &crate::settings::BusSettings, load: f64) -> String {
     match bus.pdo_layout {
         PdoLayout::Shared => {
-            let frames: Vec<String> = bus
-                .axes
-                .chunks(crate::plan::AXES_PER_TORQUE_RPDO)
-                .map(|c| {
-                    let names: Vec<&str> = c.iter().map(|a| a.name.as_str()).collect();
-                    format!(
-                        "{:03X}h {}",
-                        0x200 + u16::from(c[0].node_id),
-                        names.join("+")
-                    )
-                })
+            // (COB-ID, the names in its slots), in slot order.
+            let mut chunks: Vec<(u16, Vec<&str>)> = Vec::new();
+            for (a, t) in bus.axes.iter().zip(crate::plan::torque_slots(bus)) {
+                let t = t.expect("the shared layout gives every axis a slot");
+                match chunks.get_mut(t.chunk) {
+                    Some((_, names)) => names.push(&a.name),
+                    None => chunks.push((t.cob_id, vec![&a.name])),
+                }
+            }
+            let frames: Vec<String> = chunks
+                .iter()
+                .map(|(cob, names)| format!("{cob:03X}h {}", names.join("+")))
                 .collect();
             format!(
                 "  PDO layout: shared: torques in {} frame(s) ({}), each drive's controlword on change (300h + node), position alone in its TPDO; the drives must accept INTEGER16 dummy mapping\n",
