@@ -58,6 +58,13 @@ fn reversal_run(tag: &str, config: &str, drives: usize, axis: &str) -> (f64, u64
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("gateway.toml");
     std::fs::write(&cfg, system_tests::line::sync_from_the_gateway(config)).unwrap();
+    // The simulated drive's own EDS, for a configuration whose axes name `eds = "drive.eds"`.
+    let eds = Command::new(workspace_bin("vcan-sim"))
+        .arg("eds")
+        .output()
+        .unwrap();
+    assert!(eds.status.success(), "vcan-sim eds: {eds:?}");
+    std::fs::write(dir.join("drive.eds"), eds.stdout).unwrap();
     let trace = dir.join(format!("{axis}.csv"));
     // Process ids repeat from one UML boot to the next: never read an earlier run's trace.
     let _ = std::fs::remove_file(&trace);
@@ -93,6 +100,7 @@ fn reversal_run(tag: &str, config: &str, drives: usize, axis: &str) -> (f64, u64
     let log = gw.output().join("\n");
     assert!(status.success(), "linegate exited {status:?}:\n{log}");
     let summary = gw.wait_for("cycle summary", Duration::from_secs(1));
+    let layout = gw.wait_for("PDO layout", Duration::from_secs(1));
     let csv = std::fs::read_to_string(&trace).unwrap();
     let header = csv.lines().next().unwrap().split(',');
     let col = |name: &str| {
@@ -128,7 +136,7 @@ fn reversal_run(tag: &str, config: &str, drives: usize, axis: &str) -> (f64, u64
         .ok()
         .and_then(|v| v["fields"]["late_tpdos"].as_u64())
         .unwrap_or_else(|| panic!("no late_tpdos in the cycle summary: {summary}"));
-    (rms, late, summary)
+    (rms, late, format!("{layout}\n{summary}"))
 }
 
 /// The offline figure assumes every sample on time. A run whose TPDOs all came in their cycle
@@ -178,17 +186,23 @@ fn reversal_through_linegate_and_vcan_sim_processes_matches_the_offline_figure()
 /// frame, the fifth in a second; each drive's controlword on change; position alone), every
 /// axis running the demo, the fifth (in the second frame) traced: it tracks as the single axis
 /// in its own PDOs does, within 10 % of its RMS, when neither run had a late TPDO; otherwise
-/// it must beat pid_ff's offline figure, as [`judge`] asks of a loaded run.
+/// it must beat pid_ff's offline figure, as [`judge`] asks of a loaded run. The layout is not
+/// named: `pdo_layout = "auto"` (the default) chooses it from the drives' EDS (vcan-sim's
+/// own, which allows dummy mapping), as five drives per_axis would need 126 % of the bus.
 #[test]
 fn five_drives_in_the_shared_layout_track_the_reversal_as_one_does() {
     let mut held = VCAN0.lock().unwrap_or_else(|e| e.into_inner());
     let (rms1, late1, _) = one_axis(&mut held);
     let axes: String = (2..=5)
-        .map(|n| format!("[[bus.axis]]\nname = \"axis{n}\"\nnode_id = {n}\n"))
+        .map(|n| format!("[[bus.axis]]\nname = \"axis{n}\"\nnode_id = {n}\neds = \"drive.eds\"\n"))
         .collect();
-    let config = CONFIG.replace("retries = 5\n", "retries = 5\npdo_layout = \"shared\"\n") + &axes;
-    assert!(config.contains("pdo_layout"));
+    let config = CONFIG.replace("node_id = 1\n", "node_id = 1\neds = \"drive.eds\"\n") + &axes;
+    assert!(!config.contains("pdo_layout"));
     let (rms, late, summary) = reversal_run("five", &config, 5, "axis5");
+    assert!(
+        summary.contains("PDO layout shared"),
+        "pdo_layout = \"auto\" did not choose the shared layout:\n{summary}"
+    );
     eprintln!(
         "reversal, ii: five shared axes, the fifth: rms {rms:.4e} rad ({late} late TPDOs); one axis in its own PDOs {rms1:.4e} rad ({late1} late); ratio {:.3}\n{summary}",
         rms / rms1

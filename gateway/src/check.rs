@@ -2,7 +2,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::settings::{BusKind, PdoLayout, Settings, SettingsError};
+use crate::settings::{BusKind, LayoutChoice, PdoLayout, Settings, SettingsError};
 use crate::supervision::{NodeSupervision, Protection};
 
 /// One line of what protects a node when the gateway stops.
@@ -64,9 +64,7 @@ fn layout_line(bus: &crate::settings::BusSettings, load: f64) -> String {
     }
 }
 
-/// Bus load above which `check` warns (a plan still runs, but leaves little room for SDO
-/// traffic, EMCY bursts and retransmissions).
-pub const WARN_LOAD: f64 = 0.70;
+pub use crate::plan::WARN_LOAD;
 
 /// The report `check` prints, and whether any bus is above [`WARN_LOAD`].
 pub fn report(settings: &Settings) -> (String, bool) {
@@ -103,6 +101,9 @@ pub fn report(settings: &Settings) -> (String, bool) {
         );
         let _ = writeln!(out, "  bus load: {:.1} % worst case", load.load * 100.0);
         out.push_str(&layout_line(bus, load.load));
+        if let (LayoutChoice::Auto(why), false) = (&bus.layout_choice, bus.axes.is_empty()) {
+            let _ = writeln!(out, "    chosen by pdo_layout = \"auto\": {why}");
+        }
         if load.load > WARN_LOAD {
             warned = true;
             let _ = writeln!(

@@ -40,6 +40,11 @@ pub const STATUS_INHIBIT_MS: u32 = 10;
 /// Event timer of the status TPDO [ms] (object 0x1801 sub 5).
 pub const STATUS_EVENT_TIMER_MS: u32 = 100;
 
+/// Bus load above which `check` warns (a plan still runs, but leaves little room for SDO
+/// traffic, EMCY bursts and retransmissions), and above which `pdo_layout = "auto"` shares
+/// the torque RPDO.
+pub const WARN_LOAD: f64 = 0.70;
+
 /// Axes whose torques share one RPDO in the `shared` layout: 4 x 16 bits fill the 8 bytes.
 pub const AXES_PER_TORQUE_RPDO: usize = 4;
 /// Shortest time between two controlword RPDOs of one axis in the `shared` layout [ms]: the
@@ -50,6 +55,8 @@ pub const CONTROLWORD_INHIBIT_MS: u32 = 10;
 pub const CONTROLWORD_REFRESH_MS: u32 = 100;
 /// The INTEGER16 dummy entry (data type index 0003h, 16 bits) of a shared torque RPDO.
 pub const DUMMY_INTEGER16: u32 = 0x0003_0010;
+/// Its index, as an EDS's `[DummyUsage]` lists it.
+pub const DUMMY_INTEGER16_INDEX: u16 = (DUMMY_INTEGER16 >> 16) as u16;
 
 /// Where an axis' target torque goes in the `shared` layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

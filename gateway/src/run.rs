@@ -17,7 +17,7 @@ use crate::image::{status_bits as sb, ProcessImage};
 use crate::modbus::server::{serve, serve_tls, Handler, ListenerConfig, TlsListener};
 use crate::modbus::RegisterMap;
 use crate::runner::{run_bus, BusEvent, RunnerConfig, RunnerExit};
-use crate::settings::{BusKind, Settings};
+use crate::settings::{BusKind, LayoutChoice, Settings};
 use crate::transport::socketcan::{interface_ready, SocketCanTransport};
 use crate::transport::{CanTransport, TransportError};
 use crate::watchdog::{ExpiryCause, WatchdogEvent};
@@ -450,6 +450,17 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     let (eds, eds_ok) = crate::eds_check::check_settings(&settings, &path.display().to_string())?;
     for line in eds.lines() {
         tracing::info!("{line}");
+    }
+    for bus in settings.buses.iter().filter(|b| !b.axes.is_empty()) {
+        let why = match &bus.layout_choice {
+            LayoutChoice::Auto(why) => format!("pdo_layout = \"auto\": {why}"),
+            _ => "configured".to_string(),
+        };
+        tracing::info!(
+            bus = bus.name,
+            "PDO layout {} ({why})",
+            bus.pdo_layout.as_str()
+        );
     }
     if !eds_ok {
         anyhow::bail!(

@@ -769,7 +769,7 @@ pub fn default_sync_producer() -> String {
 }
 
 pub fn default_pdo_layout() -> String {
-    "per_axis".into()
+    "auto".into()
 }
 
 pub fn default_bus_kind() -> String {

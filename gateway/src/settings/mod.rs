@@ -29,7 +29,7 @@ use std::path::Path;
 
 pub use validated::{
     AxisSettings, BusKind, BusSettings, ControllerKind, GroupController, GroupSettings,
-    HeaterControllerKind, HeaterSettings, PdoLayout, Realtime, Settings, WordOrder,
+    HeaterControllerKind, HeaterSettings, LayoutChoice, PdoLayout, Realtime, Settings, WordOrder,
 };
 
 /// A configuration that cannot be used, with the key at fault.
@@ -187,7 +187,47 @@ impl Settings {
                 })?;
             }
         }
+        settings.choose_layouts(&shown)?;
         Ok(settings)
+    }
+
+    /// Decides every `pdo_layout = "auto"` bus left for the drives' EDS files
+    /// ([`LayoutChoice::AutoPending`]) from their `[DummyUsage]` (see
+    /// [`BusSettings::choose_layout`]), and refuses a bus that the chosen layout cannot carry.
+    fn choose_layouts(&mut self, origin: &str) -> Result<(), SettingsError> {
+        for (bi, bus) in self.buses.iter_mut().enumerate() {
+            if bus.layout_choice != LayoutChoice::AutoPending {
+                continue;
+            }
+            let mut lacking = None;
+            for (ai, a) in bus.axes.iter().enumerate() {
+                let Some(path) = &a.eds else { continue };
+                let eds = read_eds_file(path).map_err(|e| SettingsError::Invalid {
+                    path: origin.to_string(),
+                    key: format!("bus[{bi}].axis[{ai}].eds"),
+                    reason: format!("{}: {e}", path.display()),
+                })?;
+                if !eds
+                    .dummy_usage
+                    .contains(&crate::plan::DUMMY_INTEGER16_INDEX)
+                {
+                    lacking = Some(format!(
+                        "the EDS of axis {:?} does not allow the INTEGER16 dummy that the shared layout maps ([DummyUsage] Dummy0003=1)",
+                        a.name
+                    ));
+                    break;
+                }
+            }
+            bus.choose_layout(lacking.as_deref());
+            if let Some(reason) = validated::overload(bus) {
+                return Err(SettingsError::Invalid {
+                    path: origin.to_string(),
+                    key: format!("bus[{bi}].axis"),
+                    reason,
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Parses and validates TOML text; `origin` names it in errors. `env`: the variables to

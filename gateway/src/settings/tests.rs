@@ -50,6 +50,11 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(b.sync_counter, None);
     assert!(b.sync_by_kernel, "SocketCAN: the kernel's SYNC by default");
     assert_eq!(b.pdo_layout, crate::settings::PdoLayout::PerAxis);
+    assert_eq!(
+        b.layout_choice,
+        LayoutChoice::Auto("per_axis needs 29.5 %, within the 70 % warning".into()),
+        "pdo_layout = \"auto\" by default"
+    );
     assert_eq!(b.boot_timeout, Duration::from_secs(2));
     assert_eq!(b.sdo_timeout, Duration::from_millis(100));
     assert_eq!(b.retries, 2);
@@ -1266,4 +1271,99 @@ fn a_dcf_gives_its_parameter_values_before_the_list_and_skips_what_the_boot_owns
     assert!(a.dcf_skipped[0].reason.contains("communication object"));
     assert!(a.dcf_skipped[2].reason.contains("read-only"));
     assert!(a.dcf_skipped[4].reason.contains("rww"));
+}
+
+/// A bus of `n` axes with `pdo_layout = "auto"` (the default), axis i naming the fixture
+/// `eds[i]` (`None`: no eds), loaded from a file as `linegate run` loads it.
+fn auto_bus(eds: &[Option<&str>]) -> Result<Settings, SettingsError> {
+    let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/eds");
+    let mut text = "[[bus]]\nname = \"line\"\ninterface = \"vcan0\"\n".to_string();
+    for (i, e) in eds.iter().enumerate() {
+        text += &format!("[[bus.axis]]\nname = \"a{i}\"\nnode_id = {}\n", i + 1);
+        if let Some(e) = e {
+            text += &format!("eds = \"{fixtures}/{e}\"\n");
+        }
+    }
+    let dir = std::env::temp_dir().join(format!(
+        "linegate-auto-layout-{}-{}",
+        std::process::id(),
+        eds.len()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("g.toml");
+    std::fs::write(&path, text).unwrap();
+    let s = Settings::load_with_env(&path, Some(HashMap::new()));
+    let _ = std::fs::remove_dir_all(&dir);
+    s
+}
+
+/// `pdo_layout = "auto"` shares the torque RPDO only where per_axis would pass the 70 %
+/// warning and every drive's EDS allows the INTEGER16 dummy (the Pilz DCF does; the
+/// Technosoft EDS and the virtual CiA 402 drive do not), and says why it chose what it chose.
+#[test]
+fn the_auto_layout_shares_only_where_per_axis_passes_the_warning_and_every_eds_allows_dummies() {
+    const PILZ: Option<&str> = Some("ros2_canopen-pilz_prbt.dcf");
+    const TECHNOSOFT: Option<&str> = Some("ros2_canopen-technosoft_ipos.eds");
+    let chosen = |s: &Settings| match &s.buses[0].layout_choice {
+        LayoutChoice::Auto(why) => (s.buses[0].pdo_layout, why.clone()),
+        other => panic!("not chosen by auto: {other:?}"),
+    };
+    // Room for per_axis: the files are not even needed.
+    let (layout, why) = chosen(&auto_bus(&[PILZ, PILZ]).unwrap());
+    assert_eq!(layout, PdoLayout::PerAxis);
+    assert!(why.contains("53.5 %, within the 70 % warning"), "{why}");
+    // Three axes: per_axis would need 77.5 %.
+    let (layout, why) = chosen(&auto_bus(&[PILZ, PILZ, PILZ]).unwrap());
+    assert_eq!(layout, PdoLayout::Shared, "{why}");
+    assert!(why.contains("77.5 %, above the 70 % warning"), "{why}");
+    let (layout, why) = chosen(&auto_bus(&[PILZ, TECHNOSOFT, PILZ]).unwrap());
+    assert_eq!(layout, PdoLayout::PerAxis);
+    assert!(
+        why.contains("the EDS of axis \"a1\" does not allow the INTEGER16 dummy"),
+        "{why}"
+    );
+    let (layout, why) = chosen(&auto_bus(&[PILZ, PILZ, None]).unwrap());
+    assert_eq!(layout, PdoLayout::PerAxis);
+    assert!(why.contains("axis \"a2\" names no eds"), "{why}");
+    // Five axes: shared (82.8 %) or nothing (per_axis needs 126 %).
+    let (layout, _) = chosen(&auto_bus(&[PILZ; 5]).unwrap());
+    assert_eq!(layout, PdoLayout::Shared);
+    assert_eq!(
+        auto_bus(&[PILZ; 5]).unwrap().buses[0].plan().load().load,
+        shared_of(5)
+    );
+    for (refused, because) in [
+        (
+            auto_bus(&[PILZ, PILZ, PILZ, PILZ, TECHNOSOFT]),
+            "axis \"a4\" does not allow",
+        ),
+        (
+            auto_bus(&[PILZ, PILZ, None, PILZ, PILZ]),
+            "\"a2\" names no eds",
+        ),
+    ] {
+        match refused {
+            Err(SettingsError::Invalid { key, reason, .. }) => {
+                assert_eq!(key, "bus[0].axis");
+                assert!(reason.contains("needs 126 %"), "{reason}");
+                assert!(reason.contains(because), "{reason}");
+            }
+            other => panic!("five per_axis drives accepted: {other:?}"),
+        }
+    }
+    // A file that cannot be read is named by its key.
+    match auto_bus(&[PILZ, PILZ, Some("missing.eds")]) {
+        Err(SettingsError::Invalid { key, .. }) => assert_eq!(key, "bus[0].axis[2].eds"),
+        other => panic!("a missing EDS accepted: {other:?}"),
+    }
+}
+
+/// The load of `n` axes in the shared layout, from a bus written in the configuration.
+fn shared_of(n: usize) -> f64 {
+    let mut text =
+        "[[bus]]\nname = \"line\"\ninterface = \"vcan0\"\npdo_layout = \"shared\"\n".to_string();
+    for i in 0..n {
+        text += &format!("[[bus.axis]]\nname = \"a{i}\"\nnode_id = {}\n", i + 1);
+    }
+    load(&text).unwrap().buses[0].plan().load().load
 }

@@ -198,6 +198,8 @@ pub struct BusSettings {
     pub sync_by_kernel: bool,
     /// How the axes share the bus' PDOs.
     pub pdo_layout: PdoLayout,
+    /// Why (`pdo_layout = "auto"` decides from the drives' EDS files).
+    pub layout_choice: LayoutChoice,
     pub boot_timeout: Duration,
     pub sdo_timeout: Duration,
     pub retries: u32,
@@ -265,6 +267,55 @@ pub struct HeaterSettings {
     pub allow_unsupervised: bool,
 }
 
+/// Why a bus has its [`PdoLayout`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum LayoutChoice {
+    /// `pdo_layout` names it.
+    Configured,
+    /// `pdo_layout = "auto"` chose it, for this reason.
+    Auto(String),
+    /// `pdo_layout = "auto"` on a bus that per_axis would load past the warning and whose
+    /// every axis names an EDS: [`Settings::load`] reads the files and decides
+    /// ([`BusSettings::choose_layout`]); `per_axis` until then.
+    AutoPending,
+}
+
+/// The reason a bus whose cycle plan needs more than the whole bus is refused (`None` when it
+/// fits). It names the shared layout where that would fit.
+pub(crate) fn overload(bus: &BusSettings) -> Option<String> {
+    let load = bus.plan().load();
+    if load.load <= 1.0 {
+        return None;
+    }
+    let shared = Some(shared_load(bus))
+        .filter(|l| bus.pdo_layout == PdoLayout::PerAxis && *l <= 1.0)
+        .map_or(String::new(), |l| {
+            format!(
+                ", pdo_layout = \"shared\" ({:.0} %, drives that accept dummy mapping)",
+                l * 100.0
+            )
+        });
+    let auto = match &bus.layout_choice {
+        LayoutChoice::Auto(why) => format!(" (pdo_layout = \"auto\": {why})"),
+        _ => String::new(),
+    };
+    Some(format!(
+        "the cycle plan needs {:.0} % of the bus ({} frames, {} bits worst case per {} us at {} bit/s): use fewer axes per bus{shared}, a longer cycle_us or a higher bitrate{auto}",
+        load.load * 100.0,
+        load.frames,
+        load.bits,
+        bus.cycle.as_micros(),
+        bus.bitrate
+    ))
+}
+
+/// The bus' load (fraction of the bus) in the shared layout.
+pub(crate) fn shared_load(bus: &BusSettings) -> f64 {
+    let mut s = bus.clone();
+    s.pdo_layout = PdoLayout::Shared;
+    s.plan().load().load
+}
+
 /// How the axes of a bus share its PDOs (the frames of each are in [`crate::plan`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PdoLayout {
@@ -276,7 +327,43 @@ pub enum PdoLayout {
     Shared,
 }
 
+impl PdoLayout {
+    /// Its name in the configuration file.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PdoLayout::PerAxis => "per_axis",
+            PdoLayout::Shared => "shared",
+        }
+    }
+}
+
 impl BusSettings {
+    /// Decides an `auto` layout. `obstacle`: why the drives cannot take the shared layout
+    /// (`axis "x" names no eds`, or what its EDS lacks), `None` when every drive's EDS allows
+    /// it. Shared only where `per_axis` would pass the load warning
+    /// ([`crate::plan::WARN_LOAD`]): `per_axis` sends every drive its controlword every cycle
+    /// and works with every CiA 402 drive, so it stays wherever the bus has room for it.
+    pub fn choose_layout(&mut self, obstacle: Option<&str>) {
+        let warn = crate::plan::WARN_LOAD * 100.0;
+        self.pdo_layout = PdoLayout::PerAxis;
+        let need = self.plan().load().load * 100.0;
+        let why = match obstacle {
+            _ if need <= warn => {
+                format!("per_axis needs {need:.1} %, within the {warn:.0} % warning")
+            }
+            Some(obstacle) => format!(
+                "per_axis would need {need:.1} %, above the {warn:.0} % warning, but {obstacle}"
+            ),
+            None => {
+                self.pdo_layout = PdoLayout::Shared;
+                format!(
+                    "per_axis would need {need:.1} %, above the {warn:.0} % warning, and every drive's EDS allows the INTEGER16 dummy"
+                )
+            }
+        };
+        self.layout_choice = LayoutChoice::Auto(why);
+    }
+
     /// The frames this bus carries each cycle.
     pub fn plan(&self) -> CyclePlan {
         CyclePlan::for_bus(self)
@@ -928,13 +1015,14 @@ fn validate_bus(
             )
         }
     };
-    let pdo_layout = match b.pdo_layout.as_str() {
-        "per_axis" => PdoLayout::PerAxis,
-        "shared" => PdoLayout::Shared,
+    let auto_layout = match b.pdo_layout.as_str() {
+        "per_axis" => Some(PdoLayout::PerAxis),
+        "shared" => Some(PdoLayout::Shared),
+        "auto" => None,
         other => {
             return refuse(
                 format!("{key}.pdo_layout"),
-                format!("is {other:?}, must be \"per_axis\" or \"shared\""),
+                format!("is {other:?}, must be \"auto\", \"per_axis\" or \"shared\""),
             )
         }
     };
@@ -1059,7 +1147,12 @@ fn validate_bus(
             );
         }
     }
-    let bus = BusSettings {
+    let (pdo_layout, layout_choice) = match auto_layout {
+        Some(l) => (l, LayoutChoice::Configured),
+        // Settled below, once the bus' plan can be costed.
+        None => (PdoLayout::PerAxis, LayoutChoice::AutoPending),
+    };
+    let mut bus = BusSettings {
         name: b.name.clone(),
         kind,
         bitrate: b.bitrate,
@@ -1067,6 +1160,7 @@ fn validate_bus(
         sync_counter,
         sync_by_kernel,
         pdo_layout,
+        layout_choice,
         boot_timeout: Duration::from_millis(b.boot_timeout_ms),
         sdo_timeout: Duration::from_millis(b.sdo_timeout_ms),
         retries: b.retries,
@@ -1078,29 +1172,22 @@ fn validate_bus(
         groups,
         heaters,
     };
-    let load = bus.plan().load();
-    if load.load > 1.0 {
-        // Name the shared layout where it would fit (drives that accept dummy mapping).
-        let shared = (bus.pdo_layout == PdoLayout::PerAxis)
-            .then(|| {
-                let mut s = bus.clone();
-                s.pdo_layout = PdoLayout::Shared;
-                s.plan().load().load
-            })
-            .filter(|l| *l <= 1.0)
-            .map_or(String::new(), |l| {
-                format!(
-                    ", pdo_layout = \"shared\" ({:.0} %, drives that accept dummy mapping)",
-                    l * 100.0
-                )
-            });
-        return refuse(
-            format!("{key}.axis"),
-            format!(
-                "the cycle plan needs {:.0} % of the bus ({} frames, {} bits worst case per {} us at {} bit/s): use fewer axes per bus{shared}, a longer cycle_us or a higher bitrate",
-                load.load * 100.0, load.frames, load.bits, b.cycle_us, b.bitrate
-            ),
-        );
+    // `auto`: decided here unless it takes the drives' EDS files (every axis names one and
+    // per_axis would pass the warning); `Settings::load` reads them and decides.
+    if bus.layout_choice == LayoutChoice::AutoPending {
+        let per_axis = bus.plan().load().load;
+        match bus.axes.iter().find(|a| a.eds.is_none()) {
+            _ if per_axis <= crate::plan::WARN_LOAD => bus.choose_layout(None),
+            Some(a) => bus.choose_layout(Some(&format!(
+                "axis {:?} names no eds, and only the drives' EDS files can show that they accept the shared layout's dummy mapping",
+                a.name
+            ))),
+            None => {}
+        }
+    }
+    let pending = bus.layout_choice == LayoutChoice::AutoPending;
+    if let Some(reason) = overload(&bus).filter(|_| !pending || shared_load(&bus) > 1.0) {
+        return refuse(format!("{key}.axis"), reason);
     }
     if bus.kind == BusKind::Sim {
         // The simulator checks its nodes when the bus starts: refuse here what it would refuse
