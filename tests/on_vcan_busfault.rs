@@ -672,6 +672,90 @@ limits = { following_error_rad = 1.0 }
     move_and_arrive(&mut plc, &gw.proc, AXIS0, -30.0, 90.0);
 }
 
+/// Issue 17, the `shared` PDO layout: the torques of both drives travel in one frame, so when
+/// the gateway loses one drive (its heartbeat stops: vcan-sim 2001h = 1, a drive that still
+/// hears the bus) that drive still receives the frame, its RPDO deadline never trips, and it
+/// would hold torque 0 in Operation enabled with nothing braking a load. The gateway sends it a
+/// quick stop instead: its statusword (read by SDO, as a service tool would) leaves Operation
+/// enabled, while the other drive of the frame runs on and finishes a move.
+#[test]
+fn a_drive_lost_from_a_shared_torque_frame_quick_stops_and_its_neighbour_runs_on() {
+    require_can_interface("vcan0");
+    let _sim = start_prompt_sim("vcan0", 2);
+    let config = r#"
+[gateway]
+name = "shared-loss"
+status_interval_s = 0
+
+[modbus]
+listen = "127.0.0.1:5502"
+watchdog_timeout_ms = 0
+
+[[bus]]
+name = "line"
+interface = "vcan0"
+pdo_layout = "shared"
+max_missing_tpdos = 50
+sdo_timeout_ms = 500
+retries = 5
+master = { rpdo_deadline_ms = 500 }
+[[bus.axis]]
+name = "infeed"
+node_id = 1
+limits = { following_error_rad = 1.0 }
+[[bus.axis]]
+name = "knife"
+node_id = 2
+limits = { following_error_rad = 1.0 }
+"#;
+    let gw = Gateway::start("shared-loss", config, &[]);
+    gw.booted(&["infeed", "knife"]);
+    let mut plc = Plc::connect(gw.addr);
+    enable_once_online(&mut plc, &gw.proc, AXIS0);
+    enable_once_online(&mut plc, &gw.proc, AXIS1);
+    // The knife jogs; then its heartbeat stops.
+    plc.write(AXIS1 + 10, &f32_words(90.0)).unwrap();
+    plc.command(AXIS1, ENABLE | JOG_POSITIVE);
+    let t0 = Instant::now();
+    while plc.velocity(AXIS1) < 45.0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the knife does not jog: status {:#06x}:\n{}",
+            plc.status(AXIS1),
+            gw.proc.output().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    sdo_download("vcan0", 2, 0x2001, 0, &[1]);
+    wait_status(
+        &mut plc,
+        &gw.proc,
+        AXIS1,
+        "heartbeat lost",
+        Duration::from_secs(5),
+        |s| s & ST_FAULT != 0 && s & ST_BUS_OK == 0,
+    );
+    assert_eq!(plc.fault(AXIS1), 0xFF01);
+    // The drive itself: out of Operation enabled (CiA 402 statusword xxxx xxxx x01x 0111b).
+    let t0 = Instant::now();
+    let statusword = loop {
+        let sw = CanProbe::open("vcan0").upload(2, 0x6041, 0);
+        if let Some(sw) = sw.filter(|sw| sw & 0x6F != 0x27) {
+            break sw;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the lost drive stays in Operation enabled (statusword {}):\n{}",
+            sw.map_or("no SDO answer".into(), |sw| format!("{sw:#06x}")),
+            gw.proc.output().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    eprintln!("the lost drive's statusword: {statusword:#06x}");
+    // The infeed, in the same torque frame, runs on.
+    move_and_arrive(&mut plc, &gw.proc, AXIS0, 45.0, 90.0);
+}
+
 /// A babbling node: a third party floods vcan0 with high-priority frames (id 001h, 8 bytes) as
 /// fast as it can for 4 s. The gateway must keep running and report the load it measures
 /// (`bus0.load_measured` rises by the flood's share); an axis whose TPDOs stopped reaching it
