@@ -23,7 +23,7 @@ use drives::od::{AccessType, DataType, ObjectDictionary, SubObject};
 use drives::pdo::MappingEntry;
 
 use crate::boot::{plan, BootConfig, Step};
-use crate::settings::{read_eds_file, Settings, SettingsError};
+use crate::settings::{read_axis_eds, Settings, SettingsError};
 use crate::supervision::{NodeSupervision, SupervisionObject};
 
 /// What is wrong with one object the boot needs.
@@ -414,11 +414,7 @@ pub fn check_settings(settings: &Settings, origin: &str) -> Result<(String, bool
     for (bi, bus) in settings.buses.iter().enumerate() {
         for (ai, a) in bus.axes.iter().enumerate() {
             let Some(path) = &a.eds else { continue };
-            let eds = read_eds_file(path).map_err(|e| SettingsError::Invalid {
-                path: origin.to_string(),
-                key: format!("bus[{bi}].axis[{ai}].eds"),
-                reason: format!("{}: {e}", path.display()),
-            })?;
+            let eds = read_axis_eds(path, (bi, ai), origin)?;
             let r = check(&eds.od, &eds.dummy_usage, &BootConfig::for_axis(bus, a));
             ok &= r.ok();
             let _ = writeln!(

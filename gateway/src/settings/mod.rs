@@ -103,6 +103,20 @@ pub fn read_eds_file(path: &Path) -> Result<drives::eds::Eds, String> {
     drives::eds::read_eds(&String::from_utf8_lossy(&bytes)).map_err(|e| e.to_string())
 }
 
+/// Reads the `eds` of axis `ai` of bus `bi` (see [`read_eds_file`]); the error names that key
+/// and the file. `origin` names the configuration.
+pub fn read_axis_eds(
+    path: &Path,
+    (bi, ai): (usize, usize),
+    origin: &str,
+) -> Result<drives::eds::Eds, SettingsError> {
+    read_eds_file(path).map_err(|e| SettingsError::Invalid {
+        path: origin.to_string(),
+        key: format!("bus[{bi}].axis[{ai}].eds"),
+        reason: format!("{}: {e}", path.display()),
+    })
+}
+
 /// Reads the axis' DCF, if it names one, and puts its parameters before the list's (see
 /// [`crate::parameters`]). The error is the reason, with the file (and the line of a parse
 /// error).
@@ -202,11 +216,7 @@ impl Settings {
             let mut lacking = None;
             for (ai, a) in bus.axes.iter().enumerate() {
                 let Some(path) = &a.eds else { continue };
-                let eds = read_eds_file(path).map_err(|e| SettingsError::Invalid {
-                    path: origin.to_string(),
-                    key: format!("bus[{bi}].axis[{ai}].eds"),
-                    reason: format!("{}: {e}", path.display()),
-                })?;
+                let eds = read_axis_eds(path, (bi, ai), origin)?;
                 if !eds
                     .dummy_usage
                     .contains(&crate::plan::DUMMY_INTEGER16_INDEX)
