@@ -70,6 +70,39 @@ fn ip_link(iface: &str, state: &str) {
     );
 }
 
+/// A one-bus line "line" on vcan0 for the tests below: the gateway named `name`, its Modbus
+/// listener on 5502 with no watchdog, UML's tolerances (late TPDOs, slow SDO answers, a 500 ms
+/// RPDO deadline), `bus_extra` lines in the bus table, and one axis per `(name, node id)` with a
+/// following error window of 1 rad.
+fn vcan0_line(name: &str, bus_extra: &str, axes: &[(&str, u8)]) -> String {
+    let mut text = format!(
+        r#"
+[gateway]
+name = "{name}"
+status_interval_s = 0
+
+[modbus]
+listen = "127.0.0.1:5502"
+# This PLC does not feed the watchdog, and UML stalls the test for over a second at times.
+watchdog_timeout_ms = 0
+
+[[bus]]
+name = "line"
+interface = "vcan0"
+{bus_extra}max_missing_tpdos = 50
+sdo_timeout_ms = 500
+retries = 5
+master = {{ rpdo_deadline_ms = 500 }}
+"#
+    );
+    for (axis, node) in axes {
+        text += &format!(
+            "[[bus.axis]]\nname = \"{axis}\"\nnode_id = {node}\nlimits = {{ following_error_rad = 1.0 }}\n"
+        );
+    }
+    text
+}
+
 /// A move of the feeder to `target` and back to where it was, waited for.
 fn there_and_back(plc: &mut Plc, gw: &Proc, target: f64) {
     for t in [target, 0.0] {
@@ -591,28 +624,7 @@ parameters = [{{ index = 0x2F00, sub = 1, type = "u16", value = 7 }}]
 fn a_heartbeat_that_stops_and_resumes_faults_the_axis_then_brings_it_back_after_a_reset() {
     require_can_interface("vcan0");
     let _sim = start_prompt_sim("vcan0", 1);
-    let config = r#"
-[gateway]
-name = "heartbeat"
-status_interval_s = 0
-
-[modbus]
-listen = "127.0.0.1:5502"
-# This PLC does not feed the watchdog, and UML stalls the test for over a second at times.
-watchdog_timeout_ms = 0
-
-[[bus]]
-name = "line"
-interface = "vcan0"
-max_missing_tpdos = 50
-sdo_timeout_ms = 500
-retries = 5
-master = { rpdo_deadline_ms = 500 }
-[[bus.axis]]
-name = "knife"
-node_id = 1
-limits = { following_error_rad = 1.0 }
-"#;
+    let config = &vcan0_line("heartbeat", "", &[("knife", 1)]);
     let gw = Gateway::start("heartbeat", config, &[]);
     gw.booted(&["knife"]);
     let mut plc = Plc::connect(gw.addr);
@@ -682,32 +694,11 @@ limits = { following_error_rad = 1.0 }
 fn a_drive_lost_from_a_shared_torque_frame_quick_stops_and_its_neighbour_runs_on() {
     require_can_interface("vcan0");
     let _sim = start_prompt_sim("vcan0", 2);
-    let config = r#"
-[gateway]
-name = "shared-loss"
-status_interval_s = 0
-
-[modbus]
-listen = "127.0.0.1:5502"
-watchdog_timeout_ms = 0
-
-[[bus]]
-name = "line"
-interface = "vcan0"
-pdo_layout = "shared"
-max_missing_tpdos = 50
-sdo_timeout_ms = 500
-retries = 5
-master = { rpdo_deadline_ms = 500 }
-[[bus.axis]]
-name = "infeed"
-node_id = 1
-limits = { following_error_rad = 1.0 }
-[[bus.axis]]
-name = "knife"
-node_id = 2
-limits = { following_error_rad = 1.0 }
-"#;
+    let config = &vcan0_line(
+        "shared-loss",
+        "pdo_layout = \"shared\"\n",
+        &[("infeed", 1), ("knife", 2)],
+    );
     let gw = Gateway::start("shared-loss", config, &[]);
     gw.booted(&["infeed", "knife"]);
     let mut plc = Plc::connect(gw.addr);
@@ -767,28 +758,7 @@ fn a_babbling_node_is_reported_and_the_line_recovers_when_it_stops() {
     use linegate::transport::CanTransport;
     require_can_interface("vcan0");
     let _sim = start_prompt_sim("vcan0", 1);
-    let config = r#"
-[gateway]
-name = "babble"
-status_interval_s = 0
-
-[modbus]
-listen = "127.0.0.1:5502"
-# This PLC does not feed the watchdog, and UML stalls the test for over a second at times.
-watchdog_timeout_ms = 0
-
-[[bus]]
-name = "line"
-interface = "vcan0"
-max_missing_tpdos = 50
-sdo_timeout_ms = 500
-retries = 5
-master = { rpdo_deadline_ms = 500 }
-[[bus.axis]]
-name = "knife"
-node_id = 1
-limits = { following_error_rad = 1.0 }
-"#;
+    let config = &vcan0_line("babble", "", &[("knife", 1)]);
     let gw = Gateway::start("babble", config, &[]);
     gw.booted(&["knife"]);
     let mut plc = Plc::connect(gw.addr);
@@ -920,33 +890,11 @@ fn rpdo_timing(iface: &str, seconds: f64) -> serde_json::Value {
 fn one_drive_whose_tpdos_stop_delays_the_others_rpdos_by_the_cut_off_only() {
     require_can_interface("vcan0");
     let _sim = start_prompt_sim("vcan0", 2);
-    let config = r#"
-[gateway]
-name = "cut-off"
-status_interval_s = 0
-
-[modbus]
-listen = "127.0.0.1:5502"
-# This PLC does not feed the watchdog, and UML stalls the test for over a second at times.
-watchdog_timeout_ms = 0
-
-[[bus]]
-name = "line"
-interface = "vcan0"
-cycle_us = 1000
-max_missing_tpdos = 50
-sdo_timeout_ms = 500
-retries = 5
-master = { rpdo_deadline_ms = 500 }
-[[bus.axis]]
-name = "knife"
-node_id = 1
-limits = { following_error_rad = 1.0 }
-[[bus.axis]]
-name = "infeed"
-node_id = 2
-limits = { following_error_rad = 1.0 }
-"#;
+    let config = &vcan0_line(
+        "cut-off",
+        "cycle_us = 1000\n",
+        &[("knife", 1), ("infeed", 2)],
+    );
     let gw = Gateway::start("cut-off", config, &[]);
     gw.booted(&["knife", "infeed"]);
     let mut plc = Plc::connect(gw.addr);
