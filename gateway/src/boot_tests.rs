@@ -654,12 +654,22 @@ fn a_drive_that_cannot_store_fails_the_boot_by_name() {
     }
 }
 
-/// [`crate::parameters::boot_owned`] lists the objects the boot writes or maps into its RPDO,
-/// which no parameter may change: it must agree with the plan (a second copy of a fact, kept
-/// honest here).
+/// [`crate::parameters::boot_owned`] lists the objects the boot writes or maps into its RPDOs,
+/// which no parameter may change: it must agree with the plan of either PDO layout (a second
+/// copy of a fact, kept honest here). The shared layout's dummy entries (data types 0002h to
+/// 0007h) are no objects.
 #[test]
 fn every_object_the_boot_writes_or_maps_into_its_rpdo_is_refused_as_a_parameter() {
-    for step in plan(&cfg()) {
+    let shared = BootConfig {
+        torque: Some(crate::plan::TorqueSlot {
+            cob_id: 0x201,
+            chunk: 0,
+            slot: 1,
+            slots: 4,
+        }),
+        ..cfg()
+    };
+    for step in plan(&cfg()).into_iter().chain(plan(&shared)) {
         let Step::Write {
             index, sub, data, ..
         } = step
@@ -674,7 +684,8 @@ fn every_object_the_boot_writes_or_maps_into_its_rpdo_is_refused_as_a_parameter(
             let e =
                 drives::pdo::MappingEntry::from_u32(u32::from_le_bytes(data.try_into().unwrap()));
             assert!(
-                crate::parameters::boot_owned(e.index, e.sub).is_some(),
+                (0x0002..=0x0007).contains(&e.index)
+                    || crate::parameters::boot_owned(e.index, e.sub).is_some(),
                 "mapped {:04X}h.{}",
                 e.index,
                 e.sub
