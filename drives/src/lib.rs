@@ -44,6 +44,7 @@ pub mod device;
 pub mod eds;
 pub mod emcy;
 pub mod frame;
+pub mod lss;
 pub mod master;
 pub mod nmt;
 pub mod node_id;
