@@ -79,6 +79,11 @@ pub struct NodeConfig {
     /// zero velocity, whatever the load.
     #[serde(default)]
     pub brake: bool,
+    /// Axis: the drive starts without a node id, as one fresh from its maker (default false):
+    /// it answers only LSS (CiA 305) until a master gives it an id, then boots with that id.
+    /// `node_id` then only names it here (and is its serial number, 1018h sub 4).
+    #[serde(default)]
+    pub lss_unconfigured: bool,
     /// Heater: initial jaw temperature (degC), at steady state.
     #[serde(default = "default_temp")]
     pub start_temperature_c: f64,
@@ -290,6 +295,7 @@ impl NodeConfig {
             start_position_rad: 0.0,
             load_torque_nm: 0.0,
             brake: false,
+            lss_unconfigured: false,
             start_temperature_c: default_temp(),
             heater_load_pct: 0.0,
             time_scale: default_time_scale(),

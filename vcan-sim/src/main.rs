@@ -29,6 +29,10 @@ struct Cli {
     /// N independent axes with every default, node-IDs 1..=N.
     #[arg(long)]
     axes: Option<u8>,
+    /// With --axes: the drives start without a node id (serial numbers 1..=N) and wait for
+    /// an LSS master (CiA 305) to give them one.
+    #[arg(long, requires = "axes")]
+    lss_unconfigured: bool,
     /// CAN interface (default: the config's `iface`, else vcan0).
     #[arg(long)]
     iface: Option<String>,
@@ -93,7 +97,11 @@ fn main() -> anyhow::Result<()> {
         if !(1..=127).contains(&n) {
             bail!("--axes {n}: 1..=127");
         }
-        let sim = Simulator::from_config(&SimConfig::axes(n))?;
+        let mut config = SimConfig::axes(n);
+        for c in &mut config.nodes {
+            c.lss_unconfigured = cli.lss_unconfigured;
+        }
+        let sim = Simulator::from_config(&config)?;
         (sim, cli.iface.unwrap_or_else(|| "vcan0".into()))
     } else {
         bail!("give --config FILE, --eds FILE --node-id N, --axes N, or the eds subcommand (see --help)");

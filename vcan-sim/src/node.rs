@@ -14,6 +14,7 @@ use crate::objects::{crash, index, DriveUnits};
 use drives::cia402::{AbortConnectionOption, Cia402Drive, DriveState, ModeOfOperation, Statusword};
 use drives::device::{Device, DeviceEvent};
 use drives::emcy::{EmcyCode, ErrorRegister};
+use drives::lss::{self, LssAddress, LssSlave, SlaveAction, UNCONFIGURED};
 use drives::nmt::{HeartbeatEvent, NmtCommand, NmtRequest, NmtSlaveEvent, ResetKind};
 use drives::node_id::CobId;
 use drives::od::{ObjectDictionary, Value};
@@ -137,6 +138,19 @@ pub struct SimNode {
     safe_output: SafeOutput,
     /// Heater: the true jaw temperature last published (degC).
     temp_c: f64,
+    /// The LSS slave (CiA 305), addressed by the node's identity 1018h.
+    lss: LssSlave,
+}
+
+/// A node's LSS address: its identity 1018h.
+fn lss_address(od: &ObjectDictionary) -> LssAddress {
+    let part = |sub| od.u32(0x1018, sub).unwrap_or(0);
+    LssAddress {
+        vendor: part(1),
+        product: part(2),
+        revision: part(3),
+        serial: part(4),
+    }
 }
 
 impl SimNode {
@@ -144,9 +158,11 @@ impl SimNode {
     /// 1006h is absent or 0. It is in Initialising until [`boot`](Self::boot).
     pub fn new(kind: NodeKind, node: NodeId, od: ObjectDictionary, default_cycle_us: u32) -> Self {
         let drive = (kind == NodeKind::Servo).then(Cia402Drive::new);
+        let device = Device::new(node, od);
         SimNode {
             kind,
-            device: Device::new(node, od),
+            lss: LssSlave::new(lss_address(device.od()), node.raw(), 0),
+            device,
             drive,
             gains: LoopGains::for_inertia(0.01),
             default_cycle_us: default_cycle_us.max(1),
@@ -182,6 +198,34 @@ impl SimNode {
         self.device.node_id()
     }
 
+    /// The node starts without a node id, as a drive fresh from its maker: it serves only LSS
+    /// (CiA 305) until a master gives it one, then boots with that id (boot-up message,
+    /// pre-operational). Its configured node id only names it in the simulator.
+    pub fn lss_unconfigured(mut self) -> Self {
+        self.lss = LssSlave::new(lss_address(self.od()), UNCONFIGURED, 0);
+        self
+    }
+
+    /// Whether the node has no node id yet (see [`lss_unconfigured`](Self::lss_unconfigured)).
+    pub fn is_unconfigured(&self) -> bool {
+        self.lss.node_id() == UNCONFIGURED
+    }
+
+    /// An LSS request: the answer goes out; a node given its first id boots with it.
+    fn handle_lss(&mut self, now: Instant, frame: &CanFrame) {
+        let (answer, action) = self.lss.handle(frame);
+        if let Some(a) = answer {
+            self.tx.push_back(a.frame());
+        }
+        if let Some(SlaveAction::Start(n)) = action {
+            if let Ok(node) = NodeId::new(n) {
+                let od = self.device.od().clone();
+                self.device = Device::new(node, od);
+                self.boot(now);
+            }
+        }
+    }
+
     /// The kind.
     pub fn kind(&self) -> NodeKind {
         self.kind
@@ -210,6 +254,9 @@ impl SimNode {
     /// Boot: initialisation done, boot-up message, pre-operational (CiA 301 §7.3.2.2.1).
     pub fn boot(&mut self, now: Instant) {
         self.now = now;
+        if self.is_unconfigured() {
+            return;
+        }
         self.device.boot(now);
         self.reset_application();
         // A configured friction drift starts with the first boot (a reboot leaves the
@@ -873,6 +920,13 @@ impl CanNode for SimNode {
     fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
         self.now = now;
         if self.crash == crash::SILENT {
+            return;
+        }
+        if frame.std_id() == Some(lss::MASTER_TO_SLAVE) {
+            self.handle_lss(now, frame);
+            return;
+        }
+        if self.is_unconfigured() {
             return;
         }
         let node = u16::from(self.node_id().raw());

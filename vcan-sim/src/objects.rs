@@ -673,7 +673,7 @@ pub fn drive_eds(node: Option<drives::NodeId>) -> String {
             s("GroupMessaging", "0".into()),
             s("NrOfRXPDO", "4".into()),
             s("NrOfTXPDO", "4".into()),
-            s("LSS_Supported", "0".into()),
+            s("LSS_Supported", "1".into()),
         ],
         node_id: node,
         // The device accepts every dummy entry of an RPDO mapping (drives' `PdoMapping`).

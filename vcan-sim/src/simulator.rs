@@ -218,7 +218,12 @@ impl Simulator {
         }
         let mut od = objects::drive_od(&units, &identity, cycle_us);
         fault_defaults(&mut od, c);
-        Ok(SimNode::new(NodeKind::Servo, id, od, cycle_us))
+        let node = SimNode::new(NodeKind::Servo, id, od, cycle_us);
+        Ok(if c.lss_unconfigured {
+            node.lss_unconfigured()
+        } else {
+            node
+        })
     }
 
     /// The packaging-axis plant of a node's configuration.

@@ -591,3 +591,75 @@ fn a_broken_sdo_server_aborts_everything_and_a_hung_one_answers_nothing() {
         );
     }
 }
+
+/// Drives fresh from their maker (`lss_unconfigured`) are silent until an LSS master gives
+/// them an id: the fastscan finds them one at a time (the lowest serial first), and each then
+/// boots with the id it was given, and answers SDO there.
+#[test]
+fn unconfigured_drives_are_found_by_the_fastscan_and_boot_with_the_id_they_are_given() {
+    use drives::lss::{fastscan, LssRequest, LssResponse};
+    use drives::CanNode;
+    let mut config = SimConfig::axes(2);
+    for c in &mut config.nodes {
+        c.lss_unconfigured = true;
+    }
+    let mut sim = Simulator::from_config(&config).unwrap();
+    let now = Instant::ZERO;
+    sim.boot(now);
+    let sent = |sim: &mut Simulator, req: LssRequest| -> Vec<CanFrame> {
+        for f in req.frames() {
+            sim.handle_frame(now, &f);
+        }
+        std::iter::from_fn(|| sim.poll_transmit()).collect()
+    };
+    assert!(
+        std::iter::from_fn(|| sim.poll_transmit()).next().is_none(),
+        "no boot-up without an id"
+    );
+    for (serial, node_id) in [(1u32, 10u8), (2, 11)] {
+        let found = fastscan(|req| {
+            sent(&mut sim, req)
+                .iter()
+                .any(|f| LssResponse::parse(f) == Some(LssResponse::Identified))
+        })
+        .expect("an unconfigured drive");
+        assert_eq!(found.serial, serial);
+        assert_eq!(found.vendor, sim.nodes()[0].od().u32(0x1018, 1).unwrap());
+        let answer = sent(&mut sim, LssRequest::ConfigureNodeId(node_id));
+        assert_eq!(
+            answer
+                .iter()
+                .filter_map(LssResponse::parse)
+                .collect::<Vec<_>>(),
+            [LssResponse::NodeIdConfigured {
+                error: 0,
+                specific: 0
+            }]
+        );
+        let boot = sent(
+            &mut sim,
+            LssRequest::SwitchGlobal {
+                configuration: false,
+            },
+        );
+        assert!(
+            boot.contains(&CanFrame::new(0x700 + u16::from(node_id), &[0]).unwrap()),
+            "no boot-up of node {node_id}: {boot:?}"
+        );
+    }
+    assert_eq!(
+        fastscan(|req| !sent(&mut sim, req).is_empty()),
+        None,
+        "both have an id now"
+    );
+    // The first drive answers SDO as node 10: 1018h sub 4 (its serial) is 1.
+    let upload = CanFrame::new(0x60A, &[0x40, 0x18, 0x10, 4, 0, 0, 0, 0]).unwrap();
+    sim.handle_frame(now, &upload);
+    let answer: Vec<CanFrame> = std::iter::from_fn(|| sim.poll_transmit()).collect();
+    assert!(
+        answer
+            .iter()
+            .any(|f| f.std_id() == Some(0x58A) && f.data()[4..8] == 1u32.to_le_bytes()),
+        "{answer:?}"
+    );
+}
