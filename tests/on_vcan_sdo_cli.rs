@@ -275,3 +275,71 @@ fn nmt_commands_change_the_heartbeat_state_on_vcan2() {
     nmt(iface, "reset-comm", "1");
     wait_heartbeat(&mut probe, 0x00, &sim);
 }
+
+/// `linegate lss` against two vcan-sim drives fresh from their maker (`--lss-unconfigured`:
+/// no node id, silent but for LSS): `find` names the lowest LSS address (serial 1) and
+/// changes nothing; `assign --count 2 --store` gives them ids 10 and 11 in that order, and
+/// each boots with its id and answers SDO there; then no drive without an id is left (exit
+/// status 3).
+#[test]
+fn lss_finds_drives_without_a_node_id_and_gives_them_one_on_vcan3() {
+    let iface = "vcan3";
+    require_can_interface(iface);
+    let mut cmd = system_tests::line::vcan_sim_command();
+    cmd.args(["--axes", "2", "--lss-unconfigured", "--iface", iface]);
+    let sim = Proc::spawn("vcan-sim lss", cmd);
+    sim.wait_for("node(s)", Duration::from_secs(30));
+    // UML on a loaded host answers late at times: a long wait per question, and a scan that
+    // a late answer disturbed starts over.
+    let lss = |args: &[&str]| {
+        let mut all = vec!["lss", "-i", iface, "--wait-ms", "100", "--tries", "5"];
+        all.extend_from_slice(args);
+        linegate(&all)
+    };
+    let t0 = Instant::now();
+    let found = loop {
+        let out = lss(&["find"]);
+        if out.status.success() {
+            break text(&out.stdout);
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "linegate lss find: {}\n{}",
+            out.status,
+            text(&out.stderr)
+        );
+    };
+    assert!(found.ends_with("serial 0x00000001"), "{found}");
+    let out = lss(&["assign", "--node-id", "10", "--count", "2", "--store"]);
+    assert!(
+        out.status.success(),
+        "assign: {}\n{}",
+        out.status,
+        text(&out.stderr)
+    );
+    eprintln!(
+        "linegate lss find:\n{found}\nlinegate lss assign:\n{}",
+        text(&out.stdout)
+    );
+    let lines: Vec<String> = text(&out.stdout).lines().map(str::to_string).collect();
+    assert_eq!(lines.len(), 2, "{lines:?}");
+    assert!(
+        lines[0].starts_with("node 10: ") && lines[0].ends_with("serial 0x00000001"),
+        "{lines:?}"
+    );
+    assert!(
+        lines[1].starts_with("node 11: ") && lines[1].ends_with("serial 0x00000002"),
+        "{lines:?}"
+    );
+    // Each booted with its id: it answers SDO there (its serial, 1018h sub 4).
+    for (node, serial) in [("10", "1"), ("11", "2")] {
+        assert_eq!(
+            sdo(iface, &["read", node, "0x1018", "4", "u32"]),
+            serial,
+            "node {node}"
+        );
+    }
+    let out = lss(&["find"]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("no drive without a node id answered"));
+}

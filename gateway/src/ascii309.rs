@@ -751,7 +751,7 @@ fn parse_tokens(line: &str, seq_out: &mut Option<u32>) -> Result<Request, ParseE
         other if other.starts_with("lss_") || other.starts_with("_lss_") => {
             return Err(ParseError::with_kind(
                 GatewayError::RequestNotSupported,
-                format!("{cmd_text:?}: LSS is not supported by linegate; commands: {COMMANDS}"),
+                format!("{cmd_text:?}: LSS is not served in CiA 309-3 form (use `linegate lss`); commands: {COMMANDS}"),
             ))
         }
         _ => {

@@ -58,6 +58,10 @@ pub enum Command {
     Sdo(SdoArgs),
     /// NMT commands, directly on a CAN interface (bench work, while no gateway runs on it).
     Nmt(NmtArgs),
+    /// Layer setting services (CiA 305), directly on a CAN interface: find drives that have
+    /// no node id (fastscan) and give each one. Exit status: 0 done, 1 a drive refused or the
+    /// interface failed, 3 no drive without a node id answered.
+    Lss(LssArgs),
     /// A live view of a running gateway, read over Modbus/TCP (its read-only listener by
     /// default) with the register map of its configuration: per bus the timing and load, per
     /// axis, group and heater the state, figures and faults, and the recent events. Exit
@@ -132,6 +136,46 @@ pub enum SdoOp {
         /// The command line (one argument: quote it).
         #[arg(allow_hyphen_values = true)]
         line: String,
+    },
+}
+
+/// `linegate lss`.
+#[derive(clap::Args, Debug)]
+pub struct LssArgs {
+    /// The CAN interface (can0, vcan0).
+    #[arg(long, short)]
+    pub interface: String,
+    /// How long to wait for the drives' answers to each question [ms] (the fastscan waits
+    /// this long for every silence: about 70 times per drive).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub wait_ms: u64,
+    /// Scans to make before giving up (a scan disturbed by a late answer starts over).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub tries: u32,
+    /// The operation.
+    #[command(subcommand)]
+    pub op: LssOp,
+}
+
+/// The operations of `linegate lss`.
+#[derive(Subcommand, Debug)]
+pub enum LssOp {
+    /// Finds a drive without a node id and prints its LSS address (1018h: vendor, product,
+    /// revision, serial); changes nothing.
+    Find,
+    /// Gives node ids to drives that have none, one at a time (the lowest LSS address
+    /// first): each starts with its id at once (boot-up message).
+    Assign {
+        /// The node id of the first drive; the next get the ids after it.
+        #[arg(long, value_parser = crate::ascii309::parse_node)]
+        node_id: u8,
+        /// How many drives.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=127))]
+        count: u8,
+        /// Also store each id in its drive (LSS store configuration), so that it keeps it
+        /// after a power cycle.
+        #[arg(long)]
+        store: bool,
     },
 }
 

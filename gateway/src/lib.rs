@@ -22,6 +22,7 @@ pub mod heater;
 pub mod history;
 pub mod image;
 pub mod logging;
+pub mod lss_master;
 pub mod metrics;
 pub mod modbus;
 pub mod pacer;

@@ -105,6 +105,7 @@ fn main() -> ExitCode {
         },
         Command::Sdo(args) => drive_access_cmd::sdo(&args),
         Command::Nmt(args) => drive_access_cmd::nmt(&args),
+        Command::Lss(args) => drive_access_cmd::lss(&args),
         Command::Simulate(args) => match linegate::simulate::run(&args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
@@ -122,7 +123,7 @@ mod drive_access_cmd {
 
     use drives::NodeId;
     use linegate::ascii309::{format_response, parse_line, AsciiType, Response};
-    use linegate::cli::{NmtArgs, SdoArgs, SdoOp};
+    use linegate::cli::{LssArgs, LssOp, NmtArgs, SdoArgs, SdoOp};
     use linegate::drive_access::{AccessError, DirectAccess};
     use linegate::transport::socketcan::SocketCanTransport;
 
@@ -236,6 +237,55 @@ mod drive_access_cmd {
                         exit_for(&e)
                     }
                 }
+            }
+        }
+    }
+
+    pub fn lss(args: &LssArgs) -> ExitCode {
+        use linegate::lss_master::{LssError, LssMaster};
+        let mut bus = match SocketCanTransport::open(&args.interface) {
+            Ok(b) => b,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(EXIT_FAILED);
+            }
+        };
+        let mut master = LssMaster::new(&mut bus, Duration::from_millis(args.wait_ms), args.tries);
+        let failed = |e: LssError| {
+            eprintln!("error: {e}");
+            ExitCode::from(match e {
+                LssError::NoneFound { .. } => EXIT_NO_ANSWER,
+                _ => EXIT_FAILED,
+            })
+        };
+        match &args.op {
+            LssOp::Find => match master.find() {
+                Ok(address) => {
+                    println!("{address}");
+                    // Leave it as it was: back to the waiting state, without an id.
+                    match master.all_to_waiting() {
+                        Ok(()) => ExitCode::SUCCESS,
+                        Err(e) => failed(e),
+                    }
+                }
+                Err(e) => failed(e),
+            },
+            LssOp::Assign {
+                node_id,
+                count,
+                store,
+            } => {
+                for k in 0..*count {
+                    let Some(id) = node_id.checked_add(k).filter(|id| *id <= 127) else {
+                        eprintln!("error: node id {node_id} + {k} is past 127");
+                        return ExitCode::from(EXIT_SYNTAX);
+                    };
+                    match master.assign(id, *store) {
+                        Ok(address) => println!("node {id}: {address}"),
+                        Err(e) => return failed(e),
+                    }
+                }
+                ExitCode::SUCCESS
             }
         }
     }

@@ -16,10 +16,13 @@ fn linegate(args: &[&str]) -> (Option<i32>, String, String) {
 }
 
 #[test]
-fn help_lists_sdo_and_nmt() {
+fn help_lists_sdo_nmt_and_lss() {
     let (code, out, _) = linegate(&["--help"]);
     assert_eq!(code, Some(0));
-    assert!(out.contains("sdo") && out.contains("nmt"), "{out}");
+    assert!(
+        out.contains("sdo") && out.contains("nmt") && out.contains("lss"),
+        "{out}"
+    );
 }
 
 #[test]
@@ -55,6 +58,20 @@ fn bad_values_are_usage_errors() {
     let (code, _, err) = linegate(&["nmt", "-i", "vcan9", "start", "some"]);
     assert_eq!(code, Some(2));
     assert!(err.contains("or all"), "{err}");
+    let (code, _, err) = linegate(&["lss", "-i", "vcan9", "assign", "--node-id", "128"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("not a node-ID from 1 to 127"), "{err}");
+    let (code, _, err) = linegate(&["lss", "-i", "vcan9", "--wait-ms", "0", "find"]);
+    assert_eq!(code, Some(2), "{err}");
+}
+
+/// An interface that does not exist: exit status 1 and the reason, for LSS as for SDO.
+#[test]
+fn lss_on_a_missing_interface_says_so() {
+    let (code, _, err) = linegate(&["lss", "-i", "vcan9", "find"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.starts_with("error: "), "{err}");
+    assert!(err.contains("vcan9"), "{err}");
 }
 
 #[test]

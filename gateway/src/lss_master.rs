@@ -1,0 +1,245 @@
+//! The LSS master of `linegate lss` (CiA 305, see [`drives::lss`]): finds drives that have no
+//! node id by the fastscan and gives each one, directly on a CAN interface (bench work and
+//! commissioning, while no gateway runs on it).
+//!
+//! A question of the fastscan is answered by every matching drive or by silence, so the
+//! master waits `wait` for silence. A drive that answers later than that (a loaded bus PC)
+//! turns the scan into nonsense rather than into a wrong result: the scan's last question
+//! then finds nobody, or the drive left in the configuration state does not have the address
+//! found. Either way the scan starts over, up to `tries` times, and the address is checked by
+//! asking the selected drive for it (inquire identity) before it is given an id.
+use std::time::Duration;
+
+use drives::lss::{fastscan, Inquiry, LssAddress, LssRequest, LssResponse};
+
+use crate::pacer::MonoTime;
+use crate::transport::{CanTransport, TransportError};
+
+/// What can go wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum LssError {
+    /// The interface failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// No drive without a node id answered the fastscan.
+    #[error(
+        "no drive without a node id answered (fastscan, {tries} tries, {wait_ms} ms per question)"
+    )]
+    NoneFound {
+        /// Scans made.
+        tries: u32,
+        /// The wait for an answer [ms].
+        wait_ms: u64,
+    },
+    /// The selected drive did not answer a confirmed request.
+    #[error("the selected drive ({address}) did not answer {what} within {wait_ms} ms")]
+    NoAnswer {
+        /// The drive.
+        address: LssAddress,
+        /// The request.
+        what: &'static str,
+        /// The wait [ms].
+        wait_ms: u64,
+    },
+    /// The drive refused a request (its LSS error code).
+    #[error("the drive ({address}) refused {what}: error {error}{}", refusal_text(*error))]
+    Refused {
+        /// The drive.
+        address: LssAddress,
+        /// The request.
+        what: &'static str,
+        /// CiA 305's error code.
+        error: u8,
+    },
+    /// A node id that CANopen does not have.
+    #[error("node id {0} is out of range: 1 to 127")]
+    BadNodeId(u8),
+}
+
+fn refusal_text(error: u8) -> &'static str {
+    match error {
+        1 => " (out of range, or not supported)",
+        2 => " (storage media access error)",
+        255 => " (manufacturer-specific)",
+        _ => "",
+    }
+}
+
+/// An LSS master on `bus`.
+pub struct LssMaster<'a, T: CanTransport> {
+    bus: &'a mut T,
+    wait: Duration,
+    tries: u32,
+}
+
+impl<'a, T: CanTransport> LssMaster<'a, T> {
+    /// A master that waits `wait` for answers and scans up to `tries` times.
+    pub fn new(bus: &'a mut T, wait: Duration, tries: u32) -> Self {
+        Self {
+            bus,
+            wait,
+            tries: tries.max(1),
+        }
+    }
+
+    fn wait_ms(&self) -> u64 {
+        self.wait.as_millis() as u64
+    }
+
+    /// Sends `req` and collects the answers (7E4h) until `wait` has passed, or until the
+    /// first when `first_only`. Frames that were waiting before are dropped first: they answer
+    /// an earlier question.
+    pub fn ask(&mut self, req: LssRequest, first_only: bool) -> Result<Vec<LssResponse>, LssError> {
+        while self.bus.try_recv()?.is_some() {}
+        for f in req.frames() {
+            let until = MonoTime::now().plus(self.wait);
+            loop {
+                match self.bus.send(&f) {
+                    Ok(()) => break,
+                    // A full transmit queue: nobody acknowledges (no node on the bus).
+                    Err(e) if e.is_transient() && MonoTime::now() < until => {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    Err(e) if e.is_transient() => return Ok(Vec::new()),
+                    Err(e) => return Err(e.into()),
+                }
+            }
+        }
+        let until = MonoTime::now().plus(self.wait);
+        let mut answers = Vec::new();
+        while let Some(f) = self.bus.recv_until(until)? {
+            if let Some(a) = LssResponse::parse(&f) {
+                answers.push(a);
+                if first_only {
+                    break;
+                }
+            }
+        }
+        Ok(answers)
+    }
+
+    /// The one answer of the drive in the configuration state to `req`.
+    fn confirmed(
+        &mut self,
+        req: LssRequest,
+        address: LssAddress,
+        what: &'static str,
+    ) -> Result<LssResponse, LssError> {
+        self.ask(req, true)?
+            .into_iter()
+            .next()
+            .ok_or(LssError::NoAnswer {
+                address,
+                what,
+                wait_ms: self.wait_ms(),
+            })
+    }
+
+    /// Every drive to the LSS waiting state (switch state global; no answer).
+    pub fn all_to_waiting(&mut self) -> Result<(), LssError> {
+        self.ask(
+            LssRequest::SwitchGlobal {
+                configuration: false,
+            },
+            false,
+        )
+        .map(|_| ())
+    }
+
+    /// Finds one drive without a node id and leaves it alone in the configuration state; its
+    /// address, checked by inquiry.
+    pub fn find(&mut self) -> Result<LssAddress, LssError> {
+        for _ in 0..self.tries {
+            // Every drive back to waiting: a drive left selected by an earlier scan that went
+            // wrong would otherwise answer the inquiries below.
+            self.all_to_waiting()?;
+            let mut failed: Option<LssError> = None;
+            let found = fastscan(|req| match self.ask(req, true) {
+                Ok(a) => a.contains(&LssResponse::Identified),
+                Err(e) => {
+                    failed = Some(e);
+                    false
+                }
+            });
+            if let Some(e) = failed {
+                return Err(e);
+            }
+            let Some(found) = found else { continue };
+            if self.inquire_address()? == Some(found) {
+                return Ok(found);
+            }
+        }
+        Err(LssError::NoneFound {
+            tries: self.tries,
+            wait_ms: self.wait_ms(),
+        })
+    }
+
+    /// The address of the drive in the configuration state, by inquiry (`None`: no answer).
+    fn inquire_address(&mut self) -> Result<Option<LssAddress>, LssError> {
+        let mut parts = [0u32; 4];
+        for (i, what) in [
+            Inquiry::Vendor,
+            Inquiry::Product,
+            Inquiry::Revision,
+            Inquiry::Serial,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            match self.ask(LssRequest::Inquire(what), true)?.first() {
+                Some(LssResponse::Identity(w, v)) if *w == what => parts[i] = *v,
+                _ => return Ok(None),
+            }
+        }
+        Ok(Some(LssAddress {
+            vendor: parts[0],
+            product: parts[1],
+            revision: parts[2],
+            serial: parts[3],
+        }))
+    }
+
+    /// Finds a drive without a node id and gives it `node_id` (stored in the drive when
+    /// `store`); it then starts with that id (boot-up message). Its address.
+    pub fn assign(&mut self, node_id: u8, store: bool) -> Result<LssAddress, LssError> {
+        if !(1..=127).contains(&node_id) {
+            return Err(LssError::BadNodeId(node_id));
+        }
+        let address = self.find()?;
+        let wait_ms = self.wait_ms();
+        let no_answer = |what| LssError::NoAnswer {
+            address,
+            what,
+            wait_ms,
+        };
+        let what = "configure node id";
+        let error = match self.confirmed(LssRequest::ConfigureNodeId(node_id), address, what)? {
+            LssResponse::NodeIdConfigured { error, .. } => error,
+            _ => return Err(no_answer(what)),
+        };
+        if error != 0 {
+            return Err(LssError::Refused {
+                address,
+                what,
+                error,
+            });
+        }
+        if store {
+            let what = "store configuration";
+            let error = match self.confirmed(LssRequest::Store, address, what)? {
+                LssResponse::Stored { error, .. } => error,
+                _ => return Err(no_answer(what)),
+            };
+            if error != 0 {
+                return Err(LssError::Refused {
+                    address,
+                    what,
+                    error,
+                });
+            }
+        }
+        self.all_to_waiting()?;
+        Ok(address)
+    }
+}
