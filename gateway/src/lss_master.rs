@@ -10,7 +10,7 @@
 //! asking the selected drive for it (inquire identity) before it is given an id.
 use std::time::Duration;
 
-use drives::lss::{fastscan, Inquiry, LssAddress, LssRequest, LssResponse};
+use drives::lss::{fastscan, Inquiry, LssAddress, LssRequest, LssResponse, UNCONFIGURED};
 
 use crate::pacer::MonoTime;
 use crate::transport::{CanTransport, TransportError};
@@ -118,21 +118,39 @@ impl<'a, T: CanTransport> LssMaster<'a, T> {
         Ok(answers)
     }
 
-    /// The one answer of the drive in the configuration state to `req`.
-    fn confirmed(
+    /// The drive in the configuration state confirms `req` (configure node id or bit timing,
+    /// store): its answer's error code must be 0.
+    fn confirm(
         &mut self,
         req: LssRequest,
         address: LssAddress,
         what: &'static str,
-    ) -> Result<LssResponse, LssError> {
-        self.ask(req, true)?
-            .into_iter()
-            .next()
-            .ok_or(LssError::NoAnswer {
+    ) -> Result<(), LssError> {
+        let wait_ms = self.wait_ms();
+        let error = match (req, self.ask(req, true)?.first()) {
+            (LssRequest::ConfigureNodeId(_), Some(LssResponse::NodeIdConfigured { error, .. }))
+            | (
+                LssRequest::ConfigureBitTiming { .. },
+                Some(LssResponse::BitTimingConfigured { error, .. }),
+            )
+            | (LssRequest::Store, Some(LssResponse::Stored { error, .. })) => *error,
+            _ => {
+                return Err(LssError::NoAnswer {
+                    address,
+                    what,
+                    wait_ms,
+                })
+            }
+        };
+        if error == 0 {
+            Ok(())
+        } else {
+            Err(LssError::Refused {
                 address,
                 what,
-                wait_ms: self.wait_ms(),
+                error,
             })
+        }
     }
 
     /// Every drive to the LSS waiting state (switch state global; no answer).
@@ -207,39 +225,138 @@ impl<'a, T: CanTransport> LssMaster<'a, T> {
             return Err(LssError::BadNodeId(node_id));
         }
         let address = self.find()?;
-        let wait_ms = self.wait_ms();
-        let no_answer = |what| LssError::NoAnswer {
-            address,
-            what,
-            wait_ms,
-        };
-        let what = "configure node id";
-        let error = match self.confirmed(LssRequest::ConfigureNodeId(node_id), address, what)? {
-            LssResponse::NodeIdConfigured { error, .. } => error,
-            _ => return Err(no_answer(what)),
-        };
-        if error != 0 {
-            return Err(LssError::Refused {
+        let given = self
+            .confirm(
+                LssRequest::ConfigureNodeId(node_id),
                 address,
-                what,
-                error,
+                "configure node id",
+            )
+            .and_then(|()| match store {
+                true => self.confirm(LssRequest::Store, address, "store configuration"),
+                false => Ok(()),
             });
-        }
-        if store {
-            let what = "store configuration";
-            let error = match self.confirmed(LssRequest::Store, address, what)? {
-                LssResponse::Stored { error, .. } => error,
-                _ => return Err(no_answer(what)),
-            };
-            if error != 0 {
-                return Err(LssError::Refused {
-                    address,
-                    what,
-                    error,
-                });
-            }
+        if let Err(e) = given {
+            // Leave no half-given id behind: back to none before the drive is sent to the
+            // waiting state (where a pending id would start it).
+            let _ = self.ask(LssRequest::ConfigureNodeId(UNCONFIGURED), true);
+            self.all_to_waiting()?;
+            return Err(e);
         }
         self.all_to_waiting()?;
         Ok(address)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::VecDeque;
+
+    use drives::lss::{LssSlave, SlaveAction};
+    use drives::CanFrame;
+
+    use super::*;
+
+    /// LSS slaves on a bus in memory; `refuse_store`: they answer store with error 1 (not
+    /// supported), as a drive without non-volatile memory does.
+    struct Slaves {
+        slaves: Vec<LssSlave>,
+        rx: VecDeque<CanFrame>,
+        refuse_store: bool,
+        started: Vec<u8>,
+    }
+
+    impl CanTransport for Slaves {
+        fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+            for s in &mut self.slaves {
+                let (answer, action) = s.handle(frame);
+                let answer = match answer {
+                    Some(LssResponse::Stored { .. }) if self.refuse_store => {
+                        Some(LssResponse::Stored {
+                            error: 1,
+                            specific: 0,
+                        })
+                    }
+                    a => a,
+                };
+                self.rx.extend(answer.map(|a| a.frame()));
+                if let Some(SlaveAction::Start(n)) = action {
+                    self.started.push(n);
+                }
+            }
+            Ok(())
+        }
+        fn recv_until(&mut self, _: MonoTime) -> Result<Option<CanFrame>, TransportError> {
+            Ok(self.rx.pop_front())
+        }
+        fn name(&self) -> &str {
+            "lss slaves"
+        }
+    }
+
+    fn bus(serials: &[u32], refuse_store: bool) -> Slaves {
+        Slaves {
+            slaves: serials
+                .iter()
+                .map(|&serial| {
+                    let a = LssAddress {
+                        vendor: 1,
+                        product: 2,
+                        revision: 3,
+                        serial,
+                    };
+                    LssSlave::new(a, UNCONFIGURED, 0)
+                })
+                .collect(),
+            rx: VecDeque::new(),
+            refuse_store,
+            started: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn assign_gives_ids_in_the_order_of_the_addresses_and_each_drive_starts() {
+        let mut b = bus(&[7, 3], false);
+        let mut m = LssMaster::new(&mut b, Duration::from_millis(1), 1);
+        assert_eq!(m.assign(20, true).unwrap().serial, 3);
+        assert_eq!(m.assign(21, true).unwrap().serial, 7);
+        let e = m.assign(22, true).unwrap_err();
+        assert!(matches!(e, LssError::NoneFound { tries: 1, .. }), "{e}");
+        assert_eq!(b.started, [20, 21]);
+        assert_eq!(b.slaves[0].node_id(), 21);
+        assert_eq!(b.slaves[1].node_id(), 20);
+    }
+
+    #[test]
+    fn a_drive_that_cannot_store_is_named_with_the_reason_and_is_left_without_an_id() {
+        let mut b = bus(&[5], true);
+        let mut m = LssMaster::new(&mut b, Duration::from_millis(1), 1);
+        let e = m.assign(9, true).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                LssError::Refused {
+                    what: "store configuration",
+                    error: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let text = e.to_string();
+        assert!(
+            text.contains("serial 0x00000005") && text.contains("not supported"),
+            "{text}"
+        );
+        let mut m = LssMaster::new(&mut b, Duration::from_millis(1), 1);
+        // The next command sends every drive to waiting first: the refused one has no
+        // pending id left to start with.
+        m.all_to_waiting().unwrap();
+        assert!(b.started.is_empty(), "started: {:?}", b.started);
+        assert_eq!(b.slaves[0].node_id(), UNCONFIGURED);
+        let mut m = LssMaster::new(&mut b, Duration::from_millis(1), 1);
+        assert!(matches!(
+            m.assign(128, false),
+            Err(LssError::BadNodeId(128))
+        ));
     }
 }
