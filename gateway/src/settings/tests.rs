@@ -52,7 +52,7 @@ fn a_minimal_file_yields_every_documented_default() {
     assert_eq!(b.pdo_layout, crate::settings::PdoLayout::PerAxis);
     assert_eq!(
         b.layout_choice,
-        LayoutChoice::Auto("per_axis needs 29.5 %, within the 70 % warning".into()),
+        LayoutChoice::Auto("per_axis needs 29.5 %, under the 70 % at which check warns".into()),
         "pdo_layout = \"auto\" by default"
     );
     assert_eq!(b.boot_timeout, Duration::from_secs(2));
@@ -1311,11 +1311,17 @@ fn the_auto_layout_shares_only_where_per_axis_passes_the_warning_and_every_eds_a
     // Room for per_axis: the files are not even needed.
     let (layout, why) = chosen(&auto_bus(&[PILZ, PILZ]).unwrap());
     assert_eq!(layout, PdoLayout::PerAxis);
-    assert!(why.contains("53.5 %, within the 70 % warning"), "{why}");
+    assert!(
+        why.contains("53.5 %, under the 70 % at which check warns"),
+        "{why}"
+    );
     // Three axes: per_axis would need 77.5 %.
     let (layout, why) = chosen(&auto_bus(&[PILZ, PILZ, PILZ]).unwrap());
     assert_eq!(layout, PdoLayout::Shared, "{why}");
-    assert!(why.contains("77.5 %, above the 70 % warning"), "{why}");
+    assert!(
+        why.contains("77.5 %, over the 70 % at which check warns"),
+        "{why}"
+    );
     let (layout, why) = chosen(&auto_bus(&[PILZ, TECHNOSOFT, PILZ]).unwrap());
     assert_eq!(layout, PdoLayout::PerAxis);
     assert!(

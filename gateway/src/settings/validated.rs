@@ -349,15 +349,15 @@ impl BusSettings {
         let need = self.plan().load().load * 100.0;
         let why = match obstacle {
             _ if need <= warn => {
-                format!("per_axis needs {need:.1} %, within the {warn:.0} % warning")
+                format!("per_axis needs {need:.1} %, under the {warn:.0} % at which check warns")
             }
             Some(obstacle) => format!(
-                "per_axis would need {need:.1} %, above the {warn:.0} % warning, but {obstacle}"
+                "per_axis would need {need:.1} %, over the {warn:.0} % at which check warns, but {obstacle}"
             ),
             None => {
                 self.pdo_layout = PdoLayout::Shared;
                 format!(
-                    "per_axis would need {need:.1} %, above the {warn:.0} % warning, and every drive's EDS allows the INTEGER16 dummy"
+                    "per_axis would need {need:.1} %, over the {warn:.0} % at which check warns, and every drive's EDS allows the INTEGER16 dummy"
                 )
             }
         };
