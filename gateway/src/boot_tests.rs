@@ -50,6 +50,19 @@ fn cfg() -> BootConfig {
     }
 }
 
+/// [`cfg`] in the shared layout: slot 1 of a torque RPDO `cob_id` of `slots` slots.
+fn shared_cfg(cob_id: u16, slots: usize) -> BootConfig {
+    BootConfig {
+        torque: Some(crate::plan::TorqueSlot {
+            cob_id,
+            chunk: 0,
+            slot: 1,
+            slots,
+        }),
+        ..cfg()
+    }
+}
+
 fn supervision() -> NodeSupervision {
     NodeSupervision {
         master_node_id: 127,
@@ -210,15 +223,7 @@ fn a_drive_boots_configured_and_operational() {
 fn a_drive_in_the_shared_layout_takes_its_torque_from_its_slot_of_the_shared_rpdo() {
     let mut d = drive(2000, 4);
     d.boot(Instant::ZERO);
-    let cfg = BootConfig {
-        torque: Some(crate::plan::TorqueSlot {
-            cob_id: 0x203,
-            chunk: 0,
-            slot: 1,
-            slots: 3,
-        }),
-        ..cfg()
-    };
+    let cfg = shared_cfg(0x203, 3);
     let (outcome, _) = run(Some(&mut d), cfg, 0);
     assert_eq!(outcome, BootOutcome::Operational);
     let od = d.od();
@@ -660,15 +665,7 @@ fn a_drive_that_cannot_store_fails_the_boot_by_name() {
 /// 0007h) are no objects.
 #[test]
 fn every_object_the_boot_writes_or_maps_into_its_rpdo_is_refused_as_a_parameter() {
-    let shared = BootConfig {
-        torque: Some(crate::plan::TorqueSlot {
-            cob_id: 0x201,
-            chunk: 0,
-            slot: 1,
-            slots: 4,
-        }),
-        ..cfg()
-    };
+    let shared = shared_cfg(0x201, 4);
     for step in plan(&cfg()).into_iter().chain(plan(&shared)) {
         let Step::Write {
             index, sub, data, ..
