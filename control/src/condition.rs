@@ -87,6 +87,23 @@ pub enum Condition {
     Alarm,
 }
 
+impl Condition {
+    /// The code the PLC reads: 0 learning, 1 normal, 2 warning, 3 alarm.
+    pub fn code(self) -> u16 {
+        self as u16
+    }
+
+    /// The condition in words (logs, the status view).
+    pub fn name(self) -> &'static str {
+        match self {
+            Condition::Learning => "learning",
+            Condition::Normal => "normal",
+            Condition::Warning => "warning",
+            Condition::Alarm => "alarm",
+        }
+    }
+}
+
 /// What changed with a sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ConditionChange {
@@ -166,7 +183,9 @@ impl FrictionMonitor {
             baseline: None,
             slice: LineSums::default(),
             slice_s: 0.0,
-            slices: std::collections::VecDeque::new(),
+            // Room for the window's slices and the one pushed before the oldest goes: the
+            // monitor runs in the bus cycle, which allocates nothing after its start.
+            slices: std::collections::VecDeque::with_capacity(11),
             learning: LineSums::default(),
             learning_s: 0.0,
             condition: Condition::Learning,
@@ -179,8 +198,28 @@ impl FrictionMonitor {
     pub fn with_baseline(cfg: MonitorConfig, baseline: FrictionLevels) -> Self {
         let mut m = Self::new(cfg);
         m.baseline = Some(baseline);
+        m.levels = baseline;
         m.condition = Condition::Normal;
         m
+    }
+
+    /// Forgets the baseline and the window and learns a new baseline from the next steady
+    /// sliding (a commissioning engineer's "record the baseline now", after a repair).
+    pub fn relearn(&mut self) {
+        self.baseline = None;
+        self.slice = LineSums::default();
+        self.slice_s = 0.0;
+        self.slices.clear();
+        self.learning = LineSums::default();
+        self.learning_s = 0.0;
+        self.condition = Condition::Learning;
+        self.levels = FrictionLevels::default();
+        self.drift_pct = 0.0;
+    }
+
+    /// The configuration it was built with.
+    pub fn config(&self) -> &MonitorConfig {
+        &self.cfg
     }
 
     /// The baseline, once learnt or given.
@@ -426,5 +465,14 @@ mod tests {
         assert_eq!(m.condition(), Condition::Alarm, "{:?}", m.levels());
         // Non-finite input is ignored.
         assert_eq!(m.sample(f64::NAN, 0.0, 1.0, 1.0, DT), None);
+        // Relearnt (after a repair): the new level is the baseline, judged normal.
+        m.relearn();
+        assert_eq!((m.condition(), m.baseline()), (Condition::Learning, None));
+        let mut changes = Vec::new();
+        for _ in 0..3000 {
+            changes.extend(m.sample(-1.0, 0.0, -1.0, -0.4, DT).map(|c| c.to));
+        }
+        assert_eq!(changes, [Condition::Normal]);
+        assert!((m.baseline().unwrap().sliding_nm - 0.4).abs() < 1e-9);
     }
 }

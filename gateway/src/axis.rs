@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use control::axis::controller::{AxisModel, Pid};
 use control::axis::{AxisController, AxisMeasurement, AxisReference, ControlOutput};
+use control::condition::{ConditionChange, FrictionMonitor};
 use control::ii::{IiConfig, IiController};
 use control::lugre::LuGreParams;
 use control::trajectory::{MotionLimits, PointToPoint};
@@ -280,6 +281,11 @@ pub struct AxisRuntime {
     /// A joint of an arm group: its reference and torque come from the group.
     joint: bool,
     joint_drive: Option<JointDrive>,
+    /// Condition monitoring of the friction (`condition`), fed with the commanded torque at
+    /// steady reference speed; its last change of condition, until the engine takes it.
+    monitor: Option<FrictionMonitor>,
+    condition_change: Option<ConditionChange>,
+    last_relearn_edges: u32,
 }
 
 impl std::fmt::Debug for AxisRuntime {
@@ -368,7 +374,50 @@ impl AxisRuntime {
             controller_used: false,
             joint: false,
             joint_drive: None,
+            monitor: cfg.condition.map(|c| match cfg.friction_baseline {
+                Some(b) => FrictionMonitor::with_baseline(c, b),
+                None => FrictionMonitor::new(c),
+            }),
+            condition_change: None,
+            last_relearn_edges: 0,
             cfg,
+        }
+    }
+
+    /// The change of the friction condition since the last call (for the log and the baseline
+    /// file), if any.
+    pub fn take_condition_change(&mut self) -> Option<ConditionChange> {
+        self.condition_change.take()
+    }
+
+    /// Feeds the condition monitor this cycle's sample (the PLC's relearn command first).
+    fn monitor_friction(&mut self, c: &AxisCommand) {
+        let Some(m) = &mut self.monitor else { return };
+        if c.relearn_edges != self.last_relearn_edges {
+            self.last_relearn_edges = c.relearn_edges;
+            let from = m.condition();
+            m.relearn();
+            if from != m.condition() {
+                self.condition_change = Some(ConditionChange {
+                    from,
+                    to: m.condition(),
+                    levels: Default::default(),
+                    drift_pct: 0.0,
+                });
+            }
+        }
+        if self.fault.is_some() {
+            return; // the torque of a faulted cycle is not the friction's
+        }
+        let r = &self.reference;
+        if let Some(ch) = m.sample(
+            r.velocity_radps,
+            r.accel_radps2,
+            self.velocity_radps,
+            self.last_out.command,
+            self.period_s,
+        ) {
+            self.condition_change = Some(ch);
         }
     }
 
@@ -896,7 +945,9 @@ impl AxisRuntime {
         };
         self.last_out = self.controller.step(&meas, &r, self.period_s);
         self.controller_used = true;
-        self.checked_output()
+        let out = self.checked_output();
+        self.monitor_friction(c);
+        out
     }
 
     /// A motion generator runs: a move whose profile is not finished, a jog, a stop ramp or
@@ -984,6 +1035,11 @@ impl AxisRuntime {
             bits |= sb::HALT_ACTIVE;
         }
         let est = self.last_out.estimate.unwrap_or_default();
+        let baseline = self
+            .monitor
+            .as_ref()
+            .and_then(|m| m.baseline())
+            .unwrap_or_default();
         AxisStatus {
             status: bits,
             drive_state: drive_state_code(self.sequencer.state(), self.online),
@@ -999,6 +1055,14 @@ impl AxisRuntime {
             sigma1_estimate: est.sigma1,
             sigma2_estimate: est.sigma2,
             compute_time_us: 0.0,
+            friction_condition: self.monitor.as_ref().map_or(0, |m| m.condition().code()),
+            friction_drift_pct: self.monitor.as_ref().map_or(0.0, |m| m.levels().1),
+            friction_sliding_nm: self
+                .monitor
+                .as_ref()
+                .map_or(0.0, |m| m.levels().0.sliding_nm),
+            friction_baseline_nm: baseline.sliding_nm,
+            friction_baseline_viscous: baseline.viscous_nm_s_rad,
         }
     }
 

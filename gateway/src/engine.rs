@@ -126,6 +126,18 @@ pub enum EngineEvent {
         name: String,
         demo: bool,
     },
+    /// An axis' friction condition changed (condition monitoring): `from` and `to`, the
+    /// sliding level of the window it was judged on, its drift from the baseline and the
+    /// baseline (learnt: `to` is normal and `from` learning).
+    FrictionCondition {
+        axis: String,
+        node: u8,
+        from: control::condition::Condition,
+        to: control::condition::Condition,
+        sliding_nm: f64,
+        drift_pct: f64,
+        baseline_nm: f64,
+    },
     /// A drive's own error history (1003h), read by SDO after its EMCY: `reported` the
     /// number of errors sub 0 gave, `entries` the newest first (at most
     /// [`DRIVE_ERRORS_READ`]); `aborted` the SDO abort code if the read stopped short.
@@ -538,6 +550,17 @@ impl BusEngine {
                         commands.axes.get(i).and_then(|c| c.as_ref())
                     };
                     let out = rt.step(now, input, cmd);
+                    if let Some(ch) = rt.take_condition_change() {
+                        self.events.push_back(EngineEvent::FrictionCondition {
+                            axis: rt.settings().name.clone(),
+                            node: s.node.raw(),
+                            from: ch.from,
+                            to: ch.to,
+                            sliding_nm: ch.levels.sliding_nm,
+                            drift_pct: ch.drift_pct,
+                            baseline_nm: rt.status().friction_baseline_nm,
+                        });
+                    }
                     let active = rt.active_fault();
                     if active != s.reported_fault {
                         let axis = rt.settings().name.clone();

@@ -895,3 +895,92 @@ fn the_sync_counter_runs_from_one_to_its_overflow() {
     assert_eq!(counters, [1, 2, 3, 1, 2, 3, 1]);
     assert_eq!(&sent[..3], engine.sync_frames().as_slice());
 }
+
+/// Condition monitoring on the engine's axes: the knife's plant drifts (Fc and Fs +60 %
+/// over 20 s from t = 8 s, as vcan-sim's 2004h does), the infeed's does not; both index
+/// 0 <-> 3 rad at 2 rad/s, one move every 3 s, monitored with 2 s windows. The knife warns and
+/// then alarms, each once, when its torque to slide has drifted past 25 % and 50 %; the infeed
+/// learns its baseline and stays normal; and neither axis stops (maintenance's alarm, not a
+/// fault).
+#[test]
+fn a_friction_drift_trips_the_warning_then_the_alarm_and_the_clean_axis_nothing() {
+    use control::axis::FrictionDrift;
+    use control::condition::Condition;
+    let monitored = "\n[bus.axis.condition]\nwindow_s = 2.0\nlearn_s = 2.0\n";
+    let config = CONFIG
+        .replace("node_id = 1\n", &format!("node_id = 1{monitored}"))
+        .replace("node_id = 2\n", &format!("node_id = 2{monitored}"));
+    let mut drives = vec![SimDrive::new(1), SimDrive::new(2)];
+    drives[0].plant = AxisPlant::new(AxisParams::packaging_axis()).with_drift(FrictionDrift {
+        start_s: 8.0,
+        ramp_s: 20.0,
+        factor: 1.6,
+    });
+    let mut b = Bench::with(&config, drives);
+    b.run(300, &[enable(), enable()]);
+    let target = 3f64.to_degrees();
+    let mut changes = Vec::new();
+    let mut edges = 0;
+    for k in 0..40_000usize {
+        if k % 3000 == 0 {
+            edges += 1;
+        }
+        let c = Some(AxisCommand {
+            command: cb::ENABLE,
+            target_position: if edges % 2 == 1 { target } else { 0.0 },
+            velocity_limit: 2f64.to_degrees(),
+            start_edges: edges,
+            ..Default::default()
+        });
+        let seen = b.events.len();
+        b.cycle(&[c, c]);
+        let t = (300 + k + 1) as f64 * 1e-3;
+        for e in &b.events[seen..] {
+            if let EngineEvent::FrictionCondition {
+                axis,
+                to,
+                drift_pct,
+                ..
+            } = e
+            {
+                changes.push((axis.clone(), *to, t, *drift_pct));
+            }
+        }
+    }
+    eprintln!("{changes:#?}");
+    let of = |axis: &str| -> Vec<(Condition, f64)> {
+        changes
+            .iter()
+            .filter(|c| c.0 == axis)
+            .map(|c| (c.1, c.2))
+            .collect()
+    };
+    let infeed = of("infeed");
+    assert_eq!(infeed.len(), 1, "{infeed:?}");
+    assert_eq!(infeed[0].0, Condition::Normal);
+    let knife = of("knife");
+    let kinds: Vec<Condition> = knife.iter().map(|c| c.0).collect();
+    assert_eq!(
+        kinds,
+        [Condition::Normal, Condition::Warning, Condition::Alarm],
+        "{knife:?}"
+    );
+    // Fc 0.30 of the 0.35 N m to slide at 2 rad/s grows 60 %: +25 % when Fc has grown 29 %,
+    // at 8 + 20 x 29/60 = 17.7 s; +50 % at 8 + 20 x 58/60 = 27.3 s. A window holds 2 s of
+    // steady sliding, about 4 s of this cycle of moves, so each is seen up to that late.
+    let (warn, alarm) = (knife[1].1, knife[2].1);
+    assert!((17.7..23.0).contains(&warn), "warning at {warn} s");
+    assert!((27.3..33.0).contains(&alarm), "alarm at {alarm} s");
+    let st = b.engine.statuses();
+    assert_eq!(st[0].friction_condition, Condition::Alarm.code());
+    assert!(st[0].friction_drift_pct > 50.0, "{:?}", st[0]);
+    assert!((st[1].friction_drift_pct).abs() < 5.0, "{:?}", st[1]);
+    assert!(
+        (st[1].friction_baseline_nm - 0.35).abs() < 0.03,
+        "{:?}",
+        st[1]
+    );
+    for s in &st {
+        assert_eq!((s.fault_code, s.status & sb::FAULT), (0, 0), "{s:?}");
+    }
+}

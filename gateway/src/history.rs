@@ -30,6 +30,9 @@ pub mod event {
     pub const BUS_FAULT: u16 = 6;
     /// A bus' interface works again.
     pub const BUS_RECOVERED: u16 = 7;
+    /// An axis' friction condition (condition monitoring) became a warning or an alarm, or
+    /// went back from one; `code` the condition now (1 normal, 2 warning, 3 alarm).
+    pub const FRICTION: u16 = 8;
 
     /// The event in words (`linegate status`).
     pub fn name(event: u16) -> &'static str {
@@ -41,6 +44,7 @@ pub mod event {
             WATCHDOG_RECOVERED => "PLC watchdog fed again",
             BUS_FAULT => "bus fault",
             BUS_RECOVERED => "bus recovered",
+            FRICTION => "friction condition",
             _ => "unknown event",
         }
     }
@@ -128,6 +132,7 @@ pub struct Transitions {
     axes: Vec<(u16, bool)>,
     groups: Vec<(u16, bool)>,
     heaters: Vec<(u16, bool)>,
+    frictions: Vec<u16>,
     bus_faulted: bool,
     watchdog_expired: bool,
 }
@@ -167,6 +172,24 @@ impl Transitions {
             )
         });
         unit_transitions(&mut self.axes, faults, kind::AXIS, at.axis, &mut stamp, out);
+        for (i, a) in axes.iter().enumerate() {
+            if self.frictions.len() <= i {
+                self.frictions.push(0);
+            }
+            let (was, now) = (self.frictions[i], a.friction_condition);
+            // Learning and normal are the everyday states; a warning or an alarm and its end
+            // are what maintenance looks for.
+            if now != was && (now >= 2 || was >= 2) {
+                out.push(Entry::new(
+                    stamp(),
+                    event::FRICTION,
+                    kind::AXIS,
+                    at.axis + i,
+                    now,
+                ));
+            }
+            self.frictions[i] = now;
+        }
         let faults = groups.iter().map(|g| {
             let faulted = g.status & gs::FAULT != 0;
             (

@@ -13,6 +13,13 @@ use std::sync::{Arc, Mutex};
 
 use arc_swap::ArcSwap;
 
+/// Bits of an axis' `condition_command` holding register.
+pub mod condition_command_bits {
+    /// Forget the friction baseline and learn a new one (rising edge).
+    pub const RELEARN: u16 = 1 << 0;
+    pub const ALL: u16 = 0x01;
+}
+
 /// Bits of `axisN.command` (holding register), set by the PLC.
 pub mod command_bits {
     /// Keep the axis enabled (CiA 402 Operation enabled) while set.
@@ -252,6 +259,10 @@ pub struct AxisCommand {
     /// change even when it never sees the bit set). Not in the register map.
     pub start_edges: u32,
     pub reset_edges: u32,
+    /// Condition monitoring commands: bit 0 relearn the friction baseline (rising edge).
+    pub condition_command: u16,
+    /// Rising edges of its bit 0, counted as `start_edges` are. Not in the register map.
+    pub relearn_edges: u32,
     /// The PLC has written this block: from then on the PLC commands it (it leaves the demo
     /// pattern, if it ran one). Each block is taken on its own: the others keep running as
     /// they were. Set by the first accepted write of any of its registers.
@@ -307,6 +318,15 @@ pub struct AxisStatus {
     pub sigma2_estimate: f64,
     /// Time the axis' step (motion, controller, checks) took in the last cycle [us].
     pub compute_time_us: f64,
+    /// Condition monitoring of its friction (`control::condition`): the condition's code (0
+    /// learning, 1 normal, 2 warning, 3 alarm; 0 too when it is off), the sliding level's
+    /// drift from the baseline [%], the sliding level of the last window and the baseline's
+    /// [N m] and the baseline's viscous slope [N m s/rad] (0 while none).
+    pub friction_condition: u16,
+    pub friction_drift_pct: f64,
+    pub friction_sliding_nm: f64,
+    pub friction_baseline_nm: f64,
+    pub friction_baseline_viscous: f64,
 }
 
 /// What the PLC reads of the gateway.

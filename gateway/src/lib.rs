@@ -7,6 +7,7 @@
 
 pub mod ascii309;
 pub mod axis;
+pub mod baseline;
 pub mod boot;
 pub mod bus_link;
 pub mod bus_load;

@@ -515,7 +515,7 @@ pub fn render(layout: &Layout, snap: &StatusSnapshot, figures: &Figures) -> Stri
         bool,
     );
     // (name, help, value, in user units: divided by user units per radian)
-    let axis_figures: [AxisFigure; 8] = [
+    let axis_figures: [AxisFigure; 12] = [
         (
             "linegate_axis_position_radians",
             "Actual position of the axis, load side.",
@@ -562,6 +562,30 @@ pub fn render(layout: &Layout, snap: &StatusSnapshot, figures: &Figures) -> Stri
             "linegate_axis_friction_torque_newton_meters",
             "The friction compensation part of the torque command, load side.",
             |s| s.torque_friction,
+            false,
+        ),
+        (
+            "linegate_axis_friction_condition",
+            "Condition monitoring of the axis' friction: 0 learning its baseline (or not monitored), 1 normal, 2 warning, 3 alarm.",
+            |s| f64::from(s.friction_condition),
+            false,
+        ),
+        (
+            "linegate_axis_friction_drift_ratio",
+            "Drift of the torque to slide at steady speed from its baseline, (sliding - baseline) / baseline; 0 while learning.",
+            |s| s.friction_drift_pct / 100.0,
+            false,
+        ),
+        (
+            "linegate_axis_friction_sliding_newton_meters",
+            "The torque to slide at steady speed over the last window of condition monitoring, load side.",
+            |s| s.friction_sliding_nm,
+            false,
+        ),
+        (
+            "linegate_axis_friction_baseline_newton_meters",
+            "The baseline the torque to slide is judged against (0 while learning), load side.",
+            |s| s.friction_baseline_nm,
             false,
         ),
     ];

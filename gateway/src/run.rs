@@ -290,11 +290,60 @@ fn log_event(log: &BusLog, ev: BusEvent) {
         EngineEvent::AxisFaultCleared { axis, node, code } => {
             tracing::info!(bus, axis, node, "fault {code:#06x} reset by the PLC")
         }
+        EngineEvent::FrictionCondition {
+            axis,
+            node,
+            from,
+            to,
+            sliding_nm,
+            drift_pct,
+            baseline_nm,
+        } => log_friction(bus, &axis, node, from, to, sliding_nm, drift_pct, baseline_nm),
         EngineEvent::HeartbeatResumed { axis, node } => tracing::warn!(
             bus,
             axis,
             node,
             "heartbeat back without a boot-up: booting the node again; it waits for a fault reset"
+        ),
+    }
+}
+
+/// A change of an axis' friction condition: a warning is a WARN event, an alarm an ERROR
+/// (maintenance's, not the PLC's: the axis runs on), the rest INFO.
+#[allow(clippy::too_many_arguments)]
+fn log_friction(
+    bus: &str,
+    axis: &str,
+    node: u8,
+    from: control::condition::Condition,
+    to: control::condition::Condition,
+    sliding_nm: f64,
+    drift_pct: f64,
+    baseline_nm: f64,
+) {
+    use control::condition::Condition::*;
+    let (sliding_nm, drift_pct, baseline_nm) =
+        (round3(sliding_nm), round1(drift_pct), round3(baseline_nm));
+    match (from, to) {
+        (_, Alarm) => tracing::error!(
+            bus, axis, node, sliding_nm, drift_pct, baseline_nm,
+            "FRICTION ALARM: the torque to slide is {drift_pct:+} % off its baseline (wear, lubrication, a tight roll or a jam; less: a broken belt); the axis runs on"
+        ),
+        (_, Warning) => tracing::warn!(
+            bus, axis, node, sliding_nm, drift_pct, baseline_nm,
+            "friction warning: the torque to slide is {drift_pct:+} % off its baseline"
+        ),
+        (Learning, Normal) => tracing::info!(
+            bus, axis, node, baseline_nm,
+            "friction baseline learnt: {baseline_nm} N m to slide"
+        ),
+        (_, Normal) => tracing::info!(
+            bus, axis, node, sliding_nm, drift_pct, baseline_nm,
+            "friction back within its warning threshold ({drift_pct:+} %)"
+        ),
+        (_, Learning) => tracing::info!(
+            bus, axis, node,
+            "friction baseline forgotten (the PLC's relearn): learning a new one"
         ),
     }
 }
@@ -685,6 +734,9 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
                 }
             });
         }
+        if let Some(file) = settings.friction_baseline_file.clone() {
+            tokio::spawn(keep_baselines(file, settings.clone(), image.clone()));
+        }
         let notifier = crate::sd_notify::Notifier::from_env().map(std::sync::Arc::new);
         if let Some(n) = &notifier {
             tokio::spawn(notify_systemd(n.clone(), image.clone(), running.clone()));
@@ -802,6 +854,70 @@ fn warn_if_key_readable(path: &Path) {
 }
 
 /// `x` to one decimal, for a log field that is a number.
+/// Writes each monitored axis' friction baseline to `file` when it is learnt (or relearnt),
+/// from the published image, once a second: off the bus threads, whose cycle never waits on
+/// a disk.
+async fn keep_baselines(
+    file: std::path::PathBuf,
+    settings: Settings,
+    image: std::sync::Arc<ProcessImage>,
+) {
+    let axes: Vec<(usize, String, Option<f64>)> = settings
+        .buses
+        .iter()
+        .flat_map(|b| b.axes.iter())
+        .enumerate()
+        .filter(|(_, a)| a.condition.is_some())
+        .map(|(i, a)| (i, a.name.clone(), a.friction_baseline.map(|b| b.sliding_nm)))
+        .collect();
+    let mut kept: Vec<Option<f64>> = axes.iter().map(|(_, _, b)| *b).collect();
+    let mut iv = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        iv.tick().await;
+        let s = image.status();
+        let mut learnt = std::collections::BTreeMap::new();
+        for ((i, name, _), kept) in axes.iter().zip(&mut kept) {
+            let Some(st) = s.axes.get(*i) else { continue };
+            let now = (st.friction_baseline_nm != 0.0).then_some(st.friction_baseline_nm);
+            if now.is_some() && now != *kept {
+                learnt.insert(
+                    name.clone(),
+                    crate::baseline::Recorded {
+                        sliding_nm: st.friction_baseline_nm,
+                        viscous_nm_s_rad: st.friction_baseline_viscous,
+                        recorded_unix_s: u64::from(crate::history::unix_now()),
+                    },
+                );
+            }
+            *kept = now.or(*kept);
+        }
+        if learnt.is_empty() {
+            continue;
+        }
+        let names: Vec<String> = learnt.keys().cloned().collect();
+        let path = file.clone();
+        let written = tokio::task::spawn_blocking(move || crate::baseline::write(&path, &learnt))
+            .await
+            .unwrap_or_else(|e| Err(e.to_string()));
+        match written {
+            Ok(()) => tracing::info!(
+                axes = names.join(", "),
+                file = %file.display(),
+                "friction baseline written: the next start judges against it"
+            ),
+            Err(e) => tracing::warn!(
+                axes = names.join(", "),
+                file = %file.display(),
+                "friction baseline not written ({e}): the next start learns it again"
+            ),
+        }
+    }
+}
+
+fn round3(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
 fn round1(x: f64) -> f64 {
     (x * 10.0).round() / 10.0
 }

@@ -64,6 +64,12 @@ pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
             None => "which way a move goes round on a modulo axis (limits.modulo); this axis is not one: 0 only".into(),
         }),
         AxisField::MoveDirection),
+    holding(14, "condition_command", ValueType::Bits16, Text::Fixed(""),
+        Text::Of(|a, _| match a.condition {
+            Some(_) => "bit 0 relearn the friction baseline (rising edge: the baseline is forgotten and learnt again from the next steady sliding, and written to the baseline file; after a repair or a change of product)".into(),
+            None => "0 only: the axis' friction is not monitored (condition.enabled = false)".into(),
+        }),
+        AxisField::ConditionCommand),
 ];
 
 /// An axis' input registers: its status.
@@ -156,6 +162,24 @@ pub(super) const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
             None => "0: not a modulo axis (limits.modulo)".into(),
         }),
         AxisField::Turns),
+    input(28, "friction_drift", ValueType::F32, Text::Fixed("%"),
+        Text::Of(|a, _| match a.condition {
+            Some(c) => format!("the torque to slide at steady speed, over the last {} s of steady sliding, against the baseline: (sliding - baseline) / baseline; 0 while learning", shown(c.window_s)),
+            None => "0: not monitored".into(),
+        }),
+        AxisField::FrictionDrift),
+    input(30, "friction_sliding", ValueType::F32, Text::Fixed("N m"),
+        Text::Fixed("the torque to slide (the commanded torque at steady reference speed, fitted against speed and taken at the intercept) over the last window; the baseline's while none has been judged"),
+        AxisField::FrictionSliding),
+    input(32, "friction_baseline", ValueType::F32, Text::Fixed("N m"),
+        Text::Fixed("the baseline the sliding torque is judged against: learnt, or read at start from the baseline file (gateway.friction_baseline); 0 while learning"),
+        AxisField::FrictionBaseline),
+    input(34, "friction_condition", ValueType::U16, Text::Fixed(""),
+        Text::Of(|a, _| match a.condition {
+            Some(c) => format!("friction condition: 0 learning the baseline (the first {} s of steady sliding), 1 normal, 2 warning (the torque to slide {} % or more off the baseline, either way), 3 alarm ({} % or more); each clears {} points below its threshold; the axis runs on in every one", shown(c.learn_s), shown(c.warn_pct), shown(c.alarm_pct), shown(c.hysteresis_pct)),
+            None => "0: the axis' friction is not monitored (condition.enabled = false)".into(),
+        }),
+        AxisField::FrictionCondition),
 ];
 
 /// What a group's own rows say of its settings.
@@ -614,7 +638,7 @@ pub(super) const HISTORY_ENTRY_ROWS: &[Row<(), Indexed<HistoryField>>] = &[
         ValueType::Bits16,
         Text::Fixed(""),
         Text::Of(|_, k| {
-            format!("entry {k}: bits 15..12 the event (1 fault or alarm came, 2 it was reset, 3 PLC takeover, 4 watchdog expired, 5 watchdog fed again, 6 bus fault, 7 bus recovered), bits 11..8 whose (0 gateway, 1 axis, 2 group, 3 heater, 4 bus), bits 7..0 its index (axisN, groupN, heaterN, busN)")
+            format!("entry {k}: bits 15..12 the event (1 fault or alarm came, 2 it was reset, 3 PLC takeover, 4 watchdog expired, 5 watchdog fed again, 6 bus fault, 7 bus recovered, 8 an axis' friction condition became a warning or alarm or went back, its code the condition: 1 normal, 2 warning, 3 alarm), bits 11..8 whose (0 gateway, 1 axis, 2 group, 3 heater, 4 bus), bits 7..0 its index (axisN, groupN, heaterN, busN)")
         }),
         HistoryField::Source,
     ),

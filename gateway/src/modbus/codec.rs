@@ -9,8 +9,9 @@ use super::layout::{
 };
 use super::map::{Exception, RegisterMap};
 use crate::image::{
-    command_bits, group_command_bits, heater_command_bits, heater_status_bits, status_bits,
-    AxisCommand, CommandImage, GroupCommand, HeaterCommand, StatusSnapshot, MOVE_DIRECTIONS,
+    command_bits, condition_command_bits, group_command_bits, heater_command_bits,
+    heater_status_bits, status_bits, AxisCommand, CommandImage, GroupCommand, HeaterCommand,
+    StatusSnapshot, MOVE_DIRECTIONS,
 };
 use crate::settings::{AxisSettings, WordOrder};
 
@@ -24,6 +25,8 @@ pub(super) struct AxisLimits {
     jerk: f64,
     /// A modulo axis' period [user units].
     modulo: Option<control::motion::modulo::Modulo>,
+    /// Its friction is monitored (`condition`): the relearn command means something.
+    monitored: bool,
 }
 
 impl AxisLimits {
@@ -36,6 +39,7 @@ impl AxisLimits {
             acceleration: a.acceleration_limit_rad_s2 * k,
             jerk: a.jerk_limit_rad_s3 * k,
             modulo: a.modulo,
+            monitored: a.condition.is_some(),
         }
     }
 }
@@ -168,6 +172,11 @@ impl RegisterMap {
                     AxisField::Sigma1 => s.sigma1_estimate,
                     AxisField::Sigma2 => s.sigma2_estimate,
                     AxisField::ComputeTime => s.compute_time_us,
+                    AxisField::ConditionCommand => f64::from(c.condition_command),
+                    AxisField::FrictionCondition => f64::from(s.friction_condition),
+                    AxisField::FrictionDrift => s.friction_drift_pct,
+                    AxisField::FrictionSliding => s.friction_sliding_nm,
+                    AxisField::FrictionBaseline => s.friction_baseline_nm,
                 }
             }
             Field::Group(g, gf) => {
@@ -411,6 +420,15 @@ impl RegisterMap {
                     }
                     AxisField::JerkLimit => c.jerk_limit = motion_limit(v, lim.jerk)?,
                     AxisField::JogVelocity => c.jog_velocity = motion_limit(v, lim.velocity)?,
+                    // Relearning asks nothing of the drive: no bus needed; on an axis that is
+                    // not monitored it would do nothing, so it is refused.
+                    AxisField::ConditionCommand if lim.monitored || v == 0.0 => command_write(
+                        v,
+                        condition_command_bits::ALL,
+                        true,
+                        &mut c.condition_command,
+                        &mut [(condition_command_bits::RELEARN, &mut c.relearn_edges)],
+                    )?,
                     _ => return Err(bad),
                 }
                 Ok(())

@@ -227,6 +227,11 @@ pub enum AxisField {
     Sigma1,
     Sigma2,
     ComputeTime,
+    ConditionCommand,
+    FrictionCondition,
+    FrictionDrift,
+    FrictionSliding,
+    FrictionBaseline,
 }
 
 /// One entry of the map.

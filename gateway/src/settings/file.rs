@@ -36,6 +36,10 @@ pub struct GatewayFile {
     /// (root, CAP_SYS_NICE, an rtprio limit), normal priority with a warning where not.
     #[serde(default)]
     pub realtime_priority: Option<u8>,
+    /// The file the axes' friction baselines are kept in (condition monitoring), relative to
+    /// the configuration file's directory; left out: `<config stem>.baseline.toml` beside it.
+    #[serde(default)]
+    pub friction_baseline: Option<String>,
 }
 
 impl Default for GatewayFile {
@@ -44,6 +48,7 @@ impl Default for GatewayFile {
             name: default_gateway_name(),
             status_interval_s: default_status_interval_s(),
             realtime_priority: None,
+            friction_baseline: None,
         }
     }
 }
@@ -454,6 +459,8 @@ pub struct AxisFile {
     pub allow_unsupervised: bool,
     #[serde(default)]
     pub settling: SettlingFile,
+    #[serde(default)]
+    pub condition: ConditionFile,
     /// The drive's EDS or DCF (relative to the configuration file's directory): `linegate
     /// check` and `linegate run` verify against it that the drive can take the boot's writes
     /// and PDO mappings. No file: nothing is checked before the bus.
@@ -704,6 +711,71 @@ impl Default for SettlingFile {
             standstill_velocity_rad_s: default_standstill_velocity_rad_s(),
         }
     }
+}
+
+/// `[bus.axis.condition]`: condition monitoring from the torque the axis needs to slide (see
+/// `control::condition`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConditionFile {
+    /// Watch this axis' friction at all.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// Steady sliding time each comparison is made over [s].
+    #[serde(default = "default_condition_window_s")]
+    pub window_s: f64,
+    /// Steady sliding time a baseline is learnt over [s].
+    #[serde(default = "default_condition_window_s")]
+    pub learn_s: f64,
+    /// Drift of the sliding level (either way) that raises the warning [% of the baseline].
+    #[serde(default = "default_condition_warn_pct")]
+    pub warn_pct: f64,
+    /// Drift that raises the alarm [%].
+    #[serde(default = "default_condition_alarm_pct")]
+    pub alarm_pct: f64,
+    /// How far below its threshold the drift must fall to clear it [% points].
+    #[serde(default = "default_condition_hysteresis_pct")]
+    pub hysteresis_pct: f64,
+    /// Slowest reference speed counted as sliding [rad/s].
+    #[serde(default = "default_condition_min_speed")]
+    pub min_speed_rad_s: f64,
+    /// Largest reference acceleration counted as steady [rad/s^2].
+    #[serde(default = "default_condition_steady_accel")]
+    pub steady_accel_rad_s2: f64,
+}
+
+impl Default for ConditionFile {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            window_s: default_condition_window_s(),
+            learn_s: default_condition_window_s(),
+            warn_pct: default_condition_warn_pct(),
+            alarm_pct: default_condition_alarm_pct(),
+            hysteresis_pct: default_condition_hysteresis_pct(),
+            min_speed_rad_s: default_condition_min_speed(),
+            steady_accel_rad_s2: default_condition_steady_accel(),
+        }
+    }
+}
+
+fn default_condition_window_s() -> f64 {
+    control::condition::MonitorConfig::default().window_s
+}
+fn default_condition_warn_pct() -> f64 {
+    control::condition::MonitorConfig::default().warn_pct
+}
+fn default_condition_alarm_pct() -> f64 {
+    control::condition::MonitorConfig::default().alarm_pct
+}
+fn default_condition_hysteresis_pct() -> f64 {
+    control::condition::MonitorConfig::default().hysteresis_pct
+}
+fn default_condition_min_speed() -> f64 {
+    control::condition::MonitorConfig::default().min_speed_rad_s
+}
+fn default_condition_steady_accel() -> f64 {
+    control::condition::MonitorConfig::default().steady_accel_radps2
 }
 
 /// 0.05 deg: about 18 counts of the default 2^17-count encoder.

@@ -202,7 +202,30 @@ impl Settings {
             }
         }
         settings.choose_layouts(&shown)?;
+        settings.read_baselines(path)?;
         Ok(settings)
+    }
+
+    /// Resolves the friction baseline file against `config`'s directory (`<stem>.baseline.toml`
+    /// when not given) and gives each monitored axis the baseline it holds for it.
+    fn read_baselines(&mut self, config: &Path) -> Result<(), SettingsError> {
+        let file = match self.friction_baseline_file.take() {
+            Some(p) if p.is_relative() => config.parent().unwrap_or(Path::new("")).join(p),
+            Some(p) => p,
+            None => crate::baseline::default_path(config),
+        };
+        let kept = crate::baseline::read(&file).map_err(|reason| SettingsError::Invalid {
+            path: file.display().to_string(),
+            key: "gateway.friction_baseline".into(),
+            reason,
+        })?;
+        for a in self.buses.iter_mut().flat_map(|b| b.axes.iter_mut()) {
+            if a.condition.is_some() {
+                a.friction_baseline = kept.get(&a.name).map(|r| r.levels());
+            }
+        }
+        self.friction_baseline_file = Some(file);
+        Ok(())
     }
 
     /// Decides every `pdo_layout = "auto"` bus left for the drives' EDS files

@@ -1373,3 +1373,102 @@ fn shared_of(n: usize) -> f64 {
     }
     load(&text).unwrap().buses[0].plan().load().load
 }
+
+#[test]
+fn condition_monitoring_is_on_by_default_and_its_keys_are_checked_by_name() {
+    let s = load(MINIMAL).unwrap();
+    let a = &s.buses[0].axes[0];
+    assert_eq!(
+        a.condition,
+        Some(control::condition::MonitorConfig::default())
+    );
+    assert_eq!(
+        (a.friction_baseline, s.friction_baseline_file),
+        (None, None)
+    );
+    let off = load(&format!("{MINIMAL}condition = {{ enabled = false }}\n")).unwrap();
+    assert_eq!(off.buses[0].axes[0].condition, None);
+    for (text, key, says) in [
+        (
+            "condition = { alarm_pct = 20.0 }",
+            "bus[0].axis[0].condition.alarm_pct",
+            "above warn_pct (25)",
+        ),
+        (
+            "condition = { hysteresis_pct = 30.0 }",
+            "bus[0].axis[0].condition.hysteresis_pct",
+            "never clear",
+        ),
+        (
+            "condition = { window_s = 0.1 }",
+            "bus[0].axis[0].condition.window_s",
+            "from 1 to",
+        ),
+        (
+            "condition = { learn_s = -1.0 }",
+            "bus[0].axis[0].condition.learn_s",
+            "from 1 to",
+        ),
+    ] {
+        let (k, reason) = refusal(&format!("{MINIMAL}{text}\n"));
+        assert_eq!(k, key, "{text}: {reason}");
+        assert!(reason.contains(says), "{text}: {reason}");
+    }
+    let (k, _) = refusal(&format!("[gateway]\nfriction_baseline = \" \"\n{MINIMAL}"));
+    assert_eq!(k, "gateway.friction_baseline");
+}
+
+#[test]
+fn the_baseline_file_beside_the_configuration_gives_each_axis_its_baseline() {
+    let dir =
+        std::env::temp_dir().join(format!("linegate-settings-baseline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("line.toml");
+    let two = format!("{MINIMAL}\n[[bus.axis]]\nname = \"infeed\"\nnode_id = 2\ncondition = {{ enabled = false }}\n");
+    std::fs::write(&config, &two).unwrap();
+    // No file yet: nothing to judge against, and where it will be written.
+    let s = Settings::load(&config).unwrap();
+    assert_eq!(
+        s.friction_baseline_file,
+        Some(dir.join("line.baseline.toml"))
+    );
+    assert_eq!(s.buses[0].axes[0].friction_baseline, None);
+    std::fs::write(
+        dir.join("line.baseline.toml"),
+        "[axis.knife]\nsliding_nm = 0.35\nviscous_nm_s_rad = 0.02\n[axis.infeed]\nsliding_nm = 1.0\nviscous_nm_s_rad = 0.0\n",
+    )
+    .unwrap();
+    let s = Settings::load(&config).unwrap();
+    let axes = &s.buses[0].axes;
+    assert_eq!(
+        axes[0].friction_baseline,
+        Some(control::condition::FrictionLevels {
+            sliding_nm: 0.35,
+            viscous_nm_s_rad: 0.02
+        })
+    );
+    assert_eq!(axes[1].friction_baseline, None, "not monitored: not given");
+    // A broken file is refused, named.
+    std::fs::write(
+        dir.join("line.baseline.toml"),
+        "[axis.knife]\nsliding_nm = \"x\"\n",
+    )
+    .unwrap();
+    match Settings::load(&config) {
+        Err(SettingsError::Invalid { path, key, .. }) => {
+            assert!(path.ends_with("line.baseline.toml"), "{path}");
+            assert_eq!(key, "gateway.friction_baseline");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Given elsewhere, relative to the configuration's directory.
+    std::fs::write(
+        &config,
+        format!("[gateway]\nfriction_baseline = \"state/b.toml\"\n{two}"),
+    )
+    .unwrap();
+    let s = Settings::load(&config).unwrap();
+    assert_eq!(s.friction_baseline_file, Some(dir.join("state/b.toml")));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -34,6 +34,11 @@ pub struct Settings {
     pub modbus: Option<ModbusSettings>,
     /// `metrics.listen`: where the Prometheus endpoint listens (none: off).
     pub metrics_listen: Option<SocketAddr>,
+    /// The file the axes' friction baselines are kept in (`gateway.friction_baseline`, resolved
+    /// against the configuration file's directory by [`Settings::load`](super::Settings::load),
+    /// which also puts `<config stem>.baseline.toml` there when the key is left out); none:
+    /// the baselines are learnt again at every start (the embedded demo).
+    pub friction_baseline_file: Option<std::path::PathBuf>,
     pub buses: Vec<BusSettings>,
 }
 
@@ -450,6 +455,10 @@ pub struct AxisSettings {
     /// A modulo axis' period [user units] (`limits.modulo`): the PLC sees its position within
     /// `[0, modulo)` and a turn count, and moves to targets in that range by a direction.
     pub modulo: Option<control::motion::modulo::Modulo>,
+    /// Condition monitoring of the axis' friction (`condition`); none: off.
+    pub condition: Option<control::condition::MonitorConfig>,
+    /// The baseline it is judged against, as read from the baseline file (none: learnt).
+    pub friction_baseline: Option<control::condition::FrictionLevels>,
 }
 
 impl AxisSettings {
@@ -637,12 +646,22 @@ impl Settings {
                 )
             }
         };
+        let friction_baseline_file = match f.gateway.friction_baseline.as_deref() {
+            Some(p) if p.trim().is_empty() => {
+                return refuse(
+                    "gateway.friction_baseline",
+                    "is empty, must be the path of the baseline file (left out: <config>.baseline.toml)",
+                )
+            }
+            p => p.map(std::path::PathBuf::from),
+        };
         Ok(Settings {
             gateway_name: f.gateway.name,
             status_interval,
             realtime,
             modbus,
             metrics_listen,
+            friction_baseline_file,
             buses,
         })
     }
@@ -1827,5 +1846,57 @@ fn validate_axis(
         dcf_skipped: Vec::new(),
         store_parameters: a.store_parameters,
         modulo,
+        condition: validate_condition(&k("condition"), &a.condition)?,
+        friction_baseline: None,
     })
+}
+
+/// `[bus.axis.condition]`: the thresholds in order (a warning below the alarm, a hysteresis
+/// below the warning), windows of at least a second.
+fn validate_condition(
+    key: &str,
+    c: &super::file::ConditionFile,
+) -> Result<Option<control::condition::MonitorConfig>, Refusal> {
+    if !c.enabled {
+        return Ok(None);
+    }
+    let k = |f: &str| format!("{key}.{f}");
+    let window_s = check_positive(&k("window_s"), c.window_s, 1.0, 86_400.0, "s")?;
+    let learn_s = check_positive(&k("learn_s"), c.learn_s, 1.0, 86_400.0, "s")?;
+    let warn_pct = check_positive(&k("warn_pct"), c.warn_pct, 1.0, 1000.0, "%")?;
+    let alarm_pct = check_positive(&k("alarm_pct"), c.alarm_pct, 1.0, 1000.0, "%")?;
+    if alarm_pct <= warn_pct {
+        return refuse(
+            k("alarm_pct"),
+            format!("is {alarm_pct}, must be above warn_pct ({warn_pct})"),
+        );
+    }
+    let hysteresis_pct = check_range(&k("hysteresis_pct"), c.hysteresis_pct, 0.0, 1000.0, "%")?;
+    if hysteresis_pct >= warn_pct {
+        return refuse(
+            k("hysteresis_pct"),
+            format!("is {hysteresis_pct}, must be below warn_pct ({warn_pct}): the warning would never clear"),
+        );
+    }
+    Ok(Some(control::condition::MonitorConfig {
+        min_speed_rad_s: check_positive(
+            &k("min_speed_rad_s"),
+            c.min_speed_rad_s,
+            1e-4,
+            1e4,
+            "rad/s",
+        )?,
+        steady_accel_radps2: check_positive(
+            &k("steady_accel_rad_s2"),
+            c.steady_accel_rad_s2,
+            1e-4,
+            1e6,
+            "rad/s^2",
+        )?,
+        window_s,
+        learn_s,
+        warn_pct,
+        alarm_pct,
+        hysteresis_pct,
+    }))
 }
