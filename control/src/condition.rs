@@ -3,7 +3,8 @@
 //! before they stop the machine.
 //!
 //! What is measured: the torque the position loop commands at a steady reference speed (|v|
-//! at least `min_speed_rad_s`, the reference's acceleration below `steady_accel_radps2`),
+//! at least `min_speed_rad_s`, the reference's acceleration below `steady_accel_radps2`, the
+//! measured speed within 20 % of the reference's),
 //! where it is what the friction and the process load take in the direction of motion. A
 //! least-squares line through (|v|, torque) over a sliding window gives the sliding level (its
 //! intercept: the Coulomb level when the speeds spread, the torque to slide at the one speed
@@ -250,8 +251,12 @@ impl FrictionMonitor {
         if !(v_ref.is_finite() && a_ref.is_finite() && v.is_finite() && torque_nm.is_finite()) {
             return None;
         }
-        let steady =
-            v_ref.abs() >= self.cfg.min_speed_rad_s && a_ref.abs() <= self.cfg.steady_accel_radps2;
+        // Steady, and following: an axis off its reference by more than a fifth of the speed
+        // (catching up after a stall of the computer, a jam it pushes against) is commanded
+        // the torque to correct that, not the torque to slide.
+        let steady = v_ref.abs() >= self.cfg.min_speed_rad_s
+            && a_ref.abs() <= self.cfg.steady_accel_radps2
+            && (v - v_ref).abs() <= 0.2 * v_ref.abs();
         if !steady {
             return None;
         }

@@ -983,4 +983,30 @@ fn a_friction_drift_trips_the_warning_then_the_alarm_and_the_clean_axis_nothing(
     for s in &st {
         assert_eq!((s.fault_code, s.status & sb::FAULT), (0, 0), "{s:?}");
     }
+    // After the repair (here: the drift stays), the PLC's relearn: the knife learns its new
+    // level as the baseline and is normal again.
+    for k in 0..9000usize {
+        if k % 3000 == 0 {
+            edges += 1;
+        }
+        let c = AxisCommand {
+            command: cb::ENABLE,
+            target_position: if edges % 2 == 1 { target } else { 0.0 },
+            velocity_limit: 2f64.to_degrees(),
+            start_edges: edges,
+            ..Default::default()
+        };
+        let relearn = AxisCommand {
+            relearn_edges: 1,
+            ..c
+        };
+        b.cycle(&[Some(relearn), Some(c)]);
+        if k == 0 {
+            let st = b.engine.statuses()[0];
+            assert_eq!(st.friction_condition, Condition::Learning.code(), "{st:?}");
+        }
+    }
+    let st = b.engine.statuses()[0];
+    assert_eq!(st.friction_condition, Condition::Normal.code(), "{st:?}");
+    assert!(st.friction_baseline_nm > 0.5, "the drifted level: {st:?}");
 }

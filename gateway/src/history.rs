@@ -327,6 +327,32 @@ mod tests {
     }
 
     #[test]
+    fn a_friction_warning_an_alarm_and_their_end_are_events_learning_is_not() {
+        let mut tr = Transitions::default();
+        let at = Offsets {
+            axis: 1,
+            group: 0,
+            heater: 0,
+            bus: 0,
+        };
+        let health = BusHealth::default();
+        let mut out = Vec::new();
+        for condition in [0, 1, 2, 2, 3, 2, 1, 0, 1] {
+            let a = AxisStatus {
+                friction_condition: condition,
+                ..Default::default()
+            };
+            tr.observe(|| 9, at, &[a], &[], &[], &health, None, &mut out);
+        }
+        let got: Vec<(u16, u16, u16)> = out
+            .iter()
+            .map(|e| (e.event(), e.source & 0xFF, e.code))
+            .collect();
+        let f = event::FRICTION;
+        assert_eq!(got, vec![(f, 1, 2), (f, 1, 3), (f, 1, 2), (f, 1, 1)]);
+    }
+
+    #[test]
     fn a_bus_fault_and_a_watchdog_expiry_and_their_ends() {
         let mut tr = Transitions::default();
         let at = Offsets {

@@ -901,3 +901,31 @@ fn a_modulo_axis_reads_its_position_within_the_period_and_its_turns() {
     );
     linear.write(112, &[0], &status, &mut cmds).unwrap();
 }
+
+#[test]
+fn the_relearn_command_is_counted_needs_no_bus_and_is_refused_where_nothing_is_monitored() {
+    let (map, mut status, mut cmds) = setup("");
+    status.axes[0].status = 0; // offline: relearning asks nothing of the drive
+    map.write(114, &[1], &status, &mut cmds).unwrap();
+    map.write(114, &[0], &status, &mut cmds).unwrap();
+    map.write(114, &[1], &status, &mut cmds).unwrap();
+    map.write(114, &[1], &status, &mut cmds).unwrap(); // held: no new edge
+    assert_eq!(cmds.axes[0].relearn_edges, 2);
+    assert_eq!(
+        map.write(114, &[2], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    let off = CONFIG.replace(
+        "node_id = 3\n",
+        "node_id = 3\ncondition = { enabled = false }\n",
+    );
+    let s = Settings::from_toml_str(&off, "t.toml", Some(HashMap::new())).unwrap();
+    let map = RegisterMap::new(&s);
+    let before = cmds.clone();
+    assert_eq!(
+        map.write(114, &[1], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(cmds, before);
+    map.write(114, &[0], &status, &mut cmds).unwrap();
+}
