@@ -94,6 +94,18 @@ impl Condition {
         self as u16
     }
 
+    /// The condition of a [`Condition::code`]; `None` for a code no condition has.
+    pub fn from_code(code: u16) -> Option<Condition> {
+        [
+            Condition::Learning,
+            Condition::Normal,
+            Condition::Warning,
+            Condition::Alarm,
+        ]
+        .into_iter()
+        .find(|c| c.code() == code)
+    }
+
     /// The condition in words (logs, the status view).
     pub fn name(self) -> &'static str {
         match self {

@@ -434,6 +434,8 @@ fn groups_and_heaters_get_their_documented_defaults() {
     let b = &s.buses[0];
     let g = &b.groups[0];
     assert_eq!(g.joints, [0, 1]);
+    // A joint's torque is the group's computed torque, not the torque to slide.
+    assert!(b.axes.iter().all(|a| a.condition.is_none()));
     assert_eq!(g.controller, GroupController::CtRbf);
     assert_eq!(g.model, control::arm::plant::ArmParams::default());
     assert_eq!((g.kp, g.kv, g.lyapunov_q), (9.0, 6.0, 50.0));

@@ -1120,6 +1120,11 @@ fn validate_bus(
         }
         groups.push(group);
     }
+    // A joint's torque is its group's computed torque (inertia, gravity, the coupling of the
+    // other joint): not the torque to slide, so its friction is not monitored.
+    for &j in &joint_of {
+        axes[j].condition = None;
+    }
     let mut heaters = Vec::new();
     for (i, h) in b.heater.iter().enumerate() {
         let hkey = format!("{key}.heater[{i}]");

@@ -131,6 +131,10 @@ fn axis_row(a: &Axis) -> Vec<String> {
         num(a.sigma0_nm_per_rad, 1),
         num(a.sigma1_nm_s_per_rad, 3),
         num(a.sigma2_nm_s_per_rad, 4),
+        match a.wear.as_str() {
+            "learning" | "off" => a.wear.clone(),
+            w => format!("{w} {:+.1} %", a.wear_drift_pct),
+        },
         fault,
     ]
 }
@@ -316,13 +320,14 @@ pub fn render(s: &Snapshot) -> String {
             ("SIGMA0", R),
             ("SIGMA1", R),
             ("SIGMA2", R),
+            ("WEAR", L),
             ("FAULT", L),
         ],
         &rows,
     );
     let _ = writeln!(
         out,
-        "  torque and its friction compensation in N m; friction estimates (LuGre) sigma0 in N m/rad, sigma1 and sigma2 in N m s/rad"
+        "  torque and its friction compensation in N m; friction estimates (LuGre) sigma0 in N m/rad, sigma1 and sigma2 in N m s/rad; wear: the friction condition and the torque to slide against its baseline"
     );
     if !s.groups.is_empty() {
         out.push('\n');

@@ -282,6 +282,10 @@ pub struct Axis {
     pub sigma1_nm_s_per_rad: f64,
     pub sigma2_nm_s_per_rad: f64,
     pub compute_us: f64,
+    /// Condition monitoring of the friction: `off`, `learning`, `normal`, `warning` or
+    /// `alarm`, and the torque to slide against its baseline [%].
+    pub wear: String,
+    pub wear_drift_pct: f64,
 }
 
 /// One arm group; `[k]` is joint `k + 1`.
@@ -491,6 +495,11 @@ impl Snapshot {
                     sigma1_nm_s_per_rad: v(f(AxisField::Sigma1)),
                     sigma2_nm_s_per_rad: v(f(AxisField::Sigma2)),
                     compute_us: v(f(AxisField::ComputeTime)),
+                    wear: match (names.monitored[i], v(f(AxisField::FrictionCondition))) {
+                        (false, _) => "off".into(),
+                        (true, c) => wear_name(c).into(),
+                    },
+                    wear_drift_pct: v(f(AxisField::FrictionDrift)),
                 }
             })
             .collect();
@@ -600,11 +609,18 @@ struct GroupName {
 }
 
 /// The configured names of a configuration's units, in register-map order, with their bus.
+/// The friction condition's code in words (`control::condition::Condition`).
+fn wear_name(code: f64) -> &'static str {
+    control::condition::Condition::from_code(code as u16).map_or("unknown", |c| c.name())
+}
+
 struct Names {
     buses: Vec<String>,
     axes: Vec<(String, String)>,
     /// Each axis' modulo period, if it is a modulo axis.
     modulo: Vec<Option<f64>>,
+    /// Whether each axis' friction is monitored (`condition`).
+    monitored: Vec<bool>,
     groups: Vec<GroupName>,
     heaters: Vec<(String, String)>,
 }
@@ -615,6 +631,7 @@ impl Names {
             buses: Vec::new(),
             axes: Vec::new(),
             modulo: Vec::new(),
+            monitored: Vec::new(),
             groups: Vec::new(),
             heaters: Vec::new(),
         };
@@ -624,6 +641,7 @@ impl Names {
             for a in &bus.axes {
                 names.axes.push((a.name.clone(), bus.name.clone()));
                 names.modulo.push(a.modulo.map(|m| m.period()));
+                names.monitored.push(a.condition.is_some());
             }
             for g in &bus.groups {
                 names.groups.push(GroupName {
