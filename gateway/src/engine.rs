@@ -48,6 +48,8 @@ pub struct BusCommands {
     pub axes: Vec<Option<AxisCommand>>,
     pub groups: Vec<Option<GroupCommand>>,
     pub heaters: Vec<Option<HeaterCommand>>,
+    /// The bus' virtual masters' commands.
+    pub masters: Vec<Option<crate::image::MasterCommand>>,
 }
 
 /// Where an axis' drive is in its life.
@@ -298,6 +300,8 @@ pub struct BusEngine {
     shared: Vec<SharedTorques>,
     cycles: u64,
     late_tpdos: u64,
+    /// The virtual masters of the bus' lines, stepped first every cycle.
+    masters: Vec<crate::line_master::MasterRuntime>,
 }
 
 impl std::fmt::Debug for BusEngine {
@@ -421,6 +425,11 @@ impl BusEngine {
             shared: SharedTorques::for_slots(&torque_slots),
             cycles: 0,
             late_tpdos: 0,
+            masters: bus
+                .masters
+                .iter()
+                .map(|m| crate::line_master::MasterRuntime::new(m.clone(), bus.cycle.as_secs_f64()))
+                .collect(),
         }
     }
 
@@ -475,6 +484,7 @@ impl BusEngine {
             axes: commands.to_vec(),
             groups: vec![None; self.groups.len()],
             heaters: vec![None; self.slots.len() - self.n_axes],
+            masters: vec![None; self.masters.len()],
         };
         self.compute_all(now, &all);
     }
@@ -482,6 +492,10 @@ impl BusEngine {
     /// Steps every group, axis and heater with the PLC's commands and queues the RPDOs.
     pub fn compute_all(&mut self, now: Instant, commands: &BusCommands) {
         self.note_takeovers(commands);
+        // The virtual masters first: the axes geared to them follow this cycle's state.
+        for (m, master) in self.masters.iter_mut().enumerate() {
+            master.step(commands.masters.get(m).and_then(|c| c.as_ref()));
+        }
         // Groups first: they give their joints this cycle's commands, references and torques.
         let joint_cmds = &mut self.joint_cmds;
         for (g, group) in self.groups.iter_mut().enumerate() {
@@ -1035,6 +1049,24 @@ impl BusEngine {
                     Unit::Axis(_) => None,
                 }),
         );
+    }
+
+    /// Every virtual master's status, in configuration order.
+    pub fn master_statuses(&self) -> Vec<crate::image::MasterStatus> {
+        let mut v = Vec::new();
+        self.master_statuses_into(&mut v);
+        v
+    }
+
+    /// [`master_statuses`](Self::master_statuses) into `out` (cleared first).
+    pub fn master_statuses_into(&self, out: &mut Vec<crate::image::MasterStatus>) {
+        out.clear();
+        out.extend(self.masters.iter().map(|m| m.status()));
+    }
+
+    /// Virtual master `m` of this bus.
+    pub fn line_master(&self, m: usize) -> Option<&crate::line_master::MasterRuntime> {
+        self.masters.get(m)
     }
 
     /// Every node's link (axes, then heaters).

@@ -197,6 +197,25 @@ impl Bench {
         );
     }
 
+    /// A cycle with every unit's commands (as the runner gives them).
+    fn cycle_all(&mut self, cmds: &BusCommands) {
+        self.now = self.now + Duration::from_millis(1);
+        for d in &mut self.drives {
+            if d.alive {
+                d.node.handle_timeout(self.now);
+            }
+        }
+        if self.engine.poll_timeout().is_some_and(|t| t <= self.now) {
+            self.engine.handle_timeout(self.now);
+        }
+        self.engine.begin_cycle(self.now);
+        self.deliver();
+        self.engine.compute_all(self.now, cmds);
+        self.deliver();
+        self.events
+            .extend(std::iter::from_fn(|| self.engine.poll_event()));
+    }
+
     fn run(&mut self, ms: usize, cmds: &[Option<AxisCommand>]) {
         for _ in 0..ms {
             self.cycle(cmds);
@@ -894,4 +913,120 @@ fn the_sync_counter_runs_from_one_to_its_overflow() {
     let counters: Vec<u8> = sent.iter().map(|f| f.data()[0]).collect();
     assert_eq!(counters, [1, 2, 3, 1, 2, 3, 1]);
     assert_eq!(&sent[..3], engine.sync_frames().as_slice());
+}
+
+/// A line's virtual master on the bus of [`CONFIG`]: 250 mm a product, 500 mm/s^2, quick stop
+/// at 2000 mm/s^2, up to 200 products/min.
+const LINE: &str = r#"
+[[bus.virtual_master]]
+name = "wrapper"
+pitch = 250.0
+acceleration = 500.0
+quick_stop_deceleration = 2000.0
+max_ppm = 200.0
+"#;
+
+/// The bus' commands with the master's `command` and rate `ppm` (edges counted as the map does).
+fn master_cmds(command: u16, ppm: f64, edges: (u32, u32)) -> BusCommands {
+    BusCommands {
+        axes: vec![None; 2],
+        groups: vec![],
+        heaters: vec![],
+        masters: vec![Some(crate::image::MasterCommand {
+            command,
+            ppm,
+            start_edges: edges.0,
+            stop_edges: edges.1,
+            plc: true,
+        })],
+    }
+}
+
+fn line_bench() -> Bench {
+    Bench::with(
+        &format!("{CONFIG}{LINE}"),
+        vec![SimDrive::new(1), SimDrive::new(2)],
+    )
+}
+
+#[test]
+fn a_virtual_master_ramps_to_the_plcs_rate_counts_products_and_stops() {
+    use crate::image::master_command_bits as mb;
+    let mut b = line_bench();
+    let st = |b: &Bench| b.engine.master_statuses()[0];
+    // Nothing before the PLC starts it, whatever the rate.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(0, 120.0, (0, 0)));
+    }
+    assert_eq!(st(&b).state, 0);
+    assert_eq!(st(&b).velocity_ppm, 0.0);
+    // 120 products/min at 250 mm is 500 mm/s, reached in 1 s at 500 mm/s^2.
+    for _ in 0..500 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 0)));
+    }
+    let half = st(&b);
+    println!("after 0.5 s: {half:?}");
+    assert_eq!(half.state, 1, "accelerating");
+    assert!((half.velocity_ppm - 60.0).abs() < 1e-6, "{half:?}");
+    for _ in 0..2600 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 0)));
+    }
+    // 3.1 s: 250 mm of ramp, then 2.1 s at 500 mm/s: 1300 mm, 5 products and 50 mm.
+    let run = st(&b);
+    println!("after 3.1 s: {run:?}");
+    assert_eq!(run.state, 2, "at velocity");
+    assert!((run.velocity_ppm - 120.0).abs() < 1e-9, "{run:?}");
+    assert_eq!(run.products, 5, "{run:?}");
+    assert!((run.position - 50.0).abs() < 1e-6, "{run:?}");
+    // A stop ramps down in 1 s over 250 mm: 1550 mm, 6 products and 50 mm.
+    for _ in 0..999 {
+        b.cycle_all(&master_cmds(mb::START | mb::STOP, 120.0, (1, 1)));
+    }
+    assert_eq!(st(&b).state, 4, "stopping, {:?}", st(&b));
+    b.cycle_all(&master_cmds(mb::START | mb::STOP, 120.0, (1, 1)));
+    let stopped = st(&b);
+    println!("stopped: {stopped:?}");
+    assert_eq!(stopped.state, 0, "{stopped:?}");
+    assert_eq!(stopped.velocity_ppm, 0.0);
+    assert_eq!(stopped.products, 6, "{stopped:?}");
+    assert!((stopped.position - 50.0).abs() < 1e-6, "{stopped:?}");
+    // START still set is no new edge: the master stays at standstill.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 1)));
+    }
+    assert_eq!(st(&b).state, 0);
+}
+
+#[test]
+fn a_quick_stop_brings_the_master_to_standstill_at_its_deceleration_and_refuses_a_start() {
+    use crate::image::master_command_bits as mb;
+    let mut b = line_bench();
+    let st = |b: &Bench| b.engine.master_statuses()[0];
+    for _ in 0..2000 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 0)));
+    }
+    assert_eq!(st(&b).state, 2);
+    // 500 mm/s down at 2000 mm/s^2: 250 ms (a normal stop would take 1 s).
+    for _ in 0..249 {
+        b.cycle_all(&master_cmds(mb::START | mb::QUICK_STOP, 120.0, (1, 0)));
+    }
+    let braking = st(&b);
+    assert_eq!(braking.state, 5, "quick stopping: {braking:?}");
+    assert!(
+        braking.velocity_ppm > 0.0 && braking.velocity_ppm < 1.0,
+        "{braking:?}"
+    );
+    b.cycle_all(&master_cmds(mb::START | mb::QUICK_STOP, 120.0, (1, 0)));
+    assert_eq!(st(&b).state, 0, "{:?}", st(&b));
+    // A start edge while the quick stop is held is refused.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(mb::START | mb::QUICK_STOP, 120.0, (2, 0)));
+    }
+    assert_eq!(st(&b).state, 0);
+    assert_eq!(st(&b).velocity_ppm, 0.0);
+    // Released, a fresh edge starts it.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (3, 0)));
+    }
+    assert_eq!(st(&b).state, 1, "{:?}", st(&b));
 }

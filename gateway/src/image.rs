@@ -153,6 +153,54 @@ pub mod heater_alarm_bits {
     pub const UNSUPERVISED: u16 = 1 << 6;
 }
 
+/// Bits of `masterN.command` (holding register), set by the PLC.
+pub mod master_command_bits {
+    /// Rising edge: start, ramping to `ppm` (MC_MoveVelocity on the virtual axis); refused
+    /// while a stop or quick stop is under way or the quick stop bit is set.
+    pub const START: u16 = 1 << 0;
+    /// Rising edge: ramp to standstill at the configured acceleration (MC_Stop).
+    pub const STOP: u16 = 1 << 1;
+    /// While set: ramp to standstill at the quick-stop deceleration, and refuse a start.
+    pub const QUICK_STOP: u16 = 1 << 2;
+    pub const ALL: u16 = 0x07;
+}
+
+/// The values of `masterN.state`, from `control::motion::master::MasterStatus`.
+pub const MASTER_STATE_NAMES: [&str; 6] = [
+    "standstill",
+    "accelerating",
+    "at velocity",
+    "decelerating",
+    "stopping",
+    "quick stopping",
+];
+
+/// What the PLC commands for one virtual master.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MasterCommand {
+    pub command: u16,
+    /// Target rate [products/min], 0 to the master's `max_ppm`.
+    pub ppm: f64,
+    /// Counted rising edges of START and STOP (see [`AxisCommand::start_edges`]).
+    pub start_edges: u32,
+    pub stop_edges: u32,
+    /// The PLC has written this block (see [`AxisCommand::plc`]).
+    pub plc: bool,
+}
+
+/// What the PLC reads of one virtual master.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MasterStatus {
+    /// [`MASTER_STATE_NAMES`] index.
+    pub state: u16,
+    /// Velocity [products/min].
+    pub velocity_ppm: f64,
+    /// Products since the start (whole pitches run).
+    pub products: i64,
+    /// Position within the current product [master units, 0 to below the pitch].
+    pub position: f64,
+}
+
 /// What the PLC commands for one arm group (each joint in its axis' user units).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GroupCommand {
@@ -266,6 +314,7 @@ pub struct CommandImage {
     pub axes: Vec<AxisCommand>,
     pub groups: Vec<GroupCommand>,
     pub heaters: Vec<HeaterCommand>,
+    pub masters: Vec<MasterCommand>,
 }
 
 impl CommandImage {
@@ -276,11 +325,13 @@ impl CommandImage {
             axes,
             groups,
             heaters,
+            masters,
         } = other;
         self.watchdog = *watchdog;
         self.axes.clone_from(axes);
         self.groups.clone_from(groups);
         self.heaters.clone_from(heaters);
+        self.masters.clone_from(masters);
     }
 }
 
@@ -527,6 +578,7 @@ pub struct StatusSnapshot {
     pub axes: Vec<AxisStatus>,
     pub groups: Vec<GroupStatus>,
     pub heaters: Vec<HeaterStatus>,
+    pub masters: Vec<MasterStatus>,
 }
 
 impl StatusSnapshot {
@@ -538,6 +590,7 @@ impl StatusSnapshot {
             axes,
             groups,
             heaters,
+            masters,
         } = other;
         let GatewayStatus {
             cycle_counter,
@@ -569,6 +622,7 @@ impl StatusSnapshot {
         self.axes.clone_from(axes);
         self.groups.clone_from(groups);
         self.heaters.clone_from(heaters);
+        self.masters.clone_from(masters);
     }
 }
 
@@ -708,6 +762,18 @@ impl ProcessImage {
 
     /// An image for `axes` axes, `groups` arm groups, `heaters` heaters and `buses` buses.
     pub fn with_units(axes: usize, groups: usize, heaters: usize, buses: usize) -> Arc<Self> {
+        Self::with_masters(axes, groups, heaters, 0, buses)
+    }
+
+    /// An image for `axes` axes, `groups` arm groups, `heaters` heaters, `masters` virtual
+    /// masters and `buses` buses.
+    pub fn with_masters(
+        axes: usize,
+        groups: usize,
+        heaters: usize,
+        masters: usize,
+        buses: usize,
+    ) -> Arc<Self> {
         let status = StatusSnapshot {
             gateway: GatewayStatus {
                 bus_load: vec![0.0; buses],
@@ -719,6 +785,7 @@ impl ProcessImage {
             axes: vec![AxisStatus::default(); axes],
             groups: vec![GroupStatus::default(); groups],
             heaters: vec![HeaterStatus::default(); heaters],
+            masters: vec![MasterStatus::default(); masters],
         };
         Arc::new(Self {
             status: ArcSwap::from_pointee(status),
@@ -727,6 +794,7 @@ impl ProcessImage {
                 axes: vec![AxisCommand::default(); axes],
                 groups: vec![GroupCommand::default(); groups],
                 heaters: vec![HeaterCommand::default(); heaters],
+                masters: vec![MasterCommand::default(); masters],
             }),
             command_seq: AtomicU64::new(0),
             controller: AtomicU64::new(0),

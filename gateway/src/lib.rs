@@ -21,6 +21,7 @@ pub mod group;
 pub mod heater;
 pub mod history;
 pub mod image;
+pub mod line_master;
 pub mod logging;
 pub mod lss_master;
 pub mod metrics;

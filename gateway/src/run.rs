@@ -472,10 +472,11 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
     let total = |f: fn(&crate::settings::BusSettings) -> usize| -> usize {
         settings.buses.iter().map(f).sum()
     };
-    let image = ProcessImage::with_units(
+    let image = ProcessImage::with_masters(
         total(|b| b.axes.len()),
         total(|b| b.groups.len()),
         total(|b| b.heaters.len()),
+        total(|b| b.masters.len()),
         settings.buses.len(),
     );
     image.update_status(|s| {
@@ -533,6 +534,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         tracing::info!(axis, file = %file.display(), "writing a per-cycle trace");
     }
     let (mut offset, mut group_offset, mut heater_offset) = (0, 0, 0);
+    let mut master_offset = 0;
     // The buses whose thread runs (a sim bus that could not be built has none).
     let mut running = Vec::new();
     for (i, bus) in settings.buses.iter().enumerate() {
@@ -542,6 +544,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             axis_offset: offset,
             group_offset,
             heater_offset,
+            master_offset,
             watchdog_timeout: settings.modbus.as_ref().and_then(|m| m.watchdog_timeout),
             spin: Duration::from_micros(50),
             realtime: settings.realtime,
@@ -549,6 +552,7 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         offset += bus.axes.len();
         group_offset += bus.groups.len();
         heater_offset += bus.heaters.len();
+        master_offset += bus.masters.len();
         let link = match open_link(bus) {
             Ok(l) => l,
             Err(e) => {

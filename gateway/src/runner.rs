@@ -11,9 +11,9 @@ use crate::bus_link::{BusLink, LinkEvent};
 use crate::cycle_clock::CycleClock;
 use crate::engine::{BusCommands, BusEngine, EngineEvent};
 use crate::image::{
-    command_bits as cb, group_command_bits as gb, heater_command_bits as hb, timing_bucket,
-    timing_tail_bucket, BusTiming, CommandImage, ProcessImage, TimingFigures, TIMING_BUCKETS,
-    TIMING_TAIL_BUCKETS,
+    command_bits as cb, group_command_bits as gb, heater_command_bits as hb,
+    master_command_bits as mb, timing_bucket, timing_tail_bucket, BusTiming, CommandImage,
+    ProcessImage, TimingFigures, TIMING_BUCKETS, TIMING_TAIL_BUCKETS,
 };
 use crate::pacer::MonoTime;
 use crate::trace::{TraceRow, TraceSender};
@@ -114,6 +114,8 @@ pub struct RunnerConfig {
     pub axis_offset: usize,
     pub group_offset: usize,
     pub heater_offset: usize,
+    /// Index of this bus' first virtual master in the process image.
+    pub master_offset: usize,
     pub watchdog_timeout: Option<Duration>,
     pub spin: Duration,
     pub realtime: crate::settings::Realtime,
@@ -158,6 +160,7 @@ pub fn run_bus(
         axes: vec![None; engine.statuses().len()],
         groups: vec![None; engine.group_statuses().len()],
         heaters: vec![None; engine.heater_statuses().len()],
+        masters: vec![None; engine.master_statuses().len()],
     };
     if link.is_up() {
         engine.start(MonoTime::now().to_instant());
@@ -170,6 +173,7 @@ pub fn run_bus(
     let mut events = Vec::new();
     // The statuses published every cycle, in buffers kept across cycles (no allocation).
     let (mut statuses, mut groups, mut heaters) = (Vec::new(), Vec::new(), Vec::new());
+    let mut masters = Vec::new();
     let mut spares = crate::image::StatusSpares::new(&image);
     let history_at = crate::history::Offsets {
         axis: cfg.axis_offset,
@@ -247,8 +251,21 @@ pub fn run_bus(
             cfg.heater_offset,
             |c| c.plc,
         );
+        pick(
+            &mut cmds.masters,
+            c.map(|c| &c.masters),
+            cfg.master_offset,
+            |c| c.plc,
+        );
         // Motion stops; heaters keep their temperature (see the heater module).
         watchdog.gate(&mut cmds.axes, &mut cmds.groups);
+        // The lines' masters quick stop too (their start bit kept: no edge, so no restart
+        // when the PLC comes back).
+        if wd.expired {
+            for c in cmds.masters.iter_mut().flatten() {
+                c.command |= mb::QUICK_STOP;
+            }
+        }
         // Controlled stop on request: quick stop for a second, then disable.
         if stop.load(Ordering::Relaxed) && stopping.is_none() {
             stopping = Some(tick.cycle);
@@ -273,6 +290,11 @@ pub fn run_bus(
                     0
                 };
                 *c = Some(g);
+            }
+            for c in &mut cmds.masters {
+                let mut m = c.unwrap_or_default();
+                m.command |= mb::QUICK_STOP;
+                *c = Some(m);
             }
             for c in &mut cmds.heaters {
                 let mut h = c.unwrap_or_default();
@@ -400,6 +422,7 @@ pub fn run_bus(
         engine.statuses_into(&mut statuses);
         engine.group_statuses_into(&mut groups);
         engine.heater_statuses_into(&mut heaters);
+        engine.master_statuses_into(&mut masters);
         let (cycles, late_tpdos) = engine.counters();
         if tick.cycle % STATS_EVERY == STATS_EVERY - 1 {
             link.measure_load(MonoTime::now());
@@ -450,6 +473,11 @@ pub fn run_bus(
             }
             for (i, st) in heaters.iter().enumerate() {
                 if let Some(slot) = s.heaters.get_mut(cfg.heater_offset + i) {
+                    *slot = *st;
+                }
+            }
+            for (i, st) in masters.iter().enumerate() {
+                if let Some(slot) = s.masters.get_mut(cfg.master_offset + i) {
                     *slot = *st;
                 }
             }
@@ -558,6 +586,7 @@ mod tests {
                 axis_offset: 0,
                 group_offset: 0,
                 heater_offset: 0,
+                master_offset: 0,
                 watchdog_timeout: None,
                 spin: Duration::from_micros(50),
                 realtime: crate::settings::Realtime::Off,

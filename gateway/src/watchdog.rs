@@ -228,6 +228,7 @@ mod tests {
                 ..Default::default()
             }],
             heaters: vec![],
+            masters: vec![],
         }
     }
 

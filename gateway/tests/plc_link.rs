@@ -97,6 +97,7 @@ impl Link {
                 axis_offset: 0,
                 group_offset: 0,
                 heater_offset: 0,
+                master_offset: 0,
                 watchdog_timeout: Some(timeout),
                 spin: Duration::from_micros(50),
                 realtime: linegate::settings::Realtime::Off,

@@ -116,6 +116,7 @@ impl Line {
             axis_offset: 0,
             group_offset: 0,
             heater_offset: 0,
+            master_offset: 0,
             watchdog_timeout: None,
             spin: Duration::ZERO,
             realtime: linegate::settings::Realtime::Off,

@@ -98,6 +98,7 @@ fn commands(group: u16, controller: u16, heater: Option<HeaterCommand>) -> BusCo
             ..Default::default()
         })],
         heaters: vec![heater],
+        masters: vec![],
     }
 }
 
@@ -190,6 +191,7 @@ fn a_joint_space_move_on_the_simulated_bus_arrives_together_within_tolerance() {
         axes: vec![None; 2],
         groups: vec![Some(*c)],
         heaters: vec![None],
+        masters: vec![],
     };
     // Enabled and holding where the arm rests (0.6, 0.3 rad), learning its load meanwhile.
     for _ in 0..3000 {
@@ -245,6 +247,7 @@ fn the_group_is_in_position_only_at_its_targets_and_never_after_a_stop() {
         axes: vec![None; 2],
         groups: vec![Some(*c)],
         heaters: vec![None],
+        masters: vec![],
     };
     while b.engine.group_statuses()[0].status & gs::ENABLED == 0 {
         b.cycle(&cmds(&cmd));

@@ -5,9 +5,10 @@
 use super::codec::MIN_LIMIT_FRACTION;
 use super::layout::{
     holding, input, Access, AxisField, BusField, DriveErrorsField, Field, GroupField, HeaterField,
-    HistoryField, Indexed, Row, Table, Text, ValueType, LOG_LINES_DROPPED, POSITION_SCALE,
+    HistoryField, Indexed, MasterField, Row, Table, Text, ValueType, LOG_LINES_DROPPED,
+    POSITION_SCALE,
 };
-use crate::settings::{AxisSettings, HeaterSettings};
+use crate::settings::{AxisSettings, HeaterSettings, VirtualMasterSettings};
 
 /// Units made of an axis' user unit (for an axis' rows and a group's joint rows).
 fn user_unit(a: &AxisSettings, _: usize) -> String {
@@ -324,6 +325,77 @@ pub(super) const HEATER_ROWS: &[Row<HeaterSettings, HeaterField>] = &[
     input(14, "setpoint_in_use", ValueType::F32, Text::Fixed("degC"),
         Text::Fixed("setpoint regulated to (0 when not regulating)"),
         HeaterField::SetpointInUse),
+];
+
+/// A virtual master's registers: the PLC's command and rate, and the master's state.
+pub(super) const MASTER_ROWS: &[Row<VirtualMasterSettings, MasterField>] = &[
+    holding(
+        0,
+        "command",
+        ValueType::Bits16,
+        Text::Fixed(""),
+        Text::Of(|m, _| {
+            format!("virtual master {:?}: bit 0 start (rising edge; ramps to ppm; refused while stopping or with bit 2 set), 1 stop (rising edge; ramps to standstill at {} {}/s^2), 2 quick stop (while set; at {} {}/s^2)", m.name, shown(m.config.ramp.accel_mu_per_s2), m.unit, shown(m.config.quick_stop.accel_mu_per_s2), m.unit)
+        }),
+        MasterField::Command,
+    ),
+    holding(
+        1,
+        "ppm",
+        ValueType::F32,
+        Text::Fixed("products/min"),
+        Text::Of(|m, _| {
+            format!("line rate the master runs at once started; 0 to {}; a change while running is ramped to", shown(m.max_ppm))
+        }),
+        MasterField::Ppm,
+    ),
+    input(
+        0,
+        "state",
+        ValueType::U16,
+        Text::Fixed(""),
+        Text::Of(|_, _| {
+            let states: Vec<String> = crate::image::MASTER_STATE_NAMES
+                .iter()
+                .enumerate()
+                .map(|(code, name)| format!("{code} {name}"))
+                .collect();
+            format!("what the master does: {}", states.join(", "))
+        }),
+        MasterField::State,
+    ),
+    input(
+        1,
+        "velocity",
+        ValueType::F32,
+        Text::Fixed("products/min"),
+        Text::Fixed("line rate of the master at the end of the last cycle"),
+        MasterField::Velocity,
+    ),
+    input(
+        3,
+        "products",
+        ValueType::I32,
+        Text::Fixed(""),
+        Text::Fixed(
+            "whole products (pitches) the master has run since the gateway started (wraps at 2^31)",
+        ),
+        MasterField::Products,
+    ),
+    input(
+        5,
+        "position",
+        ValueType::F32,
+        Text::Of(|m, _| m.unit.clone()),
+        Text::Of(|m, _| {
+            format!(
+                "position within the current product, from 0 to below the pitch of {} {}",
+                shown(m.config.pitch_mu),
+                m.unit
+            )
+        }),
+        MasterField::Position,
+    ),
 ];
 
 /// What a bus' rows say of its settings.

@@ -5,12 +5,13 @@ use tokio_modbus::ExceptionCode;
 
 use super::layout::{
     Access, AxisField, BusField, DriveErrorsField, Field, GroupField, HeaterField, HistoryField,
-    Register, Table, ValueType,
+    MasterField, Register, Table, ValueType,
 };
 use super::map::{Exception, RegisterMap};
 use crate::image::{
-    command_bits, group_command_bits, heater_command_bits, heater_status_bits, status_bits,
-    AxisCommand, CommandImage, GroupCommand, HeaterCommand, StatusSnapshot, MOVE_DIRECTIONS,
+    command_bits, group_command_bits, heater_command_bits, heater_status_bits, master_command_bits,
+    status_bits, AxisCommand, CommandImage, GroupCommand, HeaterCommand, MasterCommand,
+    StatusSnapshot, MOVE_DIRECTIONS,
 };
 use crate::settings::{AxisSettings, WordOrder};
 
@@ -91,7 +92,8 @@ impl RegisterMap {
             Field::GatewayStatus => {
                 let taken = commands.axes.iter().any(|c| c.plc)
                     || commands.groups.iter().any(|c| c.plc)
-                    || commands.heaters.iter().any(|c| c.plc);
+                    || commands.heaters.iter().any(|c| c.plc)
+                    || commands.masters.iter().any(|c| c.plc);
                 f64::from(u8::from(g.watchdog_expired) | (u8::from(taken) << 1))
             }
             Field::WatchdogEcho => f64::from(g.watchdog_echo),
@@ -203,6 +205,20 @@ impl RegisterMap {
                     GroupField::TorqueRbf(k) => s.torque_rbf[k],
                     GroupField::MotionTime => s.motion_time_s,
                     GroupField::ComputeTime => s.compute_time_us,
+                }
+            }
+            Field::Master(m, mf) => {
+                let (c, s) = (
+                    commands.masters.get(m).copied().unwrap_or_default(),
+                    status.masters.get(m).copied().unwrap_or_default(),
+                );
+                match mf {
+                    MasterField::Command => f64::from(c.command),
+                    MasterField::Ppm => c.ppm,
+                    MasterField::State => f64::from(s.state),
+                    MasterField::Velocity => s.velocity_ppm,
+                    MasterField::Products => s.products as f64,
+                    MasterField::Position => s.position,
                 }
             }
             Field::Heater(h, hf) => {
@@ -355,6 +371,7 @@ impl RegisterMap {
                 Field::Axis(i, _) => commands.axes[i].plc = true,
                 Field::Group(g, _) => commands.groups[g].plc = true,
                 Field::Heater(h, _) => commands.heaters[h].plc = true,
+                Field::Master(m, _) => commands.masters[m].plc = true,
                 _ => {}
             }
         }
@@ -473,6 +490,25 @@ impl RegisterMap {
                     {
                         c.setpoint_c = v
                     }
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            Field::Master(m, mf) => {
+                let c: &mut MasterCommand = &mut commands.masters[m];
+                match mf {
+                    // A virtual master is always there: no offline refusal.
+                    MasterField::Command => command_write(
+                        v,
+                        master_command_bits::ALL,
+                        true,
+                        &mut c.command,
+                        &mut [
+                            (master_command_bits::START, &mut c.start_edges),
+                            (master_command_bits::STOP, &mut c.stop_edges),
+                        ],
+                    )?,
+                    MasterField::Ppm if within(v, 0.0, self.master_max_ppm[m]) => c.ppm = v,
                     _ => return Err(bad),
                 }
                 Ok(())

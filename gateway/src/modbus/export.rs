@@ -87,6 +87,12 @@ pub const HEATER_ALARM_BITS: &[(u16, &str)] = &[
     (hab::UNSUPERVISED, "unsupervised"),
 ];
 
+pub const MASTER_COMMAND_BITS: &[(u16, &str)] = &[
+    (crate::image::master_command_bits::START, "start"),
+    (crate::image::master_command_bits::STOP, "stop"),
+    (crate::image::master_command_bits::QUICK_STOP, "quick_stop"),
+];
+
 /// The named bits of a register, if it is a bit register with its own tags.
 pub fn bits_of(field: Field) -> Option<&'static [(u16, &'static str)]> {
     Some(match field {
@@ -98,6 +104,7 @@ pub fn bits_of(field: Field) -> Option<&'static [(u16, &'static str)]> {
         Field::Heater(_, HeaterField::Command) => HEATER_COMMAND_BITS,
         Field::Heater(_, HeaterField::Status) => HEATER_STATUS_BITS,
         Field::Heater(_, HeaterField::Alarms) => HEATER_ALARM_BITS,
+        Field::Master(_, super::layout::MasterField::Command) => MASTER_COMMAND_BITS,
         _ => return None,
     })
 }

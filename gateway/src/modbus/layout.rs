@@ -3,7 +3,9 @@
 //! list of a configuration (see [`super::map`] for the map as a whole): each block kind's rows
 //! are a table in [`super::blocks`], placed at the block's base address by [`instantiate`].
 use super::blocks::*;
-use crate::settings::{AxisSettings, GroupSettings, HeaterSettings, Settings};
+use crate::settings::{
+    AxisSettings, GroupSettings, HeaterSettings, Settings, VirtualMasterSettings,
+};
 
 /// First address of axis 0's block.
 pub const AXIS_BASE: u16 = 100;
@@ -17,6 +19,9 @@ pub const GROUP_STRIDE: u16 = 100;
 /// First address of heater 0's block, and the distance between heaters' blocks.
 pub const HEATER_BASE: u16 = 6000;
 pub const HEATER_STRIDE: u16 = 100;
+/// First address of virtual master 0's block, and the distance between masters' blocks.
+pub const MASTER_BASE: u16 = 8000;
+pub const MASTER_STRIDE: u16 = 100;
 /// Most buses whose load is reported.
 pub const MAX_REPORTED_BUSES: usize = 8;
 /// First address of bus 0's timing block (input registers).
@@ -105,6 +110,7 @@ pub enum Field {
     Axis(usize, AxisField),
     Group(usize, GroupField),
     Heater(usize, HeaterField),
+    Master(usize, MasterField),
     Bus(usize, BusField),
     History(HistoryField),
     DriveErrors(DriveErrorsField),
@@ -169,6 +175,17 @@ pub enum HeaterField {
     Ki,
     Kd,
     SetpointInUse,
+}
+
+/// The per-virtual-master values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MasterField {
+    Command,
+    Ppm,
+    State,
+    Velocity,
+    Products,
+    Position,
 }
 
 /// The per-bus timing values (input registers of the bus block).
@@ -288,6 +305,7 @@ pub(super) struct Units<'a> {
     pub axes: Vec<&'a AxisSettings>,
     pub groups: Vec<(&'a GroupSettings, [usize; 2])>,
     pub heaters: Vec<&'a HeaterSettings>,
+    pub masters: Vec<&'a VirtualMasterSettings>,
 }
 
 impl<'a> Units<'a> {
@@ -307,10 +325,16 @@ impl<'a> Units<'a> {
             .iter()
             .flat_map(|b| b.heaters.iter())
             .collect();
+        let masters = settings
+            .buses
+            .iter()
+            .flat_map(|b| b.masters.iter())
+            .collect();
         Self {
             axes,
             groups,
             heaters,
+            masters,
         }
     }
 }
@@ -321,6 +345,7 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
         axes,
         groups,
         heaters,
+        masters,
     } = units;
     let is_joint = |i: usize| groups.iter().any(|(_, j)| j.contains(&i));
     let mut regs = Vec::new();
@@ -444,6 +469,17 @@ pub(super) fn registers(settings: &Settings, units: &Units) -> Vec<Register> {
         };
         instantiate(&mut regs, HEATER_ROWS, &at, *heater, |hf| {
             Field::Heater(h, hf)
+        });
+    }
+    for (m, master) in masters.iter().enumerate() {
+        let at = At {
+            prefix: &format!("master{m}"),
+            suffix: "",
+            base: MASTER_BASE + m as u16 * MASTER_STRIDE,
+            k: 0,
+        };
+        instantiate(&mut regs, MASTER_ROWS, &at, *master, |mf| {
+            Field::Master(m, mf)
         });
     }
     // The per-bus timing blocks; the configuration allows no more axes than fit below them

@@ -35,6 +35,8 @@ pub struct RegisterMap {
     pub(super) group_joints: Vec<[usize; 2]>,
     /// Per heater: node id and highest setpoint.
     pub(super) heaters: Vec<(u8, f64)>,
+    /// Per virtual master: the highest rate [products/min].
+    pub(super) master_max_ppm: Vec<f64>,
     pub(super) word_order: WordOrder,
     pub(super) bus_count: usize,
     pub(super) node_ids: Vec<u8>,
@@ -84,11 +86,13 @@ impl RegisterMap {
             axes,
             groups,
             heaters,
+            masters,
         } = units;
         Self {
             registers: regs,
             axis_limits: axes.iter().map(|a| AxisLimits::from_settings(a)).collect(),
             group_joints: groups.iter().map(|(_, j)| *j).collect(),
+            master_max_ppm: masters.iter().map(|m| m.max_ppm).collect(),
             heaters: heaters
                 .iter()
                 .map(|h| (h.node_id, h.setpoint_max_c))

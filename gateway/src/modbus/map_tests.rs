@@ -901,3 +901,77 @@ fn a_modulo_axis_reads_its_position_within_the_period_and_its_turns() {
     );
     linear.write(112, &[0], &status, &mut cmds).unwrap();
 }
+
+/// A virtual master after the axis' bus (the map's own test configuration).
+const LINE_MASTER: &str = r#"
+[[bus.virtual_master]]
+name = "wrapper"
+pitch = 250.0
+acceleration = 500.0
+max_ppm = 200.0
+"#;
+
+fn master_setup() -> (RegisterMap, StatusSnapshot, CommandImage) {
+    let s = Settings::from_toml_str(
+        &format!("{CONFIG}\n{LINE_MASTER}"),
+        "t.toml",
+        Some(HashMap::new()),
+    )
+    .unwrap();
+    let (_, mut status, mut cmds) = setup("");
+    status.masters = vec![Default::default()];
+    cmds.masters = vec![Default::default()];
+    (RegisterMap::new(&s), status, cmds)
+}
+
+#[test]
+fn a_virtual_masters_block_is_in_the_map_and_its_rate_is_checked_against_max_ppm() {
+    let (map, mut status, mut cmds) = master_setup();
+    let at = |name: &str| {
+        map.registers()
+            .iter()
+            .find(|r| r.name == name)
+            .unwrap_or_else(|| panic!("{name} is not in the map"))
+            .address
+    };
+    assert_eq!(at("master0.command"), 8000);
+    assert_eq!(at("master0.ppm"), 8001);
+    assert_eq!(at("master0.state"), 8000);
+    assert_eq!(at("master0.products"), 8003);
+    // In range, to the maximum.
+    map.write(8001, &f32_words(200.0), &status, &mut cmds)
+        .unwrap();
+    assert_eq!(cmds.masters[0].ppm, 200.0);
+    assert!(cmds.masters[0].plc);
+    // Beyond it, negative, NaN: 03, and nothing changed.
+    for v in [200.5, -1.0, f32::NAN, f32::INFINITY] {
+        assert_eq!(
+            map.write(8001, &f32_words(v), &status, &mut cmds),
+            Err(ExceptionCode::IllegalDataValue),
+            "{v}"
+        );
+    }
+    assert_eq!(cmds.masters[0].ppm, 200.0);
+    // Command bits: start edges are counted; an undefined bit is 03.
+    map.write(8000, &[1], &status, &mut cmds).unwrap();
+    map.write(8000, &[0], &status, &mut cmds).unwrap();
+    map.write(8000, &[1], &status, &mut cmds).unwrap();
+    assert_eq!(cmds.masters[0].start_edges, 2);
+    assert_eq!(
+        map.write(8000, &[0x08], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    // The status reads back what the cycle published.
+    status.masters[0] = crate::image::MasterStatus {
+        state: 2,
+        velocity_ppm: 120.0,
+        products: 70_000,
+        position: 50.0,
+    };
+    let words = map.read(Table::Input, 8000, 7, &status, &cmds).unwrap();
+    let u32_at = |k: usize| u32::from(words[k]) << 16 | u32::from(words[k + 1]);
+    assert_eq!(words[0], 2);
+    assert_eq!(f32::from_bits(u32_at(1)), 120.0);
+    assert_eq!(u32_at(3), 70_000);
+    assert_eq!(f32::from_bits(u32_at(5)), 50.0);
+}

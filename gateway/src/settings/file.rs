@@ -229,6 +229,34 @@ pub struct BusFile {
     /// Heater nodes (sealing jaws) with their temperature loop, `[[bus.heater]]`.
     #[serde(default)]
     pub heater: Vec<HeaterFile>,
+    /// Virtual masters of the lines on this bus, `[[bus.virtual_master]]`: stepped by this
+    /// bus' cycle, so a master and the axes geared to it are on one bus thread.
+    #[serde(default)]
+    pub virtual_master: Vec<VirtualMasterFile>,
+}
+
+/// `[[bus.virtual_master]]`: a line's virtual master, a position the gateway advances every
+/// cycle at the rate the PLC sets in products per minute (see `control::motion::master`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VirtualMasterFile {
+    /// Name used in logs and the register map; unique among the axes, groups and heaters.
+    pub name: String,
+    /// The master's unit (as the PLC reads its position within the product).
+    #[serde(default = "default_master_unit")]
+    pub unit: String,
+    /// Master units per product, e.g. 250 (mm of film per bag).
+    pub pitch: f64,
+    /// Acceleration and deceleration limit [master units/s^2].
+    pub acceleration: f64,
+    /// Jerk limit [master units/s^3]; left out: acceleration-limited ramps.
+    #[serde(default)]
+    pub jerk: Option<f64>,
+    /// Deceleration of a quick stop [master units/s^2]; default: `acceleration`.
+    #[serde(default)]
+    pub quick_stop_deceleration: Option<f64>,
+    /// The highest rate the PLC may set [products/min].
+    pub max_ppm: f64,
 }
 
 /// `[bus.master]`: the gateway's own heartbeat on the bus, and how each node is told to watch it
@@ -921,6 +949,9 @@ pub fn default_arm_gamma_w() -> f64 {
 }
 pub fn default_arm_sigma() -> f64 {
     0.002
+}
+pub fn default_master_unit() -> String {
+    "mm".into()
 }
 pub fn default_heater_controller() -> String {
     "fuzzy_nn_pid".into()

@@ -29,7 +29,8 @@ use std::path::Path;
 
 pub use validated::{
     AxisSettings, BusKind, BusSettings, ControllerKind, GroupController, GroupSettings,
-    HeaterControllerKind, HeaterSettings, LayoutChoice, PdoLayout, Realtime, Settings, WordOrder,
+    HeaterControllerKind, HeaterSettings, LayoutChoice, PdoLayout, Realtime, Settings,
+    VirtualMasterSettings, WordOrder,
 };
 
 /// A configuration that cannot be used, with the key at fault.

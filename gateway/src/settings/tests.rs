@@ -1373,3 +1373,88 @@ fn shared_of(n: usize) -> f64 {
     }
     load(&text).unwrap().buses[0].plan().load().load
 }
+
+/// [`MINIMAL`] with a line's virtual master.
+const WITH_MASTER: &str = r#"
+[[bus]]
+name = "line"
+interface = "vcan0"
+
+[[bus.axis]]
+name = "knife"
+node_id = 1
+
+[[bus.virtual_master]]
+name = "wrapper"
+pitch = 250.0
+acceleration = 500.0
+max_ppm = 200.0
+"#;
+
+#[test]
+fn a_virtual_master_is_validated_with_its_defaults() {
+    let s = load(WITH_MASTER).unwrap();
+    let m = &s.buses[0].masters[0];
+    assert_eq!(m.name, "wrapper");
+    assert_eq!(m.unit, "mm");
+    assert_eq!(m.max_ppm, 200.0);
+    assert_eq!(m.config.pitch_mu, 250.0);
+    // 200 products/min of 250 mm: 833.3 mm/s.
+    assert!((m.config.velocity_max_mu_per_s - 200.0 * 250.0 / 60.0).abs() < 1e-9);
+    assert_eq!(m.config.ramp.accel_mu_per_s2, 500.0);
+    assert_eq!(m.config.ramp.jerk_mu_per_s3, None);
+    // Quick stop defaults to the normal deceleration.
+    assert_eq!(m.config.quick_stop.accel_mu_per_s2, 500.0);
+}
+
+#[test]
+fn bad_virtual_masters_are_refused_with_their_key() {
+    let cases = [
+        (
+            WITH_MASTER.replace("pitch = 250.0", "pitch = 0.0"),
+            "bus[0].virtual_master[0].pitch",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace("acceleration = 500.0", "acceleration = -1.0"),
+            "bus[0].virtual_master[0].acceleration",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace("max_ppm = 200.0", "max_ppm = inf"),
+            "bus[0].virtual_master[0].max_ppm",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace(
+                "max_ppm = 200.0",
+                "max_ppm = 200.0\nquick_stop_deceleration = 100.0",
+            ),
+            "bus[0].virtual_master[0].quick_stop_deceleration",
+            "at least acceleration",
+        ),
+        (
+            WITH_MASTER.replace("max_ppm = 200.0", "max_ppm = 200.0\njerk = 0.0"),
+            "bus[0].virtual_master[0].jerk",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace("name = \"wrapper\"", "name = \"knife\""),
+            "bus[0].virtual_master[0].name",
+            "used by another",
+        ),
+        (
+            WITH_MASTER.replace("name = \"wrapper\"", "name = \" \""),
+            "bus[0].virtual_master[0].name",
+            "must not be empty",
+        ),
+    ];
+    for (text, key, reason) in cases {
+        let (k, r) = refusal(&text);
+        assert_eq!(k, key, "{r}");
+        assert!(r.contains(reason), "{key}: {r}");
+    }
+    // An unknown key in the table is refused by name.
+    let err = load_error(&WITH_MASTER.replace("max_ppm = 200.0", "max_ppm = 200.0\nspeed = 3"));
+    assert!(err.contains("speed"), "{err}");
+}

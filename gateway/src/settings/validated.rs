@@ -9,7 +9,7 @@ use control::process::heater::HeaterParams;
 
 use super::file::{
     AxisFile, BusFile, FileConfig, FrictionFile, GroupFile, HeaterFile, IdentityFile, MasterFile,
-    MetricsFile, ModbusFile, TlsFile,
+    MetricsFile, ModbusFile, TlsFile, VirtualMasterFile,
 };
 use crate::plan::CyclePlan;
 use crate::supervision::{CommErrorReaction, MasterSettings};
@@ -23,6 +23,8 @@ pub const STANDARD_BITRATES: [u32; 8] = [
 pub const MAX_AXES: usize = 39;
 pub const MAX_GROUPS: usize = 10;
 pub const MAX_HEATERS: usize = 10;
+/// Most virtual masters of one gateway (the register map's room for them).
+pub const MAX_VIRTUAL_MASTERS: usize = 10;
 
 /// The whole validated configuration.
 #[derive(Debug, Clone, PartialEq)]
@@ -211,7 +213,28 @@ pub struct BusSettings {
     pub axes: Vec<AxisSettings>,
     pub groups: Vec<GroupSettings>,
     pub heaters: Vec<HeaterSettings>,
+    /// The virtual masters of the lines on this bus, stepped by its cycle.
+    pub masters: Vec<VirtualMasterSettings>,
 }
+
+/// A line's virtual master, validated (master units: `unit`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VirtualMasterSettings {
+    pub name: String,
+    pub unit: String,
+    /// The ramps and limits, in master units (`control::motion::master`).
+    pub config: control::motion::master::MasterConfig,
+    /// The highest rate the PLC may set [products/min].
+    pub max_ppm: f64,
+}
+
+/// A virtual master's pitch [master units per product], acceleration and jerk
+/// [master units/s^2, /s^3] and top rate [products/min]: from the smallest value that is not
+/// a mistake to the largest a packaging line could mean.
+pub const MASTER_PITCH: (f64, f64) = (1e-3, 1e6);
+pub const MASTER_ACCELERATION: (f64, f64) = (1e-3, 1e9);
+pub const MASTER_JERK: (f64, f64) = (1e-3, 1e12);
+pub const MASTER_MAX_PPM: (f64, f64) = (1e-3, 100_000.0);
 
 /// The controller of an arm group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -615,6 +638,11 @@ impl Settings {
             ("axis", count(|b| b.axes.len()), MAX_AXES),
             ("group", count(|b| b.groups.len()), MAX_GROUPS),
             ("heater", count(|b| b.heaters.len()), MAX_HEATERS),
+            (
+                "virtual_master",
+                count(|b| b.masters.len()),
+                MAX_VIRTUAL_MASTERS,
+            ),
         ] {
             if n > max {
                 return refuse(
@@ -1122,6 +1150,21 @@ fn validate_bus(
         }
         heaters.push(heater);
     }
+    let mut masters = Vec::new();
+    for (i, m) in b.virtual_master.iter().enumerate() {
+        let mkey = format!("{key}.virtual_master[{i}]");
+        let vm = validate_virtual_master(&mkey, m)?;
+        if !axis_names.insert(vm.name.clone()) {
+            return refuse(
+                format!("{mkey}.name"),
+                format!(
+                    "{:?} is used by another axis, group, heater or master",
+                    vm.name
+                ),
+            );
+        }
+        masters.push(vm);
+    }
     let master = validate_master(key, &b.master, &kind, cycle)?;
     if node_ids.contains(&master.node_id) {
         return refuse(
@@ -1171,6 +1214,7 @@ fn validate_bus(
         axes,
         groups,
         heaters,
+        masters,
     };
     // `auto`: decided here unless it takes the drives' EDS files (every axis names one and
     // per_axis would pass the warning); `Settings::load` reads them and decides.
@@ -1200,6 +1244,82 @@ fn validate_bus(
         }
     }
     Ok(bus)
+}
+
+/// `[[bus.virtual_master]]`: a line's virtual master.
+fn validate_virtual_master(
+    key: &str,
+    m: &VirtualMasterFile,
+) -> Result<VirtualMasterSettings, Refusal> {
+    use control::motion::master::{velocity_from_ppm, MasterConfig, Ramp};
+    if m.name.trim().is_empty() {
+        return refuse(format!("{key}.name"), "must not be empty");
+    }
+    let u = &m.unit;
+    let (lo, hi) = MASTER_PITCH;
+    let pitch = check_positive(
+        &format!("{key}.pitch"),
+        m.pitch,
+        lo,
+        hi,
+        &format!("{u} per product"),
+    )?;
+    let (lo, hi) = MASTER_ACCELERATION;
+    let accel = check_positive(
+        &format!("{key}.acceleration"),
+        m.acceleration,
+        lo,
+        hi,
+        &format!("{u}/s^2"),
+    )?;
+    let quick = match m.quick_stop_deceleration {
+        None => accel,
+        Some(d) => {
+            let k = format!("{key}.quick_stop_deceleration");
+            let d = check_positive(&k, d, lo, hi, &format!("{u}/s^2"))?;
+            if d < accel {
+                return refuse(k, format!("is {d}, must be at least acceleration ({accel} {u}/s^2): a quick stop is not slower than a stop"));
+            }
+            d
+        }
+    };
+    let jerk = match m.jerk {
+        None => None,
+        Some(j) => {
+            let (lo, hi) = MASTER_JERK;
+            Some(check_positive(
+                &format!("{key}.jerk"),
+                j,
+                lo,
+                hi,
+                &format!("{u}/s^3"),
+            )?)
+        }
+    };
+    let (lo, hi) = MASTER_MAX_PPM;
+    let max_ppm = check_positive(&format!("{key}.max_ppm"), m.max_ppm, lo, hi, "products/min")?;
+    let config = MasterConfig {
+        pitch_mu: pitch,
+        velocity_max_mu_per_s: velocity_from_ppm(max_ppm, pitch),
+        ramp: Ramp {
+            accel_mu_per_s2: accel,
+            jerk_mu_per_s3: jerk,
+        },
+        quick_stop: Ramp {
+            accel_mu_per_s2: quick,
+            jerk_mu_per_s3: jerk,
+        },
+    };
+    // The backstop: what the master itself refuses is named with the table's key.
+    if let Err(e) = config.validate() {
+        return refuse(key.to_string(), e.to_string());
+    }
+    Ok(VirtualMasterSettings {
+        name: m.name.clone(),
+        unit: m.unit.clone(),
+        config,
+        max_ppm,
+    })
 }
 
 /// `[bus.master]`: the gateway's heartbeat and the supervision every node gets.

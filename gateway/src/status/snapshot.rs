@@ -54,6 +54,7 @@ fn block_of(field: Field) -> (u8, usize) {
         Field::Group(g, _) => (2, g),
         Field::Heater(h, _) => (3, h),
         Field::Bus(b, _) => (4, b),
+        Field::Master(m, _) => (6, m),
         Field::History(_) | Field::DriveErrors(_) => (5, 0),
         _ => (0, 0),
     }

@@ -134,6 +134,7 @@ fn image() -> (StatusSnapshot, CommandImage) {
             temperature_c: 245.5,
             ..HeaterStatus::default()
         }],
+        masters: Vec::new(),
     };
     let commands = CommandImage {
         axes: vec![Default::default(); 4],

@@ -156,6 +156,7 @@ impl Rig {
                 axes: vec![Some(enable); axes],
                 groups: Vec::new(),
                 heaters: Vec::new(),
+                masters: Vec::new(),
             },
             drives: bus
                 .axes
