@@ -108,6 +108,8 @@ enum Motion {
     },
     /// The demo pattern around `centre`, started at `t0`.
     Demo { centre: f64, t0: f64 },
+    /// Geared to the virtual master (in the axis' user units; see [`AxisRuntime::set_master`]).
+    Gear(control::motion::gear::Gear),
 }
 
 /// One period `dt` of a velocity ramp towards `v_target` at `accel`: advances position `p` and
@@ -280,6 +282,10 @@ pub struct AxisRuntime {
     /// A joint of an arm group: its reference and torque come from the group.
     joint: bool,
     joint_drive: Option<JointDrive>,
+    /// This cycle's state of the axis' virtual master, if it has one.
+    master: Option<control::motion::MasterState>,
+    /// The coupling's status after the last step (default: not coupled).
+    gear_status: control::motion::gear::GearStatus,
 }
 
 impl std::fmt::Debug for AxisRuntime {
@@ -368,6 +374,8 @@ impl AxisRuntime {
             controller_used: false,
             joint: false,
             joint_drive: None,
+            master: None,
+            gear_status: Default::default(),
             cfg,
         }
     }
@@ -377,6 +385,46 @@ impl AxisRuntime {
     pub fn make_joint(&mut self) {
         self.joint = true;
         self.demo = false;
+    }
+
+    /// The state of the axis' virtual master this cycle, stepped before the axis (the bus
+    /// engine calls this before [`AxisRuntime::step`]).
+    pub fn set_master(&mut self, state: control::motion::MasterState) {
+        self.master = Some(state);
+    }
+
+    /// Gear in at the PLC's ratio (MC_GearIn): from the reference's motion, in user units, inside
+    /// the move limits. Nothing without a master, or at a ratio with a zero term (the register
+    /// map refuses both, so only an unwritten ratio gets here).
+    fn gear_in(&mut self, c: &AxisCommand, lim: MotionLimits) {
+        use control::motion::gear::{Gear, GearRatio};
+        let Ok(ratio) = GearRatio::new(c.gear_numerator, u32::from(c.gear_denominator)) else {
+            return;
+        };
+        if self.master.is_none() {
+            return;
+        }
+        if let Motion::Gear(g) = &mut self.motion {
+            g.gear_in(ratio);
+            return;
+        }
+        let k = self.user_per_rad();
+        let limits = MotionLimits {
+            velocity_radps: lim.velocity_radps * k,
+            accel_radps2: lim.accel_radps2 * k,
+            jerk_radps3: lim.jerk_radps3 * k,
+        };
+        let slave = control::motion::SlaveSetpoint {
+            position: self.reference.position_rad * k,
+            velocity: self.reference.velocity_radps * k,
+            acceleration: 0.0,
+        };
+        if let Ok(mut g) = Gear::new(limits, slave) {
+            g.gear_in(ratio);
+            self.stopped_short = false;
+            self.limit_stopped = 0.0;
+            self.motion = Motion::Gear(g);
+        }
     }
 
     /// Whether this axis is a joint of a group.
@@ -624,6 +672,17 @@ impl AxisRuntime {
                     ..r
                 }
             }
+            Motion::Gear(g) => {
+                let k = self.cfg.user_units_per_rad();
+                let out = self.master.and_then(|m| g.step(&m, dt).ok());
+                let sp = out.map_or(g.setpoint(), |o| o.setpoint);
+                self.gear_status = out.map_or(g.status(), |o| o.status);
+                AxisReference {
+                    position_rad: sp.position / k,
+                    velocity_radps: sp.velocity / k,
+                    accel_radps2: sp.acceleration / k,
+                }
+            }
             Motion::Ramp {
                 p,
                 v,
@@ -853,6 +912,11 @@ impl AxisRuntime {
                     t0: self.t_s,
                 };
             }
+        } else if rising & cb::GEAR_IN != 0 {
+            self.gear_in(c, lim);
+        } else if rising & cb::GEAR_OUT != 0 && matches!(self.motion, Motion::Gear(_)) {
+            // Gear out to a stop (MC_GearOut then MC_Stop): a ramp from the gear's motion.
+            self.start_ramp(0.0, lim.accel_radps2);
         } else if rising & cb::START_MOVE != 0 {
             let start = self.reference.position_rad;
             let target = self.move_target(start, c);
@@ -878,6 +942,7 @@ impl AxisRuntime {
         }
         // Software limits: braked for in time, never passed (see SoftLimits).
         let prev = self.reference;
+        self.gear_status = Default::default();
         let r = self.reference_now();
         let r = self.keep_to_soft_limits(prev, r);
         self.reference = r;
@@ -905,7 +970,7 @@ impl AxisRuntime {
         match &self.motion {
             Motion::Hold(_) => false,
             Motion::Move(m) => self.t_s < m.end_s(),
-            Motion::Ramp { .. } | Motion::Demo { .. } => true,
+            Motion::Ramp { .. } | Motion::Demo { .. } | Motion::Gear(_) => true,
         }
     }
 
@@ -982,6 +1047,12 @@ impl AxisRuntime {
         }
         if self.last_command & cb::HALT != 0 {
             bits |= sb::HALT_ACTIVE;
+        }
+        if self.enabled() && self.gear_status.coupled {
+            bits |= sb::COUPLED;
+        }
+        if self.enabled() && self.gear_status.in_sync {
+            bits |= sb::IN_SYNC;
         }
         let est = self.last_out.estimate.unwrap_or_default();
         AxisStatus {

@@ -551,6 +551,9 @@ impl BusEngine {
                     } else {
                         commands.axes.get(i).and_then(|c| c.as_ref())
                     };
+                    if let Some(m) = rt.settings().master.and_then(|m| self.masters.get(m)) {
+                        rt.set_master(m.state());
+                    }
                     let out = rt.step(now, input, cmd);
                     let active = rt.active_fault();
                     if active != s.reported_fault {

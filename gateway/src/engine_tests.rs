@@ -1030,3 +1030,128 @@ fn a_quick_stop_brings_the_master_to_standstill_at_its_deceleration_and_refuses_
     }
     assert_eq!(st(&b).state, 1, "{:?}", st(&b));
 }
+
+/// The line bench with the knife geared-capable (`master = "wrapper"`, endless), both axes
+/// enabled and the master started at `ppm`, run for 1.5 s (at its rate by then).
+fn geared_bench(ppm: f64) -> Bench {
+    let config = format!("{CONFIG}{LINE}").replace(
+        "node_id = 1\n",
+        "node_id = 1\nmaster = \"wrapper\"\n[bus.axis.limits]\nendless = true\n",
+    );
+    let mut b = Bench::with(&config, vec![SimDrive::new(1), SimDrive::new(2)]);
+    b.run(300, &[enable(), enable()]);
+    for _ in 0..1500 {
+        b.cycle_all(&gear_cmds(cb::ENABLE, (0, 0), ppm));
+    }
+    b
+}
+
+/// The knife's `command` and gear ratio, the master started at `ppm`.
+fn gear_cmds(knife: u16, ratio: (i32, u16), ppm: f64) -> BusCommands {
+    let mut c = master_cmds(crate::image::master_command_bits::START, ppm, (1, 0));
+    c.axes = vec![
+        Some(AxisCommand {
+            command: knife,
+            gear_numerator: ratio.0,
+            gear_denominator: ratio.1,
+            ..Default::default()
+        }),
+        enable(),
+    ];
+    c
+}
+
+/// The master's continuous position [mm].
+fn master_mm(b: &Bench) -> f64 {
+    let m = b.engine.master_statuses()[0];
+    m.products as f64 * 250.0 + m.position
+}
+
+/// Gears the knife in at `ratio`, waits for sync, then over 2 s measures the worst following
+/// error and the drift of the knife's travel from ratio x the master's [deg]; returns them.
+fn track(ratio: (i32, u16)) -> (Bench, f64, f64) {
+    let mut b = geared_bench(60.0);
+    let gear_in = cb::ENABLE | cb::GEAR_IN;
+    let mut synced_at = None;
+    for k in 0..3000 {
+        b.cycle_all(&gear_cmds(gear_in, ratio, 60.0));
+        let s = b.engine.statuses()[0];
+        assert_ne!(
+            s.status & sb::COUPLED,
+            0,
+            "coupled from the gear-in edge, {k}"
+        );
+        assert_eq!(
+            s.status & sb::IN_POSITION,
+            0,
+            "never in position while coupled"
+        );
+        if s.status & sb::IN_SYNC != 0 {
+            synced_at = Some(k);
+            break;
+        }
+    }
+    let synced_at = synced_at.expect("in sync within 3 s");
+    // Settle for 0.5 s, then measure over 2 s.
+    for _ in 0..500 {
+        b.cycle_all(&gear_cmds(gear_in, ratio, 60.0));
+    }
+    let r = f64::from(ratio.0) / f64::from(ratio.1);
+    let (m0, s0) = (master_mm(&b), b.engine.statuses()[0].actual_position);
+    let mut worst = 0.0f64;
+    for _ in 0..2000 {
+        b.cycle_all(&gear_cmds(gear_in, ratio, 60.0));
+        let s = b.engine.statuses()[0];
+        assert_ne!(s.status & sb::IN_SYNC, 0);
+        worst = worst.max(s.following_error.abs());
+    }
+    let travel = b.engine.statuses()[0].actual_position - s0;
+    let drift = travel - r * (master_mm(&b) - m0);
+    println!(
+        "ratio {}:{}: in sync after {synced_at} ms; over 2 s the knife ran {travel:.3} deg for {:.3} mm of master; drift {drift:.5} deg, worst following error {worst:.5} deg",
+        ratio.0,
+        ratio.1,
+        master_mm(&b) - m0
+    );
+    (b, worst, drift)
+}
+
+#[test]
+fn an_axis_geared_one_to_one_reaches_sync_and_tracks_the_master() {
+    let (_, worst, drift) = track((1, 1));
+    // Measured 0.048 deg worst and 0.040 deg drift (cargo test ... -- --nocapture).
+    assert!(worst < 0.06, "worst following error {worst} deg");
+    assert!(drift.abs() < 0.06, "drift {drift} deg");
+}
+
+#[test]
+fn an_axis_geared_three_to_two_tracks_master_times_the_ratio_and_gears_out_to_a_stop() {
+    let (mut b, worst, drift) = track((3, 2));
+    // Measured 0.091 deg worst and 0.009 deg drift.
+    assert!(worst < 0.12, "worst following error {worst} deg");
+    assert!(drift.abs() < 0.06, "drift {drift} deg");
+    // Gear out: a ramp to rest at the acceleration limit, the master running on.
+    for _ in 0..2000 {
+        b.cycle_all(&gear_cmds(cb::ENABLE | cb::GEAR_OUT, (3, 2), 60.0));
+    }
+    let s = b.engine.statuses()[0];
+    assert_eq!(s.status & (sb::COUPLED | sb::IN_SYNC), 0, "{:#x}", s.status);
+    assert_ne!(s.status & sb::STANDSTILL, 0, "{:#x}", s.status);
+    assert_eq!(b.engine.master_statuses()[0].state, 2, "the master runs on");
+}
+
+#[test]
+fn a_quick_stop_uncouples_a_geared_axis_and_stops_it() {
+    let (mut b, _, _) = track((1, 1));
+    for _ in 0..1500 {
+        b.cycle_all(&gear_cmds(
+            cb::ENABLE | cb::GEAR_IN | cb::QUICK_STOP,
+            (1, 1),
+            60.0,
+        ));
+    }
+    let s = b.engine.statuses()[0];
+    assert_eq!(s.status & (sb::COUPLED | sb::IN_SYNC), 0, "{:#x}", s.status);
+    assert!(s.actual_velocity.abs() < 1.0, "{s:?}");
+    assert_ne!(s.status & sb::STANDSTILL, 0, "{:#x}", s.status);
+}

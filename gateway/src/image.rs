@@ -29,8 +29,14 @@ pub mod command_bits {
     pub const JOG_POSITIVE: u16 = 1 << 5;
     /// While set (and no move runs): jog in the negative direction at `jog_velocity`.
     pub const JOG_NEGATIVE: u16 = 1 << 6;
+    /// Rising edge: gear in to the axis' virtual master at `gear_numerator / gear_denominator`
+    /// (PLCopen MC_GearIn, velocity-synchronised inside the axis' limits); only on an axis
+    /// with a `master`.
+    pub const GEAR_IN: u16 = 1 << 7;
+    /// Rising edge: gear out, ramping to a stop at the acceleration limit (MC_GearOut, MC_Stop).
+    pub const GEAR_OUT: u16 = 1 << 8;
     /// Every defined bit.
-    pub const ALL: u16 = 0x7F;
+    pub const ALL: u16 = 0x1FF;
 }
 
 /// Bits of `axisN.status` (input register), set by the gateway.
@@ -61,6 +67,10 @@ pub mod status_bits {
     pub const STANDSTILL: u16 = 1 << 8;
     /// The PLC's halt is set.
     pub const HALT_ACTIVE: u16 = 1 << 9;
+    /// Geared to the master: synchronising or in sync (MC_GearIn Busy or InGear).
+    pub const COUPLED: u16 = 1 << 10;
+    /// In sync: the axis follows master x ratio at a fixed offset (MC_GearIn InGear).
+    pub const IN_SYNC: u16 = 1 << 11;
 }
 
 /// Bits of `groupN.command` (holding register), set by the PLC.
@@ -295,6 +305,10 @@ pub struct AxisCommand {
     /// Which way a move goes round on a modulo axis: 0 shortest, 1 positive, 2 negative
     /// ([`MOVE_DIRECTIONS`]); 0 on any other axis.
     pub move_direction: u16,
+    /// Gear ratio of the next gear in: slave user units per master unit is
+    /// `gear_numerator / gear_denominator` (neither 0).
+    pub gear_numerator: i32,
+    pub gear_denominator: u16,
     /// Rising edges of START_MOVE and FAULT_RESET written by the PLC, counted: a PLC that sets
     /// and clears the bit between two cycles still starts its move (the cycle sees the count
     /// change even when it never sees the bit set). Not in the register map.

@@ -28,7 +28,7 @@ fn user_unit_s3(a: &AxisSettings, _: usize) -> String {
 /// are its group's).
 pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
     holding(0, "command", ValueType::Bits16, Text::Fixed(""),
-        Text::Of(|a, _| format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name)),
+        Text::Of(|a, _| format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -, 7 gear in to the master (rising edge; only with a master), 8 gear out to a stop (rising edge)", a.name)),
         AxisField::Command),
     holding(1, "controller", ValueType::U16, Text::Fixed(""),
         Text::Fixed("position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled"),
@@ -65,6 +65,15 @@ pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
             None => "which way a move goes round on a modulo axis (limits.modulo); this axis is not one: 0 only".into(),
         }),
         AxisField::MoveDirection),
+    holding(13, "gear_numerator", ValueType::I32, Text::Fixed(""),
+        Text::Of(|a, _| match a.master {
+            Some(_) => "gear ratio numerator of the next gear in (slave user units per master unit = numerator / denominator); not 0".into(),
+            None => "gear ratio numerator; this axis has no master (master): gear in is refused".into(),
+        }),
+        AxisField::GearNumerator),
+    holding(15, "gear_denominator", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("gear ratio denominator of the next gear in; 1 to 65535"),
+        AxisField::GearDenominator),
 ];
 
 /// An axis' input registers: its status.
@@ -79,7 +88,7 @@ pub(super) const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
         access: Access::ReadOnly,
         description: Text::Of(|a, _| {
             let u = &a.user_unit;
-            format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active",
+            format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active, 10 coupled (geared to the master: synchronising or in sync; moving, never in position), 11 in sync (following master x ratio)",
                 shown(a.position_window_rad * a.user_units_per_rad()),
                 a.position_window_time.as_millis(),
                 shown(a.standstill_velocity_rad_s * a.user_units_per_rad()),

@@ -25,6 +25,8 @@ pub(super) struct AxisLimits {
     jerk: f64,
     /// A modulo axis' period [user units].
     modulo: Option<control::motion::modulo::Modulo>,
+    /// The axis has a virtual master to gear to.
+    geared: bool,
 }
 
 impl AxisLimits {
@@ -37,6 +39,7 @@ impl AxisLimits {
             acceleration: a.acceleration_limit_rad_s2 * k,
             jerk: a.jerk_limit_rad_s3 * k,
             modulo: a.modulo,
+            geared: a.master.is_some(),
         }
     }
 }
@@ -160,6 +163,8 @@ impl RegisterMap {
                         None => 0.0,
                     },
                     AxisField::MoveDirection => f64::from(c.move_direction),
+                    AxisField::GearNumerator => f64::from(c.gear_numerator),
+                    AxisField::GearDenominator => f64::from(c.gear_denominator),
                     AxisField::ActualVelocity => s.actual_velocity,
                     AxisField::FollowingError => s.following_error,
                     AxisField::TorqueCommand => s.torque_command,
@@ -398,10 +403,17 @@ impl RegisterMap {
                     .get(i)
                     .is_some_and(|s| s.status & status_bits::BUS_OK != 0);
                 let c: &mut AxisCommand = &mut commands.axes[i];
+                // Gearing only where there is a master to gear to.
+                let gear_bits = command_bits::GEAR_IN | command_bits::GEAR_OUT;
+                let all = if lim.geared {
+                    command_bits::ALL
+                } else {
+                    command_bits::ALL & !gear_bits
+                };
                 match af {
                     AxisField::Command => command_write(
                         v,
-                        command_bits::ALL,
+                        all,
                         online,
                         &mut c.command,
                         &mut [
@@ -428,6 +440,8 @@ impl RegisterMap {
                     }
                     AxisField::JerkLimit => c.jerk_limit = motion_limit(v, lim.jerk)?,
                     AxisField::JogVelocity => c.jog_velocity = motion_limit(v, lim.velocity)?,
+                    AxisField::GearNumerator if v != 0.0 => c.gear_numerator = v as i32,
+                    AxisField::GearDenominator if v != 0.0 => c.gear_denominator = v as u16,
                     _ => return Err(bad),
                 }
                 Ok(())

@@ -34,6 +34,8 @@ pub const AXIS_COMMAND_BITS: &[(u16, &str)] = &[
     (cb::HALT, "halt"),
     (cb::JOG_POSITIVE, "jog_positive"),
     (cb::JOG_NEGATIVE, "jog_negative"),
+    (cb::GEAR_IN, "gear_in"),
+    (cb::GEAR_OUT, "gear_out"),
 ];
 pub const AXIS_STATUS_BITS: &[(u16, &str)] = &[
     (sb::ENABLED, "enabled"),
@@ -46,6 +48,8 @@ pub const AXIS_STATUS_BITS: &[(u16, &str)] = &[
     (sb::QUICK_STOP_ACTIVE, "quick_stop_active"),
     (sb::STANDSTILL, "standstill"),
     (sb::HALT_ACTIVE, "halt_active"),
+    (sb::COUPLED, "coupled"),
+    (sb::IN_SYNC, "in_sync"),
 ];
 pub const GROUP_COMMAND_BITS: &[(u16, &str)] = &[
     (gcb::ENABLE, "enable"),

@@ -228,6 +228,8 @@ pub enum AxisField {
     JerkLimit,
     JogVelocity,
     MoveDirection,
+    GearNumerator,
+    GearDenominator,
     Status,
     DriveState,
     FaultCode,

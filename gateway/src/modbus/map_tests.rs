@@ -961,6 +961,17 @@ fn a_virtual_masters_block_is_in_the_map_and_its_rate_is_checked_against_max_ppm
         map.write(8000, &[0x08], &status, &mut cmds),
         Err(ExceptionCode::IllegalDataValue)
     );
+    // The knife has no master: gear in is 03; a zero gear ratio term is 03 too.
+    assert_eq!(
+        map.write(100, &[1 << 7], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    assert_eq!(
+        map.write(115, &[0], &status, &mut cmds),
+        Err(ExceptionCode::IllegalDataValue)
+    );
+    map.write(115, &[2], &status, &mut cmds).unwrap();
+    assert_eq!(cmds.axes[0].gear_denominator, 2);
     // The status reads back what the cycle published.
     status.masters[0] = crate::image::MasterStatus {
         state: 2,

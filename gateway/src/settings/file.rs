@@ -464,6 +464,10 @@ pub struct AxisFile {
     pub identity: Option<IdentityFile>,
     #[serde(default)]
     pub scaling: ScalingFile,
+    /// The virtual master (`[[bus.virtual_master]]` name, on this bus) the PLC may gear this
+    /// axis to; the axis must then be endless or modulo. None: no gearing.
+    #[serde(default)]
+    pub master: Option<String>,
     #[serde(default)]
     pub limits: LimitsFile,
     #[serde(default)]

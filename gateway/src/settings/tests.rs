@@ -1458,3 +1458,25 @@ fn bad_virtual_masters_are_refused_with_their_key() {
     let err = load_error(&WITH_MASTER.replace("max_ppm = 200.0", "max_ppm = 200.0\nspeed = 3"));
     assert!(err.contains("speed"), "{err}");
 }
+
+#[test]
+fn a_geared_axis_names_a_master_of_its_own_bus_and_is_endless() {
+    let geared = WITH_MASTER.replace("node_id = 1\n", "node_id = 1\nmaster = \"wrapper\"\n");
+    // Within soft limits: refused.
+    let (k, r) = refusal(&geared);
+    assert_eq!(k, "bus[0].axis[0].master");
+    assert!(r.contains("endless"), "{r}");
+    let endless = geared.replace(
+        "\n[[bus.virtual_master]]",
+        "[bus.axis.limits]\nendless = true\n\n[[bus.virtual_master]]",
+    );
+    assert_eq!(load(&endless).unwrap().buses[0].axes[0].master, Some(0));
+    // A master of another bus: refused, one bus thread per line.
+    let other_bus = format!(
+        "{}\n[[bus]]\nname = \"second\"\ninterface = \"vcan1\"\n[[bus.axis]]\nname = \"feed\"\nnode_id = 2\nmaster = \"wrapper\"\n[bus.axis.limits]\nendless = true\n",
+        WITH_MASTER
+    );
+    let (k, r) = refusal(&other_bus);
+    assert_eq!(k, "bus[1].axis[0].master");
+    assert!(r.contains("one bus"), "{r}");
+}

@@ -473,6 +473,8 @@ pub struct AxisSettings {
     /// A modulo axis' period [user units] (`limits.modulo`): the PLC sees its position within
     /// `[0, modulo)` and a turn count, and moves to targets in that range by a direction.
     pub modulo: Option<control::motion::modulo::Modulo>,
+    /// The index (on its bus) of the virtual master the PLC may gear this axis to.
+    pub master: Option<usize>,
 }
 
 impl AxisSettings {
@@ -1165,6 +1167,19 @@ fn validate_bus(
         }
         masters.push(vm);
     }
+    // A master and its slaves are on one bus thread (no cross-thread coupling: see the
+    // line_master module); a geared axis turns for hours, so it has no software limits.
+    for (i, a) in b.axis.iter().enumerate() {
+        let Some(name) = &a.master else { continue };
+        let mkey = format!("{key}.axis[{i}].master");
+        let Some(m) = masters.iter().position(|m| &m.name == name) else {
+            return refuse(mkey, format!("{name:?} is not a virtual master of bus {:?}: a master and the axes geared to it run on one bus (one bus thread)", b.name));
+        };
+        if axes[i].soft_max_rad.is_finite() || axes[i].soft_min_rad.is_finite() {
+            return refuse(mkey, "a geared axis follows its master for hours: it must be endless (limits.endless = true) or modulo (limits.modulo)");
+        }
+        axes[i].master = Some(m);
+    }
     let master = validate_master(key, &b.master, &kind, cycle)?;
     if node_ids.contains(&master.node_id) {
         return refuse(
@@ -1825,6 +1840,7 @@ fn validate_axis(
         );
     };
     Ok(AxisSettings {
+        master: None, // resolved by the bus, once its masters are known
         name: a.name.clone(),
         node_id: a.node_id,
         controller,
