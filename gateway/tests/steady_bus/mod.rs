@@ -63,6 +63,10 @@ fn bus_settings(name: &str, axes: usize) -> BusSettings {
             "[[bus.axis]]\nname = \"{name}_a{i}\"\nnode_id = {i}\n"
         ));
     }
+    // A line's virtual master, running: its step is in the cycle too.
+    toml.push_str(&format!(
+        "[[bus.virtual_master]]\nname = \"{name}_line\"\npitch = 250.0\nacceleration = 500.0\nmax_ppm = 200.0\n"
+    ));
     let settings = Settings::from_toml_str(&toml, "bench.toml", Some(HashMap::new()))
         .expect("the bench configuration is valid");
     let mut bus = settings
@@ -156,7 +160,13 @@ impl Rig {
                 axes: vec![Some(enable); axes],
                 groups: Vec::new(),
                 heaters: Vec::new(),
-                masters: Vec::new(),
+                masters: vec![Some(linegate::image::MasterCommand {
+                    command: linegate::image::master_command_bits::START,
+                    ppm: 120.0,
+                    start_edges: 1,
+                    stop_edges: 0,
+                    plc: true,
+                })],
             },
             drives: bus
                 .axes
