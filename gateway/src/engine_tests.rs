@@ -1155,3 +1155,30 @@ fn a_quick_stop_uncouples_a_geared_axis_and_stops_it() {
     assert!(s.actual_velocity.abs() < 1.0, "{s:?}");
     assert_ne!(s.status & sb::STANDSTILL, 0, "{:#x}", s.status);
 }
+
+#[test]
+fn a_halt_or_a_disable_uncouples_a_geared_axis() {
+    for (what, bits) in [
+        ("halt", cb::ENABLE | cb::GEAR_IN | cb::HALT),
+        ("disable", cb::GEAR_IN),
+    ] {
+        let (mut b, _, _) = track((1, 1));
+        for _ in 0..1500 {
+            b.cycle_all(&gear_cmds(bits, (1, 1), 60.0));
+        }
+        let s = b.engine.statuses()[0];
+        assert_eq!(
+            s.status & (sb::COUPLED | sb::IN_SYNC),
+            0,
+            "{what}: {:#x}",
+            s.status
+        );
+        assert!(s.actual_velocity.abs() < 1.0, "{what}: {s:?}");
+        // Back to enabled with GEAR_IN still set: no new edge, so no coupling by itself.
+        for _ in 0..300 {
+            b.cycle_all(&gear_cmds(cb::ENABLE | cb::GEAR_IN, (1, 1), 60.0));
+        }
+        let s = b.engine.statuses()[0];
+        assert_eq!(s.status & sb::COUPLED, 0, "{what}: {:#x}", s.status);
+    }
+}
