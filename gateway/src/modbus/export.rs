@@ -158,6 +158,12 @@ pub(crate) fn aliases(settings: &Settings) -> Vec<(String, String)> {
             .enumerate()
             .map(|(i, h)| (format!("heater{i}"), h.name.clone())),
     );
+    let masters = settings.buses.iter().flat_map(|b| b.masters.iter());
+    out.extend(
+        masters
+            .enumerate()
+            .map(|(i, m)| (format!("master{i}"), m.name.clone())),
+    );
     let buses = settings.buses.iter();
     out.extend(
         buses
