@@ -259,13 +259,7 @@ pub fn run_bus(
         );
         // Motion stops; heaters keep their temperature (see the heater module).
         watchdog.gate(&mut cmds.axes, &mut cmds.groups);
-        // The lines' masters quick stop too (their start bit kept: no edge, so no restart
-        // when the PLC comes back).
-        if wd.expired {
-            for c in cmds.masters.iter_mut().flatten() {
-                c.command |= mb::QUICK_STOP;
-            }
-        }
+        watchdog.gate_masters(&mut cmds.masters);
         // Controlled stop on request: quick stop for a second, then disable.
         if stop.load(Ordering::Relaxed) && stopping.is_none() {
             stopping = Some(tick.cycle);

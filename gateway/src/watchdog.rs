@@ -9,7 +9,9 @@
 //!   or whose connection went silent), and at once when the connection holding control closes
 //!   (the connection that committed the last write: [`crate::image::PlcConnection`]).
 //! - While expired, every axis and arm group of the bus is quick-stopped (enable kept: it
-//!   ramps down at its acceleration limit and holds); heaters are left as they are.
+//!   ramps down at its acceleration limit and holds), and so is every virtual master (its start
+//!   bit kept, so no edge: it stays at standstill when the PLC is back, until a new start);
+//!   heaters are left as they are.
 //! - Recovered: the value changes again (a change after the expiry, on any connection). That
 //!   clears `watchdog_expired` (gateway.status bit 0), but the motion commanded before the
 //!   expiry is not resumed: the motion bits of each axis (jog +/-, start move) and group
@@ -24,7 +26,8 @@ use std::time::Duration;
 use drives::Instant;
 
 use crate::image::{
-    command_bits as cb, group_command_bits as gb, AxisCommand, CommandImage, GroupCommand,
+    command_bits as cb, group_command_bits as gb, master_command_bits as mb, AxisCommand,
+    CommandImage, GroupCommand, MasterCommand,
 };
 
 /// The default timeout [ms]: a PLC task cycle of up to a few hundred milliseconds feeds it
@@ -206,9 +209,42 @@ impl Watchdog {
     }
 }
 
+impl Watchdog {
+    /// Quick-stops every virtual master while expired (see the module doc); the other bits
+    /// are left as written, so a start bit held through the expiry is no new edge after it.
+    pub fn gate_masters(&self, masters: &mut [Option<MasterCommand>]) {
+        if self.expired {
+            for c in masters.iter_mut().flatten() {
+                c.command |= mb::QUICK_STOP;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_expired_watchdog_quick_stops_the_virtual_masters() {
+        let mut w = Watchdog::new(Some(200 * MS));
+        let img = image(7, cb::ENABLE, 0);
+        let start = MasterCommand {
+            command: mb::START,
+            ..Default::default()
+        };
+        let mut masters = [Some(start), None];
+        w.observe(Some(&img), 0, at(1000));
+        w.gate_masters(&mut masters);
+        assert_eq!(masters[0].unwrap().command, mb::START, "not expired");
+        w.observe(Some(&img), 0, at(1201));
+        w.gate_masters(&mut masters);
+        assert_eq!(masters[0].unwrap().command, mb::START | mb::QUICK_STOP);
+        assert_eq!(
+            masters[1], None,
+            "a master the PLC never wrote stays unwritten"
+        );
+    }
 
     const MS: Duration = Duration::from_millis(1);
 
