@@ -197,6 +197,25 @@ impl Bench {
         );
     }
 
+    /// A cycle with every unit's commands (as the runner gives them).
+    fn cycle_all(&mut self, cmds: &BusCommands) {
+        self.now = self.now + Duration::from_millis(1);
+        for d in &mut self.drives {
+            if d.alive {
+                d.node.handle_timeout(self.now);
+            }
+        }
+        if self.engine.poll_timeout().is_some_and(|t| t <= self.now) {
+            self.engine.handle_timeout(self.now);
+        }
+        self.engine.begin_cycle(self.now);
+        self.deliver();
+        self.engine.compute_all(self.now, cmds);
+        self.deliver();
+        self.events
+            .extend(std::iter::from_fn(|| self.engine.poll_event()));
+    }
+
     fn run(&mut self, ms: usize, cmds: &[Option<AxisCommand>]) {
         for _ in 0..ms {
             self.cycle(cmds);
@@ -1009,4 +1028,272 @@ fn a_friction_drift_trips_the_warning_then_the_alarm_and_the_clean_axis_nothing(
     let st = b.engine.statuses()[0];
     assert_eq!(st.friction_condition, Condition::Normal.code(), "{st:?}");
     assert!(st.friction_baseline_nm > 0.5, "the drifted level: {st:?}");
+}
+
+/// A line's virtual master on the bus of [`CONFIG`]: 250 mm a product, 500 mm/s^2, quick stop
+/// at 2000 mm/s^2, up to 200 products/min.
+const LINE: &str = r#"
+[[bus.virtual_master]]
+name = "wrapper"
+pitch = 250.0
+acceleration = 500.0
+quick_stop_deceleration = 2000.0
+max_ppm = 200.0
+"#;
+
+/// The bus' commands with the master's `command` and rate `ppm` (edges counted as the map does).
+fn master_cmds(command: u16, ppm: f64, edges: (u32, u32)) -> BusCommands {
+    BusCommands {
+        axes: vec![None; 2],
+        groups: vec![],
+        heaters: vec![],
+        masters: vec![Some(crate::image::MasterCommand {
+            command,
+            ppm,
+            start_edges: edges.0,
+            stop_edges: edges.1,
+            plc: true,
+        })],
+    }
+}
+
+fn line_bench() -> Bench {
+    Bench::with(
+        &format!("{CONFIG}{LINE}"),
+        vec![SimDrive::new(1), SimDrive::new(2)],
+    )
+}
+
+#[test]
+fn a_virtual_master_ramps_to_the_plcs_rate_counts_products_and_stops() {
+    use crate::image::master_command_bits as mb;
+    let mut b = line_bench();
+    let st = |b: &Bench| b.engine.master_statuses()[0];
+    // Nothing before the PLC starts it, whatever the rate.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(0, 120.0, (0, 0)));
+    }
+    assert_eq!(st(&b).state, 0);
+    assert_eq!(st(&b).velocity_ppm, 0.0);
+    // 120 products/min at 250 mm is 500 mm/s, reached in 1 s at 500 mm/s^2.
+    for _ in 0..500 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 0)));
+    }
+    let half = st(&b);
+    println!("after 0.5 s: {half:?}");
+    assert_eq!(half.state, 1, "accelerating");
+    assert!((half.velocity_ppm - 60.0).abs() < 1e-6, "{half:?}");
+    for _ in 0..2600 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 0)));
+    }
+    // 3.1 s: 250 mm of ramp, then 2.1 s at 500 mm/s: 1300 mm, 5 products and 50 mm.
+    let run = st(&b);
+    println!("after 3.1 s: {run:?}");
+    assert_eq!(run.state, 2, "at velocity");
+    assert!((run.velocity_ppm - 120.0).abs() < 1e-9, "{run:?}");
+    assert_eq!(run.products, 5, "{run:?}");
+    assert!((run.position - 50.0).abs() < 1e-6, "{run:?}");
+    // A stop ramps down in 1 s over 250 mm: 1550 mm, 6 products and 50 mm.
+    for _ in 0..999 {
+        b.cycle_all(&master_cmds(mb::START | mb::STOP, 120.0, (1, 1)));
+    }
+    assert_eq!(st(&b).state, 4, "stopping, {:?}", st(&b));
+    b.cycle_all(&master_cmds(mb::START | mb::STOP, 120.0, (1, 1)));
+    let stopped = st(&b);
+    println!("stopped: {stopped:?}");
+    assert_eq!(stopped.state, 0, "{stopped:?}");
+    assert_eq!(stopped.velocity_ppm, 0.0);
+    assert_eq!(stopped.products, 6, "{stopped:?}");
+    assert!((stopped.position - 50.0).abs() < 1e-6, "{stopped:?}");
+    // START still set is no new edge: the master stays at standstill.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 1)));
+    }
+    assert_eq!(st(&b).state, 0);
+}
+
+#[test]
+fn a_quick_stop_brings_the_master_to_standstill_at_its_deceleration_and_refuses_a_start() {
+    use crate::image::master_command_bits as mb;
+    let mut b = line_bench();
+    let st = |b: &Bench| b.engine.master_statuses()[0];
+    for _ in 0..2000 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (1, 0)));
+    }
+    assert_eq!(st(&b).state, 2);
+    // 500 mm/s down at 2000 mm/s^2: 250 ms (a normal stop would take 1 s).
+    for _ in 0..249 {
+        b.cycle_all(&master_cmds(mb::START | mb::QUICK_STOP, 120.0, (1, 0)));
+    }
+    let braking = st(&b);
+    assert_eq!(braking.state, 5, "quick stopping: {braking:?}");
+    assert!(
+        braking.velocity_ppm > 0.0 && braking.velocity_ppm < 1.0,
+        "{braking:?}"
+    );
+    b.cycle_all(&master_cmds(mb::START | mb::QUICK_STOP, 120.0, (1, 0)));
+    assert_eq!(st(&b).state, 0, "{:?}", st(&b));
+    // A start edge while the quick stop is held is refused.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(mb::START | mb::QUICK_STOP, 120.0, (2, 0)));
+    }
+    assert_eq!(st(&b).state, 0);
+    assert_eq!(st(&b).velocity_ppm, 0.0);
+    // Released, a fresh edge starts it.
+    for _ in 0..100 {
+        b.cycle_all(&master_cmds(mb::START, 120.0, (3, 0)));
+    }
+    assert_eq!(st(&b).state, 1, "{:?}", st(&b));
+}
+
+/// The line bench with the knife geared-capable (`master = "wrapper"`, endless), both axes
+/// enabled and the master started at `ppm`, run for 1.5 s (at its rate by then).
+fn geared_bench(ppm: f64) -> Bench {
+    let config = format!("{CONFIG}{LINE}").replace(
+        "node_id = 1\n",
+        "node_id = 1\nmaster = \"wrapper\"\n[bus.axis.limits]\nendless = true\n",
+    );
+    let mut b = Bench::with(&config, vec![SimDrive::new(1), SimDrive::new(2)]);
+    b.run(300, &[enable(), enable()]);
+    for _ in 0..1500 {
+        b.cycle_all(&gear_cmds(cb::ENABLE, (0, 0), ppm));
+    }
+    b
+}
+
+/// The knife's `command` and gear ratio, the master started at `ppm`.
+fn gear_cmds(knife: u16, ratio: (i32, u16), ppm: f64) -> BusCommands {
+    let mut c = master_cmds(crate::image::master_command_bits::START, ppm, (1, 0));
+    c.axes = vec![
+        Some(AxisCommand {
+            command: knife,
+            gear_numerator: ratio.0,
+            gear_denominator: ratio.1,
+            ..Default::default()
+        }),
+        enable(),
+    ];
+    c
+}
+
+/// The master's continuous position [mm].
+fn master_mm(b: &Bench) -> f64 {
+    let m = b.engine.master_statuses()[0];
+    m.products as f64 * 250.0 + m.position
+}
+
+/// Gears the knife in at `ratio`, waits for sync, then over 2 s measures the worst following
+/// error and the drift of the knife's travel from ratio x the master's [deg]; returns them.
+fn track(ratio: (i32, u16)) -> (Bench, f64, f64) {
+    let mut b = geared_bench(60.0);
+    let gear_in = cb::ENABLE | cb::GEAR_IN;
+    let mut synced_at = None;
+    for k in 0..3000 {
+        b.cycle_all(&gear_cmds(gear_in, ratio, 60.0));
+        let s = b.engine.statuses()[0];
+        assert_ne!(
+            s.status & sb::COUPLED,
+            0,
+            "coupled from the gear-in edge, {k}"
+        );
+        assert_eq!(
+            s.status & sb::IN_POSITION,
+            0,
+            "never in position while coupled"
+        );
+        if s.status & sb::IN_SYNC != 0 {
+            synced_at = Some(k);
+            break;
+        }
+    }
+    let synced_at = synced_at.expect("in sync within 3 s");
+    // Settle for 0.5 s, then measure over 2 s.
+    for _ in 0..500 {
+        b.cycle_all(&gear_cmds(gear_in, ratio, 60.0));
+    }
+    let r = f64::from(ratio.0) / f64::from(ratio.1);
+    let (m0, s0) = (master_mm(&b), b.engine.statuses()[0].actual_position);
+    let mut worst = 0.0f64;
+    for _ in 0..2000 {
+        b.cycle_all(&gear_cmds(gear_in, ratio, 60.0));
+        let s = b.engine.statuses()[0];
+        assert_ne!(s.status & sb::IN_SYNC, 0);
+        worst = worst.max(s.following_error.abs());
+    }
+    let travel = b.engine.statuses()[0].actual_position - s0;
+    let drift = travel - r * (master_mm(&b) - m0);
+    println!(
+        "ratio {}:{}: in sync after {synced_at} ms; over 2 s the knife ran {travel:.3} deg for {:.3} mm of master; drift {drift:.5} deg, worst following error {worst:.5} deg",
+        ratio.0,
+        ratio.1,
+        master_mm(&b) - m0
+    );
+    (b, worst, drift)
+}
+
+#[test]
+fn an_axis_geared_one_to_one_reaches_sync_and_tracks_the_master() {
+    let (_, worst, drift) = track((1, 1));
+    // Measured 0.048 deg worst and 0.040 deg drift (cargo test ... -- --nocapture).
+    assert!(worst < 0.06, "worst following error {worst} deg");
+    assert!(drift.abs() < 0.06, "drift {drift} deg");
+}
+
+#[test]
+fn an_axis_geared_three_to_two_tracks_master_times_the_ratio_and_gears_out_to_a_stop() {
+    let (mut b, worst, drift) = track((3, 2));
+    // Measured 0.091 deg worst and 0.009 deg drift.
+    assert!(worst < 0.12, "worst following error {worst} deg");
+    assert!(drift.abs() < 0.06, "drift {drift} deg");
+    // Gear out: a ramp to rest at the acceleration limit, the master running on.
+    for _ in 0..2000 {
+        b.cycle_all(&gear_cmds(cb::ENABLE | cb::GEAR_OUT, (3, 2), 60.0));
+    }
+    let s = b.engine.statuses()[0];
+    assert_eq!(s.status & (sb::COUPLED | sb::IN_SYNC), 0, "{:#x}", s.status);
+    assert_ne!(s.status & sb::STANDSTILL, 0, "{:#x}", s.status);
+    assert_eq!(b.engine.master_statuses()[0].state, 2, "the master runs on");
+}
+
+#[test]
+fn a_quick_stop_uncouples_a_geared_axis_and_stops_it() {
+    let (mut b, _, _) = track((1, 1));
+    for _ in 0..1500 {
+        b.cycle_all(&gear_cmds(
+            cb::ENABLE | cb::GEAR_IN | cb::QUICK_STOP,
+            (1, 1),
+            60.0,
+        ));
+    }
+    let s = b.engine.statuses()[0];
+    assert_eq!(s.status & (sb::COUPLED | sb::IN_SYNC), 0, "{:#x}", s.status);
+    assert!(s.actual_velocity.abs() < 1.0, "{s:?}");
+    assert_ne!(s.status & sb::STANDSTILL, 0, "{:#x}", s.status);
+}
+
+#[test]
+fn a_halt_or_a_disable_uncouples_a_geared_axis() {
+    for (what, bits) in [
+        ("halt", cb::ENABLE | cb::GEAR_IN | cb::HALT),
+        ("disable", cb::GEAR_IN),
+    ] {
+        let (mut b, _, _) = track((1, 1));
+        for _ in 0..1500 {
+            b.cycle_all(&gear_cmds(bits, (1, 1), 60.0));
+        }
+        let s = b.engine.statuses()[0];
+        assert_eq!(
+            s.status & (sb::COUPLED | sb::IN_SYNC),
+            0,
+            "{what}: {:#x}",
+            s.status
+        );
+        assert!(s.actual_velocity.abs() < 1.0, "{what}: {s:?}");
+        // Back to enabled with GEAR_IN still set: no new edge, so no coupling by itself.
+        for _ in 0..300 {
+            b.cycle_all(&gear_cmds(cb::ENABLE | cb::GEAR_IN, (1, 1), 60.0));
+        }
+        let s = b.engine.statuses()[0];
+        assert_eq!(s.status & sb::COUPLED, 0, "{what}: {:#x}", s.status);
+    }
 }

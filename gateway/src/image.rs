@@ -36,8 +36,14 @@ pub mod command_bits {
     pub const JOG_POSITIVE: u16 = 1 << 5;
     /// While set (and no move runs): jog in the negative direction at `jog_velocity`.
     pub const JOG_NEGATIVE: u16 = 1 << 6;
+    /// Rising edge: gear in to the axis' virtual master at `gear_numerator / gear_denominator`
+    /// (PLCopen MC_GearIn, velocity-synchronised inside the axis' limits); only on an axis
+    /// with a `master`.
+    pub const GEAR_IN: u16 = 1 << 7;
+    /// Rising edge: gear out, ramping to a stop at the acceleration limit (MC_GearOut, MC_Stop).
+    pub const GEAR_OUT: u16 = 1 << 8;
     /// Every defined bit.
-    pub const ALL: u16 = 0x7F;
+    pub const ALL: u16 = 0x1FF;
 }
 
 /// Bits of `axisN.status` (input register), set by the gateway.
@@ -68,6 +74,10 @@ pub mod status_bits {
     pub const STANDSTILL: u16 = 1 << 8;
     /// The PLC's halt is set.
     pub const HALT_ACTIVE: u16 = 1 << 9;
+    /// Geared to the master: synchronising or in sync (MC_GearIn Busy or InGear).
+    pub const COUPLED: u16 = 1 << 10;
+    /// In sync: the axis follows master x ratio at a fixed offset (MC_GearIn InGear).
+    pub const IN_SYNC: u16 = 1 << 11;
 }
 
 /// Bits of `groupN.command` (holding register), set by the PLC.
@@ -158,6 +168,54 @@ pub mod heater_alarm_bits {
     /// 6443h, 6444h) and the configuration does not allow it to run unsupervised; no reset
     /// clears it.
     pub const UNSUPERVISED: u16 = 1 << 6;
+}
+
+/// Bits of `masterN.command` (holding register), set by the PLC.
+pub mod master_command_bits {
+    /// Rising edge: start, ramping to `ppm` (MC_MoveVelocity on the virtual axis); refused
+    /// while a stop or quick stop is under way or the quick stop bit is set.
+    pub const START: u16 = 1 << 0;
+    /// Rising edge: ramp to standstill at the configured acceleration (MC_Stop).
+    pub const STOP: u16 = 1 << 1;
+    /// While set: ramp to standstill at the quick-stop deceleration, and refuse a start.
+    pub const QUICK_STOP: u16 = 1 << 2;
+    pub const ALL: u16 = 0x07;
+}
+
+/// The values of `masterN.state`, from `control::motion::master::MasterStatus`.
+pub const MASTER_STATE_NAMES: [&str; 6] = [
+    "standstill",
+    "accelerating",
+    "at velocity",
+    "decelerating",
+    "stopping",
+    "quick stopping",
+];
+
+/// What the PLC commands for one virtual master.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MasterCommand {
+    pub command: u16,
+    /// Target rate [products/min], 0 to the master's `max_ppm`.
+    pub ppm: f64,
+    /// Counted rising edges of START and STOP (see [`AxisCommand::start_edges`]).
+    pub start_edges: u32,
+    pub stop_edges: u32,
+    /// The PLC has written this block (see [`AxisCommand::plc`]).
+    pub plc: bool,
+}
+
+/// What the PLC reads of one virtual master.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MasterStatus {
+    /// [`MASTER_STATE_NAMES`] index.
+    pub state: u16,
+    /// Velocity [products/min].
+    pub velocity_ppm: f64,
+    /// Products since the start (whole pitches run).
+    pub products: i64,
+    /// Position within the current product [master units, 0 to below the pitch].
+    pub position: f64,
 }
 
 /// What the PLC commands for one arm group (each joint in its axis' user units).
@@ -254,6 +312,10 @@ pub struct AxisCommand {
     /// Which way a move goes round on a modulo axis: 0 shortest, 1 positive, 2 negative
     /// ([`MOVE_DIRECTIONS`]); 0 on any other axis.
     pub move_direction: u16,
+    /// Gear ratio of the next gear in: slave user units per master unit is
+    /// `gear_numerator / gear_denominator` (neither 0).
+    pub gear_numerator: i32,
+    pub gear_denominator: u16,
     /// Rising edges of START_MOVE and FAULT_RESET written by the PLC, counted: a PLC that sets
     /// and clears the bit between two cycles still starts its move (the cycle sees the count
     /// change even when it never sees the bit set). Not in the register map.
@@ -277,6 +339,7 @@ pub struct CommandImage {
     pub axes: Vec<AxisCommand>,
     pub groups: Vec<GroupCommand>,
     pub heaters: Vec<HeaterCommand>,
+    pub masters: Vec<MasterCommand>,
 }
 
 impl CommandImage {
@@ -287,11 +350,13 @@ impl CommandImage {
             axes,
             groups,
             heaters,
+            masters,
         } = other;
         self.watchdog = *watchdog;
         self.axes.clone_from(axes);
         self.groups.clone_from(groups);
         self.heaters.clone_from(heaters);
+        self.masters.clone_from(masters);
     }
 }
 
@@ -547,6 +612,7 @@ pub struct StatusSnapshot {
     pub axes: Vec<AxisStatus>,
     pub groups: Vec<GroupStatus>,
     pub heaters: Vec<HeaterStatus>,
+    pub masters: Vec<MasterStatus>,
 }
 
 impl StatusSnapshot {
@@ -558,6 +624,7 @@ impl StatusSnapshot {
             axes,
             groups,
             heaters,
+            masters,
         } = other;
         let GatewayStatus {
             cycle_counter,
@@ -589,6 +656,7 @@ impl StatusSnapshot {
         self.axes.clone_from(axes);
         self.groups.clone_from(groups);
         self.heaters.clone_from(heaters);
+        self.masters.clone_from(masters);
     }
 }
 
@@ -728,6 +796,18 @@ impl ProcessImage {
 
     /// An image for `axes` axes, `groups` arm groups, `heaters` heaters and `buses` buses.
     pub fn with_units(axes: usize, groups: usize, heaters: usize, buses: usize) -> Arc<Self> {
+        Self::with_masters(axes, groups, heaters, 0, buses)
+    }
+
+    /// An image for `axes` axes, `groups` arm groups, `heaters` heaters, `masters` virtual
+    /// masters and `buses` buses.
+    pub fn with_masters(
+        axes: usize,
+        groups: usize,
+        heaters: usize,
+        masters: usize,
+        buses: usize,
+    ) -> Arc<Self> {
         let status = StatusSnapshot {
             gateway: GatewayStatus {
                 bus_load: vec![0.0; buses],
@@ -739,6 +819,7 @@ impl ProcessImage {
             axes: vec![AxisStatus::default(); axes],
             groups: vec![GroupStatus::default(); groups],
             heaters: vec![HeaterStatus::default(); heaters],
+            masters: vec![MasterStatus::default(); masters],
         };
         Arc::new(Self {
             status: ArcSwap::from_pointee(status),
@@ -747,6 +828,7 @@ impl ProcessImage {
                 axes: vec![AxisCommand::default(); axes],
                 groups: vec![GroupCommand::default(); groups],
                 heaters: vec![HeaterCommand::default(); heaters],
+                masters: vec![MasterCommand::default(); masters],
             }),
             command_seq: AtomicU64::new(0),
             controller: AtomicU64::new(0),

@@ -5,9 +5,10 @@
 use super::codec::MIN_LIMIT_FRACTION;
 use super::layout::{
     holding, input, Access, AxisField, BusField, DriveErrorsField, Field, GroupField, HeaterField,
-    HistoryField, Indexed, Row, Table, Text, ValueType, LOG_LINES_DROPPED, POSITION_SCALE,
+    HistoryField, Indexed, MasterField, Row, Table, Text, ValueType, LOG_LINES_DROPPED,
+    POSITION_SCALE,
 };
-use crate::settings::{AxisSettings, HeaterSettings};
+use crate::settings::{AxisSettings, HeaterSettings, VirtualMasterSettings};
 
 /// Units made of an axis' user unit (for an axis' rows and a group's joint rows).
 fn user_unit(a: &AxisSettings, _: usize) -> String {
@@ -27,7 +28,7 @@ fn user_unit_s3(a: &AxisSettings, _: usize) -> String {
 /// are its group's).
 pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
     holding(0, "command", ValueType::Bits16, Text::Fixed(""),
-        Text::Of(|a, _| format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -", a.name)),
+        Text::Of(|a, _| format!("{}: bit 0 enable, 1 fault reset (rising edge; only of a faulted axis, no-op otherwise), 2 quick stop, 3 start move (rising edge), 4 halt, 5 jog +, 6 jog -, 7 gear in to the master (rising edge; only with a master), 8 gear out to a stop (rising edge)", a.name)),
         AxisField::Command),
     holding(1, "controller", ValueType::U16, Text::Fixed(""),
         Text::Fixed("position controller: 0 ii (adaptive friction compensation), 1 pid_ff, 2 pid; taken when the axis is disabled"),
@@ -64,7 +65,16 @@ pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
             None => "which way a move goes round on a modulo axis (limits.modulo); this axis is not one: 0 only".into(),
         }),
         AxisField::MoveDirection),
-    holding(14, "condition_command", ValueType::Bits16, Text::Fixed(""),
+    holding(13, "gear_numerator", ValueType::I32, Text::Fixed(""),
+        Text::Of(|a, _| match a.master {
+            Some(_) => "gear ratio numerator of the next gear in (slave user units per master unit = numerator / denominator); not 0".into(),
+            None => "gear ratio numerator; this axis has no master (master): gear in is refused".into(),
+        }),
+        AxisField::GearNumerator),
+    holding(15, "gear_denominator", ValueType::U16, Text::Fixed(""),
+        Text::Fixed("gear ratio denominator of the next gear in; 1 to 65535"),
+        AxisField::GearDenominator),
+    holding(16, "condition_command", ValueType::Bits16, Text::Fixed(""),
         Text::Of(|a, _| match a.condition {
             Some(_) => "bit 0 relearn the friction baseline (rising edge: the baseline is forgotten and learnt again from the next steady sliding, and written to the baseline file; after a repair or a change of product)".into(),
             None => "0 only: the axis' friction is not monitored (condition.enabled = false)".into(),
@@ -84,7 +94,7 @@ pub(super) const AXIS_STATUS: &[Row<AxisSettings, AxisField>] = &[
         access: Access::ReadOnly,
         description: Text::Of(|a, _| {
             let u = &a.user_unit;
-            format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active",
+            format!("bit 0 enabled, 1 in position (no move, jog or stop ramp running, within {} {u} of the target and at standstill, for {} ms; never after a stop or disable that cut a move or jog short, until the next move or jog), 2 moving (a move, jog or stop ramp runs), 3 fault, 4 warning, 5 bus ok, 6 PLC in control, 7 quick stop active, 8 standstill (nothing running and below {} {u}/s for {} ms), 9 halt active, 10 coupled (geared to the master: synchronising or in sync; moving, never in position), 11 in sync (following master x ratio)",
                 shown(a.position_window_rad * a.user_units_per_rad()),
                 a.position_window_time.as_millis(),
                 shown(a.standstill_velocity_rad_s * a.user_units_per_rad()),
@@ -348,6 +358,77 @@ pub(super) const HEATER_ROWS: &[Row<HeaterSettings, HeaterField>] = &[
     input(14, "setpoint_in_use", ValueType::F32, Text::Fixed("degC"),
         Text::Fixed("setpoint regulated to (0 when not regulating)"),
         HeaterField::SetpointInUse),
+];
+
+/// A virtual master's registers: the PLC's command and rate, and the master's state.
+pub(super) const MASTER_ROWS: &[Row<VirtualMasterSettings, MasterField>] = &[
+    holding(
+        0,
+        "command",
+        ValueType::Bits16,
+        Text::Fixed(""),
+        Text::Of(|m, _| {
+            format!("virtual master {:?}: bit 0 start (rising edge; ramps to ppm; refused while stopping or with bit 2 set), 1 stop (rising edge; ramps to standstill at {} {}/s^2), 2 quick stop (while set; at {} {}/s^2)", m.name, shown(m.config.ramp.accel_mu_per_s2), m.unit, shown(m.config.quick_stop.accel_mu_per_s2), m.unit)
+        }),
+        MasterField::Command,
+    ),
+    holding(
+        1,
+        "ppm",
+        ValueType::F32,
+        Text::Fixed("products/min"),
+        Text::Of(|m, _| {
+            format!("line rate the master runs at once started; 0 to {}; a change while running is ramped to", shown(m.max_ppm))
+        }),
+        MasterField::Ppm,
+    ),
+    input(
+        0,
+        "state",
+        ValueType::U16,
+        Text::Fixed(""),
+        Text::Of(|_, _| {
+            let states: Vec<String> = crate::image::MASTER_STATE_NAMES
+                .iter()
+                .enumerate()
+                .map(|(code, name)| format!("{code} {name}"))
+                .collect();
+            format!("what the master does: {}", states.join(", "))
+        }),
+        MasterField::State,
+    ),
+    input(
+        1,
+        "velocity",
+        ValueType::F32,
+        Text::Fixed("products/min"),
+        Text::Fixed("line rate of the master at the end of the last cycle"),
+        MasterField::Velocity,
+    ),
+    input(
+        3,
+        "products",
+        ValueType::I32,
+        Text::Fixed(""),
+        Text::Fixed(
+            "whole products (pitches) the master has run since the gateway started (wraps at 2^31)",
+        ),
+        MasterField::Products,
+    ),
+    input(
+        5,
+        "position",
+        ValueType::F32,
+        Text::Of(|m, _| m.unit.clone()),
+        Text::Of(|m, _| {
+            format!(
+                "position within the current product, from 0 to below the pitch of {} {}",
+                shown(m.config.pitch_mu),
+                m.unit
+            )
+        }),
+        MasterField::Position,
+    ),
 ];
 
 /// What a bus' rows say of its settings.

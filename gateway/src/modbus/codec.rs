@@ -5,13 +5,13 @@ use tokio_modbus::ExceptionCode;
 
 use super::layout::{
     Access, AxisField, BusField, DriveErrorsField, Field, GroupField, HeaterField, HistoryField,
-    Register, Table, ValueType,
+    MasterField, Register, Table, ValueType,
 };
 use super::map::{Exception, RegisterMap};
 use crate::image::{
     command_bits, condition_command_bits, group_command_bits, heater_command_bits,
-    heater_status_bits, status_bits, AxisCommand, CommandImage, GroupCommand, HeaterCommand,
-    StatusSnapshot, MOVE_DIRECTIONS,
+    heater_status_bits, master_command_bits, status_bits, AxisCommand, CommandImage, GroupCommand,
+    HeaterCommand, MasterCommand, StatusSnapshot, MOVE_DIRECTIONS,
 };
 use crate::settings::{AxisSettings, WordOrder};
 
@@ -27,6 +27,8 @@ pub(super) struct AxisLimits {
     modulo: Option<control::motion::modulo::Modulo>,
     /// Its friction is monitored (`condition`): the relearn command means something.
     monitored: bool,
+    /// The axis has a virtual master to gear to.
+    geared: bool,
 }
 
 impl AxisLimits {
@@ -40,6 +42,7 @@ impl AxisLimits {
             jerk: a.jerk_limit_rad_s3 * k,
             modulo: a.modulo,
             monitored: a.condition.is_some(),
+            geared: a.master.is_some(),
         }
     }
 }
@@ -95,7 +98,8 @@ impl RegisterMap {
             Field::GatewayStatus => {
                 let taken = commands.axes.iter().any(|c| c.plc)
                     || commands.groups.iter().any(|c| c.plc)
-                    || commands.heaters.iter().any(|c| c.plc);
+                    || commands.heaters.iter().any(|c| c.plc)
+                    || commands.masters.iter().any(|c| c.plc);
                 f64::from(u8::from(g.watchdog_expired) | (u8::from(taken) << 1))
             }
             Field::WatchdogEcho => f64::from(g.watchdog_echo),
@@ -162,6 +166,8 @@ impl RegisterMap {
                         None => 0.0,
                     },
                     AxisField::MoveDirection => f64::from(c.move_direction),
+                    AxisField::GearNumerator => f64::from(c.gear_numerator),
+                    AxisField::GearDenominator => f64::from(c.gear_denominator),
                     AxisField::ActualVelocity => s.actual_velocity,
                     AxisField::FollowingError => s.following_error,
                     AxisField::TorqueCommand => s.torque_command,
@@ -212,6 +218,20 @@ impl RegisterMap {
                     GroupField::TorqueRbf(k) => s.torque_rbf[k],
                     GroupField::MotionTime => s.motion_time_s,
                     GroupField::ComputeTime => s.compute_time_us,
+                }
+            }
+            Field::Master(m, mf) => {
+                let (c, s) = (
+                    commands.masters.get(m).copied().unwrap_or_default(),
+                    status.masters.get(m).copied().unwrap_or_default(),
+                );
+                match mf {
+                    MasterField::Command => f64::from(c.command),
+                    MasterField::Ppm => c.ppm,
+                    MasterField::State => f64::from(s.state),
+                    MasterField::Velocity => s.velocity_ppm,
+                    MasterField::Products => s.products as f64,
+                    MasterField::Position => s.position,
                 }
             }
             Field::Heater(h, hf) => {
@@ -364,6 +384,7 @@ impl RegisterMap {
                 Field::Axis(i, _) => commands.axes[i].plc = true,
                 Field::Group(g, _) => commands.groups[g].plc = true,
                 Field::Heater(h, _) => commands.heaters[h].plc = true,
+                Field::Master(m, _) => commands.masters[m].plc = true,
                 _ => {}
             }
         }
@@ -390,10 +411,17 @@ impl RegisterMap {
                     .get(i)
                     .is_some_and(|s| s.status & status_bits::BUS_OK != 0);
                 let c: &mut AxisCommand = &mut commands.axes[i];
+                // Gearing only where there is a master to gear to.
+                let gear_bits = command_bits::GEAR_IN | command_bits::GEAR_OUT;
+                let all = if lim.geared {
+                    command_bits::ALL
+                } else {
+                    command_bits::ALL & !gear_bits
+                };
                 match af {
                     AxisField::Command => command_write(
                         v,
-                        command_bits::ALL,
+                        all,
                         online,
                         &mut c.command,
                         &mut [
@@ -429,6 +457,8 @@ impl RegisterMap {
                         &mut c.condition_command,
                         &mut [(condition_command_bits::RELEARN, &mut c.relearn_edges)],
                     )?,
+                    AxisField::GearNumerator if v != 0.0 => c.gear_numerator = v as i32,
+                    AxisField::GearDenominator if v != 0.0 => c.gear_denominator = v as u16,
                     _ => return Err(bad),
                 }
                 Ok(())
@@ -491,6 +521,25 @@ impl RegisterMap {
                     {
                         c.setpoint_c = v
                     }
+                    _ => return Err(bad),
+                }
+                Ok(())
+            }
+            Field::Master(m, mf) => {
+                let c: &mut MasterCommand = &mut commands.masters[m];
+                match mf {
+                    // A virtual master is always there: no offline refusal.
+                    MasterField::Command => command_write(
+                        v,
+                        master_command_bits::ALL,
+                        true,
+                        &mut c.command,
+                        &mut [
+                            (master_command_bits::START, &mut c.start_edges),
+                            (master_command_bits::STOP, &mut c.stop_edges),
+                        ],
+                    )?,
+                    MasterField::Ppm if within(v, 0.0, self.master_max_ppm[m]) => c.ppm = v,
                     _ => return Err(bad),
                 }
                 Ok(())

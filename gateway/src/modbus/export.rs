@@ -34,6 +34,8 @@ pub const AXIS_COMMAND_BITS: &[(u16, &str)] = &[
     (cb::HALT, "halt"),
     (cb::JOG_POSITIVE, "jog_positive"),
     (cb::JOG_NEGATIVE, "jog_negative"),
+    (cb::GEAR_IN, "gear_in"),
+    (cb::GEAR_OUT, "gear_out"),
 ];
 pub const AXIS_STATUS_BITS: &[(u16, &str)] = &[
     (sb::ENABLED, "enabled"),
@@ -46,6 +48,8 @@ pub const AXIS_STATUS_BITS: &[(u16, &str)] = &[
     (sb::QUICK_STOP_ACTIVE, "quick_stop_active"),
     (sb::STANDSTILL, "standstill"),
     (sb::HALT_ACTIVE, "halt_active"),
+    (sb::COUPLED, "coupled"),
+    (sb::IN_SYNC, "in_sync"),
 ];
 pub const GROUP_COMMAND_BITS: &[(u16, &str)] = &[
     (gcb::ENABLE, "enable"),
@@ -87,6 +91,12 @@ pub const HEATER_ALARM_BITS: &[(u16, &str)] = &[
     (hab::UNSUPERVISED, "unsupervised"),
 ];
 
+pub const MASTER_COMMAND_BITS: &[(u16, &str)] = &[
+    (crate::image::master_command_bits::START, "start"),
+    (crate::image::master_command_bits::STOP, "stop"),
+    (crate::image::master_command_bits::QUICK_STOP, "quick_stop"),
+];
+
 /// The named bits of a register, if it is a bit register with its own tags.
 pub fn bits_of(field: Field) -> Option<&'static [(u16, &'static str)]> {
     Some(match field {
@@ -98,6 +108,7 @@ pub fn bits_of(field: Field) -> Option<&'static [(u16, &'static str)]> {
         Field::Heater(_, HeaterField::Command) => HEATER_COMMAND_BITS,
         Field::Heater(_, HeaterField::Status) => HEATER_STATUS_BITS,
         Field::Heater(_, HeaterField::Alarms) => HEATER_ALARM_BITS,
+        Field::Master(_, super::layout::MasterField::Command) => MASTER_COMMAND_BITS,
         _ => return None,
     })
 }
@@ -146,6 +157,12 @@ pub(crate) fn aliases(settings: &Settings) -> Vec<(String, String)> {
         heaters
             .enumerate()
             .map(|(i, h)| (format!("heater{i}"), h.name.clone())),
+    );
+    let masters = settings.buses.iter().flat_map(|b| b.masters.iter());
+    out.extend(
+        masters
+            .enumerate()
+            .map(|(i, m)| (format!("master{i}"), m.name.clone())),
     );
     let buses = settings.buses.iter();
     out.extend(

@@ -1474,3 +1474,110 @@ fn the_baseline_file_beside_the_configuration_gives_each_axis_its_baseline() {
     assert_eq!(s.friction_baseline_file, Some(dir.join("state/b.toml")));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// [`MINIMAL`] with a line's virtual master.
+const WITH_MASTER: &str = r#"
+[[bus]]
+name = "line"
+interface = "vcan0"
+
+[[bus.axis]]
+name = "knife"
+node_id = 1
+
+[[bus.virtual_master]]
+name = "wrapper"
+pitch = 250.0
+acceleration = 500.0
+max_ppm = 200.0
+"#;
+
+#[test]
+fn a_virtual_master_is_validated_with_its_defaults() {
+    let s = load(WITH_MASTER).unwrap();
+    let m = &s.buses[0].masters[0];
+    assert_eq!(m.name, "wrapper");
+    assert_eq!(m.unit, "mm");
+    assert_eq!(m.max_ppm, 200.0);
+    assert_eq!(m.config.pitch_mu, 250.0);
+    // 200 products/min of 250 mm: 833.3 mm/s.
+    assert!((m.config.velocity_max_mu_per_s - 200.0 * 250.0 / 60.0).abs() < 1e-9);
+    assert_eq!(m.config.ramp.accel_mu_per_s2, 500.0);
+    assert_eq!(m.config.ramp.jerk_mu_per_s3, None);
+    // Quick stop defaults to the normal deceleration.
+    assert_eq!(m.config.quick_stop.accel_mu_per_s2, 500.0);
+}
+
+#[test]
+fn bad_virtual_masters_are_refused_with_their_key() {
+    let cases = [
+        (
+            WITH_MASTER.replace("pitch = 250.0", "pitch = 0.0"),
+            "bus[0].virtual_master[0].pitch",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace("acceleration = 500.0", "acceleration = -1.0"),
+            "bus[0].virtual_master[0].acceleration",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace("max_ppm = 200.0", "max_ppm = inf"),
+            "bus[0].virtual_master[0].max_ppm",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace(
+                "max_ppm = 200.0",
+                "max_ppm = 200.0\nquick_stop_deceleration = 100.0",
+            ),
+            "bus[0].virtual_master[0].quick_stop_deceleration",
+            "at least acceleration",
+        ),
+        (
+            WITH_MASTER.replace("max_ppm = 200.0", "max_ppm = 200.0\njerk = 0.0"),
+            "bus[0].virtual_master[0].jerk",
+            "positive",
+        ),
+        (
+            WITH_MASTER.replace("name = \"wrapper\"", "name = \"knife\""),
+            "bus[0].virtual_master[0].name",
+            "used by another",
+        ),
+        (
+            WITH_MASTER.replace("name = \"wrapper\"", "name = \" \""),
+            "bus[0].virtual_master[0].name",
+            "must not be empty",
+        ),
+    ];
+    for (text, key, reason) in cases {
+        let (k, r) = refusal(&text);
+        assert_eq!(k, key, "{r}");
+        assert!(r.contains(reason), "{key}: {r}");
+    }
+    // An unknown key in the table is refused by name.
+    let err = load_error(&WITH_MASTER.replace("max_ppm = 200.0", "max_ppm = 200.0\nspeed = 3"));
+    assert!(err.contains("speed"), "{err}");
+}
+
+#[test]
+fn a_geared_axis_names_a_master_of_its_own_bus_and_is_endless() {
+    let geared = WITH_MASTER.replace("node_id = 1\n", "node_id = 1\nmaster = \"wrapper\"\n");
+    // Within soft limits: refused.
+    let (k, r) = refusal(&geared);
+    assert_eq!(k, "bus[0].axis[0].master");
+    assert!(r.contains("endless"), "{r}");
+    let endless = geared.replace(
+        "\n[[bus.virtual_master]]",
+        "[bus.axis.limits]\nendless = true\n\n[[bus.virtual_master]]",
+    );
+    assert_eq!(load(&endless).unwrap().buses[0].axes[0].master, Some(0));
+    // A master of another bus: refused, one bus thread per line.
+    let other_bus = format!(
+        "{}\n[[bus]]\nname = \"second\"\ninterface = \"vcan1\"\n[[bus.axis]]\nname = \"feed\"\nnode_id = 2\nmaster = \"wrapper\"\n[bus.axis.limits]\nendless = true\n",
+        WITH_MASTER
+    );
+    let (k, r) = refusal(&other_bus);
+    assert_eq!(k, "bus[1].axis[0].master");
+    assert!(r.contains("one bus"), "{r}");
+}
