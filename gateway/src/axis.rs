@@ -249,7 +249,8 @@ pub struct AxisRuntime {
     t_s: f64,
     period_s: f64,
     last_command: u16,
-    last_edges: (u32, u32),
+    /// The PLC's counted edges seen last: start move, fault reset, gear in, gear out.
+    last_edges: (u32, u32, u32, u32),
     fault: Option<u16>,
     drive_fault_code: u16,
     online: bool,
@@ -359,7 +360,7 @@ impl AxisRuntime {
             t_s: 0.0,
             period_s: period.as_secs_f64(),
             last_command: 0,
-            last_edges: (0, 0),
+            last_edges: (0, 0, 0, 0),
             fault: None,
             drive_fault_code: 0,
             online: false,
@@ -810,7 +811,18 @@ impl AxisRuntime {
             if c.reset_edges != self.last_edges.1 {
                 rising |= cb::FAULT_RESET;
             }
-            self.last_edges = (c.start_edges, c.reset_edges);
+            if c.gear_in_edges != self.last_edges.2 {
+                rising |= cb::GEAR_IN;
+            }
+            if c.gear_out_edges != self.last_edges.3 {
+                rising |= cb::GEAR_OUT;
+            }
+            self.last_edges = (
+                c.start_edges,
+                c.reset_edges,
+                c.gear_in_edges,
+                c.gear_out_edges,
+            );
         }
         let default_cmd = AxisCommand::default();
         let c = cmd.unwrap_or(&default_cmd);

@@ -1297,3 +1297,34 @@ fn a_halt_or_a_disable_uncouples_a_geared_axis() {
         assert_eq!(s.status & sb::COUPLED, 0, "{what}: {:#x}", s.status);
     }
 }
+
+/// A PLC that sets and clears gear in (or gear out) between two cycles: the cycle never sees
+/// the bit, but the map counted its edge, and the axis couples (and uncouples) all the same.
+#[test]
+fn a_gear_in_pulse_shorter_than_a_cycle_still_couples_and_a_gear_out_pulse_uncouples() {
+    let mut b = geared_bench(60.0);
+    let pulsed = |edges: (u32, u32)| {
+        let mut c = gear_cmds(cb::ENABLE, (1, 1), 60.0);
+        if let Some(a) = c.axes[0].as_mut() {
+            a.gear_in_edges = edges.0;
+            a.gear_out_edges = edges.1;
+        }
+        c
+    };
+    b.cycle_all(&pulsed((1, 0)));
+    assert_ne!(b.engine.statuses()[0].status & sb::COUPLED, 0);
+    for _ in 0..500 {
+        b.cycle_all(&pulsed((1, 0)));
+    }
+    assert_ne!(
+        b.engine.statuses()[0].status & sb::COUPLED,
+        0,
+        "stays coupled"
+    );
+    b.cycle_all(&pulsed((1, 1)));
+    for _ in 0..3000 {
+        b.cycle_all(&pulsed((1, 1)));
+    }
+    let s = b.engine.statuses()[0];
+    assert_eq!(s.status & sb::COUPLED, 0, "{s:?}");
+}

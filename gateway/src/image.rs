@@ -321,6 +321,9 @@ pub struct AxisCommand {
     /// change even when it never sees the bit set). Not in the register map.
     pub start_edges: u32,
     pub reset_edges: u32,
+    /// Rising edges of GEAR_IN and GEAR_OUT, counted as `start_edges` are. Not in the map.
+    pub gear_in_edges: u32,
+    pub gear_out_edges: u32,
     /// Condition monitoring commands: bit 0 relearn the friction baseline (rising edge).
     pub condition_command: u16,
     /// Rising edges of its bit 0, counted as `start_edges` are. Not in the register map.

@@ -427,6 +427,8 @@ impl RegisterMap {
                         &mut [
                             (command_bits::START_MOVE, &mut c.start_edges),
                             (command_bits::FAULT_RESET, &mut c.reset_edges),
+                            (command_bits::GEAR_IN, &mut c.gear_in_edges),
+                            (command_bits::GEAR_OUT, &mut c.gear_out_edges),
                         ],
                     )?,
                     AxisField::Controller if v <= 2.0 => c.controller = v as u16,
