@@ -156,6 +156,16 @@ impl Bench {
     }
 
     fn cycle(&mut self, cmds: &[Option<AxisCommand>]) {
+        self.cycle_with(|engine, now| engine.compute(now, cmds));
+    }
+
+    /// A cycle with every unit's commands (as the runner gives them).
+    fn cycle_all(&mut self, cmds: &BusCommands) {
+        self.cycle_with(|engine, now| engine.compute_all(now, cmds));
+    }
+
+    /// One cycle as the runner makes it, the engine's computation done by `compute`.
+    fn cycle_with(&mut self, compute: impl FnOnce(&mut BusEngine, Instant)) {
         self.now = self.now + Duration::from_millis(1);
         self.sent.clear();
         for d in &mut self.drives {
@@ -169,7 +179,7 @@ impl Bench {
         }
         self.engine.begin_cycle(self.now);
         self.deliver();
-        self.engine.compute(self.now, cmds);
+        compute(&mut self.engine, self.now);
         self.deliver();
         self.events
             .extend(std::iter::from_fn(|| self.engine.poll_event()));
@@ -195,25 +205,6 @@ impl Bench {
             links.iter().all(|(_, l)| *l == DriveLink::Online),
             "{links:?}"
         );
-    }
-
-    /// A cycle with every unit's commands (as the runner gives them).
-    fn cycle_all(&mut self, cmds: &BusCommands) {
-        self.now = self.now + Duration::from_millis(1);
-        for d in &mut self.drives {
-            if d.alive {
-                d.node.handle_timeout(self.now);
-            }
-        }
-        if self.engine.poll_timeout().is_some_and(|t| t <= self.now) {
-            self.engine.handle_timeout(self.now);
-        }
-        self.engine.begin_cycle(self.now);
-        self.deliver();
-        self.engine.compute_all(self.now, cmds);
-        self.deliver();
-        self.events
-            .extend(std::iter::from_fn(|| self.engine.poll_event()));
     }
 
     fn run(&mut self, ms: usize, cmds: &[Option<AxisCommand>]) {
