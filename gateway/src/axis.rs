@@ -444,11 +444,15 @@ impl AxisRuntime {
     }
 
     /// Gear in at the PLC's ratio (MC_GearIn): from the reference's motion, in user units, inside
-    /// the move limits. Nothing without a master, or at a ratio with a zero term (the register
-    /// map refuses both, so only an unwritten ratio gets here).
+    /// the move limits. Nothing without a master (the register map refuses the bit there). A
+    /// term the PLC has not written is 1 (the map refuses a written 0), so a gear in with no
+    /// ratio written couples 1:1 rather than doing nothing.
     fn gear_in(&mut self, c: &AxisCommand, lim: MotionLimits) {
         use control::motion::gear::{Gear, GearRatio};
-        let Ok(ratio) = GearRatio::new(c.gear_numerator, u32::from(c.gear_denominator)) else {
+        let or_one = |t: i64| if t == 0 { 1 } else { t };
+        let numerator = or_one(i64::from(c.gear_numerator)) as i32;
+        let denominator = or_one(i64::from(c.gear_denominator)) as u32;
+        let Ok(ratio) = GearRatio::new(numerator, denominator) else {
             return;
         };
         if self.master.is_none() {

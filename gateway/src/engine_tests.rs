@@ -1319,3 +1319,17 @@ fn a_gear_in_pulse_shorter_than_a_cycle_still_couples_and_a_gear_out_pulse_uncou
     let s = b.engine.statuses()[0];
     assert_eq!(s.status & sb::COUPLED, 0, "{s:?}");
 }
+
+/// A gear in before the PLC wrote any ratio couples 1:1 (each unwritten term is 1), rather
+/// than doing nothing with the bit taken.
+#[test]
+fn a_gear_in_with_no_ratio_written_couples_one_to_one() {
+    let mut b = geared_bench(60.0);
+    for _ in 0..2000 {
+        b.cycle_all(&gear_cmds(cb::ENABLE | cb::GEAR_IN, (0, 0), 60.0));
+    }
+    let s = b.engine.statuses()[0];
+    assert_ne!(s.status & sb::IN_SYNC, 0, "{s:?}");
+    // 60 products/min of 250 mm: 250 mm/s, so 250 deg/s at 1 deg a mm.
+    assert!((s.actual_velocity - 250.0).abs() < 5.0, "{s:?}");
+}

@@ -67,12 +67,12 @@ pub(super) const AXIS_COMMANDS: &[Row<AxisSettings, AxisField>] = &[
         AxisField::MoveDirection),
     holding(13, "gear_numerator", ValueType::I32, Text::Fixed(""),
         Text::Of(|a, _| match a.master {
-            Some(_) => "gear ratio numerator of the next gear in (slave user units per master unit = numerator / denominator); not 0".into(),
+            Some(_) => "gear ratio numerator of the next gear in (slave user units per master unit = numerator / denominator); not 0; 1 until written".into(),
             None => "gear ratio numerator; this axis has no master (master): gear in is refused".into(),
         }),
         AxisField::GearNumerator),
     holding(15, "gear_denominator", ValueType::U16, Text::Fixed(""),
-        Text::Fixed("gear ratio denominator of the next gear in; 1 to 65535"),
+        Text::Fixed("gear ratio denominator of the next gear in; 1 to 65535; 1 until written"),
         AxisField::GearDenominator),
     holding(16, "condition_command", ValueType::Bits16, Text::Fixed(""),
         Text::Of(|a, _| match a.condition {
