@@ -40,6 +40,7 @@ pub mod settings;
 pub mod shared_pdo;
 pub mod sim_bus;
 pub mod simulate;
+pub mod sparkplug;
 pub mod status;
 pub mod supervision;
 pub mod trace;

@@ -120,16 +120,20 @@ pub struct Exporter {
 impl Exporter {
     /// The current metrics, in the text exposition format.
     pub fn render(&self) -> String {
-        let figures = Figures {
-            modbus_clients: self
-                .map
-                .modbus_clients
-                .load(std::sync::atomic::Ordering::Relaxed),
-            server: ServerCounter::ALL.map(|c| self.map.modbus_counters.get(c)),
-            log_lines_dropped: self.map.log_lines_dropped(),
-            plc_lost: self.image.controller_lost(),
-        };
+        let figures = figures(&self.image, &self.map);
         render(&self.layout, &self.image.status(), &figures)
+    }
+}
+
+/// The figures of the Modbus server and the PLC link now.
+pub fn figures(image: &ProcessImage, map: &RegisterMap) -> Figures {
+    Figures {
+        modbus_clients: map
+            .modbus_clients
+            .load(std::sync::atomic::Ordering::Relaxed),
+        server: ServerCounter::ALL.map(|c| map.modbus_counters.get(c)),
+        log_lines_dropped: map.log_lines_dropped(),
+        plc_lost: image.controller_lost(),
     }
 }
 

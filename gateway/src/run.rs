@@ -610,6 +610,12 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
         None => None,
     };
 
+    let sparkplug_tls = match &settings.sparkplug {
+        Some(sp) => crate::sparkplug::client_tls(sp)
+            .map_err(|(key, reason)| anyhow::anyhow!("`{key}` {reason}"))?,
+        None => None,
+    };
+
     let mut runners = Vec::new();
     let mut trace_writer = None;
     let mut trace_target = None;
@@ -834,6 +840,17 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
                 }
             });
         }
+        let edge_node = settings.sparkplug.clone().map(|sp| {
+            crate::sparkplug::EdgeNode::start(
+                sp,
+                sparkplug_tls.clone(),
+                &crate::metrics::Layout::new(&settings),
+                crate::sparkplug::Sources {
+                    image: image.clone(),
+                    map: map.clone(),
+                },
+            )
+        });
         if let Some(every) = settings.status_interval {
             let (image, settings) = (image.clone(), settings.clone());
             tokio::spawn(async move {
@@ -868,6 +885,10 @@ pub fn run(path: &Path, opts: RunOptions) -> anyhow::Result<()> {
             if let Err(e) = n.send("STOPPING=1") {
                 tracing::warn!("systemd notification STOPPING=1 not sent: {e}");
             }
+        }
+        // The plant's systems learn of the stop first: NDEATH while the drives still run.
+        if let Some(node) = edge_node {
+            node.stop().await;
         }
         anyhow::Ok(())
     })?;

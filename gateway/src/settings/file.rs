@@ -16,6 +16,9 @@ pub struct FileConfig {
     /// `[metrics]`: the Prometheus endpoint (off unless `listen` is set).
     #[serde(default)]
     pub metrics: MetricsFile,
+    /// `[sparkplug]`: an MQTT Sparkplug B edge node (off unless `broker` is set).
+    #[serde(default)]
+    pub sparkplug: SparkplugFile,
     /// The CAN buses, `[[bus]]`.
     #[serde(default)]
     pub bus: Vec<BusFile>,
@@ -93,6 +96,172 @@ pub struct MetricsFile {
     /// Address and port of the Prometheus text-format endpoint (`GET /metrics`); none: off.
     #[serde(default)]
     pub listen: Option<String>,
+}
+
+/// `[sparkplug]`: the gateway as an MQTT Sparkplug B 3.0 edge node, publishing to a broker
+/// the plant runs (a device per bus, axis, arm group and heater).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SparkplugFile {
+    /// `mqtt://host:port` or `mqtts://host:port` (TLS; the port defaults to 1883 and 8883);
+    /// none: no Sparkplug.
+    #[serde(default)]
+    pub broker: Option<String>,
+    /// The Sparkplug group id (the plant area or line group).
+    #[serde(default = "default_sparkplug_group_id")]
+    pub group_id: String,
+    /// The edge node id; left out: `gateway.name`.
+    #[serde(default)]
+    pub edge_node_id: Option<String>,
+    /// The MQTT client id; left out: `linegate-<group_id>-<edge_node_id>`.
+    #[serde(default)]
+    pub client_id: Option<String>,
+    /// Milliseconds between two data messages of a device at most (the deadbands decide
+    /// which metrics are in them).
+    #[serde(default = "default_sparkplug_data_interval_ms")]
+    pub data_interval_ms: u64,
+    /// MQTT keep alive [s]: the broker publishes the death certificate about 1.5 times this
+    /// long after the gateway went silent.
+    #[serde(default = "default_sparkplug_keep_alive_s")]
+    pub keep_alive_s: u64,
+    /// Reconnect delays [ms]: the first retry after this, doubling up to `reconnect_max_ms`.
+    #[serde(default = "default_sparkplug_reconnect_min_ms")]
+    pub reconnect_min_ms: u64,
+    #[serde(default = "default_sparkplug_reconnect_max_ms")]
+    pub reconnect_max_ms: u64,
+    /// MQTT user name; with it, `password_file` (the password is its first line, kept out of
+    /// the configuration).
+    #[serde(default)]
+    pub username: Option<String>,
+    #[serde(default)]
+    pub password_file: Option<String>,
+    /// TLS (with `mqtts://`): PEM files of the CA the broker's certificate must chain to, and
+    /// optionally the gateway's client certificate and key.
+    #[serde(default)]
+    pub tls: SparkplugTlsFile,
+    /// How far a figure must move before it is published again.
+    #[serde(default)]
+    pub deadband: DeadbandFile,
+}
+
+impl Default for SparkplugFile {
+    fn default() -> Self {
+        Self {
+            broker: None,
+            group_id: default_sparkplug_group_id(),
+            edge_node_id: None,
+            client_id: None,
+            data_interval_ms: default_sparkplug_data_interval_ms(),
+            keep_alive_s: default_sparkplug_keep_alive_s(),
+            reconnect_min_ms: default_sparkplug_reconnect_min_ms(),
+            reconnect_max_ms: default_sparkplug_reconnect_max_ms(),
+            username: None,
+            password_file: None,
+            tls: SparkplugTlsFile::default(),
+            deadband: DeadbandFile::default(),
+        }
+    }
+}
+
+/// `[sparkplug.tls]`
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SparkplugTlsFile {
+    /// PEM file: the CA certificates the broker's certificate must chain to.
+    #[serde(default)]
+    pub ca: Option<String>,
+    /// PEM files: the gateway's client certificate (chain) and its key, for brokers that
+    /// require client certificates.
+    #[serde(default)]
+    pub cert: Option<String>,
+    #[serde(default)]
+    pub key: Option<String>,
+}
+
+/// `[sparkplug.deadband]`: per kind of figure, how far it must move from its last published
+/// value to be published again (0: any change).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeadbandFile {
+    /// Positions and following errors [user units].
+    #[serde(default = "default_deadband_position")]
+    pub position: f64,
+    /// Velocities [user units/s].
+    #[serde(default = "default_deadband_velocity")]
+    pub velocity: f64,
+    /// Torques [N m].
+    #[serde(default = "default_deadband_torque")]
+    pub torque: f64,
+    /// Temperatures [degC].
+    #[serde(default = "default_deadband_temperature")]
+    pub temperature: f64,
+    /// Heater power and friction drift [%].
+    #[serde(default = "default_deadband_percent")]
+    pub percent: f64,
+    /// Friction estimates, RBF weight norms and PID gains: a fraction of the value.
+    #[serde(default = "default_deadband_estimate")]
+    pub estimate: f64,
+    /// Bus loads [ratio].
+    #[serde(default = "default_deadband_load")]
+    pub load: f64,
+    /// Cycle lateness [us].
+    #[serde(default = "default_deadband_timing_us")]
+    pub timing_us: f64,
+}
+
+impl Default for DeadbandFile {
+    fn default() -> Self {
+        Self {
+            position: default_deadband_position(),
+            velocity: default_deadband_velocity(),
+            torque: default_deadband_torque(),
+            temperature: default_deadband_temperature(),
+            percent: default_deadband_percent(),
+            estimate: default_deadband_estimate(),
+            load: default_deadband_load(),
+            timing_us: default_deadband_timing_us(),
+        }
+    }
+}
+
+pub fn default_sparkplug_group_id() -> String {
+    "linegate".into()
+}
+pub fn default_sparkplug_data_interval_ms() -> u64 {
+    100
+}
+pub fn default_sparkplug_keep_alive_s() -> u64 {
+    10
+}
+pub fn default_sparkplug_reconnect_min_ms() -> u64 {
+    500
+}
+pub fn default_sparkplug_reconnect_max_ms() -> u64 {
+    30_000
+}
+pub fn default_deadband_position() -> f64 {
+    0.01
+}
+pub fn default_deadband_velocity() -> f64 {
+    0.1
+}
+pub fn default_deadband_torque() -> f64 {
+    0.01
+}
+pub fn default_deadband_temperature() -> f64 {
+    0.1
+}
+pub fn default_deadband_percent() -> f64 {
+    0.5
+}
+pub fn default_deadband_estimate() -> f64 {
+    0.01
+}
+pub fn default_deadband_load() -> f64 {
+    0.01
+}
+pub fn default_deadband_timing_us() -> f64 {
+    10.0
 }
 
 /// `[modbus]`

@@ -9,7 +9,7 @@ use control::process::heater::HeaterParams;
 
 use super::file::{
     AxisFile, BusFile, FileConfig, FrictionFile, GroupFile, HeaterFile, IdentityFile, MasterFile,
-    MetricsFile, ModbusFile, TlsFile, VirtualMasterFile,
+    MetricsFile, ModbusFile, SparkplugFile, TlsFile, VirtualMasterFile,
 };
 use crate::plan::CyclePlan;
 use crate::supervision::{CommErrorReaction, MasterSettings};
@@ -36,6 +36,8 @@ pub struct Settings {
     pub modbus: Option<ModbusSettings>,
     /// `metrics.listen`: where the Prometheus endpoint listens (none: off).
     pub metrics_listen: Option<SocketAddr>,
+    /// `[sparkplug]`: the MQTT Sparkplug B edge node (none: off).
+    pub sparkplug: Option<SparkplugSettings>,
     /// The file the axes' friction baselines are kept in (`gateway.friction_baseline`, resolved
     /// against the configuration file's directory by [`Settings::load`](super::Settings::load),
     /// which also puts `<config stem>.baseline.toml` there when the key is left out); none:
@@ -826,6 +828,7 @@ impl Settings {
         };
         let modbus = validate_modbus(&f.modbus)?;
         let metrics_listen = validate_metrics(&f.metrics, modbus.as_ref())?;
+        let sparkplug = validate_sparkplug(&f.sparkplug, &f.gateway.name)?;
         if f.bus.is_empty() {
             return refuse("bus", "no bus configured: add at least one [[bus]] table");
         }
@@ -861,6 +864,9 @@ impl Settings {
                     format!("{n} configured, the register map has room for {max}"),
                 );
             }
+        }
+        if sparkplug.is_some() {
+            check_sparkplug_devices(&buses)?;
         }
         let realtime = match f.gateway.realtime_priority {
             None => Realtime::Auto(i32::from(super::file::AUTO_REALTIME_PRIORITY)),
@@ -928,6 +934,7 @@ impl Settings {
             realtime,
             modbus,
             metrics_listen,
+            sparkplug,
             friction_baseline_file,
             command_socket,
             command_tcp,
@@ -969,6 +976,283 @@ fn validate_metrics(
         );
     }
     Ok(Some(listen))
+}
+
+/// `[sparkplug]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SparkplugSettings {
+    pub host: String,
+    pub port: u16,
+    pub group_id: String,
+    pub edge_node_id: String,
+    pub client_id: String,
+    pub data_interval: Duration,
+    pub keep_alive: Duration,
+    pub reconnect_min: Duration,
+    pub reconnect_max: Duration,
+    /// User name and password.
+    pub credentials: Option<(String, String)>,
+    /// With `mqtts://`.
+    pub tls: Option<SparkplugTls>,
+    pub deadbands: crate::sparkplug::Deadbands,
+}
+
+/// `[sparkplug.tls]`, read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SparkplugTls {
+    /// Trust anchors for the broker's certificate.
+    pub ca: Vec<rustls_pki_types::CertificateDer<'static>>,
+    /// The gateway's client certificate chain and key, if the broker asks for one.
+    pub client: Option<(Vec<rustls_pki_types::CertificateDer<'static>>, TlsKey)>,
+}
+
+/// `sparkplug.data_interval_ms`: this range [ms].
+pub const SPARKPLUG_DATA_INTERVAL_MS: (u64, u64) = (10, 60_000);
+/// `sparkplug.keep_alive_s`: this range [s] (MQTT's keep alive is 16 bits of seconds).
+pub const SPARKPLUG_KEEP_ALIVE_S: (u64, u64) = (1, 65_535);
+
+/// A Sparkplug id (group, edge node, device): not empty, none of MQTT's `/ + #`.
+pub fn sparkplug_id_problem(id: &str) -> Option<&'static str> {
+    if id.is_empty() {
+        Some("is empty")
+    } else if id.contains(['/', '+', '#']) {
+        Some("contains '/', '+' or '#', which a Sparkplug id cannot")
+    } else {
+        None
+    }
+}
+
+/// Every bus, axis, arm group and heater is a Sparkplug device: its id must be one, and
+/// unique in the edge node.
+fn check_sparkplug_devices(buses: &[BusSettings]) -> Result<(), Refusal> {
+    let mut seen = HashSet::new();
+    for (i, b) in buses.iter().enumerate() {
+        let mut ids = vec![(
+            format!("bus[{i}].name"),
+            crate::sparkplug::bus_device(&b.name),
+        )];
+        ids.extend(
+            b.axes
+                .iter()
+                .enumerate()
+                .map(|(k, a)| (format!("bus[{i}].axis[{k}].name"), a.name.clone())),
+        );
+        ids.extend(
+            b.groups
+                .iter()
+                .enumerate()
+                .map(|(k, g)| (format!("bus[{i}].group[{k}].name"), g.name.clone())),
+        );
+        ids.extend(
+            b.heaters
+                .iter()
+                .enumerate()
+                .map(|(k, h)| (format!("bus[{i}].heater[{k}].name"), h.name.clone())),
+        );
+        for (key, id) in ids {
+            if let Some(p) = sparkplug_id_problem(&id) {
+                return refuse(key, format!("{id:?} {p} (it is a Sparkplug device id)"));
+            }
+            if !seen.insert(id.clone()) {
+                return refuse(
+                    key,
+                    format!("{id:?} is the Sparkplug device id of another bus, axis, group or heater: each needs its own (the buses' are bus_<name>)"),
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn validate_sparkplug(
+    f: &SparkplugFile,
+    gateway_name: &str,
+) -> Result<Option<SparkplugSettings>, Refusal> {
+    let Some(url) = &f.broker else {
+        return Ok(None);
+    };
+    let key = "sparkplug.broker";
+    let (tls, rest) = if let Some(r) = url.strip_prefix("mqtt://") {
+        (false, r)
+    } else if let Some(r) = url.strip_prefix("mqtts://") {
+        (true, r)
+    } else {
+        return refuse(
+            key,
+            format!("is {url:?}, must be mqtt://HOST[:PORT] or mqtts://HOST[:PORT] (TLS)"),
+        );
+    };
+    let rest = rest.strip_suffix('/').unwrap_or(rest);
+    let (host, port) = match rest.rsplit_once(':') {
+        // An IPv6 literal is bracketed: [::1]:1883.
+        Some((h, p)) if !h.ends_with(':') && (!h.contains(':') || h.starts_with('[')) => {
+            let port = p.parse::<u16>().ok().filter(|p| *p != 0).ok_or_else(|| {
+                (
+                    key.to_string(),
+                    format!("is {url:?}: the port {p:?} is not 1 to 65535"),
+                )
+            })?;
+            (h, port)
+        }
+        _ => (rest, if tls { 8883 } else { 1883 }),
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    if host.is_empty() || host.contains(['/', '@', '?', ' ']) {
+        return refuse(key, format!("is {url:?}: no host name or address in it"));
+    }
+    let group_id = f.group_id.clone();
+    if let Some(p) = sparkplug_id_problem(&group_id) {
+        return refuse("sparkplug.group_id", format!("{group_id:?} {p}"));
+    }
+    let edge_node_id = f
+        .edge_node_id
+        .clone()
+        .unwrap_or_else(|| gateway_name.to_string());
+    if let Some(p) = sparkplug_id_problem(&edge_node_id) {
+        let key = if f.edge_node_id.is_some() {
+            "sparkplug.edge_node_id"
+        } else {
+            "gateway.name"
+        };
+        return refuse(
+            key,
+            format!("{edge_node_id:?} {p} (it is the Sparkplug edge node id)"),
+        );
+    }
+    let client_id = f
+        .client_id
+        .clone()
+        .unwrap_or_else(|| format!("linegate-{group_id}-{edge_node_id}"));
+    if client_id.is_empty() || client_id.len() > 65_535 {
+        return refuse("sparkplug.client_id", "must be 1 to 65535 bytes");
+    }
+    let ms = |key: &str, v: u64, (lo, hi): (u64, u64)| -> Result<Duration, Refusal> {
+        if (lo..=hi).contains(&v) {
+            Ok(Duration::from_millis(v))
+        } else {
+            refuse(key, format!("is {v}, must be {lo} to {hi}"))
+        }
+    };
+    let data_interval = ms(
+        "sparkplug.data_interval_ms",
+        f.data_interval_ms,
+        SPARKPLUG_DATA_INTERVAL_MS,
+    )?;
+    let keep_alive = ms(
+        "sparkplug.keep_alive_s",
+        f.keep_alive_s,
+        SPARKPLUG_KEEP_ALIVE_S,
+    )? * 1000;
+    let reconnect_min = ms(
+        "sparkplug.reconnect_min_ms",
+        f.reconnect_min_ms,
+        (10, 600_000),
+    )?;
+    let reconnect_max = ms(
+        "sparkplug.reconnect_max_ms",
+        f.reconnect_max_ms,
+        (f.reconnect_min_ms.max(10), 600_000),
+    )?;
+    let credentials = match (&f.username, &f.password_file) {
+        (None, None) => None,
+        (None, Some(_)) => return refuse("sparkplug.password_file", "needs sparkplug.username"),
+        (Some(u), p) => {
+            let password = match p {
+                None => String::new(),
+                Some(path) => {
+                    let raw =
+                        super::read_bounded(std::path::Path::new(path), 4096).map_err(|e| {
+                            (
+                                "sparkplug.password_file".to_string(),
+                                format!("{path:?}: {e}"),
+                            )
+                        })?;
+                    let text = String::from_utf8(raw).map_err(|_| {
+                        (
+                            "sparkplug.password_file".to_string(),
+                            format!("{path:?}: not UTF-8 text"),
+                        )
+                    })?;
+                    text.lines().next().unwrap_or("").to_string()
+                }
+            };
+            Some((u.clone(), password))
+        }
+    };
+    let t = &f.tls;
+    let tls = if tls {
+        let Some(ca) = &t.ca else {
+            return refuse(
+                "sparkplug.tls.ca",
+                "must name the PEM file of the CA the broker's certificate chains to (mqtts://)",
+            );
+        };
+        let ca = read_certs("sparkplug.tls.ca", ca)?;
+        let client = match (&t.cert, &t.key) {
+            (None, None) => None,
+            (Some(cert), Some(key)) => {
+                use rustls_pki_types::pem::PemObject as _;
+                let chain = read_certs("sparkplug.tls.cert", cert)?;
+                let pem = read_pem("sparkplug.tls.key", key)?;
+                let k = rustls_pki_types::PrivateKeyDer::from_pem_slice(&pem).map_err(|e| {
+                    (
+                        "sparkplug.tls.key".to_string(),
+                        format!("{key:?}: no private key (PKCS#8, PKCS#1 or SEC1 PEM) in it: {e}"),
+                    )
+                })?;
+                Some((chain, TlsKey(k)))
+            }
+            (Some(_), None) => {
+                return refuse("sparkplug.tls.key", "is needed with sparkplug.tls.cert")
+            }
+            (None, Some(_)) => {
+                return refuse("sparkplug.tls.cert", "is needed with sparkplug.tls.key")
+            }
+        };
+        Some(SparkplugTls { ca, client })
+    } else {
+        if t.ca.is_some() || t.cert.is_some() || t.key.is_some() {
+            return refuse(
+                "sparkplug.tls",
+                format!("is set but the broker {url:?} is mqtt://: use mqtts:// for TLS"),
+            );
+        }
+        None
+    };
+    let d = &f.deadband;
+    let mut deadbands = crate::sparkplug::Deadbands::default();
+    for (name, v, slot) in [
+        ("position", d.position, &mut deadbands.position),
+        ("velocity", d.velocity, &mut deadbands.velocity),
+        ("torque", d.torque, &mut deadbands.torque),
+        ("temperature", d.temperature, &mut deadbands.temperature),
+        ("percent", d.percent, &mut deadbands.percent),
+        ("estimate", d.estimate, &mut deadbands.estimate),
+        ("load", d.load, &mut deadbands.load),
+        ("timing_us", d.timing_us, &mut deadbands.timing_us),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return refuse(
+                format!("sparkplug.deadband.{name}"),
+                format!("is {v}, must be 0 (any change) or more"),
+            );
+        }
+        *slot = v;
+    }
+    Ok(Some(SparkplugSettings {
+        host: host.to_string(),
+        port,
+        group_id,
+        edge_node_id,
+        client_id,
+        data_interval,
+        keep_alive,
+        reconnect_min,
+        reconnect_max,
+        credentials,
+        tls,
+        deadbands,
+    }))
 }
 
 fn validate_modbus(m: &ModbusFile) -> Result<Option<ModbusSettings>, Refusal> {

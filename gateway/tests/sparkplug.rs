@@ -1,0 +1,492 @@
+//! The Sparkplug B edge node of a real `linegate run` (the shipped demo, `[sparkplug]` set by
+//! the environment) against a real broker (Debian's mosquitto, started here on a loopback
+//! port) and a third-party host application (pysparkplug on paho-mqtt, `tests/py/
+//! sparkplug_host.py`), which decodes every payload and resolves every alias against the
+//! births it has seen:
+//!
+//! - NBIRTH (seq 0, bdSeq, `Node Control/Rebirth`) and a DBIRTH per bus, axis, group and
+//!   heater; DDATA by alias, decodable against the births; seq without a gap, modulo 256;
+//! - a rebirth asked for by the host; a device command refused (log, counter) and not carried
+//!   out;
+//! - the broker killed and started again: the PLC is served meanwhile and the bus cycles, and
+//!   the node comes back with the next bdSeq;
+//! - the gateway killed (SIGKILL): the broker publishes its NDEATH, with the bdSeq of its last
+//!   birth; a controlled stop (SIGTERM) publishes its own.
+//!
+//! The tools come from the project's scripts, through the environment `scripts/test` sets:
+//! `LINEGATE_MOSQUITTO` (scripts/mqtt-deps) and `LINEGATE_PYTHON` (scripts/python-deps).
+//! Without them this test fails; it never skips.
+use std::io::{BufRead as _, BufReader, Read as _, Write as _};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+const GROUP: &str = "plant";
+const EDGE: &str = "line-7";
+const LIMIT: Duration = Duration::from_secs(60);
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn tool(var: &str, script: &str) -> String {
+    match std::env::var(var) {
+        Ok(p) if !p.is_empty() => p,
+        _ => panic!(
+            "{var} is not set: run `export {var}=$({script})` first (scripts/test does), or run scripts/test"
+        ),
+    }
+}
+
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("linegate-sparkplug-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A mosquitto on a loopback port of its own, which can be killed and started again there.
+struct Broker {
+    bin: String,
+    port: u16,
+    conf: PathBuf,
+    child: Option<Child>,
+}
+
+impl Broker {
+    fn start(bin: String, dir: &Path) -> Self {
+        let port = TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let conf = dir.join("mosquitto.conf");
+        std::fs::write(
+            &conf,
+            format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
+        )
+        .unwrap();
+        let mut b = Self {
+            bin,
+            port,
+            conf,
+            child: None,
+        };
+        b.up();
+        b
+    }
+
+    fn up(&mut self) {
+        let child = Command::new(&self.bin)
+            .arg("-c")
+            .arg(&self.conf)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start mosquitto");
+        self.child = Some(child);
+        let t0 = Instant::now();
+        while TcpStream::connect(("127.0.0.1", self.port)).is_err() {
+            if let Some(Ok(Some(status))) = self.child.as_mut().map(Child::try_wait) {
+                panic!("mosquitto ended ({status}) on port {}", self.port);
+            }
+            assert!(
+                t0.elapsed() < LIMIT,
+                "mosquitto does not listen on {}",
+                self.port
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Broker {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// The third-party host application: its JSON lines, and its stdin for commands.
+struct Host {
+    child: Child,
+    stdin: ChildStdin,
+    lines: Receiver<Value>,
+    /// Every line received so far.
+    seen: Vec<Value>,
+}
+
+impl Host {
+    fn start(python: &str, port: u16) -> Self {
+        let mut child = Command::new(python)
+            .arg(root().join("tests/py/sparkplug_host.py"))
+            .args([
+                "--host",
+                "127.0.0.1",
+                "--port",
+                &port.to_string(),
+                "--group",
+                GROUP,
+            ])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start the Sparkplug host");
+        let stdin = child.stdin.take().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for l in BufReader::new(stdout).lines().map_while(Result::ok) {
+                let v: Value = serde_json::from_str(&l)
+                    .unwrap_or_else(|e| panic!("the host printed {l:?}, not JSON: {e}"));
+                if tx.send(v).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            child,
+            stdin,
+            lines,
+            seen: Vec::new(),
+        }
+    }
+
+    fn send(&mut self, line: &str) {
+        writeln!(self.stdin, "{line}").unwrap();
+        self.stdin.flush().unwrap();
+        let l = line.to_string();
+        self.wait(&format!("sent {line:?}"), |v| {
+            v["event"] == "sent" && v["line"] == l.as_str()
+        });
+    }
+
+    /// The next line satisfying `want` (lines before it are kept in `seen`).
+    fn wait(&mut self, what: &str, want: impl Fn(&Value) -> bool) -> Value {
+        let t0 = Instant::now();
+        loop {
+            let left = LIMIT.saturating_sub(t0.elapsed());
+            match self.lines.recv_timeout(left) {
+                Ok(v) => {
+                    assert_ne!(v["type"], "error", "the host could not decode: {v}");
+                    self.seen.push(v.clone());
+                    if want(&v) {
+                        return v;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => panic!(
+                    "the host saw no {what} within {LIMIT:?}; the last it saw:\n{}",
+                    tail(&self.seen)
+                ),
+                Err(RecvTimeoutError::Disconnected) => {
+                    panic!("the host ended before {what}:\n{}", tail(&self.seen))
+                }
+            }
+        }
+    }
+
+    /// The next message of `kind` from our edge node (and `device`, if given).
+    fn message(&mut self, kind: &str, device: Option<&str>) -> Value {
+        let what = format!("{kind} of {EDGE}/{device:?}");
+        self.wait(&what, |v| {
+            v["type"] == kind && v["edge"] == EDGE && device.is_none_or(|d| v["device"] == d)
+        })
+    }
+}
+
+impl Drop for Host {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn tail(seen: &[Value]) -> String {
+    let from = seen.len().saturating_sub(15);
+    seen[from..]
+        .iter()
+        .map(|v| {
+            let mut s = v.to_string();
+            s.truncate(300);
+            s
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// `linegate run` on the demo with the edge node set by environment; its stderr collected.
+struct Linegate {
+    child: Child,
+    lines: Arc<Mutex<Vec<String>>>,
+}
+
+impl Linegate {
+    fn start(dir: &Path, port: u16) -> Self {
+        let config = dir.join("demo.toml");
+        std::fs::copy(root().join("config/demo.toml"), &config).unwrap();
+        let broker = format!("mqtt://127.0.0.1:{port}");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_linegate"))
+            .args(["run", "--log-format", "json", "--config"])
+            .arg(&config)
+            .envs([
+                ("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0"),
+                ("LINEGATE__SPARKPLUG__BROKER", broker.as_str()),
+                ("LINEGATE__SPARKPLUG__GROUP_ID", GROUP),
+                ("LINEGATE__SPARKPLUG__EDGE_NODE_ID", EDGE),
+                ("LINEGATE__SPARKPLUG__RECONNECT_MIN_MS", "100"),
+                ("LINEGATE__SPARKPLUG__RECONNECT_MAX_MS", "400"),
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start linegate");
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        let sink = lines.clone();
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for l in BufReader::new(stderr).lines().map_while(Result::ok) {
+                sink.lock().unwrap().push(l);
+            }
+        });
+        Self { child, lines }
+    }
+
+    fn output(&self) -> Vec<String> {
+        self.lines.lock().unwrap().clone()
+    }
+
+    fn wait_for(&self, needle: &str) -> String {
+        let t0 = Instant::now();
+        loop {
+            if let Some(l) = self.output().into_iter().find(|l| l.contains(needle)) {
+                return l;
+            }
+            assert!(
+                t0.elapsed() < LIMIT,
+                "no line with {needle:?} within {LIMIT:?}; linegate printed:\n{}",
+                self.output().join("\n")
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn modbus(&self) -> SocketAddr {
+        let line = self.wait_for("modbus: listening on ");
+        line.split("modbus: listening on ")
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: a plain kill(2) of our own child, which has not been waited for.
+        assert_eq!(unsafe { libc::kill(self.child.id() as i32, sig) }, 0);
+    }
+}
+
+impl Drop for Linegate {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `gateway.cycle_counter` (input registers 8-9) over a raw Modbus/TCP request.
+fn cycle_counter(plc: SocketAddr) -> u32 {
+    let mut s = TcpStream::connect(plc).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.write_all(&[0, 1, 0, 0, 0, 6, 1, 4, 0, 8, 0, 2]).unwrap();
+    let mut r = [0u8; 13];
+    s.read_exact(&mut r).unwrap();
+    assert_eq!(r[7], 4, "an answer, not an exception: {r:?}");
+    u32::from_be_bytes([r[9], r[10], r[11], r[12]])
+}
+
+fn metric<'a>(msg: &'a Value, name: &str) -> Option<&'a Value> {
+    msg["metrics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == name)
+}
+
+fn bd_seq(msg: &Value) -> u64 {
+    metric(msg, "bdSeq").unwrap_or_else(|| panic!("no bdSeq in {msg}"))["value"]
+        .as_u64()
+        .unwrap()
+}
+
+/// The device ids the demo's edge node has: a bus_<name> per bus, then its units' names.
+fn demo_devices() -> Vec<String> {
+    let settings = linegate::settings::Settings::load(&root().join("config/demo.toml")).unwrap();
+    let catalog = linegate::sparkplug::model::Catalog::new(
+        &linegate::metrics::Layout::new(&settings),
+        linegate::sparkplug::Deadbands::default(),
+    );
+    catalog.device_ids().map(str::to_string).collect()
+}
+
+/// The births after an NBIRTH: one DBIRTH per device, seq 1, 2, ... in order.
+fn expect_dbirths(host: &mut Host, devices: &[String]) {
+    for (k, d) in devices.iter().enumerate() {
+        let b = host.message("DBIRTH", Some(d));
+        assert_eq!(b["seq"], k as u64 + 1, "{b}");
+        for m in b["metrics"].as_array().unwrap() {
+            assert!(m["alias"].is_u64() && m["datatype"].is_string(), "{m}");
+        }
+    }
+}
+
+/// The seq of every message of our edge node in `seen` since its last NBIRTH before `from`:
+/// no gap, modulo 256.
+fn assert_seq_without_gap(seen: &[Value]) {
+    let mut last: Option<u64> = None;
+    for v in seen {
+        if v["edge"] != EDGE || !v["seq"].is_u64() {
+            continue;
+        }
+        let kind = v["type"].as_str().unwrap();
+        if !["NBIRTH", "DBIRTH", "NDATA", "DDATA"].contains(&kind) {
+            continue;
+        }
+        let seq = v["seq"].as_u64().unwrap();
+        if kind == "NBIRTH" {
+            assert_eq!(seq, 0);
+        } else if let Some(l) = last {
+            assert_eq!(seq, (l + 1) % 256, "a gap before {v}");
+        }
+        last = Some(seq);
+    }
+}
+
+#[test]
+fn the_edge_node_births_publishes_obeys_rebirth_refuses_commands_and_dies_on_a_real_broker() {
+    let mosquitto = tool("LINEGATE_MOSQUITTO", "scripts/mqtt-deps");
+    let python = tool("LINEGATE_PYTHON", "scripts/python-deps");
+    let dir = scratch("run");
+    let mut broker = Broker::start(mosquitto, &dir);
+    let mut host = Host::start(&python, broker.port);
+    host.wait("the host's subscription", |v| v["event"] == "connected");
+    let devices = demo_devices();
+
+    // ---- Births ------------------------------------------------------------------------
+    let gw = Linegate::start(&dir, broker.port);
+    let nbirth = host.message("NBIRTH", None);
+    assert_eq!(nbirth["seq"], 0);
+    let first = bd_seq(&nbirth);
+    assert_eq!(first, 0, "the first connection of a process has bdSeq 0");
+    assert_eq!(
+        metric(&nbirth, "Node Control/Rebirth").unwrap()["value"],
+        false
+    );
+    assert_eq!(
+        metric(&nbirth, "Properties/Gateway").unwrap()["datatype"],
+        "STRING"
+    );
+    expect_dbirths(&mut host, &devices);
+
+    // ---- Data by alias, named by the host from the births --------------------------------
+    let axis = devices
+        .iter()
+        .find(|d| !d.starts_with("bus_"))
+        .unwrap()
+        .clone();
+    let data = host.wait("a DDATA with an axis' position", |v| {
+        v["type"] == "DDATA" && v["device"] == axis.as_str() && metric(v, "Position").is_some()
+    });
+    let pos = metric(&data, "Position").unwrap();
+    assert_eq!(pos["datatype"], "DOUBLE");
+    assert!(pos["value"].is_f64(), "{pos}");
+
+    // ---- Rebirth ----------------------------------------------------------------------------
+    host.send(&format!("rebirth {EDGE}"));
+    let again = host.message("NBIRTH", None);
+    assert_eq!(again["seq"], 0);
+    assert_eq!(
+        bd_seq(&again),
+        first,
+        "a rebirth keeps the connection's bdSeq"
+    );
+    expect_dbirths(&mut host, &devices);
+    gw.wait_for("rebirth asked for by a host");
+
+    // ---- A device command: refused, logged and counted, not carried out ------------------------
+    host.send(&format!("dcmd {EDGE} {axis} Enabled BOOLEAN false"));
+    gw.wait_for("sparkplug: command refused");
+    let refused = host.wait("the refusal counted in NDATA", |v| {
+        v["type"] == "NDATA"
+            && v["edge"] == EDGE
+            && metric(v, "Sparkplug/Commands refused").is_some_and(|m| m["value"] == 1)
+    });
+    assert_eq!(refused["device"], Value::Null);
+    // The axis stays enabled: no DDATA of it says otherwise after the command.
+    let since = host.seen.len();
+    host.wait("more data of the axis", |v| {
+        v["type"] == "DDATA" && v["device"] == axis.as_str()
+    });
+    for v in &host.seen[since..] {
+        if v["device"] == axis.as_str() {
+            if let Some(m) = metric(v, "Enabled") {
+                assert_eq!(m["value"], true, "the DCMD was carried out: {v}");
+            }
+        }
+    }
+    assert_seq_without_gap(&host.seen);
+
+    // ---- The broker goes away and comes back: the PLC and the bus never notice -------------
+    let plc = gw.modbus();
+    broker.kill();
+    host.wait("the host's disconnection", |v| v["event"] == "disconnected");
+    gw.wait_for("sparkplug: connection to");
+    let c0 = cycle_counter(plc);
+    let t0 = Instant::now();
+    while cycle_counter(plc) < c0 + 500 {
+        assert!(
+            t0.elapsed() < LIMIT,
+            "the bus stopped cycling without the broker"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    broker.up();
+    let back = host.message("NBIRTH", None);
+    assert!(
+        bd_seq(&back) > first,
+        "a new connection, the next bdSeq: {back}"
+    );
+    let last_bd_seq = bd_seq(&back);
+    expect_dbirths(&mut host, &devices);
+
+    // ---- Killed: the broker publishes the will, with the last birth's bdSeq ------------------
+    let mut gw = gw;
+    gw.child.kill().unwrap();
+    gw.child.wait().unwrap();
+    let death = host.message("NDEATH", None);
+    assert_eq!(bd_seq(&death), last_bd_seq, "{death}");
+    drop(gw);
+
+    // ---- A controlled stop publishes its own NDEATH ----------------------------------------
+    let gw = Linegate::start(&dir, broker.port);
+    let born = host.message("NBIRTH", None);
+    assert_eq!(bd_seq(&born), 0, "a new process starts at bdSeq 0");
+    expect_dbirths(&mut host, &devices);
+    gw.signal(libc::SIGTERM);
+    let death = host.message("NDEATH", None);
+    assert_eq!(bd_seq(&death), 0);
+    gw.wait_for("sparkplug: NDEATH published");
+    let _ = std::fs::remove_dir_all(&dir);
+}
