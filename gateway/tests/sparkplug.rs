@@ -57,17 +57,26 @@ struct Broker {
     child: Option<Child>,
 }
 
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
 impl Broker {
+    /// A broker with a plain listener on `port`, and `more` configuration after it.
     fn start(bin: String, dir: &Path) -> Self {
-        let port = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        Self::with(bin, dir, "")
+    }
+
+    fn with(bin: String, dir: &Path, more: &str) -> Self {
+        let port = free_port();
         let conf = dir.join("mosquitto.conf");
         std::fs::write(
             &conf,
-            format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
+            format!("per_listener_settings false\nallow_anonymous true\npersistence false\nlistener {port} 127.0.0.1\n{more}"),
         )
         .unwrap();
         let mut b = Self {
@@ -233,20 +242,24 @@ struct Linegate {
 
 impl Linegate {
     fn start(dir: &Path, port: u16) -> Self {
+        Self::with(dir, &format!("mqtt://127.0.0.1:{port}"), &[])
+    }
+
+    fn with(dir: &Path, broker: &str, env: &[(&str, &str)]) -> Self {
         let config = dir.join("demo.toml");
         std::fs::copy(root().join("config/demo.toml"), &config).unwrap();
-        let broker = format!("mqtt://127.0.0.1:{port}");
         let mut child = Command::new(env!("CARGO_BIN_EXE_linegate"))
             .args(["run", "--log-format", "json", "--config"])
             .arg(&config)
             .envs([
                 ("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0"),
-                ("LINEGATE__SPARKPLUG__BROKER", broker.as_str()),
+                ("LINEGATE__SPARKPLUG__BROKER", broker),
                 ("LINEGATE__SPARKPLUG__GROUP_ID", GROUP),
                 ("LINEGATE__SPARKPLUG__EDGE_NODE_ID", EDGE),
                 ("LINEGATE__SPARKPLUG__RECONNECT_MIN_MS", "100"),
                 ("LINEGATE__SPARKPLUG__RECONNECT_MAX_MS", "400"),
             ])
+            .envs(env.iter().copied())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -488,5 +501,127 @@ fn the_edge_node_births_publishes_obeys_rebirth_refuses_commands_and_dies_on_a_r
     let death = host.message("NDEATH", None);
     assert_eq!(bd_seq(&death), 0);
     gw.wait_for("sparkplug: NDEATH published");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A test CA, the broker's certificate (for 127.0.0.1) and a client certificate, as PEM files.
+struct Pki {
+    ca: PathBuf,
+    other_ca: PathBuf,
+    server: (PathBuf, PathBuf),
+    client: (PathBuf, PathBuf),
+}
+
+fn pki(dir: &Path) -> Pki {
+    use rcgen::{
+        BasicConstraints, CertificateParams, CertifiedIssuer, DnType, ExtendedKeyUsagePurpose,
+        IsCa, KeyPair, KeyUsagePurpose,
+    };
+    let ca_params = |name: &str| {
+        let mut p = CertificateParams::new(Vec::<String>::new()).unwrap();
+        p.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+        p.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
+        p.distinguished_name.push(DnType::CommonName, name);
+        p
+    };
+    let ca =
+        CertifiedIssuer::self_signed(ca_params("plant CA"), KeyPair::generate().unwrap()).unwrap();
+    let other = CertifiedIssuer::self_signed(ca_params("another CA"), KeyPair::generate().unwrap())
+        .unwrap();
+    let write = |name: &str, text: String| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let leaf = |sans: Vec<String>, usage: ExtendedKeyUsagePurpose, name: &str| {
+        let mut p = CertificateParams::new(sans).unwrap();
+        p.distinguished_name.push(DnType::CommonName, name);
+        p.extended_key_usages = vec![usage];
+        let key = KeyPair::generate().unwrap();
+        let cert = p.signed_by(&key, &ca).unwrap();
+        (
+            write(&format!("{name}.pem"), cert.pem()),
+            write(&format!("{name}.key"), key.serialize_pem()),
+        )
+    };
+    Pki {
+        ca: write("ca.pem", ca.pem()),
+        other_ca: write("other-ca.pem", other.pem()),
+        server: leaf(
+            vec!["127.0.0.1".into()],
+            ExtendedKeyUsagePurpose::ServerAuth,
+            "broker",
+        ),
+        client: leaf(vec![], ExtendedKeyUsagePurpose::ClientAuth, "wrapper-3"),
+    }
+}
+
+#[test]
+fn over_tls_with_a_client_certificate_the_node_is_born_and_an_untrusted_broker_is_refused() {
+    let mosquitto = tool("LINEGATE_MOSQUITTO", "scripts/mqtt-deps");
+    let python = tool("LINEGATE_PYTHON", "scripts/python-deps");
+    let dir = scratch("tls");
+    let pki = pki(&dir);
+    // The host on the plain listener; the gateway on the TLS one, which wants a client
+    // certificate from the plant CA.
+    let tls_port = free_port();
+    let broker = Broker::with(
+        mosquitto,
+        &dir,
+        &format!(
+            "listener {tls_port} 127.0.0.1\ncafile {}\ncertfile {}\nkeyfile {}\nrequire_certificate true\n",
+            pki.ca.display(),
+            pki.server.0.display(),
+            pki.server.1.display()
+        ),
+    );
+    let mut host = Host::start(&python, broker.port);
+    host.wait("the host's subscription", |v| v["event"] == "connected");
+    let url = format!("mqtts://127.0.0.1:{tls_port}");
+    let (ca, cert, key) = (
+        pki.ca.display().to_string(),
+        pki.client.0.display().to_string(),
+        pki.client.1.display().to_string(),
+    );
+
+    // A broker whose certificate the gateway cannot trust: refused, said so, retried.
+    let other = pki.other_ca.display().to_string();
+    let gw = Linegate::with(
+        &dir,
+        &url,
+        &[
+            ("LINEGATE__SPARKPLUG__TLS__CA", other.as_str()),
+            ("LINEGATE__SPARKPLUG__TLS__CERT", cert.as_str()),
+            ("LINEGATE__SPARKPLUG__TLS__KEY", key.as_str()),
+        ],
+    );
+    let line = gw.wait_for("sparkplug: cannot connect to 127.0.0.1");
+    assert!(
+        line.contains("certificate") || line.contains("Tls"),
+        "{line}"
+    );
+    gw.modbus(); // the gateway runs on
+    drop(gw);
+
+    // The plant CA and the client certificate: born over TLS.
+    let gw = Linegate::with(
+        &dir,
+        &url,
+        &[
+            ("LINEGATE__SPARKPLUG__TLS__CA", ca.as_str()),
+            ("LINEGATE__SPARKPLUG__TLS__CERT", cert.as_str()),
+            ("LINEGATE__SPARKPLUG__TLS__KEY", key.as_str()),
+        ],
+    );
+    let nbirth = host.message("NBIRTH", None);
+    assert_eq!(bd_seq(&nbirth), 0);
+    expect_dbirths(&mut host, &demo_devices());
+    gw.signal(libc::SIGTERM);
+    host.message("NDEATH", None);
+
+    // Without a client certificate the broker refuses it.
+    let gw = Linegate::with(&dir, &url, &[("LINEGATE__SPARKPLUG__TLS__CA", ca.as_str())]);
+    gw.wait_for("sparkplug: cannot connect to 127.0.0.1");
+    drop(gw);
     let _ = std::fs::remove_dir_all(&dir);
 }

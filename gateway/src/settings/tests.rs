@@ -362,6 +362,131 @@ fn the_metrics_endpoint_is_off_unless_listen_is_set_and_is_checked() {
 }
 
 #[test]
+fn the_sparkplug_edge_node_is_off_unless_a_broker_is_set_and_is_checked() {
+    assert_eq!(load(MINIMAL).unwrap().sparkplug, None);
+    let with = |extra: &str| format!("[sparkplug]\n{extra}\n{MINIMAL}");
+    assert_eq!(load(&with("group_id = \"hall\"")).unwrap().sparkplug, None);
+    let s = load(&with("broker = \"mqtt://10.1.2.3\"")).unwrap();
+    let sp = s.sparkplug.unwrap();
+    assert_eq!((sp.host.as_str(), sp.port), ("10.1.2.3", 1883));
+    assert_eq!(
+        (sp.group_id.as_str(), sp.edge_node_id.as_str()),
+        ("linegate", "linegate"),
+        "the edge node is the gateway's name by default"
+    );
+    assert_eq!(sp.client_id, "linegate-linegate-linegate");
+    assert_eq!(sp.data_interval, Duration::from_millis(100));
+    assert_eq!(sp.keep_alive, Duration::from_secs(10));
+    assert_eq!(
+        (sp.reconnect_min, sp.reconnect_max),
+        (Duration::from_millis(500), Duration::from_secs(30))
+    );
+    assert_eq!(sp.deadbands, crate::sparkplug::Deadbands::default());
+    assert!(sp.tls.is_none() && sp.credentials.is_none());
+    for (url, host, port) in [
+        ("mqtt://broker.plant:1884", "broker.plant", 1884),
+        ("mqtt://[::1]:1885/", "::1", 1885),
+        ("mqtt://[fd00::7]", "fd00::7", 1883),
+    ] {
+        let sp = load(&with(&format!("broker = \"{url}\"")))
+            .unwrap()
+            .sparkplug
+            .unwrap();
+        assert_eq!((sp.host.as_str(), sp.port), (host, port), "{url}");
+    }
+    let refused = [
+        ("broker = \"tcp://10.1.2.3\"", "sparkplug.broker", "mqtt://"),
+        ("broker = \"mqtt://10.1.2.3:0\"", "sparkplug.broker", "port"),
+        (
+            "broker = \"mqtt://10.1.2.3:99999\"",
+            "sparkplug.broker",
+            "port",
+        ),
+        ("broker = \"mqtt://:1883\"", "sparkplug.broker", "no host"),
+        // mqtts:// needs the CA; TLS keys without mqtts:// are a mistake.
+        ("broker = \"mqtts://10.1.2.3\"", "sparkplug.tls.ca", "PEM"),
+        (
+            "broker = \"mqtt://h\"\n[sparkplug.tls]\nca = \"ca.pem\"",
+            "sparkplug.tls",
+            "mqtts://",
+        ),
+        (
+            "broker = \"mqtt://h\"\ngroup_id = \"hall/2\"",
+            "sparkplug.group_id",
+            "'/'",
+        ),
+        (
+            "broker = \"mqtt://h\"\nedge_node_id = \"w#3\"",
+            "sparkplug.edge_node_id",
+            "'#'",
+        ),
+        (
+            "broker = \"mqtt://h\"\ndata_interval_ms = 5",
+            "sparkplug.data_interval_ms",
+            "10 to 60000",
+        ),
+        (
+            "broker = \"mqtt://h\"\nkeep_alive_s = 0",
+            "sparkplug.keep_alive_s",
+            "1 to 65535",
+        ),
+        (
+            "broker = \"mqtt://h\"\nreconnect_min_ms = 2000\nreconnect_max_ms = 1000",
+            "sparkplug.reconnect_max_ms",
+            "2000 to",
+        ),
+        (
+            "broker = \"mqtt://h\"\npassword_file = \"pw\"",
+            "sparkplug.password_file",
+            "username",
+        ),
+        (
+            "broker = \"mqtt://h\"\nusername = \"u\"\npassword_file = \"/nonexistent/pw\"",
+            "sparkplug.password_file",
+            "/nonexistent/pw",
+        ),
+        (
+            "broker = \"mqtt://h\"\n[sparkplug.deadband]\ntorque = -1.0",
+            "sparkplug.deadband.torque",
+            "0 (any change) or more",
+        ),
+    ];
+    for (extra, want_key, want) in refused {
+        let (key, reason) = refusal(&with(extra));
+        assert_eq!(key, want_key, "{extra}: {reason}");
+        assert!(reason.contains(want), "{extra}: {reason}");
+    }
+    // The device ids: a unit's name that cannot be one, or two units with one id.
+    let bad_name = MINIMAL.replace("name = \"knife\"", "name = \"knife/1\"");
+    let (key, reason) = refusal(&format!("[sparkplug]\nbroker = \"mqtt://h\"\n{bad_name}"));
+    assert_eq!(key, "bus[0].axis[0].name");
+    assert!(reason.contains("Sparkplug device id"), "{reason}");
+    let clash = MINIMAL.replace("name = \"knife\"", "name = \"bus_line\"");
+    let (key, reason) = refusal(&format!("[sparkplug]\nbroker = \"mqtt://h\"\n{clash}"));
+    assert_eq!(key, "bus[0].axis[0].name");
+    assert!(reason.contains("another bus"), "{reason}");
+    // Without Sparkplug such names are fine.
+    assert!(load(&bad_name).is_ok());
+    // The password is the file's first line.
+    let dir = std::env::temp_dir().join(format!("linegate-sp-settings-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let pw = dir.join("pw");
+    std::fs::write(&pw, "s3cret\nignored\n").unwrap();
+    let sp = load(&with(&format!(
+        "broker = \"mqtt://h\"\nusername = \"wrapper-3\"\npassword_file = \"{}\"",
+        pw.display()
+    )))
+    .unwrap()
+    .sparkplug
+    .unwrap();
+    assert_eq!(
+        sp.credentials,
+        Some(("wrapper-3".to_string(), "s3cret".to_string()))
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_bus_plan_over_capacity_is_refused() {
     // 12 axes at 1 ms on a 1 Mbit/s bus need about 3 times what the bus has.
     let mut text = String::from("[[bus]]\nname = \"big\"\ninterface = \"vcan0\"\n");
