@@ -373,6 +373,10 @@ pub struct AxisRuntime {
     monitor: Option<FrictionMonitor>,
     condition_change: Option<ConditionChange>,
     last_relearn_edges: u32,
+    /// Relearns asked for by maintenance (see [`AxisRuntime::maintenance_relearns`]), and the
+    /// count last acted on.
+    maintenance_relearns: u32,
+    last_maintenance_relearns: u32,
     /// This cycle's state of the axis' virtual master as the axis sees it (phased), if it has
     /// one, and as it is.
     master: Option<control::motion::MasterState>,
@@ -489,6 +493,8 @@ impl AxisRuntime {
             }),
             condition_change: None,
             last_relearn_edges: 0,
+            maintenance_relearns: 0,
+            last_maintenance_relearns: 0,
             master: None,
             master_raw: None,
             phasing: Default::default(),
@@ -512,11 +518,22 @@ impl AxisRuntime {
         self.condition_change.take()
     }
 
-    /// Feeds the condition monitor this cycle's sample (the PLC's relearn command first).
+    /// The count of relearns of the friction baseline maintenance has asked for (a Sparkplug
+    /// host's command, through the process image): a change is a relearn, like the PLC's
+    /// `condition_command` bit 0.
+    pub fn maintenance_relearns(&mut self, count: u32) {
+        self.maintenance_relearns = count;
+    }
+
+    /// Feeds the condition monitor this cycle's sample (a relearn command first, the PLC's or
+    /// maintenance's).
     fn monitor_friction(&mut self, c: &AxisCommand) {
         let Some(m) = &mut self.monitor else { return };
-        if c.relearn_edges != self.last_relearn_edges {
+        if c.relearn_edges != self.last_relearn_edges
+            || self.maintenance_relearns != self.last_maintenance_relearns
+        {
             self.last_relearn_edges = c.relearn_edges;
+            self.last_maintenance_relearns = self.maintenance_relearns;
             let from = m.condition();
             m.relearn();
             if from != m.condition() {

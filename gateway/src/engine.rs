@@ -699,6 +699,16 @@ impl BusEngine {
         self.compute_all(now, &all);
     }
 
+    /// Hands each axis the count of friction relearns maintenance asked for (`count` of this
+    /// bus' axis index; see [`ProcessImage::request_relearn`](crate::image::ProcessImage)).
+    pub fn maintenance_relearns(&mut self, count: impl Fn(usize) -> u32) {
+        for (i, s) in self.slots.iter_mut().enumerate().take(self.n_axes) {
+            if let Unit::Axis(rt) = &mut s.unit {
+                rt.maintenance_relearns(count(i));
+            }
+        }
+    }
+
     /// Steps every group, axis and heater with the PLC's commands and queues the RPDOs.
     pub fn compute_all(&mut self, now: Instant, commands: &BusCommands) {
         self.note_takeovers(commands);

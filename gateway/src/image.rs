@@ -8,7 +8,7 @@
 //!   commits it at once, so the cycle sees every write whole (never half of a 32-bit value) or
 //!   not yet; if the lock is busy at that instant, the cycle keeps its previous copy.
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use arc_swap::ArcSwap;
@@ -827,6 +827,10 @@ pub struct ProcessImage {
     /// The peers of the connection holding (or that last held) control and of the last one
     /// lost, for the watchdog's log lines (see [`ProcessImage::plc_peers`]).
     peers: Mutex<PlcPeers>,
+    /// Per axis: relearns of its friction baseline asked for by maintenance (a Sparkplug
+    /// host, `sparkplug.commands`) rather than the PLC; each bus runner hands them to its
+    /// axes every cycle.
+    relearn_requests: Vec<AtomicU32>,
 }
 
 /// The addresses of the PLC link's connections, when the server knows them.
@@ -926,7 +930,27 @@ impl ProcessImage {
             controller_lost: AtomicU64::new(0),
             next_connection: AtomicU64::new(1),
             peers: Mutex::new(PlcPeers::default()),
+            relearn_requests: (0..axes).map(|_| AtomicU32::new(0)).collect(),
         })
+    }
+
+    /// Maintenance asks axis `axis` (its index in the image) to forget its friction baseline
+    /// and learn a new one, as the PLC's relearn command does; false if there is no such axis.
+    pub fn request_relearn(&self, axis: usize) -> bool {
+        match self.relearn_requests.get(axis) {
+            Some(n) => {
+                n.fetch_add(1, Ordering::AcqRel);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// How many relearns maintenance has asked of axis `axis` (never waits).
+    pub fn relearn_requests(&self, axis: usize) -> u32 {
+        self.relearn_requests
+            .get(axis)
+            .map_or(0, |n| n.load(Ordering::Acquire))
     }
 
     /// A new connection of the Modbus server, from `peer` if known (see [`PlcConnection`]).

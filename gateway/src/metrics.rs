@@ -55,6 +55,8 @@ pub struct AxisLabels {
     pub name: String,
     /// User units (as in the image) per load-side radian.
     pub user_units_per_rad: f64,
+    /// Its friction is monitored (`condition`).
+    pub monitored: bool,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -85,6 +87,7 @@ impl Layout {
                     bus: b.name.clone(),
                     name: a.name.clone(),
                     user_units_per_rad: a.user_units_per_rad(),
+                    monitored: a.condition.is_some(),
                 });
             }
             for g in &b.groups {

@@ -394,7 +394,7 @@ fn log_friction(bus: &str, change: &crate::engine::FrictionChange) {
         ),
         (_, Learning) => tracing::info!(
             bus, axis, node,
-            "friction baseline forgotten (the PLC's relearn): learning a new one"
+            "friction baseline forgotten (a relearn command, the PLC's or maintenance's): learning a new one"
         ),
     }
 }

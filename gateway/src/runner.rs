@@ -308,6 +308,7 @@ pub fn run_bus(
             }
         }
         let c0 = MonoTime::now();
+        engine.maintenance_relearns(|i| image.relearn_requests(cfg.axis_offset + i));
         engine.compute_all(now, &cmds);
         // The RPDOs must be out before the next SYNC: retries of a full queue stop short of it.
         if link

@@ -625,3 +625,52 @@ fn over_tls_with_a_client_certificate_the_node_is_born_and_an_untrusted_broker_i
     drop(gw);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_host_may_relearn_a_friction_baseline_where_the_configuration_allows_it() {
+    let mosquitto = tool("LINEGATE_MOSQUITTO", "scripts/mqtt-deps");
+    let python = tool("LINEGATE_PYTHON", "scripts/python-deps");
+    let dir = scratch("relearn");
+    let broker = Broker::start(mosquitto, &dir);
+    let mut host = Host::start(&python, broker.port);
+    host.wait("the host's subscription", |v| v["event"] == "connected");
+    // The demo's infeed (bus 0, axis 0) learns its baseline from 2 s of steady sliding.
+    let gw = Linegate::with(
+        &dir,
+        &format!("mqtt://127.0.0.1:{}", broker.port),
+        &[
+            (
+                "LINEGATE__SPARKPLUG__COMMANDS",
+                r#"["Condition/Relearn baseline"]"#,
+            ),
+            ("LINEGATE__BUS__0__AXIS__0__CONDITION__LEARN_S", "2"),
+            ("LINEGATE__BUS__0__AXIS__0__CONDITION__WINDOW_S", "2"),
+        ],
+    );
+    let birth = host.message("DBIRTH", Some("infeed"));
+    let cmd = metric(&birth, "Condition/Relearn baseline").expect("the command in the birth");
+    assert_eq!(cmd["value"], false);
+    assert_eq!(cmd["datatype"], "BOOLEAN");
+    let state_is = |want: &'static str| {
+        move |v: &Value| {
+            v["type"] == "DDATA"
+                && v["device"] == "infeed"
+                && metric(v, "Condition/State").is_some_and(|m| m["value"] == want)
+        }
+    };
+    host.wait("the infeed's baseline learnt", state_is("normal"));
+    host.send(&format!(
+        "dcmd {EDGE} infeed Condition/Relearn baseline BOOLEAN true"
+    ));
+    gw.wait_for("asked to relearn the friction baseline of infeed");
+    gw.wait_for("friction baseline forgotten");
+    host.wait("the infeed learning again", state_is("learning"));
+    host.wait("the infeed's new baseline", state_is("normal"));
+    // A device that takes no command (a heater) still refuses it.
+    host.send(&format!(
+        "dcmd {EDGE} jaw Condition/Relearn baseline BOOLEAN true"
+    ));
+    gw.wait_for("sparkplug: command refused");
+    drop(gw);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -142,6 +142,10 @@ pub struct SparkplugFile {
     /// How far a figure must move before it is published again.
     #[serde(default)]
     pub deadband: DeadbandFile,
+    /// The commands a host may send besides a rebirth (every other one is refused); the only
+    /// one there is: "Condition/Relearn baseline" (DCMD to an axis with condition monitoring).
+    #[serde(default)]
+    pub commands: Vec<String>,
 }
 
 impl Default for SparkplugFile {
@@ -159,6 +163,7 @@ impl Default for SparkplugFile {
             password_file: None,
             tls: SparkplugTlsFile::default(),
             deadband: DeadbandFile::default(),
+            commands: Vec::new(),
         }
     }
 }

@@ -450,7 +450,19 @@ fn the_sparkplug_edge_node_is_off_unless_a_broker_is_set_and_is_checked() {
             "sparkplug.deadband.torque",
             "0 (any change) or more",
         ),
+        (
+            "broker = \"mqtt://h\"\ncommands = [\"Condition/Relearn baseline\", \"Enabled\"]",
+            "sparkplug.commands[1]",
+            "not a command linegate takes",
+        ),
     ];
+    let sp = load(&with(
+        "broker = \"mqtt://h\"\ncommands = [\"Condition/Relearn baseline\"]",
+    ))
+    .unwrap()
+    .sparkplug
+    .unwrap();
+    assert!(sp.commands.relearn);
     for (extra, want_key, want) in refused {
         let (key, reason) = refusal(&with(extra));
         assert_eq!(key, want_key, "{extra}: {reason}");

@@ -995,6 +995,8 @@ pub struct SparkplugSettings {
     /// With `mqtts://`.
     pub tls: Option<SparkplugTls>,
     pub deadbands: crate::sparkplug::Deadbands,
+    /// `sparkplug.commands`: what a host may ask besides a rebirth.
+    pub commands: crate::sparkplug::Commands,
 }
 
 /// `[sparkplug.tls]`, read.
@@ -1239,7 +1241,23 @@ fn validate_sparkplug(
         }
         *slot = v;
     }
+    let mut commands = crate::sparkplug::Commands::default();
+    for (i, c) in f.commands.iter().enumerate() {
+        match c.as_str() {
+            crate::sparkplug::RELEARN => commands.relearn = true,
+            other => {
+                return refuse(
+                    format!("sparkplug.commands[{i}]"),
+                    format!(
+                        "{other:?} is not a command linegate takes from a host; the one there is: {:?} (a rebirth is always obeyed)",
+                        crate::sparkplug::RELEARN
+                    ),
+                )
+            }
+        }
+    }
     Ok(Some(SparkplugSettings {
+        commands,
         host: host.to_string(),
         port,
         group_id,

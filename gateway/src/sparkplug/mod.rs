@@ -14,8 +14,9 @@
 //! - A controlled stop publishes NDEATH itself before it disconnects (a clean DISCONNECT
 //!   makes the broker drop the will). A killed process or a lost link gets its NDEATH from the
 //!   broker: at once when the TCP connection closes, else after 1.5 keep-alive periods.
-//! - Commands (NCMD/DCMD): only `Node Control/Rebirth` is honoured; every other one is
-//!   refused, logged (WARN) and counted in the node's `Sparkplug/Commands refused`.
+//! - Commands (NCMD/DCMD): `Node Control/Rebirth` is honoured, and `Condition/Relearn
+//!   baseline` to an axis where `sparkplug.commands` lists it; every other one is refused,
+//!   logged (WARN) and counted in the node's `Sparkplug/Commands refused`.
 pub mod model;
 pub mod payload;
 pub mod session;
@@ -31,7 +32,7 @@ use rumqttc::{
 };
 use tokio::sync::watch;
 
-pub use model::{bus_device, Deadbands};
+pub use model::{bus_device, Commands, Deadbands, RELEARN};
 use model::{Catalog, Inputs};
 use session::{CommandOutcome, Outgoing, Session};
 
@@ -110,7 +111,7 @@ impl EdgeNode {
         sources: Sources,
     ) -> Self {
         let (stop, stopped) = watch::channel(false);
-        let catalog = Catalog::new(layout, settings.deadbands);
+        let catalog = Catalog::with_commands(layout, settings.deadbands, settings.commands);
         let task = tokio::spawn(run(settings, tls, catalog, sources, stopped));
         Self { stop, task }
     }
@@ -300,6 +301,11 @@ async fn connection(
                             let inputs = Inputs { snap: &snap, figures: &figures, commands_refused: session.refused };
                             for o in session.births(&inputs, now_ms()) {
                                 send(&client, o, dropped);
+                            }
+                        }
+                        CommandOutcome::Relearn { axis, device } => {
+                            if sources.image.request_relearn(axis) {
+                                tracing::info!(axis = %device, "sparkplug: a host asked to relearn the friction baseline of {device}: passed to the axis");
                             }
                         }
                         CommandOutcome::Refused(why) => {

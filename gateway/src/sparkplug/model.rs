@@ -133,7 +133,11 @@ impl std::fmt::Debug for MetricDef {
 pub struct Device {
     /// The Sparkplug device id; `None` for the node's own metrics.
     pub id: Option<String>,
+    pub unit: Unit,
     pub metrics: Vec<MetricDef>,
+    /// It takes [`RELEARN`] (an axis with condition monitoring, where the configuration
+    /// allows it); the metric is in its birth, always false.
+    pub takes_relearn: bool,
 }
 
 /// The node's metrics and every device's, aliases numbered from 1 across all of them.
@@ -147,6 +151,27 @@ pub struct Catalog {
 pub const REBIRTH: &str = "Node Control/Rebirth";
 /// The node's birth/death sequence metric.
 pub const BD_SEQ: &str = "bdSeq";
+/// The axis command a configuration may allow (`sparkplug.commands`): forget the friction
+/// baseline and learn a new one, as the PLC's `condition_command` bit 0 does.
+pub const RELEARN: &str = "Condition/Relearn baseline";
+
+/// The commands a host may send besides a rebirth (`sparkplug.commands`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Commands {
+    /// [`RELEARN`] to an axis with condition monitoring.
+    pub relearn: bool,
+}
+
+/// What a device of the catalogue stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unit {
+    Node,
+    Bus(usize),
+    /// The axis' index in the process image.
+    Axis(usize),
+    Group(usize),
+    Heater(usize),
+}
 
 /// The device id of a bus: `bus_<name>` (an axis may have its bus' name).
 pub fn bus_device(name: &str) -> String {
@@ -204,10 +229,12 @@ impl Builder {
         });
     }
 
-    fn finish(&mut self, id: Option<String>) -> Device {
+    fn finish(&mut self, id: Option<String>, unit: Unit) -> Device {
         Device {
             id,
+            unit,
             metrics: std::mem::take(&mut self.metrics),
+            takes_relearn: false,
         }
     }
 }
@@ -229,8 +256,13 @@ fn health(s: &StatusSnapshot, i: usize) -> BusHealth {
 }
 
 impl Catalog {
-    /// The catalogue of a configuration (its [`Layout`]).
+    /// The catalogue of a configuration (its [`Layout`]), no command but a rebirth.
     pub fn new(layout: &Layout, deadbands: Deadbands) -> Self {
+        Self::with_commands(layout, deadbands, Commands::default())
+    }
+
+    /// The catalogue, with the command metrics `commands` allows in the births.
+    pub fn with_commands(layout: &Layout, deadbands: Deadbands, commands: Commands) -> Self {
         use Deadband::{Absolute as Abs, None as Exact, Relative as Rel};
         let d = deadbands;
         let mut b = Builder {
@@ -277,7 +309,7 @@ impl Catalog {
         b.add("Sparkplug/Commands refused", DataType::UInt64, Exact, |i| {
             Sample::U64(i.commands_refused)
         });
-        devices.push(b.finish(None));
+        devices.push(b.finish(None, Unit::Node));
 
         // ---- Buses ------------------------------------------------------------------------
         for (k, name) in layout.buses.iter().enumerate() {
@@ -314,7 +346,7 @@ impl Catalog {
                 Exact,
                 move |i| Sample::U64(timing(i.snap, k).missed_deadlines),
             );
-            devices.push(b.finish(Some(bus_device(name))));
+            devices.push(b.finish(Some(bus_device(name)), Unit::Bus(k)));
         }
 
         // ---- Axes -------------------------------------------------------------------------
@@ -388,7 +420,13 @@ impl Catalog {
                 Exact,
                 move |i| Sample::U32(axis(i.snap, k).marks_missed),
             );
-            devices.push(b.finish(Some(l.name.clone())));
+            let takes_relearn = commands.relearn && l.monitored;
+            if takes_relearn {
+                b.flag(RELEARN, |_| false);
+            }
+            let mut device = b.finish(Some(l.name.clone()), Unit::Axis(k));
+            device.takes_relearn = takes_relearn;
+            devices.push(device);
         }
 
         // ---- Arm groups -------------------------------------------------------------------
@@ -426,7 +464,7 @@ impl Catalog {
             b.float("RBF weight norm", Rel(d.estimate), move |i| {
                 group(i.snap, k).weight_norm
             });
-            devices.push(b.finish(Some(l.name.clone())));
+            devices.push(b.finish(Some(l.name.clone()), Unit::Group(k)));
         }
 
         // ---- Heaters ----------------------------------------------------------------------
@@ -466,7 +504,7 @@ impl Catalog {
             b.add("EMCY code", DataType::UInt16, Exact, move |i| {
                 Sample::U16(heater(i.snap, k).emcy_code)
             });
-            devices.push(b.finish(Some(l.name.clone())));
+            devices.push(b.finish(Some(l.name.clone()), Unit::Heater(k)));
         }
         Catalog { devices }
     }

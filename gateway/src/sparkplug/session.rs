@@ -9,9 +9,10 @@
 //! - Births carry every metric with its name, alias and data type; data messages carry only
 //!   the aliases and values of the metrics that changed beyond their deadband since they were
 //!   last published, one message per device at most per call.
-//! - Commands: only `Node Control/Rebirth` (true) is carried out. Any other NCMD metric and
-//!   every DCMD is refused and counted: the PLC stays in charge of the line.
-use super::model::{Catalog, Inputs, Sample, BD_SEQ, REBIRTH};
+//! - Commands: `Node Control/Rebirth` (true) is carried out, and `Condition/Relearn baseline`
+//!   (true) to an axis whose device takes it (`sparkplug.commands`). Any other NCMD metric and
+//!   every other DCMD is refused and counted: the PLC stays in charge of the line.
+use super::model::{Catalog, Inputs, Sample, Unit, BD_SEQ, REBIRTH, RELEARN};
 use super::payload::{DataType, Metric, Payload, Value};
 
 /// The Sparkplug B topic namespace.
@@ -31,6 +32,9 @@ pub struct Outgoing {
 pub enum CommandOutcome {
     /// `Node Control/Rebirth`: publish every birth again.
     Rebirth,
+    /// `Condition/Relearn baseline` to an axis that takes it: `axis` in the process image,
+    /// `device` its id.
+    Relearn { axis: usize, device: String },
     /// Not carried out, for this reason.
     Refused(String),
     /// Not a command of this edge node (another node's, or not a command topic).
@@ -236,13 +240,7 @@ impl Session {
         };
         match (parts[2], parts.len()) {
             ("NCMD", 4) => {}
-            ("DCMD", 5) => {
-                let names = names(&payload, &self.catalog, self.catalog.find(Some(parts[4])));
-                return CommandOutcome::Refused(format!(
-                    "device commands are not accepted (DCMD to {} for {names}): the PLC is in charge of the line",
-                    parts[4]
-                ));
-            }
+            ("DCMD", 5) => return self.device_command(parts[4], &payload),
             _ => return CommandOutcome::NotOurs,
         }
         let rebirth_alias = self.catalog.devices[0]
@@ -271,6 +269,45 @@ impl Session {
             CommandOutcome::Rebirth
         } else {
             CommandOutcome::Refused("an NCMD without metrics".into())
+        }
+    }
+}
+
+impl Session {
+    /// A DCMD: a relearn to an axis that takes it; anything else is refused.
+    fn device_command(&self, id: &str, payload: &Payload) -> CommandOutcome {
+        let found = self.catalog.find(Some(id));
+        let refuse = |what: &str| {
+            CommandOutcome::Refused(format!(
+                "{what} (DCMD to {id} for {}): the PLC is in charge of the line",
+                names(payload, &self.catalog, found)
+            ))
+        };
+        let Some(d) = found else {
+            return refuse("no such device");
+        };
+        let device = &self.catalog.devices[d];
+        let (Unit::Axis(axis), true) = (device.unit, device.takes_relearn) else {
+            return refuse("device commands are not accepted here");
+        };
+        let alias = device
+            .metrics
+            .iter()
+            .find(|m| m.name == RELEARN)
+            .map(|m| m.alias);
+        let all_relearn = !payload.metrics.is_empty()
+            && payload.metrics.iter().all(|m| {
+                let named = m.name.as_deref() == Some(RELEARN)
+                    || (m.name.is_none() && m.alias.is_some() && m.alias == alias);
+                named && m.value == Some(Value::BooleanValue(true))
+            });
+        if all_relearn {
+            CommandOutcome::Relearn {
+                axis,
+                device: id.to_string(),
+            }
+        } else {
+            refuse(&format!("only {RELEARN} = true is accepted"))
         }
     }
 }

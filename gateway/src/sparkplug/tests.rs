@@ -1,7 +1,7 @@
 //! The edge node's protocol state, deterministically: births, bdSeq, seq, deadbands, commands.
 use std::collections::HashSet;
 
-use super::model::{Catalog, Deadbands, Inputs, BD_SEQ, REBIRTH};
+use super::model::{Catalog, Commands, Deadbands, Inputs, BD_SEQ, REBIRTH, RELEARN};
 use super::payload::{DataType, Metric, Payload, Value};
 use super::session::{CommandOutcome, Outgoing, Session};
 use crate::image::{ProcessImage, StatusSnapshot};
@@ -17,11 +17,13 @@ fn layout() -> Layout {
                 bus: "can0".into(),
                 name: "film".into(),
                 user_units_per_rad: 1.0,
+                monitored: true,
             },
             AxisLabels {
                 bus: "can0".into(),
                 name: "jaw".into(),
                 user_units_per_rad: 1.0,
+                monitored: false,
             },
         ],
         groups: vec![],
@@ -344,4 +346,73 @@ fn every_shipped_configuration_is_a_valid_set_of_sparkplug_devices() {
         checked += 1;
     }
     assert_eq!(checked, 4);
+}
+
+#[test]
+fn a_relearn_is_taken_by_a_monitored_axis_only_where_the_configuration_allows_it() {
+    let dcmd = |device: &str| format!("spBv1.0/plant/DCMD/line-3/{device}");
+    let relearn = command(Some(RELEARN), None, Value::BooleanValue(true));
+    // Not allowed: refused like any device command, and not in the births.
+    let mut s = session();
+    assert!(matches!(
+        s.command(&dcmd("film"), &relearn),
+        CommandOutcome::Refused(_)
+    ));
+    assert!(s.catalog().devices[2]
+        .metrics
+        .iter()
+        .all(|m| m.name != RELEARN));
+    // Allowed: in the monitored axis' birth (false), carried out by name and by alias.
+    let catalog =
+        Catalog::with_commands(&layout(), Deadbands::default(), Commands { relearn: true });
+    let mut s = Session::new("plant", "line-3", catalog);
+    s.connect(0);
+    let b = births(&mut s, &snapshot());
+    let film = decode(&b[2]);
+    let m = film
+        .metrics
+        .iter()
+        .find(|m| m.name.as_deref() == Some(RELEARN))
+        .expect("the command is in the film's birth");
+    assert_eq!(m.value, Some(Value::BooleanValue(false)));
+    let alias = m.alias;
+    let want = CommandOutcome::Relearn {
+        axis: 0,
+        device: "film".into(),
+    };
+    assert_eq!(s.command(&dcmd("film"), &relearn), want);
+    assert_eq!(
+        s.command(
+            &dcmd("film"),
+            &command(None, alias, Value::BooleanValue(true))
+        ),
+        want
+    );
+    assert!(
+        decode(&b[3])
+            .metrics
+            .iter()
+            .all(|m| m.name.as_deref() != Some(RELEARN)),
+        "the jaw has no condition monitoring"
+    );
+    assert_eq!(s.refused, 0);
+    for (device, raw) in [
+        ("jaw", relearn.clone()),
+        (
+            "film",
+            command(Some(RELEARN), None, Value::BooleanValue(false)),
+        ),
+        (
+            "film",
+            command(Some("Enabled"), None, Value::BooleanValue(true)),
+        ),
+        ("sealer", relearn.clone()),
+        ("nobody", relearn.clone()),
+    ] {
+        assert!(
+            matches!(s.command(&dcmd(device), &raw), CommandOutcome::Refused(_)),
+            "{device}"
+        );
+    }
+    assert_eq!(s.refused, 5);
 }
