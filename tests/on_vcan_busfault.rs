@@ -944,14 +944,12 @@ fn rpdo_timing(iface: &str, seconds: f64) -> serde_json::Value {
 /// Before the cut-off was waited for with `ppoll` (it was `poll`, in whole milliseconds), the
 /// 500 us cut-off of a 1 ms cycle became 1 ms or more: every RPDO of the bus a cycle late.
 ///
-/// Not in the default run (`--ignored` runs it): it judges timing, and in the fresh-clone CI
-/// run's guest even the clean phase did not hold the 1 ms cycle (SYNC period p50 2466 us, the
-/// RPDO 951 us after SYNC with every TPDO there), so its verdict there would be the guest's,
-/// not the gateway's. By hand, on a quiet machine:
-/// `CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER=$PWD/scripts/can-runner cargo test -p
-/// system-tests --test on_vcan_busfault cut_off -- --ignored --nocapture`.
+/// It judges timing in the guest: it was left out of the default run while the UML guest did
+/// not hold a 1 ms cycle (SYNC period p50 2466 us in a fresh-clone CI run, when the guest's
+/// threads were spread over both host cores). With the guest on one core (scripts/can-runner),
+/// beside `stress-ng --cpu 2`, the RPDO left 635 to 643 us after SYNC at p50 (p90 661 to 681
+/// us) and the period held 985 to 1000 us, in 7 runs of 7.
 #[test]
-#[ignore = "timing: the CI guest does not hold a 1 ms cycle; run by hand (see the comment)"]
 fn one_drive_whose_tpdos_stop_delays_the_others_rpdos_by_the_cut_off_only() {
     require_can_interface("vcan0");
     let _sim = start_prompt_sim("vcan0", 2);
