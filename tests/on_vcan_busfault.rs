@@ -296,12 +296,12 @@ fn a_bus_whose_link_goes_down_faults_alone_and_comes_back_after_a_reset() {
         faulted / clean
     );
     assert!(n1 > 500 && n2 > 500, "moves of {n1} and {n2} cycles");
-    // The target is "within 10 % of a clean run". The guest's own noise is larger: two
-    // clean pairs differed by 16 % in one run, and a fresh-clone CI run measured 1.3876e-3 rad
-    // during the fault against 1.1288e-3 clean (+23 %) with nothing wrong on the feeder's bus.
-    // So the figure is printed above and what is asserted is what the guest can resolve: no
-    // more than 50 % worse (a disturbed bus, a stalled or re-booted feeder, is several times
-    // worse). Better is noise, and allowed.
+    // The target is "within 10 % of a clean run". The guest's own noise over these
+    // 1100-cycle windows is larger: with the guest on one core the ratio was 1.081 and 0.878
+    // idle, 1.203, 0.835 and 0.798 beside `stress-ng --cpu 2` (the soak, over 10 000 cycles and
+    // more, judged 0.827). So the figure is printed above and what is asserted is what the
+    // guest can resolve: no more than 50 % worse (a disturbed bus, a stalled or re-booted
+    // feeder, is several times worse). Better is noise, and allowed.
     assert!(
         faulted <= 1.5 * clean,
         "feeder rms during the other bus' fault {faulted:.4e} rad vs {clean:.4e} rad clean: more than 50 % worse"

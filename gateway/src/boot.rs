@@ -188,15 +188,6 @@ pub struct BootConfig {
     pub touch_probe: bool,
 }
 
-/// 60B8h for registration: touch probe 1 enabled (bit 0), continuous (bit 1: every mark, not
-/// the first after arming), trigger the probe input (bits 2..3 = 00), the positive edge
-/// (bit 4): the mark's leading edge.
-pub const TOUCH_PROBE_FUNCTION: u16 = 0x13;
-
-/// 60B9h bit 6: toggles at each new positive-edge latch (CiA 402-2), so that a master that
-/// reads it by PDO sees each mark in continuous mode, where bit 1 stays set.
-pub const TOUCH_PROBE_POSITIVE_TOGGLE: u16 = 1 << 6;
-
 impl BootConfig {
     /// What the boot of axis `a` on `bus` needs: used by the engine and by `linegate check`.
     pub fn for_axis(bus: &BusSettings, a: &AxisSettings) -> Self {
@@ -368,7 +359,11 @@ pub fn plan(cfg: &BootConfig) -> Vec<Step> {
             None,
             None,
         );
-        steps.push(Step::write_u16(0x60B8, 0, TOUCH_PROBE_FUNCTION));
+        steps.push(Step::write_u16(
+            0x60B8,
+            0,
+            drives::cia402::touch_probe::REGISTRATION_FUNCTION,
+        ));
     }
     // The other default PDOs off, where the drive has them.
     for (comm, cob) in [

@@ -30,11 +30,9 @@
 //!   the PLC sets bit 13 again (a rising edge), which also zeroes the counters.
 use control::motion::registration::{MarkOutcome, Registration};
 
-use crate::boot::TOUCH_PROBE_POSITIVE_TOGGLE;
-use crate::settings::RegistrationSettings;
+use drives::cia402::touch_probe::status::{POSITIVE_STORED, POSITIVE_TOGGLE};
 
-/// 60B9h bit 1: a positive-edge value is stored in 60BAh.
-const POSITIVE_STORED: u16 = 1 << 1;
+use crate::settings::RegistrationSettings;
 
 /// Bits of an axis' `registration` input register.
 pub mod bits {
@@ -122,7 +120,7 @@ impl AxisRegistration {
     pub fn probe(&mut self, status: u16, latch_counts: i64) {
         let toggled = self
             .probe_status
-            .is_some_and(|s| (s ^ status) & TOUCH_PROBE_POSITIVE_TOGGLE != 0);
+            .is_some_and(|s| (s ^ status) & POSITIVE_TOGGLE != 0);
         self.probe_status = Some(status);
         if toggled && status & POSITIVE_STORED != 0 {
             self.latch = Some(latch_counts);
@@ -266,10 +264,7 @@ mod tests {
         assert_eq!(r.step(cycle(1000.0)), None);
         r.captured = true; // past the mark search
                            // The mark of product 4 latched at film 1003 mm (100 300 counts), seen now at 1010.
-        r.probe(
-            0x01 | POSITIVE_STORED | TOUCH_PROBE_POSITIVE_TOGGLE,
-            100_300,
-        );
+        r.probe(0x01 | POSITIVE_STORED | POSITIVE_TOGGLE, 100_300);
         assert_eq!(r.step(cycle(1010.0)), None, "not in the zone yet");
         let v = r.view();
         assert_eq!((v.latched, v.accepted), (1, 1));
@@ -279,10 +274,7 @@ mod tests {
         assert!((shift - 3.0).abs() < 1e-9);
         assert_eq!(r.view().last_correction, shift);
         // The same status again (an event timer's repeat): no new mark.
-        r.probe(
-            0x01 | POSITIVE_STORED | TOUCH_PROBE_POSITIVE_TOGGLE,
-            100_300,
-        );
+        r.probe(0x01 | POSITIVE_STORED | POSITIVE_TOGGLE, 100_300);
         assert_eq!(r.view().latched, 1);
     }
 

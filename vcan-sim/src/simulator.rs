@@ -95,6 +95,8 @@ pub struct Simulator {
     /// The jaws that cut a film, and the cuts not taken yet (the oldest dropped beyond
     /// [`MAX_CUTS`]).
     cutters: Vec<Cutter>,
+    /// Per cutter: the mechanisms of its jaw and its film (resolved once, at construction).
+    cutter_axes: Vec<(usize, usize)>,
     cuts: VecDeque<Cut>,
 }
 
@@ -415,7 +417,16 @@ impl Simulator {
             if !(c.film_units_per_rad.is_finite() && c.film_units_per_rad > 0.0) {
                 return Err(invalid(key("film_units_per_rad"), "must be above 0"));
             }
+            let mechanism = |id: u8| {
+                sim.mechanisms.iter().position(|m| {
+                    matches!(m, Mechanism::Axis { node, .. } if sim.nodes[*node].node_id().raw() == id)
+                })
+            };
+            let (Some(jaw), Some(film)) = (mechanism(c.jaw_node), mechanism(c.film_node)) else {
+                return Err(invalid(key("jaw_node"), "the jaw or the film has no plant"));
+            };
             sim.cutters.push(Cutter::new(*c, eye));
+            sim.cutter_axes.push((jaw, film));
         }
         Ok(sim)
     }
@@ -459,16 +470,15 @@ impl Simulator {
 
     /// Each cutter sees where its jaw and its film are now (after the plants moved).
     fn watch_cuts(&mut self) {
-        let position = |sim: &Simulator, id: u8| {
-            NodeId::new(id)
-                .ok()
-                .and_then(|id| sim.axis(id))
-                .map(|p| p.position_rad())
+        let position = |m: &Mechanism| match m {
+            Mechanism::Axis { plant, .. } => Some(plant.position_rad()),
+            _ => None,
         };
-        for i in 0..self.cutters.len() {
-            let c = self.cutters[i].config;
-            let (Some(jaw), Some(film)) = (position(self, c.jaw_node), position(self, c.film_node))
-            else {
+        for (i, &(jaw, film)) in self.cutter_axes.iter().enumerate() {
+            let (Some(jaw), Some(film)) = (
+                position(&self.mechanisms[jaw]),
+                position(&self.mechanisms[film]),
+            ) else {
                 continue;
             };
             let mut out = Vec::new();

@@ -44,60 +44,64 @@ pub struct RegistrationConfig {
     pub missed_alarm: u32,
 }
 
-/// Why registration settings were refused (the field).
+/// Why registration settings were refused: the field at fault and the rule it breaks.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RegistrationError(pub &'static str);
+pub struct RegistrationError {
+    /// The field's name, as the configuration spells it (`window`, `correct_to`, ...).
+    pub field: &'static str,
+    pub reason: &'static str,
+}
 
 impl fmt::Display for RegistrationError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "registration: {}", self.0)
+        write!(f, "registration {}: {}", self.field, self.reason)
     }
 }
 
 impl std::error::Error for RegistrationError {}
 
 impl RegistrationConfig {
-    /// Checks the settings (each error names what is wrong).
+    /// Checks the settings; an error names the field and the rule.
     pub fn validate(&self) -> Result<(), RegistrationError> {
-        let finite = [
-            self.pitch,
-            self.expected,
-            self.window,
-            self.correct_from,
-            self.correct_to,
-            self.gain,
-        ]
-        .iter()
-        .all(|v| v.is_finite());
-        if !finite {
-            return Err(RegistrationError("a value is not a finite number"));
-        }
-        if self.pitch <= 0.0 {
-            return Err(RegistrationError("the pitch must be above 0"));
+        let fail = |field, reason| Err(RegistrationError { field, reason });
+        if !(self.pitch.is_finite() && self.pitch > 0.0) {
+            return fail("pitch", "must be above 0 (the master's pitch)");
         }
         if !(0.0..self.pitch).contains(&self.expected) {
-            return Err(RegistrationError(
-                "expected must be within the product (0 to below the pitch)",
-            ));
+            return fail(
+                "expected",
+                "must lie within the product: 0 to below the pitch",
+            );
         }
         if !(self.window > 0.0 && self.window < self.pitch / 2.0) {
-            return Err(RegistrationError(
-                "the window must be above 0 and below half the pitch",
-            ));
+            return fail("window", "must be above 0 and below half the pitch");
         }
-        if !(0.0..self.pitch).contains(&self.correct_from)
-            || !(0.0..=self.pitch).contains(&self.correct_to)
-            || self.correct_from == self.correct_to
-        {
-            return Err(RegistrationError(
-                "the correction zone must lie within the product and not be empty",
-            ));
+        if !(0.0..self.pitch).contains(&self.correct_from) {
+            return fail(
+                "correct_from",
+                "must lie within the product: 0 to below the pitch",
+            );
+        }
+        if !(0.0..=self.pitch).contains(&self.correct_to) {
+            return fail(
+                "correct_to",
+                "must lie within the product: 0 to at most the pitch",
+            );
+        }
+        if self.correct_from == self.correct_to {
+            return fail(
+                "correct_to",
+                "equals correct_from: the correction zone is empty",
+            );
         }
         if !(self.gain > 0.0 && self.gain <= 1.0) {
-            return Err(RegistrationError("the gain must be above 0 and at most 1"));
+            return fail(
+                "gain",
+                "must be above 0 and at most 1 (the fraction of each mark's error corrected)",
+            );
         }
         if self.missed_alarm == 0 {
-            return Err(RegistrationError("missed_alarm must be at least 1"));
+            return fail("missed_alarm", "must be at least 1");
         }
         Ok(())
     }

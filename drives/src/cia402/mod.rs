@@ -12,6 +12,7 @@ mod profile_position;
 mod sequencer;
 mod state;
 mod statusword;
+pub mod touch_probe;
 
 pub use controlword::{Command, Controlword};
 pub use drive::{

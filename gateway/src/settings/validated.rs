@@ -2726,59 +2726,30 @@ fn validate_registration(
 ) -> Result<RegistrationSettings, Refusal> {
     use control::motion::registration::RegistrationConfig;
     let k = |f: &str| format!("{key}.{f}");
-    let within = |f: &str, v: f64, to_pitch: bool| -> Result<f64, Refusal> {
-        let top = if to_pitch { v <= pitch } else { v < pitch };
-        if v.is_finite() && v >= 0.0 && top {
-            Ok(v)
-        } else {
-            refuse(
-                k(f),
-                format!(
-                    "is {v}, must lie within the product: 0 to {} the master's pitch {pitch}",
-                    if to_pitch { "at most" } else { "below" }
-                ),
-            )
-        }
-    };
+    // The rules are the controller's (`RegistrationConfig::validate`); its error names the field.
     let config = RegistrationConfig {
         pitch,
-        expected: within("expected", r.expected, false)?,
-        window: check_positive(
-            &k("window"),
-            r.window,
-            1e-9,
-            pitch / 2.0,
-            "master units (below half the pitch)",
-        )?,
-        correct_from: within("correct_from", r.correct_from, false)?,
-        correct_to: within("correct_to", r.correct_to, true)?,
-        gain: if r.gain.is_finite() && r.gain > 0.0 && r.gain <= 1.0 {
-            r.gain
-        } else {
-            return refuse(k("gain"), format!("is {}, must be above 0 and at most 1 (the fraction of each mark's error corrected)", r.gain));
-        },
+        expected: r.expected,
+        window: r.window,
+        correct_from: r.correct_from,
+        correct_to: r.correct_to,
+        gain: r.gain,
         missed_alarm: r.missed_alarm,
     };
-    if config.window >= pitch / 2.0 {
-        return refuse(
-            k("window"),
-            format!(
-                "is {}, must be below half the master's pitch {pitch}",
-                config.window
-            ),
-        );
-    }
-    if config.correct_from == config.correct_to {
-        return refuse(
-            k("correct_to"),
-            "equals correct_from: the correction zone is empty",
-        );
-    }
-    if config.missed_alarm == 0 {
-        return refuse(k("missed_alarm"), "is 0, must be at least 1");
-    }
     if let Err(e) = config.validate() {
-        return refuse(key.to_string(), e.0);
+        let value = match e.field {
+            "expected" => r.expected.to_string(),
+            "window" => r.window.to_string(),
+            "correct_from" => r.correct_from.to_string(),
+            "correct_to" => r.correct_to.to_string(),
+            "gain" => r.gain.to_string(),
+            "missed_alarm" => r.missed_alarm.to_string(),
+            _ => pitch.to_string(),
+        };
+        return refuse(
+            k(e.field),
+            format!("is {value}, {} (the master's pitch is {pitch})", e.reason),
+        );
     }
     Ok(RegistrationSettings {
         config,
