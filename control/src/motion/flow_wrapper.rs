@@ -102,7 +102,10 @@ pub use machine::{
 };
 pub use metrics::{jaw_phase_error_mm, measure, Cut, CutDetector, FlowMetrics};
 pub use print_marks::{run_registered, PrintedFilm, RegisteredRun, REGISTRATION};
-pub use tracking::{best_ki_per_s, track_axis, AxisServo, AxisTrack, ServoSample, Tracking};
+pub use tracking::{
+    best_ki_per_s, best_ki_per_s_with_nominal, track_axis, track_axis_with_nominal, AxisServo,
+    AxisTrack, ServoSample, Tracking,
+};
 
 use super::master::ppm_from_velocity;
 use crate::axis::{AxisParams, AxisReference};

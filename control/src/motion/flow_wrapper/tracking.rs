@@ -78,14 +78,28 @@ pub struct ServoSample {
 }
 
 impl AxisServo {
-    /// `plant` under `tracking`, at rest at `start_rad`.
+    /// `plant` under `tracking`, at rest at `start_rad`; the controllers know its friction.
     pub fn new(plant: &AxisParams, tracking: Tracking, start_rad: f64) -> AxisServo {
+        Self::with_nominal(plant, plant.friction, tracking, start_rad)
+    }
+
+    /// The same, with `nominal` the friction the controllers are commissioned with (`ii`'s
+    /// nominal and initial estimate, `pid_ff`'s feedforward) where it is not the plant's: a
+    /// machine that wore, or a preset that was never measured.
+    pub fn with_nominal(
+        plant: &AxisParams,
+        nominal: crate::lugre::LuGreParams,
+        tracking: Tracking,
+        start_rad: f64,
+    ) -> AxisServo {
         let model = AxisModel::from(plant);
         let ctrl: Option<Box<dyn AxisController>> = match tracking {
             Tracking::Ideal => None,
-            Tracking::Ii => Some(Box::new(IiController::new(ii_config(plant)))),
+            Tracking::Ii => Some(Box::new(IiController::new(IiConfig::new(
+                model, nominal, WN,
+            )))),
             Tracking::PidFf { ki_per_s } => Some(Box::new(
-                Pid::new(model, WN, ki_per_s).with_friction_ff(plant.friction),
+                Pid::new(model, WN, ki_per_s).with_friction_ff(nominal),
             )),
             Tracking::Pid { ki_per_s } => Some(Box::new(Pid::new(model, WN, ki_per_s))),
         };
@@ -133,8 +147,19 @@ impl AxisServo {
 
 /// Simulates one axis following `refs` (one per period) with `tracking` ([`AxisServo`]).
 pub fn track_axis(plant: &AxisParams, refs: &[AxisReference], tracking: Tracking) -> AxisTrack {
+    track_axis_with_nominal(plant, plant.friction, refs, tracking)
+}
+
+/// [`track_axis`] with the controllers commissioned on `nominal` friction
+/// ([`AxisServo::with_nominal`]).
+pub fn track_axis_with_nominal(
+    plant: &AxisParams,
+    nominal: crate::lugre::LuGreParams,
+    refs: &[AxisReference],
+    tracking: Tracking,
+) -> AxisTrack {
     let start = refs.first().map_or(0.0, |r| r.position_rad);
-    let mut servo = AxisServo::new(plant, tracking, start);
+    let mut servo = AxisServo::with_nominal(plant, nominal, tracking, start);
     let mut track = AxisTrack {
         position_rad: Vec::with_capacity(refs.len()),
         velocity_radps: Vec::with_capacity(refs.len()),
@@ -162,6 +187,17 @@ pub fn best_ki_per_s(
     measured: Range<usize>,
     friction_ff: bool,
 ) -> f64 {
+    best_ki_per_s_with_nominal(plant, plant.friction, refs, measured, friction_ff)
+}
+
+/// [`best_ki_per_s`] with `pid_ff`'s feedforward from `nominal` friction, not the plant's.
+pub fn best_ki_per_s_with_nominal(
+    plant: &AxisParams,
+    nominal: crate::lugre::LuGreParams,
+    refs: &[AxisReference],
+    measured: Range<usize>,
+    friction_ff: bool,
+) -> f64 {
     let mut best = (f64::INFINITY, KI_GRID[0]);
     for &ki_per_s in KI_GRID.iter() {
         let tracking = if friction_ff {
@@ -169,7 +205,7 @@ pub fn best_ki_per_s(
         } else {
             Tracking::Pid { ki_per_s }
         };
-        let t = track_axis(plant, refs, tracking);
+        let t = track_axis_with_nominal(plant, nominal, refs, tracking);
         let rms = if t.diverged {
             f64::INFINITY
         } else {
