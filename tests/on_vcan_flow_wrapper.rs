@@ -43,6 +43,8 @@ jaw_node = 2
 film_node = 1
 cut_angle_rad = 3.141592653589793
 film_units_per_rad = 40.0
+jaw_units_per_rad = 50.0
+seal_zone = 50.0
 "#;
 
 /// The shipped flow wrapper on vcan0 with the tolerances the other vcan tests have under UML
@@ -76,11 +78,16 @@ fn config() -> String {
 }
 
 /// A cut vcan-sim printed: `vcan-sim: cut T by node 2: film node 1 at X rad, Y after the
-/// start of mark M`; its film from the mark [mm].
-fn cut_after_mark(line: &str) -> Option<f64> {
+/// start of mark M, seal speed error E %`; its film from the mark [mm] and its seal zone's
+/// largest surface speed error [%].
+fn cut_after_mark(line: &str) -> Option<(f64, Option<f64>)> {
     let rest = line.split("vcan-sim: cut ").nth(1)?;
     let y = rest.split(" rad, ").nth(1)?.split(' ').next()?;
-    y.parse().ok()
+    let seal = rest
+        .split("seal speed error ")
+        .nth(1)
+        .and_then(|e| e.split(' ').next()?.parse().ok());
+    Some((y.parse().ok()?, seal))
 }
 
 fn u32_at(plc: &mut Plc, addr: u16) -> u32 {
@@ -111,7 +118,7 @@ fn couple(line: &mut Line) -> Result<(), u16> {
 
 /// The cuts made over `products` products once registration has taken 3 more marks; `Err`
 /// with the fault code if an axis faulted meanwhile (a stall of the guest).
-fn measure(line: &mut Line, sim: &Proc, products: usize) -> Result<Vec<f64>, u16> {
+fn measure(line: &mut Line, sim: &Proc, products: usize) -> Result<Vec<(f64, Option<f64>)>, u16> {
     let t0 = Instant::now();
     let marks = u32_at(&mut line.plc, AXIS0 + MARKS_ACCEPTED);
     while u32_at(&mut line.plc, AXIS0 + MARKS_ACCEPTED) < marks + 3 {
@@ -136,7 +143,7 @@ fn measure(line: &mut Line, sim: &Proc, products: usize) -> Result<Vec<f64>, u16
                 return Err(line.plc.fault(axis));
             }
         }
-        let cuts: Vec<f64> = sim.output()[from..]
+        let cuts: Vec<(f64, Option<f64>)> = sim.output()[from..]
             .iter()
             .filter_map(|l| cut_after_mark(l))
             .collect();
@@ -156,7 +163,7 @@ fn measure(line: &mut Line, sim: &Proc, products: usize) -> Result<Vec<f64>, u16
 /// (UML on a loaded host can fault an axis: its drive's own reaction to a late RPDO or
 /// heartbeat, or a following error): reset, couple and measure again, as the line's PLC
 /// would, at most three times.
-fn despite_stalls(line: &mut Line, sim: &Proc, products: usize) -> Vec<f64> {
+fn despite_stalls(line: &mut Line, sim: &Proc, products: usize) -> Vec<(f64, Option<f64>)> {
     let online = Duration::from_secs(15);
     for attempt in 1..=3 {
         match couple(line).and_then(|()| measure(line, sim, products)) {
@@ -188,9 +195,13 @@ fn stats(errors: &[f64]) -> (f64, f64, f64, f64) {
 }
 
 /// The master at `ppm`, at velocity (state 2).
-fn master_at(line: &mut Line, ppm: f32) {
+/// Sets the master's rate and waits until it runs at it; the largest |following error| of the
+/// film [mm] and the jaw [deg] the PLC read meanwhile (every few ms: the phase error of the
+/// speed change as the PLC sees it).
+fn master_at(line: &mut Line, ppm: f32) -> (f64, f64) {
     line.plc.write_f32(MASTER + 1, ppm).unwrap();
     let t0 = Instant::now();
+    let mut worst = (0.0f64, 0.0f64);
     while !(line.plc.input_u16(MASTER) == 2
         && (line.plc.input_f32(MASTER + 1) - f64::from(ppm)).abs() < 1e-3)
     {
@@ -199,8 +210,25 @@ fn master_at(line: &mut Line, ppm: f32) {
             "master not at {ppm} ppm\n{}",
             line.gateway.output().join("\n")
         );
-        std::thread::sleep(Duration::from_millis(20));
+        worst.0 = worst
+            .0
+            .max(line.plc.input_f32(AXIS0 + FOLLOWING_ERROR).abs());
+        worst.1 = worst
+            .1
+            .max(line.plc.input_f32(AXIS1 + FOLLOWING_ERROR).abs());
+        std::thread::sleep(Duration::from_millis(2));
     }
+    worst
+}
+
+/// `axisN.following_error` (float32, user units), from the axis' base.
+const FOLLOWING_ERROR: u16 = 8;
+
+/// The largest seal zone surface speed error of `cuts` [%]; every cut must have one.
+fn seal_max(cuts: &[(f64, Option<f64>)]) -> f64 {
+    cuts.iter()
+        .map(|c| c.1.expect("vcan-sim measures each cut's seal zone"))
+        .fold(0.0, f64::max)
 }
 
 #[test]
@@ -228,12 +256,13 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
     line.plc.command(MASTER, 0);
     let cuts = despite_stalls(&mut line, &sim, 20);
     // Each cut 125 mm after its mark.
-    let errors: Vec<f64> = cuts.iter().map(|c| c - 125.0).collect();
+    let errors: Vec<f64> = cuts.iter().map(|c| c.0 - 125.0).collect();
     let (p50, p99, max, mean) = stats(&errors);
+    let seal = seal_max(&cuts);
     let missed = u32_at(&mut line.plc, AXIS0 + MARKS_MISSED);
     let bits = line.plc.input_u16(AXIS0 + REG_BITS);
     println!(
-        "flow wrapper on vcan0 at {PPM} ppm, film 1 % long, registration: {} cuts, |cut error| p50 {p50:.3} mm, p99 {p99:.3} mm, max {max:.3} mm, mean {mean:+.3} mm; marks accepted {}, missed {missed}, registration bits {bits:#06x}",
+        "flow wrapper on vcan0 at {PPM} ppm, film 1 % long, registration: {} cuts, |cut error| p50 {p50:.3} mm, p99 {p99:.3} mm, max {max:.3} mm, mean {mean:+.3} mm; seal zone surface speed error at most {seal:.3} %; marks accepted {}, missed {missed}, registration bits {bits:#06x}",
         errors.len(),
         u32_at(&mut line.plc, AXIS0 + MARKS_ACCEPTED),
     );
@@ -245,6 +274,7 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
 
     // The report: each controller at each rate, 10 cuts a row.
     let mut rows = Vec::new();
+    let mut from = PPM;
     for (code, name) in [(0u16, "ii"), (1, "pid_ff"), (2, "pid")] {
         // The controller is taken while the axis is disabled: disable, choose, enable; the
         // master runs on, the axes couple to it again (registration searches afresh).
@@ -260,22 +290,32 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
             });
         }
         for ppm in [60.0f32, 120.0, 200.0] {
-            master_at(&mut line, ppm);
+            let ramp = master_at(&mut line, ppm);
             let cuts = despite_stalls(&mut line, &sim, 10);
-            let errors: Vec<f64> = cuts.iter().map(|c| c - 125.0).collect();
-            rows.push((name, ppm, stats(&errors)));
+            let errors: Vec<f64> = cuts.iter().map(|c| c.0 - 125.0).collect();
+            rows.push((name, from, ppm, ramp, stats(&errors), seal_max(&cuts)));
+            from = ppm;
         }
     }
     println!("flow wrapper on vcan0, film 1 % long, registration on, 10 cuts a row:");
-    println!("| controller | ppm | cut p50 [mm] | cut p99 [mm] | cut max [mm] | cut bias [mm] |");
-    println!("| --- | --- | --- | --- | --- | --- |");
-    for (name, ppm, (p50, p99, max, mean)) in &rows {
-        println!("| `{name}` | {ppm} | {p50:.3} | {p99:.3} | {max:.3} | {mean:+.3} |");
+    println!("| controller | ppm | cut p50 [mm] | cut p99 [mm] | cut max [mm] | cut bias [mm] | seal max [%] | ramp from | ramp film [mm] | ramp jaw [deg] |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for (name, from, ppm, ramp, (p50, p99, max, mean), seal) in &rows {
+        println!(
+            "| `{name}` | {ppm} | {p50:.3} | {p99:.3} | {max:.3} | {mean:+.3} | {seal:.3} | {from} | {:.3} | {:.3} |",
+            ramp.0, ramp.1
+        );
     }
-    for (name, ppm, (_, p99, _, _)) in &rows {
+    for (name, _, ppm, _, (_, p99, _, _), seal) in &rows {
         assert!(
             *p99 < 2.0,
             "{name} at {ppm} ppm: cut p99 {p99} mm: {rows:?}"
+        );
+        // The jaw's surface matches the film in the seal zone (offline: 0.3 to 1.7 %); a jaw
+        // off its cam, or a cam that lost the film's speed, is tens of %.
+        assert!(
+            *seal < 5.0,
+            "{name} at {ppm} ppm: seal zone speed error {seal} %: {rows:?}"
         );
     }
 }

@@ -53,6 +53,14 @@ pub struct CutterConfig {
     /// 40 for mm on a 40 mm roller; default 1: radians).
     #[serde(default = "default_film_units")]
     pub film_units_per_rad: f64,
+    /// The jaw's radius in the same film units (50 for mm on a 50 mm jaw): with `seal_zone`,
+    /// each cut also reports the seal zone's largest surface speed error.
+    #[serde(default)]
+    pub jaw_units_per_rad: Option<f64>,
+    /// The seal zone's length in film units, centred on the cut: while the jaw's angle is in
+    /// it, its surface speed is compared with the film's.
+    #[serde(default)]
+    pub seal_zone: Option<f64>,
 }
 
 fn default_film_units() -> f64 {

@@ -6,6 +6,12 @@
 //! (the film node's `photo_eye`, its noise included, 2010h's adjust not). What a wrapper's
 //! quality check measures on the finished pack: where the cut is on the print.
 //!
+//! With `jaw_units_per_rad` and `seal_zone`, each cut also carries the seal zone's largest
+//! surface speed error: over every plant step whose middle has the jaw inside the zone (the
+//! `seal_zone` of film centred on the cut angle, `seal_zone / jaw_units_per_rad` of jaw angle),
+//! |jaw surface travel - film travel| / film travel in %, the two plants' true moves over the
+//! same interval. Such a cut is given out once the jaw has left its zone.
+//!
 //! Like the rest of the simulator: no I/O, no clock. The binary prints each cut on stderr.
 
 use crate::config::{CutterConfig, PhotoEyeConfig};
@@ -24,6 +30,9 @@ pub struct Cut {
     /// The film from that mark's start to the cut (rad; times `film_units_per_rad` in
     /// [`Cut::after_mark`]).
     pub after_mark_rad: f64,
+    /// The largest surface speed error in the cut's seal zone (% of the film's), with a seal
+    /// zone configured (`None` without, or if the film stood in the zone).
+    pub seal_error_pct: Option<f64>,
 }
 
 /// A cutter and what it last saw.
@@ -34,6 +43,10 @@ pub struct Cutter {
     eye: PhotoEyeConfig,
     /// The jaw's and the film's positions after the last plant step.
     last: Option<(f64, f64)>,
+    /// The seal zone being passed: its turn and largest error so far.
+    zone: Option<(i64, f64)>,
+    /// Cuts waiting for the end of their seal zone.
+    pending: Vec<Cut>,
 }
 
 impl Cutter {
@@ -43,6 +56,45 @@ impl Cutter {
             config,
             eye,
             last: None,
+            zone: None,
+            pending: Vec::new(),
+        }
+    }
+
+    /// The seal zone's half width in jaw angle (rad), if one is configured.
+    fn half_zone_rad(&self) -> Option<f64> {
+        Some(self.config.seal_zone? / 2.0 / self.config.jaw_units_per_rad?)
+    }
+
+    /// The seal: a step from `(j0, f0)` to `(j1, f1)` whose middle lies in a seal zone adds its
+    /// surface speed error to that zone's; the cuts whose zone the jaw has left go to `out`.
+    fn seal(&mut self, (j0, f0): (f64, f64), (j1, f1): (f64, f64), out: &mut Vec<Cut>) {
+        let (Some(half), Some(rj)) = (self.half_zone_rad(), self.config.jaw_units_per_rad) else {
+            return;
+        };
+        let tau = std::f64::consts::TAU;
+        let a = self.config.cut_angle_rad;
+        let mid = 0.5 * (j0 + j1);
+        let turn = ((mid - a) / tau).round() as i64;
+        let film = (f1 - f0) * self.config.film_units_per_rad;
+        if (mid - (a + turn as f64 * tau)).abs() <= half && film.abs() > 0.0 {
+            let err = ((j1 - j0) * rj - film).abs() / film.abs() * 100.0;
+            self.zone = match self.zone {
+                Some((t, m)) if t == turn => Some((t, m.max(err))),
+                _ => Some((turn, err)),
+            };
+        }
+        let zone = self.zone;
+        let mut k = 0;
+        while k < self.pending.len() {
+            let end = a + self.pending[k].turn as f64 * tau + half;
+            if j1 >= end {
+                let mut cut = self.pending.remove(k);
+                cut.seal_error_pct = zone.filter(|(t, _)| *t == cut.turn).map(|(_, m)| m);
+                out.push(cut);
+            } else {
+                k += 1;
+            }
         }
     }
 
@@ -55,6 +107,7 @@ impl Cutter {
         if jaw_rad <= j0 {
             return; // standing, or moving back: a jaw cuts going forwards
         }
+        let sealing = self.half_zone_rad().is_some();
         let tau = std::f64::consts::TAU;
         let a = self.config.cut_angle_rad;
         // The turns whose cut angle lies in (j0, jaw_rad].
@@ -64,14 +117,21 @@ impl Cutter {
             let at = a + turn as f64 * tau;
             let film = f0 + (at - j0) / (jaw_rad - j0) * (film_rad - f0);
             let mark = self.mark_before(film);
-            out.push(Cut {
+            let cut = Cut {
                 cutter: 0,
                 turn,
                 film_rad: film,
                 mark,
                 after_mark_rad: film - self.eye.mark_start(mark, 0.0),
-            });
+                seal_error_pct: None,
+            };
+            if sealing {
+                self.pending.push(cut);
+            } else {
+                out.push(cut);
+            }
         }
+        self.seal((j0, f0), (jaw_rad, film_rad), out);
     }
 
     /// The print mark that starts at or before `film` (printed or not: a missing mark still
@@ -119,9 +179,49 @@ mod tests {
                 film_node: 1,
                 cut_angle_rad: std::f64::consts::PI,
                 film_units_per_rad: 40.0,
+                jaw_units_per_rad: None,
+                seal_zone: None,
             },
             eye(),
         )
+    }
+
+    /// A jaw of 50 mm radius on a 40 mm film roller, 50 mm seal zone: its surface at
+    /// `ratio` times the film's speed in the zone, 1 ms steps of 0.5 mm of film.
+    fn seal_run(ratio: f64) -> Vec<Cut> {
+        let mut c = cutter();
+        c.config.jaw_units_per_rad = Some(50.0);
+        c.config.seal_zone = Some(50.0);
+        let mut cuts = Vec::new();
+        let (mut jaw, mut film) = (2.0, 0.0);
+        for _ in 0..2000 {
+            let df = 0.5 / 40.0;
+            jaw += ratio * df * 40.0 / 50.0;
+            film += df;
+            c.moved(jaw, film, &mut cuts);
+        }
+        cuts
+    }
+
+    #[test]
+    fn the_seal_zone_compares_the_jaws_surface_speed_with_the_films() {
+        let matched = seal_run(1.0);
+        assert!(!matched.is_empty());
+        for cut in &matched {
+            assert!(cut.seal_error_pct.unwrap() < 1e-9, "{cut:?}");
+        }
+        let fast = seal_run(1.02);
+        assert!(
+            (fast[0].seal_error_pct.unwrap() - 2.0).abs() < 1e-9,
+            "{:?}",
+            fast[0]
+        );
+        // Without a seal zone nothing is measured, and the cut goes out at once.
+        let mut c = cutter();
+        let mut cuts = Vec::new();
+        c.moved(3.0, 10.0, &mut cuts);
+        c.moved(3.2, 10.2, &mut cuts);
+        assert_eq!(cuts[0].seal_error_pct, None);
     }
 
     #[test]

@@ -252,8 +252,11 @@ fn report_cuts(sim: &mut Simulator) {
         let Some(c) = sim.cutter(cut.cutter).copied() else {
             continue;
         };
+        let seal = cut
+            .seal_error_pct
+            .map_or(String::new(), |e| format!(", seal speed error {e:.3} %"));
         eprintln!(
-            "vcan-sim: cut {} by node {}: film node {} at {:.6} rad, {:.4} after the start of mark {}",
+            "vcan-sim: cut {} by node {}: film node {} at {:.6} rad, {:.4} after the start of mark {}{seal}",
             cut.turn,
             c.jaw_node,
             c.film_node,

@@ -417,6 +417,32 @@ impl Simulator {
             if !(c.film_units_per_rad.is_finite() && c.film_units_per_rad > 0.0) {
                 return Err(invalid(key("film_units_per_rad"), "must be above 0"));
             }
+            match (c.jaw_units_per_rad, c.seal_zone) {
+                (None, None) => {}
+                (Some(r), Some(zone)) => {
+                    if !(r.is_finite() && r > 0.0) {
+                        return Err(invalid(key("jaw_units_per_rad"), "must be above 0"));
+                    }
+                    if !(zone.is_finite() && zone > 0.0 && zone < std::f64::consts::TAU * r) {
+                        return Err(invalid(
+                            key("seal_zone"),
+                            "must be above 0 and shorter than the jaw's circumference",
+                        ));
+                    }
+                }
+                (Some(_), None) => {
+                    return Err(invalid(
+                        key("seal_zone"),
+                        "is needed with jaw_units_per_rad",
+                    ))
+                }
+                (None, Some(_)) => {
+                    return Err(invalid(
+                        key("jaw_units_per_rad"),
+                        "is needed with seal_zone",
+                    ))
+                }
+            }
             let mechanism = |id: u8| {
                 sim.mechanisms.iter().position(|m| {
                     matches!(m, Mechanism::Axis { node, .. } if sim.nodes[*node].node_id().raw() == id)

@@ -96,6 +96,16 @@ pub struct Sources {
     pub map: Arc<RegisterMap>,
 }
 
+impl Sources {
+    /// The published snapshot and the server's figures now (never waits).
+    fn read(&self) -> (Arc<crate::image::StatusSnapshot>, crate::metrics::Figures) {
+        (
+            self.image.status(),
+            crate::metrics::figures(&self.image, &self.map),
+        )
+    }
+}
+
 /// The running edge node: ask it to stop, and wait for its NDEATH to go out.
 pub struct EdgeNode {
     stop: watch::Sender<bool>,
@@ -276,8 +286,7 @@ async fn connection(
                     for t in session.command_topics() {
                         let _ = client.try_subscribe(t, QoS::AtLeastOnce);
                     }
-                    let snap = sources.image.status();
-                    let figures = crate::metrics::figures(&sources.image, &sources.map);
+                    let (snap, figures) = sources.read();
                     let inputs = Inputs { snap: &snap, figures: &figures, commands_refused: session.refused };
                     for o in session.births(&inputs, now_ms()) {
                         send(&client, o, dropped);
@@ -296,8 +305,7 @@ async fn connection(
                     match session.command(&p.topic, &p.payload) {
                         CommandOutcome::Rebirth => {
                             tracing::info!("sparkplug: rebirth asked for by a host: births published again");
-                            let snap = sources.image.status();
-                            let figures = crate::metrics::figures(&sources.image, &sources.map);
+                            let (snap, figures) = sources.read();
                             let inputs = Inputs { snap: &snap, figures: &figures, commands_refused: session.refused };
                             for o in session.births(&inputs, now_ms()) {
                                 send(&client, o, dropped);
@@ -329,8 +337,7 @@ async fn connection(
                 }
             },
             _ = tick.tick(), if up => {
-                let snap = sources.image.status();
-                let figures = crate::metrics::figures(&sources.image, &sources.map);
+                let (snap, figures) = sources.read();
                 let inputs = Inputs { snap: &snap, figures: &figures, commands_refused: session.refused };
                 for o in session.data(&inputs, now_ms()) {
                     send(&client, o, dropped);
