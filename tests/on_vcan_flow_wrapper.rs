@@ -22,7 +22,9 @@ const MARKS_MISSED: u16 = 48;
 const REG_ALARM: u16 = 1 << 1;
 
 const PPM: f32 = 120.0;
-/// 1 % stretch on a 40 mm pull roller: 250 mm is 6.25 rad of the film axis.
+/// 1 % stretch on a 40 mm pull roller: 250 mm is 6.25 rad of the film axis. The eye sees
+/// each mark's edge with 0.1 mm of noise (0.0025 rad) and misses marks 15 and 16 (a smudged
+/// print): two in a row, one short of the alarm.
 const SIM: &str = r#"
 iface = "vcan0"
 cycle_us = 1000
@@ -31,7 +33,7 @@ cycle_us = 1000
 node_id = 1
 kind = "axis"
 name = "film"
-photo_eye = { first_mark_rad = 0.0, pitch_rad = 6.25, mark_width_rad = 0.125, drift_rad_per_mark = 0.0625 }
+photo_eye = { first_mark_rad = 0.0, pitch_rad = 6.25, mark_width_rad = 0.125, drift_rad_per_mark = 0.0625, noise_rad = 0.0025, seed = 18, missing = [15, 16] }
 
 [[node]]
 node_id = 2
@@ -221,6 +223,30 @@ fn master_at(line: &mut Line, ppm: f32) -> (f64, f64) {
     worst
 }
 
+/// Stops the master (command bit 1) and waits for its standstill; the largest |following
+/// error| of the film [mm] and the jaw [deg] meanwhile, as in [`master_at`].
+fn master_stop(line: &mut Line) -> (f64, f64) {
+    line.plc.command(MASTER, 2);
+    line.plc.command(MASTER, 0);
+    let t0 = Instant::now();
+    let mut worst = (0.0f64, 0.0f64);
+    while line.plc.input_u16(MASTER) != 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "master not standing\n{}",
+            line.gateway.output().join("\n")
+        );
+        worst.0 = worst
+            .0
+            .max(line.plc.input_f32(AXIS0 + FOLLOWING_ERROR).abs());
+        worst.1 = worst
+            .1
+            .max(line.plc.input_f32(AXIS1 + FOLLOWING_ERROR).abs());
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    worst
+}
+
 /// `axisN.following_error` (float32, user units), from the axis' base.
 const FOLLOWING_ERROR: u16 = 8;
 
@@ -270,6 +296,8 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
     // within a few tenths (in process: p99 0.25 mm). UML's coarse timing (the guest stalls,
     // the plants run on) widens it: bounded at 2 mm.
     assert!(p99 < 2.0, "cut errors {errors:.3?}");
+    // Marks 15 and 16 are not printed: counted as missed, one short of the alarm (3).
+    assert!(missed >= 2, "the two unprinted marks: missed {missed}");
     assert_eq!(bits & REG_ALARM, 0, "no registration alarm");
 
     // The report: each controller at each rate, 10 cuts a row.
@@ -290,7 +318,13 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
             });
         }
         for ppm in [60.0f32, 120.0, 200.0] {
+            // The phase error of the speed change, where the axes ride it coupled (not the
+            // first rate of a controller: they couple after it).
+            let coupled = [AXIS0, AXIS1]
+                .iter()
+                .all(|&a| line.plc.status(a) & ST_IN_SYNC != 0);
             let ramp = master_at(&mut line, ppm);
+            let ramp = coupled.then_some(ramp);
             let cuts = despite_stalls(&mut line, &sim, 10);
             let errors: Vec<f64> = cuts.iter().map(|c| c.0 - 125.0).collect();
             rows.push((name, from, ppm, ramp, stats(&errors), seal_max(&cuts)));
@@ -301,9 +335,11 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
     println!("| controller | ppm | cut p50 [mm] | cut p99 [mm] | cut max [mm] | cut bias [mm] | seal max [%] | ramp from | ramp film [mm] | ramp jaw [deg] |");
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for (name, from, ppm, ramp, (p50, p99, max, mean), seal) in &rows {
+        let ramp = ramp.map_or("- | - | -".to_string(), |(f, j)| {
+            format!("{from} | {f:.3} | {j:.3}")
+        });
         println!(
-            "| `{name}` | {ppm} | {p50:.3} | {p99:.3} | {max:.3} | {mean:+.3} | {seal:.3} | {from} | {:.3} | {:.3} |",
-            ramp.0, ramp.1
+            "| `{name}` | {ppm} | {p50:.3} | {p99:.3} | {max:.3} | {mean:+.3} | {seal:.3} | {ramp} |"
         );
     }
     for (name, _, ppm, _, (_, p99, _, _), seal) in &rows {
@@ -318,4 +354,19 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
             "{name} at {ppm} ppm: seal zone speed error {seal} %: {rows:?}"
         );
     }
+
+    // The line stops from 200 ppm: the master ramps down and both axes come to rest with it,
+    // still coupled, nothing faulted.
+    let stop = master_stop(&mut line);
+    for axis in [AXIS0, AXIS1] {
+        let s = line.plc.status(axis);
+        assert!(
+            s & ST_FAULT == 0 && s & ST_IN_SYNC != 0,
+            "axis {axis} after the stop: {s:#06x}"
+        );
+    }
+    println!(
+        "stop from 200 ppm (pid): largest following error film {:.3} mm, jaw {:.3} deg",
+        stop.0, stop.1
+    );
 }

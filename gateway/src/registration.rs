@@ -26,8 +26,9 @@
 //!   once the master is in the correction zone and no shift runs: over `phase_distance`, or,
 //!   for a shift larger than the window (a capture), over `phase_distance x |shift| /
 //!   window`, so that no correction drives the film faster than a window-sized one.
-//! - `missed_alarm` products in a row with no accepted mark raise the alarm. It stays until
-//!   the PLC sets bit 13 again (a rising edge), which also zeroes the counters.
+//! - A product with no accepted mark repeats the last mark's correction (the controller's
+//!   flywheel); `missed_alarm` of them in a row raise the alarm. It stays until the PLC sets
+//!   bit 13 again (a rising edge), which also zeroes the counters.
 use control::motion::registration::{MarkOutcome, Registration};
 
 use drives::cia402::touch_probe::status::{POSITIVE_STORED, POSITIVE_TOGGLE};

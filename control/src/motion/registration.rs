@@ -15,7 +15,9 @@
 //!   the mark (and the print) came late. A mark with `|error| > window` is ignored (a speck, a
 //!   splice, a mark of the wrong colour) and counted.
 //! - A product whose window passes with no accepted mark is a missed mark; `missed_alarm`
-//!   missed in a row raise the alarm, which stays until [`Registration::reset_alarm`].
+//!   missed in a row raise the alarm, which stays until [`Registration::reset_alarm`]. Until
+//!   then a missed mark repeats the last accepted mark's correction (a flywheel: the film
+//!   stretches on as it did), so one smudged mark does not cost a product's stretch.
 //! - The last accepted error, times `gain`, is the pending correction: it is started (handed to
 //!   the caller as a phase shift of the film, positive: the film ahead) once the master's
 //!   coordinate in the product is inside `[correct_from, correct_to)` and no shift is running.
@@ -140,6 +142,9 @@ pub struct Registration {
     /// The product whose window closes next, and whether its mark was accepted.
     next_product: Option<i64>,
     seen: Option<i64>,
+    /// The correction of the last mark accepted in the window (not a search's): repeated for
+    /// a product whose mark is missing, while fewer than `missed_alarm` are missing in a row.
+    last_correction: f64,
 }
 
 impl Registration {
@@ -151,6 +156,7 @@ impl Registration {
             pending: None,
             next_product: None,
             seen: None,
+            last_correction: 0.0,
         })
     }
 
@@ -169,7 +175,11 @@ impl Registration {
 
     /// A mark seen at master position `m_mark`.
     pub fn mark(&mut self, m_mark: f64) -> MarkOutcome {
-        self.judge(m_mark, self.cfg.window)
+        let outcome = self.judge(m_mark, self.cfg.window);
+        if let MarkOutcome::Accepted { error, .. } = outcome {
+            self.last_correction = self.cfg.gain * error;
+        }
+        outcome
     }
 
     /// The first mark after the film was threaded or coupled (a mark search): accepted
@@ -181,6 +191,8 @@ impl Registration {
         let outcome = self.judge(m_mark, self.cfg.pitch / 2.0);
         if let MarkOutcome::Accepted { .. } = outcome {
             self.status.missed = 0;
+            // A search's shift is the phase the film was coupled at, not a product's stretch.
+            self.last_correction = 0.0;
         }
         outcome
     }
@@ -220,6 +232,10 @@ impl Registration {
                 self.status.missed_in_row += 1;
                 if self.status.missed_in_row >= c.missed_alarm {
                     self.status.alarm = true;
+                } else if self.pending.is_none() {
+                    // A smudged or unprinted mark: the film stretches on as it did, so the
+                    // last product's correction is applied again (a flywheel), until the alarm.
+                    self.pending = Some(self.last_correction);
                 }
             }
             k += 1;
@@ -407,6 +423,34 @@ mod tests {
     /// one product's stretch instead of growing.
     #[test]
     fn corrections_through_phasing_hold_a_stretching_film_in_register() {
+        let (errors, r) = stretching_film(&[]);
+        let late: Vec<f64> = errors.iter().skip(5).copied().collect();
+        let worst = late.iter().fold(0.0f64, |a, e| a.max(e.abs()));
+        println!(
+            "1 % stretch, corrected each product: {} marks, after the fifth the error at most {worst:.3} mm",
+            errors.len()
+        );
+        assert!(errors.len() >= 38, "{}", errors.len());
+        assert_eq!(r.status().missed, 0, "{:?}", r.status());
+        // Uncorrected the 40th mark would be 97.5 mm late (outside the window long before).
+        assert!(worst < 2.6, "{worst}: {late:?}");
+    }
+
+    /// Two marks in a row not printed (one short of the alarm): the flywheel repeats the last
+    /// correction for each, so the marks after the gap are as close as before it. Without it
+    /// the first mark after the gap is three products' stretch late (7.5 mm).
+    #[test]
+    fn a_missing_mark_repeats_the_last_correction() {
+        let (errors, r) = stretching_film(&[15, 16]);
+        let worst = errors.iter().skip(5).fold(0.0f64, |a, e| a.max(e.abs()));
+        assert_eq!(r.status().missed, 2, "{:?}", r.status());
+        assert!(!r.status().alarm);
+        assert!(worst < 2.6, "{worst}: {errors:?}");
+    }
+
+    /// The marks' errors of a film printed 1 % long (a mark every 252.5 mm, `missing` not
+    /// printed), geared 1:1 and corrected by phasing each product, over 40 products.
+    fn stretching_film(missing: &[i64]) -> (Vec<f64>, Registration) {
         let c = cfg();
         let mut r = Registration::new(c).unwrap();
         let mut phase = Phasing::default();
@@ -431,8 +475,10 @@ mod tests {
                 // The probe latched the film at the mark; slope 1 (the shift's own slope
                 // is neglected here as the gateway neglects it).
                 let m_mark = Registration::master_at_mark(mark, film, m, 1.0);
-                if let MarkOutcome::Accepted { error, .. } = r.mark(m_mark) {
-                    errors.push(error);
+                if !missing.contains(&next_mark) {
+                    if let MarkOutcome::Accepted { error, .. } = r.mark(m_mark) {
+                        errors.push(error);
+                    }
                 }
                 next_mark += 1;
             }
@@ -441,15 +487,6 @@ mod tests {
                 phase.start(m, shift, 50.0).unwrap();
             }
         }
-        let late: Vec<f64> = errors.iter().skip(5).copied().collect();
-        let worst = late.iter().fold(0.0f64, |a, e| a.max(e.abs()));
-        println!(
-            "1 % stretch, corrected each product: {} marks, after the fifth the error at most {worst:.3} mm",
-            errors.len()
-        );
-        assert!(errors.len() >= 38, "{}", errors.len());
-        assert_eq!(r.status().missed, 0, "{:?}", r.status());
-        // Uncorrected the 40th mark would be 97.5 mm late (outside the window long before).
-        assert!(worst < 2.6, "{worst}: {late:?}");
+        (errors, r)
     }
 }
