@@ -202,25 +202,9 @@ fn stats(errors: &[f64]) -> (f64, f64, f64, f64) {
 /// speed change as the PLC sees it).
 fn master_at(line: &mut Line, ppm: f32) -> (f64, f64) {
     line.plc.write_f32(MASTER + 1, ppm).unwrap();
-    let t0 = Instant::now();
-    let mut worst = (0.0f64, 0.0f64);
-    while !(line.plc.input_u16(MASTER) == 2
-        && (line.plc.input_f32(MASTER + 1) - f64::from(ppm)).abs() < 1e-3)
-    {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "master not at {ppm} ppm\n{}",
-            line.gateway.output().join("\n")
-        );
-        worst.0 = worst
-            .0
-            .max(line.plc.input_f32(AXIS0 + FOLLOWING_ERROR).abs());
-        worst.1 = worst
-            .1
-            .max(line.plc.input_f32(AXIS1 + FOLLOWING_ERROR).abs());
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    worst
+    worst_until(line, &format!("{ppm} ppm"), |plc| {
+        plc.input_u16(MASTER) == 2 && (plc.input_f32(MASTER + 1) - f64::from(ppm)).abs() < 1e-3
+    })
 }
 
 /// Stops the master (command bit 1) and waits for its standstill; the largest |following
@@ -228,20 +212,23 @@ fn master_at(line: &mut Line, ppm: f32) -> (f64, f64) {
 fn master_stop(line: &mut Line) -> (f64, f64) {
     line.plc.command(MASTER, 2);
     line.plc.command(MASTER, 0);
+    worst_until(line, "standstill", |plc| plc.input_u16(MASTER) == 0)
+}
+
+/// The largest |following error| of the film [mm] and the jaw [deg], read every few ms until
+/// `done` (within 20 s).
+fn worst_until(line: &mut Line, what: &str, done: impl Fn(&mut Plc) -> bool) -> (f64, f64) {
     let t0 = Instant::now();
     let mut worst = (0.0f64, 0.0f64);
-    while line.plc.input_u16(MASTER) != 0 {
+    while !done(&mut line.plc) {
         assert!(
             t0.elapsed() < Duration::from_secs(20),
-            "master not standing\n{}",
+            "master not at {what}\n{}",
             line.gateway.output().join("\n")
         );
-        worst.0 = worst
-            .0
-            .max(line.plc.input_f32(AXIS0 + FOLLOWING_ERROR).abs());
-        worst.1 = worst
-            .1
-            .max(line.plc.input_f32(AXIS1 + FOLLOWING_ERROR).abs());
+        let fe = |plc: &mut Plc, axis: u16| plc.input_f32(axis + FOLLOWING_ERROR).abs();
+        worst.0 = worst.0.max(fe(&mut line.plc, AXIS0));
+        worst.1 = worst.1.max(fe(&mut line.plc, AXIS1));
         std::thread::sleep(Duration::from_millis(2));
     }
     worst

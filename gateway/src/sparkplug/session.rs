@@ -154,23 +154,35 @@ impl Session {
                 metrics.push(metric(Some(&def.name), def.alias, def.datatype, &v));
                 self.last[d][m] = Some(v);
             }
-            let payload = Payload {
-                timestamp: Some(now_ms),
-                metrics,
-                seq: Some(self.next_seq()),
-                ..Default::default()
-            };
-            let (kind, id) = match &self.catalog.devices[d].id {
-                None => ("NBIRTH", None),
-                Some(id) => ("DBIRTH", Some(id.as_str())),
-            };
-            out.push(Outgoing {
-                topic: self.topic(kind, id),
-                payload: payload.to_bytes(),
-                at_least_once: false,
-            });
+            out.push(self.message(d, ("NBIRTH", "DBIRTH"), metrics, now_ms));
         }
         out
+    }
+
+    /// Device `d`'s next message (the node's `kinds.0`, a device's `kinds.1`), with the next
+    /// seq.
+    fn message(
+        &mut self,
+        d: usize,
+        kinds: (&str, &str),
+        metrics: Vec<Metric>,
+        now_ms: u64,
+    ) -> Outgoing {
+        let payload = Payload {
+            timestamp: Some(now_ms),
+            metrics,
+            seq: Some(self.next_seq()),
+            ..Default::default()
+        };
+        let topic = match &self.catalog.devices[d].id {
+            None => self.topic(kinds.0, None),
+            Some(id) => self.topic(kinds.1, Some(id)),
+        };
+        Outgoing {
+            topic,
+            payload: payload.to_bytes(),
+            at_least_once: false,
+        }
     }
 
     /// NDATA/DDATA with the metrics that changed beyond their deadband since last published
@@ -190,24 +202,9 @@ impl Session {
                     self.last[d][m] = Some(v);
                 }
             }
-            if metrics.is_empty() {
-                continue;
+            if !metrics.is_empty() {
+                out.push(self.message(d, ("NDATA", "DDATA"), metrics, now_ms));
             }
-            let payload = Payload {
-                timestamp: Some(now_ms),
-                metrics,
-                seq: Some(self.next_seq()),
-                ..Default::default()
-            };
-            let (kind, id) = match &self.catalog.devices[d].id {
-                None => ("NDATA", None),
-                Some(id) => ("DDATA", Some(id.as_str())),
-            };
-            out.push(Outgoing {
-                topic: self.topic(kind, id),
-                payload: payload.to_bytes(),
-                at_least_once: false,
-            });
         }
         out
     }
