@@ -10,7 +10,7 @@
 //! (scaled) plant with the feedforward they have, as a commissioning engineer would tune them
 //! on the machine (the best case for them: tuned on this very run). `pid_ff@c` is `pid_ff` as
 //! commissioned on the preset machine (its integral rate from the grid there) and left so while
-//! the friction changed; `ii` has its fixed defaults throughout.
+//! the friction changed; `ii` keeps the flow wrapper's commissioned tuning throughout.
 use control::motion::flow_wrapper::{
     best_ki_per_s_with_nominal, measure, track_axis_with_nominal, FlowWrapper, Profile, Timing,
     Tracking,
@@ -46,7 +46,7 @@ fn main() {
                 ki(machine.film_plant(), film_nom, &refs.film, true),
             );
             let rows = [
-                ("ii", Tracking::Ii, Tracking::Ii),
+                ("ii", Tracking::II, Tracking::II),
                 (
                     "pid_ff@c",
                     Tracking::PidFf {

@@ -165,6 +165,14 @@ fn the_shipped_flow_wrapper_cuts_each_product_at_its_place_on_the_film() {
         "a cut more than 0.5 mm off its place: {:?}",
         run.cuts
     );
+    // Issue 18's target for ii at 120 ppm, p99 at most 0.2 mm: the shipped adaptation rate
+    // (gamma / J 5/s) gives 0.016 mm; the axis benchmark's 50/s gave 0.203 mm.
+    assert!(
+        run.abs_quantile(0.99) <= 0.2,
+        "cut p99 {} mm at 120 ppm: {:?}",
+        run.abs_quantile(0.99),
+        run.cuts
+    );
     assert_eq!((run.film.marks_accepted, run.film.registration), (0, 0));
 }
 

@@ -37,7 +37,9 @@
 //!   ([`CamTable::peaks`](crate::motion::cam::CamTable::peaks)): 2.6 N m of inertia torque plus about 0.9 N m of friction and
 //!   damping, 3.6 N m in all, so the 6 N m drive keeps 40 % in reserve at the top speed.
 //! - **Control**: each axis with each of the controllers `ii` (the I&I adaptive law,
-//!   [`IiConfig::new`](crate::ii::IiConfig::new) defaults, as in the axis benchmark), `pid_ff` and `pid` (the baselines of
+//!   [`IiConfig::new`](crate::ii::IiConfig::new) defaults of the axis benchmark but for the adaptation rate,
+//!   [`II_ADAPTATION_RATE_PER_S`] 5/s against 50/s: a one-way axis needs no faster estimate and a
+//!   faster one ripples the seal), `pid_ff` and `pid` (the baselines of
 //!   design note section 4, each with its integral rate picked from [`KI_GRID`](crate::axis_scenarios::KI_GRID) for the lowest
 //!   RMS tracking error of that axis on that run; `pid_ff`'s and `ii`'s nominal friction is the
 //!   true one, as in the benchmark), all at the benchmark's bandwidth [`WN`](crate::axis_scenarios::WN) 30 rad/s, 1 kHz,
@@ -104,7 +106,7 @@ pub use metrics::{jaw_phase_error_mm, measure, Cut, CutDetector, FlowMetrics};
 pub use print_marks::{run_registered, PrintedFilm, RegisteredRun, REGISTRATION};
 pub use tracking::{
     best_ki_per_s, best_ki_per_s_with_nominal, track_axis, track_axis_with_nominal, AxisServo,
-    AxisTrack, ServoSample, Tracking,
+    AxisTrack, ServoSample, Tracking, II_ADAPTATION_RATE_PER_S,
 };
 
 use super::master::ppm_from_velocity;
@@ -180,7 +182,7 @@ fn controllers(
         best_ki_per_s(plant, refs, run.measured.clone(), ff)
     };
     [
-        ("ii", Tracking::Ii, Tracking::Ii),
+        ("ii", Tracking::II, Tracking::II),
         (
             "pid_ff",
             Tracking::PidFf {

@@ -202,11 +202,11 @@ mod tests {
     #[test]
     fn unstretched_film_without_registration_cuts_as_the_plain_run() {
         let m = FlowWrapper::standard().unwrap();
-        let got = run_registered(&m, 120.0, 0.0, SHORT, None, Tracking::Ii, Tracking::Ii).unwrap();
+        let got = run_registered(&m, 120.0, 0.0, SHORT, None, Tracking::II, Tracking::II).unwrap();
         let run = m.master_run(Profile::Steady { ppm: 120.0 }, SHORT).unwrap();
         let refs = m.references(&run).unwrap();
-        let jaw = track_axis(m.jaw_plant(), &refs.jaw, Tracking::Ii);
-        let film = track_axis(m.film_plant(), &refs.film, Tracking::Ii);
+        let jaw = track_axis(m.jaw_plant(), &refs.jaw, Tracking::II);
+        let film = track_axis(m.film_plant(), &refs.film, Tracking::II);
         let plain = measure(&m, &run, &refs, &jaw, &film);
         assert!(!got.cut_errors_mm.is_empty());
         assert_eq!(got.cut_errors_mm, plain.cut_errors_mm);
@@ -218,7 +218,7 @@ mod tests {
     #[test]
     fn registration_holds_the_cut_on_stretched_film_which_drifts_without_it() {
         let m = FlowWrapper::standard().unwrap();
-        let run = |reg| run_registered(&m, 120.0, 0.01, SHORT, reg, Tracking::Ii, Tracking::Ii);
+        let run = |reg| run_registered(&m, 120.0, 0.01, SHORT, reg, Tracking::II, Tracking::II);
         let off = run(None).unwrap();
         let steps: Vec<f64> = off.cut_errors_mm.windows(2).map(|w| w[0] - w[1]).collect();
         assert!(steps.len() >= 8, "{off:?}");

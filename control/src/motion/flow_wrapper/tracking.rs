@@ -15,8 +15,12 @@ use std::ops::Range;
 pub enum Tracking {
     /// Perfectly: the actual position and velocity are the reference's. The measurement's zero.
     Ideal,
-    /// The I&I adaptive loop with [`IiConfig::new`] at [`WN`].
-    Ii,
+    /// The I&I adaptive loop with [`IiConfig::new`] at [`WN`], its adaptation rate
+    /// (`gamma * n0`) set to this (1/s); [`Tracking::II`] is the flow wrapper's.
+    Ii {
+        /// Adaptation rate `gamma * n0` (1/s).
+        adaptation_rate_per_s: f64,
+    },
     /// PID with static friction feedforward at [`WN`] and this integral rate (1/s).
     PidFf {
         /// Integral rate (1/s).
@@ -29,19 +33,47 @@ pub enum Tracking {
     },
 }
 
+/// `ii`'s adaptation rate (`gamma * n0`, 1/s) on the flow wrapper's axes, a tenth of the
+/// axis benchmark's 50/s ([`IiConfig::new`]). The film and the jaw turn one way at a speed the
+/// line holds, so the friction they see changes with wear and temperature over minutes, not
+/// within a product; a faster estimate only passes the velocity's quantization noise into the
+/// torque (the `beta` term), which ripples the jaw in the seal zone. Swept offline
+/// (`cargo run --release -p control --example ii_adaptation_sweep`): from 50/s to 5/s the cut
+/// p99 goes from 0.110 to 0.052 mm at 120 ppm and from 0.392 to 0.314 mm at 200 ppm, the
+/// seal-zone error from 0.90-1.38 % to 0.54-1.12 %, and it holds with the friction off by
+/// x1.6 or x0.6 without re-tuning; at 60 ppm the cut p99 rises from 0.023 to 0.037 mm.
+pub const II_ADAPTATION_RATE_PER_S: f64 = 5.0;
+
 impl Tracking {
+    /// The I&I loop as the flow wrapper commissions it ([`II_ADAPTATION_RATE_PER_S`]).
+    pub const II: Tracking = Tracking::Ii {
+        adaptation_rate_per_s: II_ADAPTATION_RATE_PER_S,
+    };
+
     /// The integral rate (1/s): the PID's, or the I&I's fixed one; `None` for [`Tracking::Ideal`].
     pub fn integral_rate_per_s(&self, plant: &AxisParams) -> Option<f64> {
         match *self {
             Tracking::Ideal => None,
-            Tracking::Ii => Some(ii_config(plant).integral_rate_per_s),
+            Tracking::Ii {
+                adaptation_rate_per_s,
+            } => Some(ii_config(plant, plant.friction, adaptation_rate_per_s).integral_rate_per_s),
             Tracking::PidFf { ki_per_s } | Tracking::Pid { ki_per_s } => Some(ki_per_s),
         }
     }
 }
 
-fn ii_config(plant: &AxisParams) -> IiConfig {
-    IiConfig::new(AxisModel::from(plant), plant.friction, WN)
+/// [`IiConfig::new`] at [`WN`] for `plant`, commissioned with `nominal`, adapting at
+/// `adaptation_rate_per_s`.
+fn ii_config(
+    plant: &AxisParams,
+    nominal: crate::lugre::LuGreParams,
+    adaptation_rate_per_s: f64,
+) -> IiConfig {
+    let model = AxisModel::from(plant);
+    IiConfig {
+        gamma: adaptation_rate_per_s / model.n0,
+        ..IiConfig::new(model, nominal, WN)
+    }
 }
 
 /// What one axis did over a run: the true position and velocity at each period's sample.
@@ -95,8 +127,12 @@ impl AxisServo {
         let model = AxisModel::from(plant);
         let ctrl: Option<Box<dyn AxisController>> = match tracking {
             Tracking::Ideal => None,
-            Tracking::Ii => Some(Box::new(IiController::new(IiConfig::new(
-                model, nominal, WN,
+            Tracking::Ii {
+                adaptation_rate_per_s,
+            } => Some(Box::new(IiController::new(ii_config(
+                plant,
+                nominal,
+                adaptation_rate_per_s,
             )))),
             Tracking::PidFf { ki_per_s } => Some(Box::new(
                 Pid::new(model, WN, ki_per_s).with_friction_ff(nominal),
@@ -248,7 +284,7 @@ mod tests {
         for (p, r) in ideal.position_rad.iter().zip(&refs.jaw) {
             assert_eq!(*p, r.position_rad);
         }
-        let servo = track_axis(m.jaw_plant(), &refs.jaw, Tracking::Ii);
+        let servo = track_axis(m.jaw_plant(), &refs.jaw, Tracking::II);
         assert!(!servo.diverged);
         let k = run.measured.start;
         let e = servo.position_rad[k] - refs.jaw[k].position_rad;
@@ -277,7 +313,7 @@ mod tests {
             Some(20.0)
         );
         assert_eq!(
-            Tracking::Ii.integral_rate_per_s(&p),
+            Tracking::II.integral_rate_per_s(&p),
             Some(IiConfig::new(AxisModel::from(&p), p.friction, WN).integral_rate_per_s)
         );
     }
