@@ -10,12 +10,15 @@
 //! `LINEGATE_PROMTOOL` (scripts/metrics-deps) and `LINEGATE_PYTHON` (scripts/python-deps).
 //! Without them this test fails; it never skips.
 use std::collections::{BTreeSet, HashMap};
-use std::io::{BufRead as _, BufReader, Read as _, Write as _};
+use std::io::{Read as _, Write as _};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::process::Command;
 use std::time::{Duration, Instant};
+
+use common::gateway::{run_json, Collected};
+
+mod common;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -33,8 +36,7 @@ fn tool(var: &str, script: &str) -> String {
 
 /// `linegate run` on `config`; its stderr (JSON lines) collected.
 struct Linegate {
-    child: Child,
-    lines: Arc<Mutex<Vec<String>>>,
+    process: Collected,
     dir: PathBuf,
 }
 
@@ -45,64 +47,31 @@ impl Linegate {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("gateway.toml");
         std::fs::write(&path, config).unwrap();
-        let bin = std::env::var("LINEGATE_BIN").unwrap_or(env!("CARGO_BIN_EXE_linegate").into());
-        let mut child = Command::new(bin)
-            .args(["run", "--log-format", "json", "--config"])
-            .arg(&path)
-            .envs(env.iter().copied())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start linegate");
-        let lines = Arc::new(Mutex::new(Vec::new()));
-        let sink = lines.clone();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for l in BufReader::new(stderr).lines().map_while(Result::ok) {
-                sink.lock().unwrap().push(l);
-            }
-        });
-        Self { child, lines, dir }
+        let mut cmd = run_json(&path);
+        cmd.envs(env.iter().copied());
+        Self {
+            process: Collected::spawn(cmd),
+            dir,
+        }
     }
 
     fn output(&self) -> Vec<String> {
-        self.lines.lock().unwrap().clone()
+        self.process.output()
     }
 
     /// The first line containing `needle`.
     fn wait_for(&self, needle: &str, limit: Duration) -> String {
-        let t0 = Instant::now();
-        loop {
-            if let Some(l) = self.output().into_iter().find(|l| l.contains(needle)) {
-                return l;
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "no line with {needle:?} within {limit:?}; linegate printed:\n{}",
-                self.output().join("\n")
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        self.process.wait_for(&[needle], limit)
     }
 
     /// The address in the line announcing `prefix` (up to the next `"` or `/`).
     fn address(&self, prefix: &str) -> SocketAddr {
-        let line = self.wait_for(prefix, Duration::from_secs(30));
-        line.split(prefix)
-            .nth(1)
-            .unwrap()
-            .split(['"', '/'])
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap()
+        self.process.address(prefix, Duration::from_secs(30))
     }
 }
 
 impl Drop for Linegate {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
@@ -513,7 +482,7 @@ fn a_busy_metrics_port_fails_the_start_naming_the_key() {
     let mut gw = Linegate::start("busy", &config, &[]);
     let t0 = Instant::now();
     let status = loop {
-        if let Some(s) = gw.child.try_wait().unwrap() {
+        if let Some(s) = gw.process.child.try_wait().unwrap() {
             break s;
         }
         assert!(

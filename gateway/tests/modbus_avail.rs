@@ -8,12 +8,11 @@
 //! writes are logged with the peer, rate-limited. `LINEGATE_BIN=PATH` runs them against another
 //! build (how they were shown to fail on the code before issue 16).
 mod common;
+use common::gateway::{run_json, Collected};
 use common::pdu;
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use linegate::image::ProcessImage;
@@ -429,8 +428,7 @@ async fn reserved_slots_go_only_to_their_addresses() {
 
 /// `linegate run` with a sim bus; its stderr (JSON lines) collected.
 struct Linegate {
-    child: Child,
-    lines: Arc<Mutex<Vec<String>>>,
+    process: Collected,
     addr: SocketAddr,
     dir: std::path::PathBuf,
 }
@@ -448,77 +446,27 @@ impl Linegate {
             ),
         )
         .unwrap();
-        let bin = std::env::var("LINEGATE_BIN").unwrap_or(env!("CARGO_BIN_EXE_linegate").into());
-        let mut child = Command::new(bin)
-            .args(["run", "--log-format", "json", "--config"])
-            .arg(&path)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start linegate");
-        let lines = Arc::new(Mutex::new(Vec::new()));
-        let sink = lines.clone();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for l in BufReader::new(stderr).lines().map_while(Result::ok) {
-                sink.lock().unwrap().push(l);
-            }
-        });
-        let mut me = Self {
-            child,
-            lines,
-            addr: "0.0.0.0:0".parse().unwrap(),
-            dir,
-        };
-        let line = me.wait_for(&["modbus: listening on "], Duration::from_secs(20));
-        me.addr = line
-            .split("modbus: listening on ")
-            .nth(1)
-            .unwrap()
-            .split('"')
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap();
-        me
+        let process = Collected::spawn(run_json(&path));
+        let addr = process.address("modbus: listening on ", Duration::from_secs(20));
+        Self { process, addr, dir }
     }
 
     fn output(&self) -> Vec<String> {
-        self.lines.lock().unwrap().clone()
+        self.process.output()
     }
 
     /// The first line containing every one of `needles`.
     fn wait_for(&self, needles: &[&str], limit: Duration) -> String {
-        let t0 = Instant::now();
-        loop {
-            if let Some(l) = self
-                .output()
-                .into_iter()
-                .find(|l| needles.iter().all(|n| l.contains(n)))
-            {
-                return l;
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "no line with {needles:?} within {limit:?}; linegate printed:\n{}",
-                self.output().join("\n")
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        self.process.wait_for(needles, limit)
     }
 
     fn lines_with(&self, needles: &[&str]) -> Vec<String> {
-        self.output()
-            .into_iter()
-            .filter(|l| needles.iter().all(|n| l.contains(n)))
-            .collect()
+        self.process.lines_with(needles)
     }
 }
 
 impl Drop for Linegate {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
@@ -572,7 +520,7 @@ fn lowest_free_fd(pid: u32) -> libc::rlim_t {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_listener_survives_accept_failing_for_lack_of_file_descriptors() {
     let gw = Linegate::start("emfile", "max_connections = 256");
-    let pid = gw.child.id();
+    let pid = gw.process.child.id();
     let mut first = Client::from(Ipv4Addr::LOCALHOST, gw.addr).await;
     assert!(first.read(4, 0, 1).await.is_ok());
     // No descriptor left: the next connection completes its handshake in the kernel's

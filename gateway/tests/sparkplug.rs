@@ -21,10 +21,12 @@ use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use common::gateway::{run_json, Collected};
 use serde_json::Value;
+
+mod common;
 
 const GROUP: &str = "plant";
 const EDGE: &str = "line-7";
@@ -236,8 +238,7 @@ fn tail(seen: &[Value]) -> String {
 
 /// `linegate run` on the demo with the edge node set by environment; its stderr collected.
 struct Linegate {
-    child: Child,
-    lines: Arc<Mutex<Vec<String>>>,
+    process: Collected,
 }
 
 impl Linegate {
@@ -248,74 +249,35 @@ impl Linegate {
     fn with(dir: &Path, broker: &str, env: &[(&str, &str)]) -> Self {
         let config = dir.join("demo.toml");
         std::fs::copy(root().join("config/demo.toml"), &config).unwrap();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_linegate"))
-            .args(["run", "--log-format", "json", "--config"])
-            .arg(&config)
-            .envs([
-                ("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0"),
-                ("LINEGATE__SPARKPLUG__BROKER", broker),
-                ("LINEGATE__SPARKPLUG__GROUP_ID", GROUP),
-                ("LINEGATE__SPARKPLUG__EDGE_NODE_ID", EDGE),
-                ("LINEGATE__SPARKPLUG__RECONNECT_MIN_MS", "100"),
-                ("LINEGATE__SPARKPLUG__RECONNECT_MAX_MS", "400"),
-            ])
-            .envs(env.iter().copied())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start linegate");
-        let lines = Arc::new(Mutex::new(Vec::new()));
-        let sink = lines.clone();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for l in BufReader::new(stderr).lines().map_while(Result::ok) {
-                sink.lock().unwrap().push(l);
-            }
-        });
-        Self { child, lines }
-    }
-
-    fn output(&self) -> Vec<String> {
-        self.lines.lock().unwrap().clone()
-    }
-
-    fn wait_for(&self, needle: &str) -> String {
-        let t0 = Instant::now();
-        loop {
-            if let Some(l) = self.output().into_iter().find(|l| l.contains(needle)) {
-                return l;
-            }
-            assert!(
-                t0.elapsed() < LIMIT,
-                "no line with {needle:?} within {LIMIT:?}; linegate printed:\n{}",
-                self.output().join("\n")
-            );
-            std::thread::sleep(Duration::from_millis(20));
+        let mut cmd = run_json(&config);
+        cmd.envs([
+            ("LINEGATE__MODBUS__LISTEN", "127.0.0.1:0"),
+            ("LINEGATE__SPARKPLUG__BROKER", broker),
+            ("LINEGATE__SPARKPLUG__GROUP_ID", GROUP),
+            ("LINEGATE__SPARKPLUG__EDGE_NODE_ID", EDGE),
+            ("LINEGATE__SPARKPLUG__RECONNECT_MIN_MS", "100"),
+            ("LINEGATE__SPARKPLUG__RECONNECT_MAX_MS", "400"),
+        ])
+        .envs(env.iter().copied());
+        Self {
+            process: Collected::spawn(cmd),
         }
     }
 
+    fn wait_for(&self, needle: &str) -> String {
+        self.process.wait_for(&[needle], LIMIT)
+    }
+
     fn modbus(&self) -> SocketAddr {
-        let line = self.wait_for("modbus: listening on ");
-        line.split("modbus: listening on ")
-            .nth(1)
-            .unwrap()
-            .split('"')
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap()
+        self.process.address("modbus: listening on ", LIMIT)
     }
 
     fn signal(&self, sig: i32) {
         // SAFETY: a plain kill(2) of our own child, which has not been waited for.
-        assert_eq!(unsafe { libc::kill(self.child.id() as i32, sig) }, 0);
-    }
-}
-
-impl Drop for Linegate {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        assert_eq!(
+            unsafe { libc::kill(self.process.child.id() as i32, sig) },
+            0
+        );
     }
 }
 
@@ -486,8 +448,8 @@ fn the_edge_node_births_publishes_obeys_rebirth_refuses_commands_and_dies_on_a_r
 
     // ---- Killed: the broker publishes the will, with the last birth's bdSeq ------------------
     let mut gw = gw;
-    gw.child.kill().unwrap();
-    gw.child.wait().unwrap();
+    gw.process.child.kill().unwrap();
+    gw.process.child.wait().unwrap();
     let death = host.message("NDEATH", None);
     assert_eq!(bd_seq(&death), last_bd_seq, "{death}");
     drop(gw);

@@ -13,11 +13,11 @@ mod common;
 use std::io::{BufRead as _, BufReader, Read as _, Write as _};
 use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::mpsc;
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use common::gateway::{run_json, Collected};
 use common::pdu;
 use linegate::image::{command_bits as cb, status_bits as sb};
 use linegate::modbus::map::{Register, Table, ValueType};
@@ -53,8 +53,8 @@ fn config() -> String {
 
 /// `linegate run` on [`config`]; its stderr (JSON lines) collected.
 struct Gateway {
-    child: Child,
-    lines: Arc<Mutex<Vec<String>>>,
+    /// Kept for its drop, which ends the process.
+    _process: Collected,
     dir: PathBuf,
     path: PathBuf,
     map: RegisterMap,
@@ -70,54 +70,18 @@ impl Gateway {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("gateway.toml");
         std::fs::write(&path, config()).unwrap();
-        let mut child = Command::new(bin())
-            .args(["run", "--log-format", "json", "--config"])
-            .arg(&path)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start linegate");
-        let lines = Arc::new(Mutex::new(Vec::new()));
-        let sink = lines.clone();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for l in BufReader::new(stderr).lines().map_while(Result::ok) {
-                sink.lock().unwrap().push(l);
-            }
-        });
+        let process = Collected::spawn(run_json(&path));
         let map = RegisterMap::new(&Settings::load(&path).unwrap());
-        let mut gw = Self {
-            child,
-            lines,
+        let limit = Duration::from_secs(30);
+        let plc = process.address("modbus: listening on ", limit);
+        let read_only = process.address("modbus: read-only listener on ", limit);
+        Self {
+            _process: process,
             dir,
             path,
             map,
-            plc: "0.0.0.0:0".parse().unwrap(),
-            read_only: "0.0.0.0:0".parse().unwrap(),
-        };
-        gw.plc = gw.address("modbus: listening on ");
-        gw.read_only = gw.address("modbus: read-only listener on ");
-        gw
-    }
-
-    /// The address in the log line announcing `prefix`.
-    fn address(&self, prefix: &str) -> SocketAddr {
-        let t0 = Instant::now();
-        loop {
-            let found = self.lines.lock().unwrap().iter().find_map(|l| {
-                l.split(prefix)
-                    .nth(1)
-                    .map(|rest| rest.split('"').next().unwrap().to_string())
-            });
-            if let Some(a) = found {
-                return a.parse().unwrap();
-            }
-            assert!(
-                t0.elapsed() < Duration::from_secs(30),
-                "no {prefix:?} within 30 s:\n{}",
-                self.lines.lock().unwrap().join("\n")
-            );
-            std::thread::sleep(Duration::from_millis(20));
+            plc,
+            read_only,
         }
     }
 
@@ -155,8 +119,6 @@ impl Gateway {
 
 impl Drop for Gateway {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }

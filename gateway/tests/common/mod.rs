@@ -50,9 +50,11 @@ pub mod pdu {
 /// A `linegate run` of the tests, its stderr lines collected on a thread.
 pub mod gateway {
     use std::io::{BufRead, BufReader};
+    use std::net::SocketAddr;
     use std::path::Path;
     use std::process::{Child, Command, Stdio};
     use std::sync::mpsc::Receiver;
+    use std::sync::{Arc, Mutex};
     use std::time::{Duration, Instant};
 
     /// The process, its stderr lines as they come, and those seen so far.
@@ -129,6 +131,91 @@ pub mod gateway {
     }
 
     impl Drop for Running {
+        fn drop(&mut self) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+
+    /// `linegate run --log-format json --config <config>` (the binary of `LINEGATE_BIN` if set,
+    /// else this build's), stdout to null, for [`Collected::spawn`].
+    pub fn run_json(config: &Path) -> Command {
+        let bin = std::env::var("LINEGATE_BIN").unwrap_or(env!("CARGO_BIN_EXE_linegate").into());
+        let mut cmd = Command::new(bin);
+        cmd.args(["run", "--log-format", "json", "--config"])
+            .arg(config)
+            .stdout(Stdio::null());
+        cmd
+    }
+
+    /// A process whose stderr lines are collected as they come, by a thread of their own, so
+    /// that any `&self` can read them (the tests that poll the log while they talk to the
+    /// process); killed and reaped when dropped.
+    pub struct Collected {
+        pub child: Child,
+        lines: Arc<Mutex<Vec<String>>>,
+    }
+
+    impl Collected {
+        /// Spawns `cmd` with its stderr piped to the collector.
+        pub fn spawn(mut cmd: Command) -> Self {
+            let mut child = cmd
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("start the process");
+            let lines = Arc::new(Mutex::new(Vec::new()));
+            let sink = lines.clone();
+            let stderr = child.stderr.take().unwrap();
+            std::thread::spawn(move || {
+                for l in BufReader::new(stderr).lines().map_while(Result::ok) {
+                    sink.lock().unwrap().push(l);
+                }
+            });
+            Self { child, lines }
+        }
+
+        /// Every line so far.
+        pub fn output(&self) -> Vec<String> {
+            self.lines.lock().unwrap().clone()
+        }
+
+        /// The lines so far that contain every one of `needles`.
+        pub fn lines_with(&self, needles: &[&str]) -> Vec<String> {
+            self.output()
+                .into_iter()
+                .filter(|l| needles.iter().all(|n| l.contains(n)))
+                .collect()
+        }
+
+        /// The first line that contains every one of `needles`, waiting up to `limit`; fails
+        /// with the whole output if none comes.
+        pub fn wait_for(&self, needles: &[&str], limit: Duration) -> String {
+            let t0 = Instant::now();
+            loop {
+                if let Some(l) = self.lines_with(needles).into_iter().next() {
+                    return l;
+                }
+                assert!(
+                    t0.elapsed() < limit,
+                    "no line with {needles:?} within {limit:?}; the process printed:\n{}",
+                    self.output().join("\n")
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+
+        /// The address in the first line announcing `prefix` (up to the next `"` or `/`),
+        /// waiting up to `limit`.
+        pub fn address(&self, prefix: &str, limit: Duration) -> SocketAddr {
+            let line = self.wait_for(&[prefix], limit);
+            let rest = line.split(prefix).nth(1).unwrap();
+            let text = rest.split(['"', '/']).next().unwrap();
+            text.parse()
+                .unwrap_or_else(|e| panic!("{text:?} after {prefix:?}: {e}"))
+        }
+    }
+
+    impl Drop for Collected {
         fn drop(&mut self) {
             let _ = self.child.kill();
             let _ = self.child.wait();
