@@ -28,11 +28,9 @@ fn main() {
                 .master_run(Profile::Steady { ppm }, Timing::STANDARD)
                 .expect("master run");
             let refs = machine.references(&run).expect("references");
-            let scaled = |p: &control::axis::AxisParams| {
-                let mut p = *p;
-                p.friction.fc_nm *= plant_x;
-                p.friction.fs_nm *= plant_x;
-                p
+            let scaled = |p: &control::axis::AxisParams| control::axis::AxisParams {
+                friction: p.friction.with_levels_scaled(plant_x),
+                ..*p
             };
             let (jaw_true, film_true) = (scaled(machine.jaw_plant()), scaled(machine.film_plant()));
             let (jaw_nom, film_nom) = (machine.jaw_plant().friction, machine.film_plant().friction);

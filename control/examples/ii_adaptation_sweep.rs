@@ -29,11 +29,9 @@ fn main() {
                     .master_run(Profile::Steady { ppm }, Timing::STANDARD)
                     .expect("master run");
                 let refs = machine.references(&run).expect("references");
-                let scaled = |p: &AxisParams| {
-                    let mut p = *p;
-                    p.friction.fc_nm *= plant_x;
-                    p.friction.fs_nm *= plant_x;
-                    p
+                let scaled = |p: &AxisParams| AxisParams {
+                    friction: p.friction.with_levels_scaled(plant_x),
+                    ..*p
                 };
                 let ii = Tracking::Ii {
                     adaptation_rate_per_s: rate,

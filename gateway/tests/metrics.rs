@@ -16,22 +16,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::gateway::{run_json, Collected};
+use common::gateway::{run_json, tool, Collected};
 
 mod common;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// A tool's path from `var`, or a failure naming the script that provides it.
-fn tool(var: &str, script: &str) -> String {
-    match std::env::var(var) {
-        Ok(p) if !p.is_empty() => p,
-        _ => panic!(
-            "{var} is not set: run `export {var}=$({script})` first (scripts/test does), or run scripts/test"
-        ),
-    }
 }
 
 /// `linegate run` on `config`; its stderr (JSON lines) collected.

@@ -23,7 +23,7 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
-use common::gateway::{run_json, Collected};
+use common::gateway::{run_json, tool, Collected};
 use serde_json::Value;
 
 mod common;
@@ -34,15 +34,6 @@ const LIMIT: Duration = Duration::from_secs(60);
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn tool(var: &str, script: &str) -> String {
-    match std::env::var(var) {
-        Ok(p) if !p.is_empty() => p,
-        _ => panic!(
-            "{var} is not set: run `export {var}=$({script})` first (scripts/test does), or run scripts/test"
-        ),
-    }
 }
 
 fn scratch(tag: &str) -> PathBuf {

@@ -137,6 +137,17 @@ pub mod gateway {
         }
     }
 
+    /// A tool's path from the environment variable `var`, or a failure naming the script that
+    /// provides it (`scripts/test` sets them all): the tests that need one never skip.
+    pub fn tool(var: &str, script: &str) -> String {
+        match std::env::var(var) {
+            Ok(p) if !p.is_empty() => p,
+            _ => panic!(
+                "{var} is not set: run `export {var}=$({script})` first (scripts/test does), or run scripts/test"
+            ),
+        }
+    }
+
     /// `linegate run --log-format json --config <config>` (the binary of `LINEGATE_BIN` if set,
     /// else this build's), stdout to null, for [`Collected::spawn`].
     pub fn run_json(config: &Path) -> Command {
