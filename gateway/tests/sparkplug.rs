@@ -165,13 +165,19 @@ impl Host {
         }
     }
 
+    /// Sends a command and waits for the host to say it was published.
     fn send(&mut self, line: &str) {
-        writeln!(self.stdin, "{line}").unwrap();
-        self.stdin.flush().unwrap();
+        self.write(line);
         let l = line.to_string();
         self.wait(&format!("sent {line:?}"), |v| {
             v["event"] == "sent" && v["line"] == l.as_str()
         });
+    }
+
+    /// Sends a command without waiting: what the host prints next is left for `wait`.
+    fn write(&mut self, line: &str) {
+        writeln!(self.stdin, "{line}").unwrap();
+        self.stdin.flush().unwrap();
     }
 
     /// The next line satisfying `want` (lines before it are kept in `seen`).
@@ -429,6 +435,14 @@ fn the_edge_node_births_publishes_obeys_rebirth_refuses_commands_and_dies_on_a_r
         std::thread::sleep(Duration::from_millis(50));
     }
     broker.up();
+    // The host and the node reconnect on their own, in either order, and a node born before
+    // the host had subscribed again is not seen (births are not retained). So the host, once
+    // back, asks for a rebirth, as a host application does on seeing data of a node whose birth
+    // it missed (Sparkplug 3.0's primary-host STATE, which the node does not implement, is the
+    // other remedy). Whichever NBIRTH comes first, it is the new connection's: reconnect or
+    // rebirth, its DBIRTHs follow it. (A loaded CI run lost this race: no NBIRTH in 60 s.)
+    host.wait("the host back", |v| v["event"] == "connected");
+    host.write(&format!("rebirth {EDGE}"));
     let back = host.message("NBIRTH", None);
     assert!(
         bd_seq(&back) > first,
