@@ -280,7 +280,7 @@ fn the_flow_wrapper_on_vcan0_cuts_on_the_print_of_stretched_film() {
         u32_at(&mut line.plc, AXIS0 + MARKS_ACCEPTED),
     );
     // Without registration 20 products walk 50 mm off the print; with it every cut stays
-    // within a few tenths (in process: p99 0.25 mm). UML's coarse timing (the guest stalls,
+    // within a few tenths (in process: p99 0.018 mm). UML's coarse timing (the guest stalls,
     // the plants run on) widens it: bounded at 2 mm.
     assert!(p99 < 2.0, "cut errors {errors:.3?}");
     // Marks 15 and 16 are not printed: counted as missed, one short of the alarm (3).
